@@ -1,0 +1,229 @@
+"""Exact per-state robustness certificates (the paper's Definition 1) with witnesses.
+
+For a state ``s`` with action ``a`` the certificate is
+
+    eps_bar(s) = min over cells c with action(c) != a of  || max(0, lo_c - s, s - hi_c) / w ||_p
+
+over the cell regions ``[lo_c, hi_c)`` of the grid (edge regions unbounded outwards), and
+``+inf`` when no cell differs. Every perturbation with ``||delta|| < eps_bar(s)`` keeps action
+``a``. The *witness* is the point of the nearest differing cell closest to ``s``: per coordinate,
+``s`` clamped into ``[lo_c, nextafter(hi_c, -inf)]``. Its distance equals ``eps_bar(s)`` up to one
+ulp per coordinate (the upper edge of a cell belongs to the next cell), and its action differs.
+
+For l_1 and l_2 the reported radius is rounded down by a few ulps (relative ``8 n 2^-52``) so
+that float summation in another order can never make it optimistic; l_inf is returned as is.
+
+Two strategies give the same numbers:
+
+* ``global`` sweeps every cell once (:func:`sarob_audit.certify.sweep.sweep`) and answers each
+  state by an outward search over the action table;
+* ``local`` runs the same outward search but evaluates the network on the cells it reaches,
+  in batches, with a per-state cell budget; when the budget runs out it returns a sound lower
+  bound marked ``exact=False``.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from enum import Enum
+
+import numpy as np
+
+from sarob_audit.certify.norms import Norm, resolve_weights
+from sarob_audit.certify.search import axis_distances, nearest_differing
+from sarob_audit.certify.sweep import MAX_SWEEP_CELLS, ActionTable, check_sweepable, sweep
+from sarob_audit.core.policy import AbstractPolicy
+from sarob_audit.errors import ConfigError
+from sarob_audit.progress import Progress, null_progress
+
+#: ``auto`` sweeps grids up to this many cells and searches locally above it.
+AUTO_GLOBAL_LIMIT = 20_000_000
+
+#: Default most cells the local strategy evaluates per state.
+DEFAULT_CELL_BUDGET = 200_000
+
+
+class Strategy(str, Enum):
+    """How certificates are computed."""
+
+    AUTO = "auto"
+    GLOBAL = "global"
+    LOCAL = "local"
+
+    @classmethod
+    def parse(cls, value) -> Strategy:
+        try:
+            return cls(str(getattr(value, "value", value)).lower())
+        except ValueError:
+            raise ConfigError(f"unknown strategy {value!r}: use auto, global or local") from None
+
+
+@dataclass(frozen=True)
+class Certificates:
+    """Certificates of a batch of states, all under one norm and weighting."""
+
+    norm: Norm
+    """The norm radii are measured in."""
+    weights: np.ndarray
+    """Per-dimension weights ``w``: ``||delta|| = ||delta / w||_p``."""
+    strategy: Strategy
+    """The strategy that produced them (``global`` or ``local``, never ``auto``)."""
+    tau: float
+    """Continuous actions: tolerance of "same action" (0 for discrete policies)."""
+    states: np.ndarray
+    """The certified states ``(B, n)``."""
+    cells: np.ndarray
+    """Each state's cell index ``(B, n)``."""
+    actions: np.ndarray
+    """Each state's action ``(B,)`` or ``(B, m)``."""
+    radius: np.ndarray
+    """``eps_bar(s)`` per state ``(B,)``; a sound lower bound where ``exact`` is false."""
+    exact: np.ndarray
+    """Whether each radius is exact ``(B,)``."""
+    witness: np.ndarray
+    """Closest point of the nearest differing cell ``(B, n)``; NaN where there is none."""
+    witness_cell: np.ndarray
+    """Index of that cell ``(B, n)``; -1 where there is none."""
+    witness_action: np.ndarray
+    """Action at the witness ``(B,)`` or ``(B, m)``; -1 / NaN where there is none."""
+    cells_evaluated: np.ndarray
+    """Cells looked at per state ``(B,)``."""
+    seconds: float
+    """Wall time, including the sweep when one was needed."""
+
+    def __len__(self) -> int:
+        return len(self.radius)
+
+    @property
+    def all_exact(self) -> bool:
+        return bool(self.exact.all())
+
+    def certified_fraction(self, eps: float) -> float:
+        """Fraction of states whose certificate exceeds ``eps`` (no ``||delta|| <= eps`` flips them)."""
+        return float(np.mean(self.radius > eps)) if len(self) else float("nan")
+
+    @property
+    def has_witness(self) -> np.ndarray:
+        return self.witness_cell[:, 0] >= 0
+
+    def summary(self) -> dict:
+        r = self.radius
+        return {
+            "states": len(r),
+            "min": float(np.min(r)) if len(r) else None,
+            "median": float(np.median(r)) if len(r) else None,
+            "mean": float(np.mean(r)) if len(r) else None,
+            "exact": self.all_exact,
+        }
+
+
+def _witness(grid, state: np.ndarray, cell: np.ndarray) -> np.ndarray:
+    lo, hi = grid.cell_region(cell[None, :])
+    top = np.nextafter(hi[0], -np.inf)  # the largest float still inside [lo, hi)
+    return np.minimum(np.maximum(state, lo[0]), top)
+
+
+def certify(
+    policy: AbstractPolicy,
+    states,
+    norm: Norm | str = Norm.INF,
+    weights=None,
+    strategy: Strategy | str = Strategy.AUTO,
+    *,
+    table: ActionTable | None = None,
+    tau: float | None = None,
+    cell_budget: int = DEFAULT_CELL_BUDGET,
+    progress: Progress | None = None,
+) -> Certificates:
+    """Exact certificates of ``states`` under ``policy``.
+
+    Args:
+        policy: the abstract policy.
+        states: ``(B, n)`` array of states (clamped edges apply outside the grid).
+        norm: ``"inf"``, ``"2"`` or ``"1"`` (or a :class:`Norm`).
+        weights: ``None`` (1), ``"range"`` (``U - L``) or per-dimension positive numbers.
+        strategy: ``auto``, ``global`` or ``local``.
+        table: a precomputed action table to reuse (global strategy).
+        tau: continuous actions only: override the policy's tolerance.
+        cell_budget: local strategy: most cells evaluated per state.
+        progress: optional progress reporter.
+
+    Example:
+        >>> from sarob_audit import Grid, AbstractPolicy
+        >>> pol = AbstractPolicy.mlp(Grid([0, 0], [1, 1], 0.25), (8,), 2, seed=1)
+        >>> c = certify(pol, [[0.5, 0.5]], norm="inf")
+        >>> bool(c.radius[0] >= 0) and c.strategy.value
+        'global'
+    """
+    t0 = time.perf_counter()
+    grid = policy.grid
+    norm = Norm.parse(norm)
+    strategy = Strategy.parse(strategy)
+    w = resolve_weights(weights, grid.low_array, grid.high_array)
+    s = grid.check_states(states)
+    spec = policy.action if tau is None else policy.action.with_tau(tau)
+    if strategy is Strategy.AUTO:
+        strategy = Strategy.GLOBAL if (table is not None or grid.n_cells <= AUTO_GLOBAL_LIMIT) else Strategy.LOCAL
+    progress = progress or null_progress()
+    cells = grid.cell_index(s)
+    if strategy is Strategy.GLOBAL:
+        if table is None:
+            check_sweepable(grid, MAX_SWEEP_CELLS)
+            table = sweep(policy, progress=progress)
+        actions = table.lookup(cells)
+
+        def cell_actions(idx):
+            return table.lookup(idx)
+
+        min_batch = 4096
+    else:
+        actions = policy.cell_actions(cells)
+        cell_actions = policy.cell_actions
+        min_batch = 64
+    return _certify_states(
+        grid, spec, s, cells, actions, cell_actions, norm, w, strategy, cell_budget, min_batch, progress, t0
+    )
+
+
+def _certify_states(grid, spec, s, cells, actions, cell_actions, norm, w, strategy, budget, min_batch, progress, t0):
+    b, n = s.shape
+    radius = np.empty(b)
+    exact = np.ones(b, dtype=bool)
+    witness = np.full((b, n), np.nan)
+    witness_cell = np.full((b, n), -1, dtype=np.int64)
+    w_action = np.full(actions.shape, -1 if spec.is_discrete else np.nan, dtype=actions.dtype if spec.is_discrete else np.float64)
+    evaluated = np.zeros(b, dtype=np.int64)
+    safety = 1.0 - 8 * n * np.finfo(np.float64).eps if norm is not Norm.INF else 1.0
+    with progress.task(f"certifying ({strategy.value}, {norm.label})", total=b) as bar:
+        for k in range(b):
+            a = actions[k : k + 1]
+
+            def differs(idx, a=a):
+                return spec.differs(cell_actions(idx), np.broadcast_to(a, (len(idx),) + a.shape[1:]))
+
+            out = nearest_differing(axis_distances(grid, s[k], w), norm, differs, budget=budget, min_batch=min_batch)
+            radius[k] = out.radius * safety if np.isfinite(out.radius) else out.radius
+            exact[k] = out.exact
+            evaluated[k] = out.evaluated
+            if out.cell is not None:
+                witness_cell[k] = out.cell
+                witness[k] = _witness(grid, s[k], out.cell)
+                w_action[k] = cell_actions(out.cell[None, :])[0]
+            bar.advance(1)
+    return Certificates(
+        norm=norm,
+        weights=w,
+        strategy=strategy,
+        tau=0.0 if spec.is_discrete else spec.tau,
+        states=s,
+        cells=cells,
+        actions=actions,
+        radius=radius,
+        exact=exact,
+        witness=witness,
+        witness_cell=witness_cell,
+        witness_action=w_action,
+        cells_evaluated=evaluated,
+        seconds=time.perf_counter() - t0,
+    )

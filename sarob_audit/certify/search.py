@@ -1,0 +1,116 @@
+"""Exact outward search for the nearest cell whose action differs from a state's action.
+
+For a state ``s`` and dimension ``i`` let ``D_i[j]`` be the weighted distance from ``s_i`` to the
+``j``-th cell interval of that dimension (0 for the state's own index, growing outwards, with
+edge intervals unbounded). The distance from ``s`` to cell ``y`` is then ``||(D_i[y_i])_i||_p``,
+so the cells within radius ``rho`` are found from per-dimension prefixes of the ``D_i`` sorted
+in increasing order: a box of index sets, filtered by the norm.
+
+The search grows ``rho`` in rounds. Each round evaluates exactly the cells with
+``rho_prev < dist <= rho`` (the ones not seen before) in one batch. The first round that meets a
+differing cell ends the search: every cell closer than it lies within ``rho`` and has been
+evaluated, so the nearest differing cell found is the exact certificate. If the next round
+would exceed the cell budget, the search stops and ``rho_prev`` is a sound lower bound (every
+cell within it has the state's action), flagged as not exact.
+
+Contributions are combined in "power space" (``x`` for l_inf with ``max``, ``x`` for l_1 and
+``x^2`` for l_2 with ``+``), always in the same dimension order, so a cell's distance is the
+same float in every round and no cell is skipped or seen twice.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from sarob_audit.certify.norms import Norm
+from sarob_audit.core.grid import Grid
+
+
+@dataclass(frozen=True)
+class SearchOutcome:
+    """Result of one state's outward search."""
+
+    radius: float
+    """The certificate (exact), or a sound lower bound when ``exact`` is false; ``inf`` if no cell differs."""
+    cell: np.ndarray | None
+    """Index ``(n,)`` of the nearest differing cell, or ``None``."""
+    exact: bool
+    """Whether ``radius`` is the exact certificate."""
+    evaluated: int
+    """Number of cells whose action was looked up or computed."""
+
+
+def axis_distances(grid: Grid, state: np.ndarray, weights: np.ndarray) -> list[np.ndarray]:
+    """``D_i[j]``: weighted distance from ``state[i]`` to each cell interval of dimension ``i``."""
+    out = []
+    for i, e in enumerate(grid.edges):
+        lo = e[:-1].copy()
+        hi = e[1:].copy()
+        lo[0], hi[-1] = -np.inf, np.inf  # edge cells are unbounded outwards
+        s = state[i]
+        out.append(np.maximum(0.0, np.maximum(lo - s, s - hi)) / weights[i])
+    return out
+
+
+def _combine_all(parts: list[np.ndarray], norm: Norm) -> np.ndarray:
+    """Outer combination of per-dimension contributions: an array shaped ``(len(p) for p in parts)``."""
+    n = len(parts)
+    total = None
+    for i, p in enumerate(parts):
+        shaped = norm.power(p).reshape((1,) * i + (-1,) + (1,) * (n - i - 1))
+        total = shaped if total is None else norm.combine(total, shaped)
+    return total
+
+
+def nearest_differing(
+    dists: list[np.ndarray],
+    norm: Norm,
+    differs: Callable[[np.ndarray], np.ndarray],
+    *,
+    budget: int,
+    min_batch: int = 1,
+) -> SearchOutcome:
+    """Search outwards for the nearest cell with ``differs(cells) == True``.
+
+    Args:
+        dists: per-dimension distances ``D_i`` (see :func:`axis_distances`).
+        norm: the norm the distance is measured in.
+        differs: maps ``(M, n)`` cell indices to a boolean ``(M,)`` array.
+        budget: most cells to evaluate before settling for a lower bound.
+        min_batch: grow each round to at least this many cells (larger for cheap oracles).
+    """
+    n = len(dists)
+    order = [np.argsort(d, kind="stable") for d in dists]
+    sorted_d = [d[o] for d, o in zip(dists, order)]
+    # Every per-dimension distance value, then +inf: past the largest per-dimension value the
+    # corners of the index box (l_1, l_2) are still farther out and must be reached too.
+    thresholds = np.append(np.unique(np.concatenate(sorted_d)), np.inf)
+    counts = np.stack([np.searchsorted(sd, thresholds, side="right") for sd in sorted_d], axis=1)
+    box = np.prod(counts.astype(np.float64), axis=1)  # cells in the index box at each threshold
+    prev_t, prev_box, evaluated = -1, 0.0, 0
+    last = len(thresholds) - 1
+    while prev_t < last:
+        target = max(float(min_batch), 2.0 * prev_box)
+        t = max(prev_t + 1, int(np.searchsorted(box, target, side="right")) - 1)
+        if evaluated + box[t] > budget:
+            lower = float(norm.root(norm.power(thresholds[prev_t]))) if prev_t >= 0 else 0.0
+            return SearchOutcome(lower, None, False, evaluated)
+        rho = norm.power(thresholds[t])
+        rho_prev = norm.power(thresholds[prev_t]) if prev_t >= 0 else -1.0
+        c = counts[t]
+        total = _combine_all([sd[:k] for sd, k in zip(sorted_d, c)], norm)
+        mask = (total <= rho) & (total > rho_prev)
+        pos = np.nonzero(mask)
+        cells = np.stack([order[i][pos[i]] for i in range(n)], axis=1)  # (M, n)
+        evaluated += len(cells)
+        hit = differs(cells)
+        if hit.any():
+            d = total[pos][hit]
+            best = int(np.argmin(d))
+            radius = float(norm.root(d[best]))
+            return SearchOutcome(radius, cells[hit][best], True, evaluated)
+        prev_t, prev_box = t, box[t]
+    return SearchOutcome(float("inf"), None, True, evaluated)

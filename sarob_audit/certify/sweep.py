@@ -1,0 +1,117 @@
+"""Sweep every cell of a grid once and keep its action: the action table.
+
+Because the network after the abstraction layer only sees cell bounds, one forward pass per
+cell gives the policy's action on the whole (unbounded) state space. Cells are visited in
+C order, in chunks, so memory stays bounded by the chunk size whatever the grid size.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from sarob_audit.core.grid import Grid
+from sarob_audit.core.policy import AbstractPolicy, ActionSpec
+from sarob_audit.errors import GridTooLargeError
+from sarob_audit.progress import Progress, null_progress
+
+#: Largest grid the global strategy sweeps by default.
+MAX_SWEEP_CELLS = 200_000_000
+
+#: Cells per forward pass.
+DEFAULT_CHUNK = 1 << 16
+
+
+@dataclass(frozen=True)
+class ActionTable:
+    """The action of every cell of a grid."""
+
+    grid: Grid
+    """The grid that was swept."""
+    action: ActionSpec
+    """How the actions are to be read (discrete or continuous, ``tau``)."""
+    actions: np.ndarray
+    """Discrete: int array shaped ``grid.shape``. Continuous: float32 ``grid.shape + (m,)``."""
+    seconds: float
+    """Wall time of the sweep."""
+
+    def lookup(self, idx: np.ndarray) -> np.ndarray:
+        """Actions of cells given by ``(B, n)`` indices."""
+        return self.actions[tuple(np.asarray(idx).T)]
+
+    @property
+    def flat(self) -> np.ndarray:
+        """Actions in flat cell order: ``(N,)`` or ``(N, m)``."""
+        if self.action.is_discrete:
+            return self.actions.reshape(-1)
+        return self.actions.reshape(self.grid.n_cells, -1)
+
+
+def check_sweepable(grid: Grid, limit: int = MAX_SWEEP_CELLS) -> None:
+    """Raise :class:`GridTooLargeError` when the grid is too large to sweep."""
+    if grid.n_cells > limit:
+        raise GridTooLargeError(
+            f"grid has {grid.n_cells:.3g} cells (limit {limit:.3g}): "
+            "use --strategy local or a coarser --granularity"
+        )
+
+
+def _axis_tables(grid: Grid) -> list[tuple[torch.Tensor, torch.Tensor]]:
+    """Per dimension, the float32 lower and upper bound of every cell index."""
+    return [
+        (torch.as_tensor(e[:-1], dtype=torch.float32), torch.as_tensor(e[1:], dtype=torch.float32))
+        for e in grid.edges
+    ]
+
+
+def cell_features_range(grid: Grid, start: int, stop: int, tables=None) -> torch.Tensor:
+    """Layer output ``(stop - start, 2n)`` for the flat cells ``start .. stop - 1``."""
+    tables = tables or _axis_tables(grid)
+    flat = torch.arange(start, stop, dtype=torch.int64)
+    lows, highs = [None] * grid.n, [None] * grid.n
+    for i in range(grid.n - 1, -1, -1):  # C order: the last dimension varies fastest
+        k = grid.shape[i]
+        flat, idx = torch.div(flat, k, rounding_mode="floor"), flat % k
+        lows[i], highs[i] = tables[i][0][idx], tables[i][1][idx]
+    return torch.stack(lows + highs, dim=1)  # (B, 2n)
+
+
+def sweep(
+    policy: AbstractPolicy,
+    *,
+    chunk: int = DEFAULT_CHUNK,
+    limit: int = MAX_SWEEP_CELLS,
+    progress: Progress | None = None,
+) -> ActionTable:
+    """The action of every cell, shaped like the grid.
+
+    Args:
+        policy: an abstract policy (its network is evaluated on each cell's bounds).
+        chunk: cells per forward pass; memory is ``O(chunk)``.
+        limit: refuse grids with more cells than this (:class:`GridTooLargeError`).
+        progress: optional progress reporter (see :mod:`sarob_audit.progress`).
+    """
+    grid = policy.grid
+    check_sweepable(grid, limit)
+    progress = progress or null_progress()
+    n = grid.n_cells
+    spec = policy.action
+    if spec.is_discrete:
+        dtype = np.int8 if spec.size <= 127 else np.int32
+        out = np.empty(n, dtype=dtype)
+    else:
+        out = np.empty((n, spec.size), dtype=np.float32)
+    tables = _axis_tables(grid)
+    t0 = time.perf_counter()
+    with torch.inference_mode(), progress.task("sweeping cells", total=n) as bar:
+        for start in range(0, n, chunk):
+            stop = min(n, start + chunk)
+            feats = cell_features_range(grid, start, stop, tables)
+            out[start:stop] = spec.to_actions(policy.net(feats)).numpy()
+            bar.advance(stop - start)
+    seconds = time.perf_counter() - t0
+    shape = grid.shape if spec.is_discrete else (*grid.shape, spec.size)
+    return ActionTable(grid, spec, out.reshape(shape), seconds)

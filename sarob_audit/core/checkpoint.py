@@ -1,0 +1,181 @@
+"""Checkpoints: tensors plus a JSON description, never a pickled object.
+
+A checkpoint is a ``torch.save`` file holding one plain dict::
+
+    {"format": "sarob-audit/checkpoint", "schema_version": 1,
+     "meta": "<JSON: grid, action spec, architecture, environment, provenance>",
+     "tensors": {"net.0.weight": Tensor, ..., "extra.critic.0.weight": Tensor, ...}}
+
+It is read back with ``torch.load(weights_only=True)``, whose restricted unpickler accepts only
+tensors and plain containers, so a file that smuggles in a Python object is refused rather than
+executed. The network is rebuilt from its architecture spec, then the tensors are loaded into it.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import pickle
+import tempfile
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+
+from sarob_audit.core.grid import Grid
+from sarob_audit.core.policy import AbstractPolicy, ActionSpec, Extra, build_network
+from sarob_audit.errors import CheckpointError, GridError
+
+FORMAT = "sarob-audit/checkpoint"
+SCHEMA_VERSION = 1
+
+
+@dataclass(frozen=True)
+class CheckpointSource:
+    """Where a loaded policy came from."""
+
+    path: Path
+    """The file it was read from."""
+    sha256: str
+    """SHA-256 of its tensors (see :func:`tensor_sha256`)."""
+
+
+def _tensors(policy: AbstractPolicy) -> dict[str, torch.Tensor]:
+    out = {f"net.{k}": v.detach().cpu().contiguous() for k, v in policy.net.state_dict().items()}
+    for name, extra in policy.extras.items():
+        for k, v in extra.module.state_dict().items():
+            out[f"extra.{name}.{k}"] = v.detach().cpu().contiguous()
+    return out
+
+
+def tensor_sha256(tensors: dict[str, torch.Tensor]) -> str:
+    """SHA-256 over tensor names, dtypes, shapes and bytes, in name order."""
+    h = hashlib.sha256()
+    for name in sorted(tensors):
+        t = tensors[name].detach().cpu().contiguous()
+        h.update(f"{name}|{t.dtype}|{tuple(t.shape)}|".encode())
+        h.update(t.view(torch.uint8).numpy().tobytes() if t.numel() else b"")
+    return h.hexdigest()
+
+
+def policy_sha256(policy: AbstractPolicy) -> str:
+    """SHA-256 of the tensors a checkpoint of ``policy`` would hold."""
+    return tensor_sha256(_tensors(policy))
+
+
+def save(policy: AbstractPolicy, path: str | os.PathLike) -> Path:
+    """Write ``policy`` to ``path`` atomically (temporary file, then rename)."""
+    if policy.arch is None:
+        raise CheckpointError(
+            "this policy's network has no architecture spec, so it cannot be rebuilt on load: "
+            "build it with AbstractPolicy.mlp or pass arch= to AbstractPolicy.from_network"
+        )
+    meta = {
+        "grid": policy.grid.to_dict(),
+        "action": policy.action.to_dict(),
+        "arch": policy.arch,
+        "env_id": policy.env_id,
+        "info": policy.info,
+        "extras": {name: {"arch": e.arch, "info": e.info} for name, e in policy.extras.items()},
+    }
+    payload = {
+        "format": FORMAT,
+        "schema_version": SCHEMA_VERSION,
+        "meta": json.dumps(meta, sort_keys=True),
+        "tensors": _tensors(policy),
+    }
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    os.close(fd)
+    try:
+        torch.save(payload, tmp)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return path
+
+
+def _read_payload(path: Path) -> dict:
+    if not path.exists():
+        raise CheckpointError(f"checkpoint not found: {path}")
+    if path.is_dir():
+        raise CheckpointError(f"checkpoint path is a directory, not a file: {path}")
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+        if "weights_only" in str(exc) or "Unsupported global" in str(exc):
+            raise CheckpointError(
+                f"refusing to load {path}: it holds pickled Python objects, which sarob-audit "
+                "never unpickles (write checkpoints with sarob_audit.save)"
+            ) from None
+        raise CheckpointError(f"{path} is not a readable checkpoint (corrupt): {first}") from None
+    except (RuntimeError, EOFError, zipfile.BadZipFile, OSError, ValueError) as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise CheckpointError(
+            f"{path} is not a readable checkpoint (truncated or corrupt): {first}"
+        ) from None
+    except Exception as exc:  # any other failure of the restricted unpickler
+        raise CheckpointError(f"{path} is not a readable checkpoint: {type(exc).__name__}") from None
+    if not isinstance(payload, dict) or payload.get("format") != FORMAT:
+        raise CheckpointError(
+            f"{path} is not a sarob-audit checkpoint (no '{FORMAT}' format marker)"
+        )
+    version = payload.get("schema_version")
+    if version != SCHEMA_VERSION:
+        raise CheckpointError(
+            f"{path} has checkpoint schema version {version!r}; this sarob-audit reads "
+            f"version {SCHEMA_VERSION}"
+        )
+    return payload
+
+
+def load_meta(path: str | os.PathLike) -> tuple[dict, dict[str, torch.Tensor]]:
+    """The JSON description and the raw tensors of a checkpoint, without building a policy."""
+    payload = _read_payload(Path(path))
+    try:
+        meta = json.loads(payload["meta"])
+        tensors = dict(payload["tensors"])
+    except (KeyError, TypeError, json.JSONDecodeError) as exc:
+        raise CheckpointError(f"{path} has a malformed description: {exc}") from None
+    if not all(isinstance(t, torch.Tensor) for t in tensors.values()):
+        raise CheckpointError(f"{path} holds non-tensor values in its tensor table")
+    return meta, tensors
+
+
+def _load_module(arch: dict, tensors: dict[str, torch.Tensor], prefix: str, path) -> torch.nn.Module:
+    module = build_network(arch)
+    state = {k[len(prefix) :]: v for k, v in tensors.items() if k.startswith(prefix)}
+    try:
+        module.load_state_dict(state, strict=True)
+    except RuntimeError as exc:
+        first = str(exc).strip().splitlines()[0]
+        raise CheckpointError(f"{path}: tensors do not match the architecture: {first}") from None
+    return module.eval()
+
+
+def load(path: str | os.PathLike) -> AbstractPolicy:
+    """Load a checkpoint written by :func:`save`; raises :class:`CheckpointError` on any problem."""
+    meta, tensors = load_meta(path)
+    try:
+        grid = Grid.from_dict(meta["grid"])
+        action = ActionSpec.from_dict(meta["action"])
+        arch = meta["arch"]
+    except GridError as exc:
+        raise CheckpointError(f"{path}: invalid grid: {exc}") from None
+    except KeyError as exc:
+        raise CheckpointError(f"{path} description lacks the field {exc}") from None
+    net = _load_module(arch, tensors, "net.", path)
+    extras = {
+        name: Extra(spec["arch"], _load_module(spec["arch"], tensors, f"extra.{name}.", path), spec.get("info", {}))
+        for name, spec in meta.get("extras", {}).items()
+    }
+    policy = AbstractPolicy(
+        grid, net, action, arch=arch, env_id=meta.get("env_id"), info=meta.get("info", {}), extras=extras
+    )
+    policy.source = CheckpointSource(Path(path), tensor_sha256(tensors))
+    return policy.eval()

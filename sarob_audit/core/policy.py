@@ -1,0 +1,293 @@
+"""Abstract policies: the abstraction layer followed by any torch network.
+
+A *policy* is anything with the :class:`Policy` interface: a grid, an action spec and
+``act(states) -> actions``. :class:`AbstractPolicy` is the concrete torch implementation that
+checkpoints store. Because the network only ever sees cell bounds, the policy is constant on
+every cell, which is what makes exact certificates possible.
+
+Action semantics:
+
+* discrete: ``action = argmax_j output_j``; ties go to the lowest index (``torch.argmax``).
+* continuous: ``action = low + (tanh(output) + 1) / 2 * (high - low)``, one value per action
+  dimension. Two actions count as the same when ``||a' - a||_inf <= tau``.
+
+>>> from sarob_audit.core.grid import Grid
+>>> pol = AbstractPolicy.mlp(Grid([0, 0], [1, 1], 0.25), hidden=(8,), n_actions=3, seed=0)
+>>> pol.act([[0.1, 0.9], [0.6, 0.2]]).shape
+(2,)
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass, field
+from enum import Enum
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+import torch
+from torch import nn
+
+from sarob_audit.core.grid import Grid
+from sarob_audit.core.layer import AbstractionLayer
+from sarob_audit.errors import CheckpointError, ConfigError
+
+
+class ActionKind(str, Enum):
+    """Whether a policy picks one of finitely many actions or a real vector."""
+
+    DISCRETE = "discrete"
+    CONTINUOUS = "continuous"
+
+
+@dataclass(frozen=True)
+class ActionSpec:
+    """How network outputs become actions, and when two actions count as the same."""
+
+    kind: ActionKind
+    """Discrete (argmax) or continuous (tanh-squashed into ``[low, high]``)."""
+    size: int
+    """Number of discrete actions, or the dimension of a continuous action."""
+    low: tuple[float, ...] | None = None
+    """Lower action bounds (continuous only)."""
+    high: tuple[float, ...] | None = None
+    """Upper action bounds (continuous only)."""
+    tau: float = 0.0
+    """Continuous only: actions within this l_inf distance are the same action."""
+    labels: tuple[str, ...] | None = None
+    """Optional names of the discrete actions, for reports."""
+
+    @classmethod
+    def discrete(cls, n: int, labels=None) -> ActionSpec:
+        return cls(ActionKind.DISCRETE, int(n), labels=tuple(labels) if labels else None)
+
+    @classmethod
+    def continuous(cls, low, high, tau: float = 0.0) -> ActionSpec:
+        lo = tuple(float(v) for v in np.atleast_1d(low))
+        hi = tuple(float(v) for v in np.atleast_1d(high))
+        if len(lo) != len(hi) or not all(a < b for a, b in zip(lo, hi)):
+            raise ConfigError(f"continuous action bounds must satisfy low < high, got {lo} and {hi}")
+        if not tau >= 0:
+            raise ConfigError(f"tau must be >= 0, got {tau}")
+        return cls(ActionKind.CONTINUOUS, len(lo), lo, hi, float(tau))
+
+    @property
+    def is_discrete(self) -> bool:
+        return self.kind is ActionKind.DISCRETE
+
+    def with_tau(self, tau: float) -> ActionSpec:
+        if self.is_discrete:
+            return self
+        return ActionSpec.continuous(self.low, self.high, tau)
+
+    def to_actions(self, outputs: torch.Tensor) -> torch.Tensor:
+        """Map network outputs ``(B, m)`` to actions: ``(B,)`` int64 or ``(B, m)`` float."""
+        if self.is_discrete:
+            return outputs.argmax(dim=1)
+        lo = torch.as_tensor(self.low, dtype=outputs.dtype)
+        hi = torch.as_tensor(self.high, dtype=outputs.dtype)
+        return lo + (torch.tanh(outputs) + 1) / 2 * (hi - lo)
+
+    def differs(self, actions: np.ndarray, reference: np.ndarray) -> np.ndarray:
+        """Boolean ``(B,)``: which actions are not the same as ``reference``."""
+        if self.is_discrete:
+            return np.asarray(actions) != np.asarray(reference)
+        gap = np.abs(np.asarray(actions) - np.asarray(reference))
+        return gap.reshape(gap.shape[0], -1).max(axis=1) > self.tau
+
+    def describe(self) -> str:
+        if self.is_discrete:
+            names = f" ({', '.join(self.labels)})" if self.labels else ""
+            return f"discrete, {self.size} actions{names}, argmax (ties to the lowest index)"
+        return (
+            f"continuous, {self.size}-D in [{list(self.low)}, {list(self.high)}], "
+            f"tanh-squashed; same action within tau={self.tau:g} (l_inf)"
+        )
+
+    def to_dict(self) -> dict:
+        return {
+            "kind": self.kind.value,
+            "size": self.size,
+            "low": list(self.low) if self.low else None,
+            "high": list(self.high) if self.high else None,
+            "tau": self.tau,
+            "labels": list(self.labels) if self.labels else None,
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict) -> ActionSpec:
+        try:
+            kind = ActionKind(data["kind"])
+            if kind is ActionKind.DISCRETE:
+                return cls.discrete(data["size"], data.get("labels"))
+            return cls.continuous(data["low"], data["high"], data.get("tau", 0.0))
+        except (KeyError, ValueError, TypeError) as exc:
+            raise CheckpointError(f"invalid action description {data!r}: {exc}") from None
+
+
+@runtime_checkable
+class Policy(Protocol):
+    """What attacks, certificates and reports need from a policy."""
+
+    grid: Grid
+    action: ActionSpec
+
+    def act(self, states) -> np.ndarray:
+        """Actions of ``(B, n)`` states: ``(B,)`` ints or ``(B, m)`` floats."""
+        ...
+
+
+class Activation(str, Enum):
+    """Activations an MLP architecture spec may name."""
+
+    RELU = "relu"
+    TANH = "tanh"
+    ELU = "elu"
+    GELU = "gelu"
+    SILU = "silu"
+
+    def module(self) -> nn.Module:
+        return {
+            Activation.RELU: nn.ReLU,
+            Activation.TANH: nn.Tanh,
+            Activation.ELU: nn.ELU,
+            Activation.GELU: nn.GELU,
+            Activation.SILU: nn.SiLU,
+        }[self]()
+
+
+def build_network(arch: dict) -> nn.Module:
+    """Build a network from its architecture spec (the only code path checkpoints use).
+
+    Supported: ``{"type": "mlp", "sizes": [in, h1, ..., out], "activation": "relu"}``.
+    """
+    kind = arch.get("type") if isinstance(arch, dict) else None
+    if kind != "mlp":
+        raise CheckpointError(f"unsupported architecture type {kind!r} (supported: 'mlp')")
+    try:
+        sizes = [int(v) for v in arch["sizes"]]
+        act = Activation(arch.get("activation", "relu"))
+    except (KeyError, ValueError, TypeError) as exc:
+        raise CheckpointError(f"invalid MLP architecture {arch!r}: {exc}") from None
+    if len(sizes) < 2 or min(sizes) < 1:
+        raise CheckpointError(f"MLP sizes must be at least [in, out] and positive, got {sizes}")
+    layers: list[nn.Module] = []
+    for i, (a, b) in enumerate(zip(sizes[:-1], sizes[1:])):
+        layers.append(nn.Linear(a, b))
+        if i < len(sizes) - 2:
+            layers.append(act.module())
+    return nn.Sequential(*layers)
+
+
+def mlp_arch(sizes, activation: str | Activation = "relu") -> dict:
+    """Architecture spec of an MLP with the given layer sizes."""
+    return {"type": "mlp", "sizes": [int(s) for s in sizes], "activation": Activation(activation).value}
+
+
+@dataclass
+class Extra:
+    """A further network a checkpoint carries beside the policy (for example a critic)."""
+
+    arch: dict
+    """Architecture spec, as for the policy network."""
+    module: nn.Module
+    """The network itself."""
+    info: dict = field(default_factory=dict)
+    """JSON-safe description of its inputs and outputs."""
+
+
+class AbstractPolicy(nn.Module):
+    """Abstraction layer + network + action semantics, with the metadata a checkpoint keeps."""
+
+    def __init__(
+        self,
+        grid: Grid,
+        net: nn.Module,
+        action: ActionSpec,
+        *,
+        arch: dict | None = None,
+        env_id: str | None = None,
+        info: dict[str, Any] | None = None,
+        extras: dict[str, Extra] | None = None,
+    ) -> None:
+        super().__init__()
+        self.grid = grid
+        self.layer = AbstractionLayer(grid)
+        self.net = net
+        self.action = action
+        self.arch = arch
+        self.env_id = env_id
+        self.info: dict[str, Any] = dict(info or {})
+        self.extras: dict[str, Extra] = dict(extras or {})
+        #: Set by :func:`sarob_audit.load`: the file and tensor hash this policy came from.
+        self.source = None
+        for name, extra in self.extras.items():
+            self.add_module(f"extra_{name}", extra.module)
+
+    # ------------------------------------------------------------ builders
+    @classmethod
+    def mlp(
+        cls,
+        grid: Grid,
+        hidden=(64, 64),
+        n_actions: int | None = None,
+        activation: str = "relu",
+        *,
+        action: ActionSpec | None = None,
+        env_id: str | None = None,
+        seed: int | None = None,
+    ) -> AbstractPolicy:
+        """A fresh MLP policy; give ``n_actions`` for discrete or ``action`` for any spec."""
+        if action is None:
+            if n_actions is None:
+                raise ConfigError("give n_actions (discrete) or an ActionSpec")
+            action = ActionSpec.discrete(n_actions)
+        arch = mlp_arch([2 * grid.n, *hidden, action.size], activation)
+        if seed is not None:
+            with torch.random.fork_rng(devices=[]):
+                torch.manual_seed(seed)
+                net = build_network(arch)
+        else:
+            net = build_network(arch)
+        return cls(grid, net, action, arch=arch, env_id=env_id)
+
+    @classmethod
+    def from_network(
+        cls, grid: Grid, net: nn.Module, action: ActionSpec, *, arch: dict | None = None, env_id=None
+    ) -> AbstractPolicy:
+        """Wrap an existing network that takes the layer's ``2n`` values.
+
+        Saving needs ``arch``, a spec that rebuilds ``net`` (see :func:`build_network`).
+        """
+        return cls(grid, net, action, arch=arch, env_id=env_id)
+
+    def clone(self) -> AbstractPolicy:
+        return copy.deepcopy(self)
+
+    # ------------------------------------------------------------ evaluation
+    def forward(self, states: torch.Tensor, straight_through: bool = False) -> torch.Tensor:
+        """Network outputs ``(B, m)`` of concrete states ``(B, n)``."""
+        return self.net(self.layer(states, straight_through=straight_through))
+
+    def cell_outputs(self, idx: torch.Tensor) -> torch.Tensor:
+        """Network outputs ``(B, m)`` of cells given by ``(B, n)`` int64 indices."""
+        return self.net(self.layer.cell_features(idx))
+
+    @torch.inference_mode()
+    def cell_actions(self, idx: np.ndarray) -> np.ndarray:
+        """Actions of cells given by ``(B, n)`` indices (numpy in, numpy out)."""
+        out = self.cell_outputs(torch.as_tensor(np.asarray(idx), dtype=torch.int64))
+        return self.action.to_actions(out).numpy()
+
+    @torch.inference_mode()
+    def act(self, states) -> np.ndarray:
+        """Actions of ``(B, n)`` concrete states: ``(B,)`` int64 or ``(B, m)`` float."""
+        s = self.grid.check_states(states)
+        return self.cell_actions(self.grid.cell_index(s))
+
+    @torch.inference_mode()
+    def q_values(self, states) -> np.ndarray:
+        """Raw network outputs ``(B, m)`` of concrete states (Q values for a DQN)."""
+        s = self.grid.check_states(states)
+        idx = torch.as_tensor(self.grid.cell_index(s))
+        return self.cell_outputs(idx).numpy()
