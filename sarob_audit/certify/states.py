@@ -1,0 +1,50 @@
+"""Reading states to certify from ``.npy`` or ``.csv`` files."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from sarob_audit.errors import StateError
+
+
+def load_states(path: str | Path) -> np.ndarray:
+    """A ``(B, n)`` float64 array from a ``.npy`` file or a comma-separated ``.csv`` file.
+
+    A ``.csv`` may start with one header line of non-numbers. ``.npy`` files are read with
+    ``allow_pickle=False``.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise StateError(f"states file not found: {path}")
+    suffix = path.suffix.lower()
+    try:
+        if suffix == ".npy":
+            arr = np.load(path, allow_pickle=False)
+        elif suffix == ".csv":
+            with path.open(encoding="utf-8") as fh:
+                first = fh.readline()
+            skip = 0 if _is_numeric_row(first) else 1
+            arr = np.loadtxt(path, delimiter=",", skiprows=skip, ndmin=2, dtype=np.float64)
+        else:
+            raise StateError(f"states file {path} must end in .npy or .csv, not {suffix or '(none)'}")
+    except (ValueError, OSError, EOFError) as exc:
+        first_line = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise StateError(f"cannot read states from {path}: {first_line}") from None
+    if not np.issubdtype(np.asarray(arr).dtype, np.number):
+        raise StateError(f"states in {path} are not numbers (dtype {arr.dtype})")
+    arr = np.asarray(arr, dtype=np.float64)
+    if arr.ndim == 1:
+        arr = arr[None, :]
+    if arr.ndim != 2 or arr.shape[0] == 0:
+        raise StateError(f"states in {path} must be a non-empty (B, n) table, got shape {arr.shape}")
+    return arr
+
+
+def _is_numeric_row(line: str) -> bool:
+    try:
+        [float(v) for v in line.split(",")]
+    except ValueError:
+        return False
+    return bool(line.strip())

@@ -1,0 +1,119 @@
+"""``sarob-audit certify [MODEL]``: exact certificates of visited or given states."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import typer
+from rich.table import Table
+
+from sarob_audit.certify.certificate import DEFAULT_CELL_BUDGET, Strategy
+from sarob_audit.certify.certificate import certify as run_certify
+from sarob_audit.certify.document import certify_document, smallest
+from sarob_audit.certify.norms import Norm
+from sarob_audit.certify.states import load_states
+from sarob_audit.cli.common import err, handle_errors, load_model, out, parse_floats
+from sarob_audit.errors import ConfigError
+from sarob_audit.progress import cli_progress
+from sarob_audit.serialize import dumps
+
+DEFAULT_EPS = "0.01,0.03,0.05"
+
+
+def _fmt(x: float) -> str:
+    return "inf" if np.isinf(x) else f"{x:.6g}"
+
+
+def visited_states(policy, episodes: int, seed: int, progress) -> tuple[np.ndarray, dict]:
+    """States the policy acts on in ``episodes`` seeded episodes of its own environment."""
+    from sarob_audit.envs.rollout import collect_states
+
+    if not policy.env_id:
+        raise ConfigError("this model names no environment: pass --states FILE to certify given states")
+    if episodes < 1:
+        raise ConfigError(f"--episodes must be at least 1, got {episodes}")
+    roll = collect_states(policy, policy.env_id, episodes=episodes, seed=seed)
+    source = {
+        "kind": "episodes",
+        "env_id": policy.env_id,
+        "episodes": episodes,
+        "seed": seed,
+        "seeds": list(roll.seeds),
+        "mean_return": float(np.mean(roll.returns)),
+    }
+    return roll.states, source
+
+
+@handle_errors
+def certify(
+    model: str = typer.Argument(None, help="Checkpoint path or bundled model name (default: the bundled default)."),
+    norm: Norm = typer.Option(Norm.INF, "--norm", help="Perturbation norm: inf, 2 or 1."),
+    eps: str = typer.Option(DEFAULT_EPS, "--eps", help="Comma-separated budgets for the certified fraction."),
+    episodes: int = typer.Option(10, "--episodes", help="Seeded episodes whose visited states are certified."),
+    seed: int = typer.Option(0, "--seed", help="Episode i is reset with seed + i."),
+    states: Path = typer.Option(None, "--states", help="Certify the states in this .npy or .csv file instead."),
+    strategy: Strategy = typer.Option(Strategy.AUTO, "--strategy", help="auto, global (sweep) or local (search)."),
+    weights: str = typer.Option(None, "--weights", help="Norm weights: 'range' (U - L) or comma-separated numbers."),
+    tau: float = typer.Option(None, "--tau", help="Continuous actions: same action within this l_inf distance."),
+    cell_budget: int = typer.Option(DEFAULT_CELL_BUDGET, "--cell-budget", help="Local strategy: cells per state."),
+    top: int = typer.Option(5, "--top", help="How many smallest-certificate states to list."),
+    json: bool = typer.Option(False, "--json", help="Print one JSON document on stdout."),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bars."),
+) -> None:
+    """Compute exact robustness certificates (largest safe perturbation) with witnesses."""
+    eps_list = parse_floats(eps, "--eps")
+    policy = load_model(model)
+    progress = cli_progress(quiet)
+    if states is not None:
+        batch, source = load_states(states), {"kind": "file", "path": str(states)}
+    else:
+        batch, source = visited_states(policy, episodes, seed, progress)
+    certs = run_certify(
+        policy, batch, norm, weights, strategy, tau=tau, cell_budget=cell_budget, progress=progress
+    )
+    doc = certify_document(policy, certs, eps=eps_list, source=source, weights_option=weights, top=top)
+    if json:
+        out.print(dumps(doc), markup=False, highlight=False)
+    else:
+        _print_summary(policy, certs, doc, top)
+    if not certs.all_exact:
+        err.print(
+            f"[yellow]note:[/] {doc['summary']['not_exact']} certificates are lower bounds "
+            "(local cell budget reached): raise --cell-budget for exact values"
+        )
+
+
+def _print_summary(policy, certs, doc, top: int) -> None:
+    s = doc["summary"]
+    tm = doc["threat_model"]
+    out.print(f"[bold]model[/]   {doc['model']['path']}  ({policy.env_id})")
+    out.print(f"[bold]grid[/]    {policy.grid.describe()}, granularity {list(policy.grid.granularity)}")
+    out.print(f"[bold]norm[/]    {certs.norm.label}, weights {tm['weights_kind']} {np.round(certs.weights, 6).tolist()}")
+    src = doc["states_source"]
+    where = f"{src['episodes']} episodes of {src['env_id']} (seed {src['seed']})" if src["kind"] == "episodes" else src["path"]
+    out.print(f"[bold]states[/]  {s['states']} from {where}")
+    exact = "exact" if certs.all_exact else f"{s['not_exact']} lower bounds"
+    out.print(f"[bold]method[/]  {certs.strategy.value} strategy, {exact}, {certs.seconds:.2f} s")
+    stats = Table(title="certificates")
+    for col in ("min", "median", "mean"):
+        stats.add_column(col, justify="right")
+    for row in s["certified"]:
+        stats.add_column(f"certified @ {row['eps']:g}", justify="right")
+    stats.add_row(
+        _fmt(s["min"]), _fmt(s["median"]), _fmt(s["mean"]), *[f"{r['fraction']:.1%}" for r in s["certified"]]
+    )
+    out.print(stats)
+    low = Table(title=f"smallest {min(top, len(certs))} certificates")
+    for col in ("state", "action", "radius", "witness", "witness action"):
+        low.add_column(col)
+    for i in smallest(certs, top):
+        has = certs.has_witness[i]
+        low.add_row(
+            np.array2string(certs.states[i], precision=5),
+            str(certs.actions[i]),
+            _fmt(certs.radius[i]),
+            np.array2string(certs.witness[i], precision=5) if has else "none (no cell differs)",
+            str(certs.witness_action[i]) if has else "-",
+        )
+    out.print(low)

@@ -1,0 +1,62 @@
+"""What every command shares: consoles, the error wrapper, model loading and list options.
+
+Data goes to stdout (``out``); progress bars, messages and errors go to stderr (``err``).
+Every :class:`~sarob_audit.errors.SarobError` becomes one red line and the error's exit code.
+"""
+
+from __future__ import annotations
+
+import functools
+import sys
+
+import typer
+from rich.console import Console
+
+from sarob_audit.core.checkpoint import load
+from sarob_audit.core.policy import AbstractPolicy
+from sarob_audit.errors import SarobError, UsageError
+from sarob_audit.models import resolve_model
+
+out = Console(soft_wrap=True)
+err = Console(stderr=True, soft_wrap=True)
+
+
+def fail(message: str, code: int) -> typer.Exit:
+    """Print ``message`` as one red line on stderr and return the exit to raise."""
+    err.print(f"[bold red]error:[/] {message}", markup=True, highlight=False)
+    return typer.Exit(code)
+
+
+def handle_errors(func):
+    """Turn :class:`SarobError` into a one-line message and its exit code (never a traceback)."""
+
+    @functools.wraps(func)
+    def wrapper(*args, **kwargs):
+        try:
+            return func(*args, **kwargs)
+        except SarobError as exc:
+            raise fail(str(exc).splitlines()[0] if str(exc) else type(exc).__name__, exc.exit_code) from None
+        except KeyboardInterrupt:
+            raise fail("interrupted", 130) from None
+
+    return wrapper
+
+
+def load_model(model: str | None) -> AbstractPolicy:
+    """Load ``MODEL`` (a path or a bundled name; ``None`` is the bundled default)."""
+    return load(resolve_model(model))
+
+
+def parse_floats(text: str, name: str) -> list[float]:
+    """``"0.01,0.03"`` -> ``[0.01, 0.03]``, or a :class:`UsageError` naming the option."""
+    try:
+        values = [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise UsageError(f"{name} expects comma-separated numbers, got {text!r}") from None
+    if not values:
+        raise UsageError(f"{name} expects at least one number")
+    return values
+
+
+def is_terminal() -> bool:
+    return sys.stdout.isatty()

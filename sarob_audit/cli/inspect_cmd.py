@@ -1,0 +1,40 @@
+"""``sarob-audit inspect MODEL``: show what a checkpoint holds."""
+
+from __future__ import annotations
+
+import typer
+from rich.table import Table
+
+from sarob_audit.cli.common import handle_errors, load_model, out
+from sarob_audit.core.card import model_card
+from sarob_audit.serialize import dumps
+
+
+@handle_errors
+def inspect(
+    model: str = typer.Argument(None, help="Checkpoint path or bundled model name (default: the bundled default)."),
+    json: bool = typer.Option(False, "--json", help="Print the model card as JSON on stdout."),
+) -> None:
+    """Show a checkpoint's environment, grid, actions, architecture, provenance and SHA-256."""
+    card = model_card(load_model(model))
+    if json:
+        out.print(dumps(card), markup=False, highlight=False)
+        return
+    table = Table(title="model card", show_header=False)
+    table.add_column("field", style="bold")
+    table.add_column("value")
+    grid = card["grid"]
+    table.add_row("checkpoint", str(card["path"]))
+    table.add_row("sha256", card["sha256"])
+    table.add_row("environment", str(card["env_id"]))
+    table.add_row("grid", f"{'x'.join(map(str, grid['shape']))} = {grid['n_cells']:,} cells")
+    table.add_row("bounds", f"low {grid['low']}  high {grid['high']}")
+    table.add_row("granularity", str(grid["granularity"]))
+    table.add_row("layer", card["layer"])
+    table.add_row("actions", card["action"]["semantics"])
+    table.add_row("architecture", str(card["arch"]))
+    for name, extra in card["extras"].items():
+        table.add_row(f"extra: {name}", str(extra))
+    for key, value in card["provenance"].items():
+        table.add_row(f"provenance: {key}", str(value))
+    out.print(table)

@@ -1,0 +1,27 @@
+"""The model card: what a checkpoint holds, as one JSON-safe dict.
+
+``inspect`` prints it, and certify, attack and report documents embed it, so every output names
+the exact model it is about (by the SHA-256 of its tensors).
+"""
+
+from __future__ import annotations
+
+from sarob_audit.core.checkpoint import policy_sha256
+from sarob_audit.core.policy import AbstractPolicy
+
+
+def model_card(policy: AbstractPolicy) -> dict:
+    """Environment, grid, action semantics, architecture, provenance and tensor hash."""
+    grid = policy.grid
+    source = policy.source
+    return {
+        "path": str(source.path) if source else None,
+        "sha256": source.sha256 if source else policy_sha256(policy),
+        "env_id": policy.env_id,
+        "grid": {**grid.to_dict(), "shape": list(grid.shape), "n_cells": grid.n_cells},
+        "layer": "2n inputs: the n cell lower bounds, then the n cell upper bounds",
+        "action": {**policy.action.to_dict(), "semantics": policy.action.describe()},
+        "arch": policy.arch,
+        "extras": {name: {"arch": e.arch, **e.info} for name, e in policy.extras.items()},
+        "provenance": policy.info,
+    }
