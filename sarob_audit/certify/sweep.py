@@ -79,6 +79,23 @@ def cell_features_range(grid: Grid, start: int, stop: int, tables=None) -> torch
     return torch.stack(lows + highs, dim=1)  # (B, 2n)
 
 
+def _blocks(grid: Grid, chunk: int):
+    """Split C-ordered cells into blocks: a fixed prefix of leading indices times all trailing cells.
+
+    Yields ``(start, leading_index_tuple, split)``; the trailing cells (dimensions ``split ..``)
+    number at most ``chunk`` unless a single last dimension is larger.
+    """
+    split, trailing = grid.n, 1
+    while split > 0 and trailing * grid.shape[split - 1] <= chunk:
+        split -= 1
+        trailing *= grid.shape[split]
+    split = min(split, grid.n - 1)  # always at least the last dimension in the block
+    trailing = int(np.prod(grid.shape[split:]))
+    lead_shape = grid.shape[:split]
+    for b, lead in enumerate(np.ndindex(*lead_shape) if lead_shape else [()]):
+        yield b * trailing, lead, split
+
+
 def sweep(
     policy: AbstractPolicy,
     *,
@@ -88,29 +105,42 @@ def sweep(
 ) -> ActionTable:
     """The action of every cell, shaped like the grid.
 
+    The layer's output for a block of cells is built once for the trailing dimensions and
+    reused for every prefix of leading indices; only the leading columns change. The network
+    sees exactly the float32 values the layer emits for those cells.
+
     Args:
         policy: an abstract policy (its network is evaluated on each cell's bounds).
-        chunk: cells per forward pass; memory is ``O(chunk)``.
+        chunk: cells per forward pass (about); memory is ``O(chunk)``.
         limit: refuse grids with more cells than this (:class:`GridTooLargeError`).
         progress: optional progress reporter (see :mod:`sarob_audit.progress`).
     """
     grid = policy.grid
     check_sweepable(grid, limit)
     progress = progress or null_progress()
-    n = grid.n_cells
+    n, dims = grid.n_cells, grid.n
     spec = policy.action
     if spec.is_discrete:
-        dtype = np.int8 if spec.size <= 127 else np.int32
-        out = np.empty(n, dtype=dtype)
+        out = np.empty(n, dtype=np.int8 if spec.size <= 127 else np.int32)
     else:
         out = np.empty((n, spec.size), dtype=np.float32)
     tables = _axis_tables(grid)
     t0 = time.perf_counter()
+    block = None
     with torch.inference_mode(), progress.task("sweeping cells", total=n) as bar:
-        for start in range(0, n, chunk):
-            stop = min(n, start + chunk)
-            feats = cell_features_range(grid, start, stop, tables)
-            out[start:stop] = spec.to_actions(policy.net(feats)).numpy()
+        for start, lead, split in _blocks(grid, chunk):
+            if block is None:  # trailing-dimension features, shared by every block
+                sub = Grid(grid.low[split:], grid.high[split:], grid.granularity[split:])
+                tail = cell_features_range(sub, 0, sub.n_cells)  # (P, 2 (n - split))
+                block = torch.empty(len(tail), 2 * dims, dtype=torch.float32)
+                m = dims - split
+                block[:, split:dims] = tail[:, :m]
+                block[:, dims + split :] = tail[:, m:]
+            for i, k in enumerate(lead):
+                block[:, i] = tables[i][0][k]
+                block[:, dims + i] = tables[i][1][k]
+            stop = start + len(block)
+            out[start:stop] = spec.to_actions(policy.net(block)).numpy()
             bar.advance(stop - start)
     seconds = time.perf_counter() - t0
     shape = grid.shape if spec.is_discrete else (*grid.shape, spec.size)

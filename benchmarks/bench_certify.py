@@ -1,0 +1,116 @@
+"""Certification benchmarks: every figure is a ratio measured side by side in one run.
+
+1. sweep throughput vs a bare batched forward pass of the same network over the same inputs
+   (4-D grid, 32^4 = 1,048,576 cells); target >= 0.85;
+2. the all-cell certificate map vs the sweep; target <= 0.5;
+3. per-state certificates from the swept table vs the paper's literal procedure (enumerate
+   every cell for each state), 10^4 states at 10^6 cells; target >= 100x. The literal procedure
+   is timed on a subset of the states and compared per state;
+4. local-strategy throughput (states per second) on an 11-D grid with 16 cells per dimension.
+
+Run: ``python benchmarks/bench_certify.py [--hidden 64,64] [--repeats 3]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+
+import numpy as np
+import torch
+
+from sarob_audit import AbstractPolicy, Grid
+from sarob_audit.certify import certify, sweep
+from sarob_audit.certify.maps import certificate_map
+from sarob_audit.certify.sweep import cell_features_range
+
+
+def timed(fn):
+    t0 = time.perf_counter()
+    result = fn()
+    return time.perf_counter() - t0, result
+
+
+def bare_forward(policy, feats, batch: int) -> None:
+    with torch.inference_mode():
+        for start in range(0, len(feats), batch):
+            policy.net(feats[start : start + batch]).argmax(dim=1)
+
+
+def literal_certificate(grid, lo, hi, actions, state, action, w) -> float:
+    """The paper's procedure: distance from the state to every cell, minimum over differing ones."""
+    gap = np.maximum(0.0, np.maximum(lo - state, state - hi)) / w  # (N, n)
+    dist = gap.max(axis=1)
+    other = actions != action
+    return float(dist[other].min()) if other.any() else float("inf")
+
+
+def bench_sweep_and_map(hidden, repeats) -> None:
+    grid = Grid([-1.0] * 4, [1.0] * 4, 2 / 32)
+    policy = AbstractPolicy.mlp(grid, hidden, 3, seed=0)
+    feats = cell_features_range(grid, 0, grid.n_cells)  # precomputed inputs for the bare pass
+    batch = 32**3  # the sweep's block size on this grid (one fixed leading index)
+    sweep_ratio, map_ratio = [], []
+    for _ in range(repeats):  # interleaved so drift hits both sides alike
+        t_bare, _ = timed(lambda: bare_forward(policy, feats, batch))
+        t_sweep, table = timed(lambda: sweep(policy))
+        t_map, _ = timed(lambda table=table: certificate_map(table, "inf"))
+        sweep_ratio.append(t_bare / t_sweep)
+        map_ratio.append(t_map / t_sweep)
+    print(f"[sweep] grid {grid.describe()}, MLP hidden {hidden}, {repeats} interleaved repeats")
+    print(f"  sweep throughput / bare forward throughput: median {statistics.median(sweep_ratio):.3f} "
+          f"(runs {', '.join(f'{r:.3f}' for r in sweep_ratio)}); target >= 0.85")
+    print(f"  certificate map time / sweep time:          median {statistics.median(map_ratio):.3f} "
+          f"(runs {', '.join(f'{r:.3f}' for r in map_ratio)}); target <= 0.5")
+    return policy, table
+
+
+def bench_per_state(policy, table, n_states: int, n_literal: int) -> None:
+    grid = policy.grid
+    rng = np.random.default_rng(0)
+    states = rng.uniform(grid.low_array, grid.high_array, size=(n_states, grid.n))
+    t_ours, certs = timed(lambda: certify(policy, states, "inf", table=table))
+    idx = grid.unravel(np.arange(grid.n_cells))
+    lo, hi = grid.cell_region(idx)
+    flat = table.flat
+    w = np.ones(grid.n)
+    pick = states[:n_literal]
+    t_lit, lit = timed(
+        lambda: [literal_certificate(grid, lo, hi, flat, s, a, w) for s, a in zip(pick, certs.actions[:n_literal])]
+    )
+    assert np.allclose(lit, certs.radius[:n_literal], rtol=1e-9), "literal and fast certificates disagree"
+    per_ours, per_lit = t_ours / n_states, t_lit / n_literal
+    print(f"[per-state] {n_states} states on {grid.n_cells:,} cells (literal on the first {n_literal})")
+    print(f"  ours {per_ours * 1e6:.1f} us/state, literal {per_lit * 1e3:.2f} ms/state: "
+          f"speed-up {per_lit / per_ours:.0f}x (target >= 100x); results identical on the subset")
+
+
+def bench_local(n_states: int) -> None:
+    grid = Grid([-1.0] * 11, [1.0] * 11, 2 / 16)  # 16^11 = 1.8e13 cells: far too many to sweep
+    policy = AbstractPolicy.mlp(grid, (64, 64), 3, seed=0)
+    rng = np.random.default_rng(1)
+    states = rng.uniform(-1, 1, size=(n_states, 11))
+    for norm in ("inf", "2", "1"):
+        t, certs = timed(lambda norm=norm: certify(policy, states, norm, strategy="local"))
+        print(f"[local] 11-D grid {grid.n_cells:.2e} cells, {norm}: {n_states / t:.1f} states/s, "
+              f"{int((~certs.exact).sum())} lower bounds, median {np.median(certs.cells_evaluated):.0f} "
+              "cells evaluated per state")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--hidden", default="64,64", help="MLP hidden widths")
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--states", type=int, default=10_000)
+    parser.add_argument("--literal", type=int, default=50)
+    parser.add_argument("--local-states", type=int, default=200)
+    args = parser.parse_args()
+    hidden = tuple(int(h) for h in args.hidden.split(","))
+    policy, table = bench_sweep_and_map(hidden, args.repeats)
+    bench_per_state(policy, table, args.states, args.literal)
+    bench_local(args.local_states)
+
+
+if __name__ == "__main__":
+    main()
