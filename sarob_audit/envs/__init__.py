@@ -22,6 +22,13 @@ from __future__ import annotations
 import gymnasium
 
 from sarob_audit.envs import acc, b1
+from sarob_audit.envs.defaults import (
+    DEFAULTS,
+    EnvDefaults,
+    default_grid,
+    env_defaults,
+    make_env,
+)
 
 #: Registered id of the B1 benchmark.
 B1_ID = b1.ENV_ID
@@ -45,5 +52,10 @@ register_envs()
 __all__ = [
     "ACC_ID",
     "B1_ID",
+    "DEFAULTS",
+    "EnvDefaults",
+    "default_grid",
+    "env_defaults",
+    "make_env",
     "register_envs",
 ]
