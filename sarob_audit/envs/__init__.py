@@ -29,6 +29,7 @@ from sarob_audit.envs.defaults import (
     env_defaults,
     make_env,
 )
+from sarob_audit.envs.rollout import Rollout, collect_states
 
 #: Registered id of the B1 benchmark.
 B1_ID = b1.ENV_ID
@@ -54,6 +55,8 @@ __all__ = [
     "B1_ID",
     "DEFAULTS",
     "EnvDefaults",
+    "Rollout",
+    "collect_states",
     "default_grid",
     "env_defaults",
     "make_env",
