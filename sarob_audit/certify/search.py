@@ -55,14 +55,28 @@ def axis_distances(grid: Grid, state: np.ndarray, weights: np.ndarray) -> list[n
     return out
 
 
-def _combine_all(parts: list[np.ndarray], norm: Norm) -> np.ndarray:
-    """Outer combination of per-dimension contributions: an array shaped ``(len(p) for p in parts)``."""
-    n = len(parts)
-    total = None
-    for i, p in enumerate(parts):
-        shaped = norm.power(p).reshape((1,) * i + (-1,) + (1,) * (n - i - 1))
-        total = shaped if total is None else norm.combine(total, shaped)
-    return total
+def _ball(parts: list[np.ndarray], norm: Norm, rho: float, cap: int):
+    """Cells whose combined contribution is ``<= rho``, built one dimension at a time.
+
+    Partial combinations above ``rho`` are dropped as soon as they appear (contributions are
+    non-negative, so they can only grow), which keeps l_1 and l_2 balls far smaller than their
+    bounding box. Every surviving partial cell extends to at least one full cell (the 0 entry of
+    each later dimension), so the set never shrinks: more than ``cap`` partial cells means more
+    than ``cap`` cells, and the function returns ``None``.
+
+    Returns ``(positions (M, n), values (M,))``: per-dimension positions into ``parts``.
+    """
+    values = np.zeros(1)
+    pos = np.zeros((1, 0), dtype=np.int64)
+    for p in parts:
+        contrib = norm.power(p)  # (c,)
+        combined = norm.combine(values[:, None], contrib[None, :])  # (M, c)
+        keep = np.nonzero(combined <= rho)
+        if len(keep[0]) > cap:
+            return None
+        values = combined[keep]
+        pos = np.concatenate([pos[keep[0]], keep[1][:, None]], axis=1)
+    return pos, values
 
 
 def nearest_differing(
@@ -95,20 +109,19 @@ def nearest_differing(
     while prev_t < last:
         target = max(float(min_batch), 2.0 * prev_box)
         t = max(prev_t + 1, int(np.searchsorted(box, target, side="right")) - 1)
-        if evaluated + box[t] > budget:
-            lower = float(norm.root(norm.power(thresholds[prev_t]))) if prev_t >= 0 else 0.0
-            return SearchOutcome(lower, None, False, evaluated)
         rho = norm.power(thresholds[t])
         rho_prev = norm.power(thresholds[prev_t]) if prev_t >= 0 else -1.0
-        c = counts[t]
-        total = _combine_all([sd[:k] for sd, k in zip(sorted_d, c)], norm)
-        mask = (total <= rho) & (total > rho_prev)
-        pos = np.nonzero(mask)
-        cells = np.stack([order[i][pos[i]] for i in range(n)], axis=1)  # (M, n)
+        ball = _ball([sd[:k] for sd, k in zip(sorted_d, counts[t])], norm, rho, budget - evaluated)
+        new = None if ball is None else ball[1] > rho_prev
+        if ball is None or evaluated + int(new.sum()) > budget:
+            lower = float(norm.root(norm.power(thresholds[prev_t]))) if prev_t >= 0 else 0.0
+            return SearchOutcome(lower, None, False, evaluated)
+        pos, total = ball[0][new], ball[1][new]
+        cells = np.stack([order[i][pos[:, i]] for i in range(n)], axis=1)  # (M, n)
         evaluated += len(cells)
-        hit = differs(cells)
+        hit = differs(cells) if len(cells) else np.zeros(0, dtype=bool)
         if hit.any():
-            d = total[pos][hit]
+            d = total[hit]
             best = int(np.argmin(d))
             radius = float(norm.root(d[best]))
             return SearchOutcome(radius, cells[hit][best], True, evaluated)

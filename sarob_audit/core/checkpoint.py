@@ -18,6 +18,7 @@ import json
 import os
 import pickle
 import tempfile
+import warnings
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -105,15 +106,19 @@ def _read_payload(path: Path) -> dict:
     if path.is_dir():
         raise CheckpointError(f"checkpoint path is a directory, not a file: {path}")
     try:
-        payload = torch.load(path, map_location="cpu", weights_only=True)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            payload = torch.load(path, map_location="cpu", weights_only=True)
     except pickle.UnpicklingError as exc:
-        first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
-        if "weights_only" in str(exc) or "Unsupported global" in str(exc):
+        if "Unsupported global" in str(exc):
             raise CheckpointError(
                 f"refusing to load {path}: it holds pickled Python objects, which sarob-audit "
                 "never unpickles (write checkpoints with sarob_audit.save)"
             ) from None
-        raise CheckpointError(f"{path} is not a readable checkpoint (corrupt): {first}") from None
+        raise CheckpointError(
+            f"{path} is not a readable checkpoint (corrupt, or a plain pickle, which "
+            "sarob-audit never unpickles)"
+        ) from None
     except (RuntimeError, EOFError, zipfile.BadZipFile, OSError, ValueError) as exc:
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise CheckpointError(

@@ -33,10 +33,14 @@ DIVISIBILITY_RTOL = 1e-9
 
 
 def _as_vector(values, n: int | None, name: str) -> tuple[float, ...]:
-    arr = np.atleast_1d(np.asarray(values, dtype=np.float64))
+    try:
+        raw = np.asarray(values, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise GridError(f"{name} must be numbers, got {values!r}") from None
+    arr = np.atleast_1d(raw)
     if arr.ndim != 1:
         raise GridError(f"{name} must be a number or a 1-D list, got shape {arr.shape}")
-    if n is not None and arr.size == 1:
+    if n is not None and raw.ndim == 0:
         arr = np.full(n, arr[0])
     if n is not None and arr.size != n:
         raise GridError(f"{name} has {arr.size} values but the grid has {n} dimensions")
