@@ -17,8 +17,10 @@ from sarob_audit.core.policy import AbstractPolicy
 from sarob_audit.errors import SarobError, UsageError
 from sarob_audit.models import resolve_model
 
-out = Console(soft_wrap=True)
-err = Console(stderr=True, soft_wrap=True)
+# Piped output (CI logs, files) gets a fixed wide layout instead of rich's 80-column default.
+_WIDTH = None if sys.stdout.isatty() else 160
+out = Console(soft_wrap=True, width=_WIDTH)
+err = Console(stderr=True, soft_wrap=True, width=None if sys.stderr.isatty() else 160)
 
 
 def fail(message: str, code: int) -> typer.Exit:
