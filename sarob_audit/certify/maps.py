@@ -54,32 +54,49 @@ def _first_pass(mask: np.ndarray, axis: int, kern: np.ndarray) -> np.ndarray:
     return kern[np.minimum(gap, k)]
 
 
-def _pass(values: np.ndarray, axis: int, kern: np.ndarray, norm: Norm) -> np.ndarray:
-    """Min-convolution of ``values`` with the kernel along ``axis``, with early termination.
+def _pass(values: np.ndarray, axis: int, kern: np.ndarray, norm: Norm, cap: float) -> np.ndarray:
+    """Min-convolution of ``values`` with the kernel along ``axis``.
 
-    Slices are taken along ``axis`` in place (no transposition), so every elementwise
-    operation runs over contiguous trailing dimensions.
+    Stops at the first shift whose kernel value reaches ``cap`` (no candidate from there on can
+    beat a value the caller needs) or every current value. Slices are taken along ``axis`` in
+    place, so each elementwise operation runs over contiguous trailing dimensions.
     """
     out = values.copy()
     k = values.shape[axis]
+    scratch = np.empty_like(values)
 
-    def cut(start, stop):
-        return (slice(None),) * axis + (slice(start, stop),)
+    def cut(arr, start, stop):
+        return arr[(slice(None),) * axis + (slice(start, stop),)]
 
     for m in range(1, k):
-        if kern[m] >= out.max():
-            break  # every further candidate is at least kern[m]: nothing can improve
-        np.minimum(out[cut(m, None)], norm.combine(values[cut(None, k - m)], kern[m]), out=out[cut(m, None)])
-        np.minimum(out[cut(None, k - m)], norm.combine(values[cut(m, None)], kern[m]), out=out[cut(None, k - m)])
+        if kern[m] >= cap or kern[m] >= out.max():
+            break
+        for dst, src in ((slice(m, None), slice(None, k - m)), (slice(None, k - m), slice(m, None))):
+            tmp = cut(scratch, dst.start, dst.stop)
+            if norm is Norm.INF:
+                np.maximum(cut(values, src.start, src.stop), kern[m], out=tmp)
+            else:
+                np.add(cut(values, src.start, src.stop), kern[m], out=tmp)
+            view = cut(out, dst.start, dst.stop)
+            np.minimum(view, tmp, out=view)
     return out
 
 
-def distance_transform(mask: np.ndarray, grid, norm: Norm, weights: np.ndarray) -> np.ndarray:
-    """For every cell, the distance from its centre to the nearest cell where ``mask`` is true."""
+def distance_transform(mask: np.ndarray, grid, norm: Norm, weights: np.ndarray, needed=None) -> np.ndarray:
+    """For every cell, the distance from its centre to the nearest cell where ``mask`` is true.
+
+    With ``needed`` (a boolean array), only the values at those cells are guaranteed; others may
+    be overestimated. The needed values are first bounded by the distance along the best single
+    axis (two scans per axis), and every convolution stops at that bound.
+    """
     kerns = [_kernel(k, g, w, norm) for k, g, w in zip(grid.shape, grid.granularity, weights)]
+    cap = np.inf
+    if needed is not None and needed.any():
+        single = np.min([_first_pass(mask, axis, kerns[axis]) for axis in range(grid.n)], axis=0)
+        cap = float(single[needed].max())
     values = _first_pass(mask, 0, kerns[0])
     for axis in range(1, grid.n):
-        values = _pass(values, axis, kerns[axis], norm)
+        values = _pass(values, axis, kerns[axis], norm, cap)
     return norm.root(values)
 
 
@@ -104,7 +121,7 @@ def certificate_map(table: ActionTable, norm: Norm | str = Norm.INF, weights=Non
         return out
     for a in present:
         here = labels == a
-        dist = distance_transform(~here, grid, norm, w)
+        dist = distance_transform(~here, grid, norm, w, needed=here)
         out[here] = dist[here]
     return out
 
