@@ -9,7 +9,7 @@ import sys
 
 import typer
 
-from sarob_audit.cli import certify_cmd, inspect_cmd
+from sarob_audit.cli import attack_cmd, certify_cmd, inspect_cmd
 
 app = typer.Typer(
     name="sarob-audit",
@@ -21,6 +21,7 @@ app = typer.Typer(
 
 app.command("certify")(certify_cmd.certify)
 app.command("inspect")(inspect_cmd.inspect)
+app.command("attack")(attack_cmd.attack)
 
 
 def main() -> None:

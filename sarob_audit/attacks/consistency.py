@@ -1,0 +1,128 @@
+"""The always-on consistency check: no attack may beat a certificate.
+
+At every attacked step where the action changed, the true state's exact certificate
+``eps_bar(s)`` is computed with the run's norm and weights (global strategy, reusing the run's
+swept action table) and compared with the perturbation size ``||s~ - s||``. A change with
+``||s~ - s|| < eps_bar(s)`` contradicts Definition 1, so it is a bug in the certificate or in the
+attack: it is recorded as a violation, shown in every output, and raised as
+:class:`~sarob_audit.errors.ConsistencyError`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from sarob_audit.attacks.interface import ThreatModel
+from sarob_audit.certify.certificate import Strategy, certify
+from sarob_audit.certify.sweep import ActionTable
+from sarob_audit.core.policy import AbstractPolicy
+
+#: Violations kept in full per attack (all are counted).
+MAX_KEPT = 10
+
+
+@dataclass(frozen=True)
+class Violation:
+    """An action change with a perturbation smaller than the state's certificate."""
+
+    state: np.ndarray
+    """The true state ``(n,)``."""
+    perturbed: np.ndarray
+    """The observation the policy saw ``(n,)``."""
+    size: float
+    """``||perturbed - state||`` in the threat model's norm."""
+    radius: float
+    """The state's certificate ``eps_bar(state)``."""
+
+    def to_dict(self) -> dict:
+        return {
+            "state": self.state,
+            "perturbed": self.perturbed,
+            "size": self.size,
+            "radius": self.radius,
+        }
+
+
+@dataclass(frozen=True)
+class ConsistencyResult:
+    """The check's verdict for one attacked run."""
+
+    steps: int
+    """Attacked steps seen."""
+    checked: int
+    """Steps whose action changed, each certified and compared."""
+    violations: int
+    """Changes below the certificate (should always be 0)."""
+    examples: tuple[Violation, ...]
+    """The first few violations in full."""
+    min_margin: float
+    """Smallest ``size - radius`` over the checked steps (``inf`` when none was checked)."""
+
+    @property
+    def ok(self) -> bool:
+        return self.violations == 0
+
+    def to_dict(self) -> dict:
+        return {
+            "ok": self.ok,
+            "steps": self.steps,
+            "checked": self.checked,
+            "violations": self.violations,
+            "min_margin": self.min_margin,
+            "examples": [v.to_dict() for v in self.examples],
+        }
+
+
+def certificate_radii(policy: AbstractPolicy, threat: ThreatModel, table: ActionTable | None):
+    """``states (B, n) -> radius (B,)``: exact certificates with the run's threat model."""
+    strategy = Strategy.GLOBAL if table is not None else Strategy.LOCAL
+
+    def radii(states: np.ndarray) -> np.ndarray:
+        certs = certify(
+            policy, states, threat.norm, threat.weights, strategy, table=table, tau=threat.tau
+        )
+        return certs.radius
+
+    return radii
+
+
+@dataclass
+class ConsistencyCheck:
+    """Accumulates the comparison over a run; call it on every step batch."""
+
+    threat: ThreatModel
+    """Norm and weights perturbations are measured in."""
+    radii: Callable[[np.ndarray], np.ndarray]
+    """Certificates of a batch of states (see :func:`certificate_radii`)."""
+    differs: Callable[[np.ndarray, np.ndarray], np.ndarray]
+    """Which attacked actions differ from the clean ones."""
+    steps: int = 0
+    checked: int = 0
+    violations: int = 0
+    examples: list[Violation] = field(default_factory=list)
+    min_margin: float = float("inf")
+
+    def __call__(self, states, perturbed, clean, attacked) -> None:
+        self.steps += len(states)
+        changed = np.flatnonzero(self.differs(attacked, clean))
+        if not len(changed):
+            return
+        size = self.threat.ball.size(perturbed[changed] - states[changed])
+        radius = self.radii(states[changed])
+        self.checked += len(changed)
+        self.min_margin = min(self.min_margin, float(np.min(size - radius)))
+        bad = np.flatnonzero(size < radius)
+        self.violations += len(bad)
+        for k in bad[: max(0, MAX_KEPT - len(self.examples))]:
+            i = changed[k]
+            self.examples.append(
+                Violation(states[i].copy(), perturbed[i].copy(), float(size[k]), float(radius[k]))
+            )
+
+    def result(self) -> ConsistencyResult:
+        return ConsistencyResult(
+            self.steps, self.checked, self.violations, tuple(self.examples), self.min_margin
+        )

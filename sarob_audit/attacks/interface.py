@@ -1,0 +1,136 @@
+"""What every attack shares: the kinds, the threat model, and the interface one attack implements.
+
+An attack is built once per run from its settings (:func:`sarob_audit.attacks.registry.build`)
+and then asked, at every step of every episode, to perturb a batch of observations::
+
+    perturbed = attack.perturb(states, clean_actions, rng)   # states (B, n) -> Perturbed
+
+The episode runner then acts on ``perturbed.states`` with the policy's true forward pass, so
+whatever an attack does internally, the numbers reported are what the policy really did.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from enum import Enum
+from typing import Any, Protocol
+
+import numpy as np
+
+from sarob_audit.attacks.ball import Ball
+from sarob_audit.certify.norms import Norm
+from sarob_audit.certify.sweep import ActionTable
+from sarob_audit.core.policy import AbstractPolicy
+from sarob_audit.progress import Progress, null_progress
+
+
+class AttackKind(str, Enum):
+    """The attacks the tool runs; each value is also its command-line option (``--<value>``)."""
+
+    GAUSSIAN = "gaussian"
+    RANDOM = "random"
+    PGD = "pgd"
+    MAD = "mad"
+    CRITIC = "critic"
+    RS = "rs"
+    RS_MAD = "rs-mad"
+    CELL = "cell"
+
+    @property
+    def option(self) -> str:
+        """The command-line option that requests it, e.g. ``--rs-mad``."""
+        return f"--{self.value}"
+
+    @property
+    def budget_key(self) -> str:
+        """The setting that sizes the attack: ``sigma`` for Gaussian noise, else ``eps``."""
+        return "sigma" if self is AttackKind.GAUSSIAN else "eps"
+
+
+@dataclass(frozen=True)
+class ThreatModel:
+    """How perturbations are measured: the same norm and weights as the certificates."""
+
+    norm: Norm
+    """``l_inf``, ``l_2`` or ``l_1``."""
+    weights: np.ndarray
+    """Per-dimension weights ``w`` ``(n,)``: a perturbation's size is ``||delta / w||_p``."""
+    weights_kind: str = "unit"
+    """``unit`` (all 1), ``range`` (``U - L`` of the grid) or ``custom``."""
+    tau: float = 0.0
+    """Continuous actions: two actions are the same when within this l_inf distance."""
+
+    @property
+    def ball(self) -> Ball:
+        return Ball(self.norm, self.weights)
+
+    @property
+    def units(self) -> str:
+        """One phrase saying what an ``eps`` means."""
+        if self.weights_kind == "unit":
+            return f"{self.norm.label} norm of delta in state units (weights 1)"
+        if self.weights_kind == "range":
+            return f"{self.norm.label} norm of delta / (U - L): a fraction of each grid range"
+        return f"{self.norm.label} norm of delta / w with w = {np.round(self.weights, 6).tolist()}"
+
+    def to_dict(self) -> dict:
+        return {
+            "norm": self.norm.value,
+            "norm_label": self.norm.label,
+            "weights": self.weights,
+            "weights_kind": self.weights_kind,
+            "units": self.units,
+            "tau": self.tau,
+        }
+
+
+@dataclass(frozen=True)
+class Perturbed:
+    """What an attack returns for a batch of observations."""
+
+    states: np.ndarray
+    """The observations the policy will see ``(B, n)`` float64."""
+    exact: np.ndarray | None = None
+    """Cell attack only: whether each choice came from a complete enumeration ``(B,)``."""
+
+
+class Attack(Protocol):
+    """One configured attack, ready to perturb observations."""
+
+    gradient: bool
+    """Whether it follows input gradients (and therefore goes through the floor with BPDA)."""
+
+    def perturb(
+        self, states: np.ndarray, clean_actions: np.ndarray, rng: np.random.Generator
+    ) -> Perturbed:
+        """Perturb ``(B, n)`` true observations whose unperturbed actions are ``clean_actions``."""
+        ...
+
+
+@dataclass
+class AttackContext:
+    """What building an attack may need besides its own settings."""
+
+    policy: AbstractPolicy
+    """The victim."""
+    threat: ThreatModel
+    """Norm, weights and tolerance of the run."""
+    table: ActionTable | None
+    """The swept action table, when the grid was small enough to sweep."""
+    make_env: Callable[[], Any] | None = None
+    """Makes one environment of the victim (for attacks that learn from rollouts)."""
+    progress: Progress = field(default_factory=null_progress)
+    """Progress reporter for long preparation (critic training)."""
+    notes: list[str] = field(default_factory=list)
+    """Messages attacks leave for the report while being built (e.g. a reused critic)."""
+    artifacts: dict[str, dict] = field(default_factory=dict)
+    """JSON-safe facts attacks record while being built, by attack label (e.g. the critic cache)."""
+    timing: dict[str, float] = field(default_factory=dict)
+    """Seconds spent preparing, by attack label."""
+
+    def actions(self, states: np.ndarray) -> np.ndarray:
+        """The victim's true actions of ``(B, n)`` states (table lookup when swept)."""
+        if self.table is not None:
+            return self.table.lookup(self.policy.grid.cell_index(states))
+        return self.policy.act(states)

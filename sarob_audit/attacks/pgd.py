@@ -1,0 +1,70 @@
+"""PGD: projected gradient ascent that pushes the policy away from its clean action.
+
+Discrete policies: maximise the cross-entropy of ``softmax(Q(s~))`` against the clean argmax
+action ``a``, ``J(s~) = -log softmax(Q(s~))_a``. Continuous policies: maximise the squared action
+distance ``J(s~) = ||(pi(s~) - pi(s)) / r||_2^2`` with ``r`` the half-range of each action
+dimension. Both go through the floor with straight-through BPDA (see
+:mod:`sarob_audit.attacks.gradient`); iterates whose true action differs rank first.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from sarob_audit.attacks import gradient
+from sarob_audit.attacks.interface import AttackContext, Perturbed
+from sarob_audit.core.policy import ActionSpec
+
+
+@dataclass(frozen=True, kw_only=True)
+class PGDConfig(gradient.GradientConfig):
+    """PGD settings: ``eps``, ``steps``, ``step_size``, ``restarts``, ``bpda``."""
+
+
+def action_change_objective(spec: ActionSpec, clean_actions: np.ndarray) -> gradient.Objective:
+    """The PGD objective for a batch whose clean actions are ``clean_actions``."""
+    if spec.is_discrete:
+        target = torch.as_tensor(np.asarray(clean_actions), dtype=torch.int64)  # (B,)
+
+        def discrete(out: torch.Tensor, x: torch.Tensor):
+            ce = F.cross_entropy(out, target, reduction="none")  # (B,)
+            changed = out.detach().argmax(dim=1) != target
+            return ce, ce.detach() + gradient.CHANGED_BONUS * changed
+
+        return discrete
+    clean = torch.as_tensor(np.asarray(clean_actions), dtype=torch.float32)  # (B, m)
+    half = (torch.as_tensor(spec.high) - torch.as_tensor(spec.low)).to(torch.float32) / 2
+
+    def continuous(out: torch.Tensor, x: torch.Tensor):
+        a = spec.to_actions(out)  # (B, m)
+        dist = (((a - clean) / half) ** 2).sum(dim=1)
+        changed = (a.detach() - clean).abs().amax(dim=1) > spec.tau
+        return dist, dist.detach() + gradient.CHANGED_BONUS * changed
+
+    return continuous
+
+
+class PGDAttack:
+    """PGD with random start, restarts, BPDA and the best iterate kept."""
+
+    gradient = True
+
+    def __init__(self, config: PGDConfig, ctx: AttackContext) -> None:
+        self.config = config
+        self.policy = ctx.policy
+        self.spec = ctx.policy.action.with_tau(ctx.threat.tau)
+        self.ball = ctx.threat.ball
+
+    def perturb(self, states, clean_actions, rng) -> Perturbed:
+        objective = action_change_objective(self.spec, clean_actions)
+        return Perturbed(
+            gradient.search(self.policy, self.ball, states, self.config, objective, rng)
+        )
+
+
+def build(config: PGDConfig, ctx: AttackContext, label: str = "") -> PGDAttack:
+    return PGDAttack(config, ctx)

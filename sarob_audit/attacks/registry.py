@@ -1,0 +1,72 @@
+"""Every attack kind mapped to its settings class and builder (exhaustive by construction).
+
+>>> sorted(k.value for k in REGISTRY) == sorted(k.value for k in AttackKind)
+True
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+from sarob_audit.attacks import cell, critic, gaussian, mad, pgd, rs, rs_mad, uniform
+from sarob_audit.attacks.interface import Attack, AttackContext, AttackKind
+from sarob_audit.attacks.settings import AttackSpec, build_specs, parse_option, split_option
+
+
+@dataclass(frozen=True)
+class Entry:
+    """How one attack kind is configured and built."""
+
+    config: type
+    """Its frozen settings dataclass."""
+    build: Callable[[Any, AttackContext, str], Attack]
+    """``build(config, ctx, label) -> Attack``."""
+    summary: str
+    """One line for --help and the docs."""
+
+
+REGISTRY: dict[AttackKind, Entry] = {
+    AttackKind.GAUSSIAN: Entry(
+        gaussian.GaussianConfig, gaussian.build, "i.i.d. Gaussian noise per step"
+    ),
+    AttackKind.RANDOM: Entry(
+        uniform.RandomConfig, uniform.build, "uniform noise in the eps-ball (or corners)"
+    ),
+    AttackKind.PGD: Entry(
+        pgd.PGDConfig, pgd.build, "projected gradient ascent away from the clean action"
+    ),
+    AttackKind.MAD: Entry(mad.MADConfig, mad.build, "maximal action deviation (continuous only)"),
+    AttackKind.CRITIC: Entry(critic.CriticConfig, critic.build, "minimise the checkpoint's critic"),
+    AttackKind.RS: Entry(rs.RSConfig, rs.build, "minimise a learned Robust Sarsa critic"),
+    AttackKind.RS_MAD: Entry(
+        rs_mad.RSMADConfig, rs_mad.build, "RS critic value traded against MAD"
+    ),
+    AttackKind.CELL: Entry(cell.CellConfig, cell.build, "exact enumeration of the reachable cells"),
+}
+
+assert set(REGISTRY) == set(AttackKind), "every attack kind needs a registry entry"
+
+
+def parse(kind: AttackKind | str, text: str) -> list[AttackSpec]:
+    """Specs from one option's ``key=value`` text (``kind`` e.g. ``"pgd"``)."""
+    kind = AttackKind(kind)
+    return parse_option(kind, text, REGISTRY[kind].config)
+
+
+def specs_from_mapping(kind: AttackKind, values: dict[str, Any], where: str) -> list[AttackSpec]:
+    """Specs from a suite entry's table (lists sweep), errors prefixed with ``where``."""
+    pairs = []
+    for key, value in values.items():
+        items = value if isinstance(value, list) else [value]
+        pairs.append((str(key).lower().replace("-", "_"), list(items)))
+    return build_specs(kind, where, pairs, REGISTRY[kind].config)
+
+
+def build(spec: AttackSpec, ctx: AttackContext) -> Attack:
+    """The attack of ``spec``, ready to perturb (RS critics are trained or loaded here)."""
+    return REGISTRY[spec.kind].build(spec.config, ctx, spec.label)
+
+
+__all__ = ["REGISTRY", "Entry", "build", "parse", "specs_from_mapping", "split_option"]

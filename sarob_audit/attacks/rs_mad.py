@@ -1,0 +1,49 @@
+"""RS+MAD: minimise ``(1 - r) Q_RS(s, pi(s~)) - r * MAD(s~)`` (continuous only).
+
+Combines the RS critic's value (see :mod:`sarob_audit.attacks.rs`) with the MAD action deviation
+(see :mod:`sarob_audit.attacks.mad`) with a small weight ``ratio = r``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from sarob_audit.attacks import gradient, rs_critic
+from sarob_audit.attacks.critic import ValueAttack
+from sarob_audit.attacks.interface import AttackContext
+from sarob_audit.attacks.mad import deviation, require_continuous
+from sarob_audit.attacks.rs import RSConfig
+from sarob_audit.attacks.settings import setting, unit_interval
+
+
+@dataclass(frozen=True, kw_only=True)
+class RSMADConfig(RSConfig):
+    """RS settings plus the MAD weight ``ratio``."""
+
+    ratio: float = setting(0.1, parse=unit_interval, help="weight r of the MAD term")
+    """Weight ``r`` of the MAD term."""
+
+
+class RSMADAttack(ValueAttack):
+    """RS critic value traded off against MAD's action deviation."""
+
+    def objective(self, states: np.ndarray, clean_actions: np.ndarray) -> gradient.Objective:
+        q, r = self.q, self.config.ratio
+        s = torch.as_tensor(states, dtype=torch.float64)
+        clean = torch.as_tensor(np.asarray(clean_actions), dtype=torch.float32)
+
+        def objective(out: torch.Tensor, x: torch.Tensor):
+            dev = deviation(q.spec, out, clean, 1.0)
+            score = r * dev - (1 - r) * q.value(s, q.policy_action(out))
+            return score, score.detach()
+
+        return objective
+
+
+def build(config: RSMADConfig, ctx: AttackContext, label: str = "rs-mad") -> RSMADAttack:
+    require_continuous(ctx.policy, "--rs-mad")
+    q = rs_critic.obtain(ctx.policy, config.training(), ctx, label)
+    return RSMADAttack(config, q, ctx)

@@ -1,0 +1,283 @@
+"""``run_attacks``: the clean run, every requested attack, the consistency check and the sanity checks.
+
+>>> # doctest: +SKIP
+>>> from sarob_audit import load
+>>> from sarob_audit.attacks import parse, run_attacks
+>>> report = run_attacks(load("model.pt"), parse("pgd", "eps=0.01|0.05,steps=50"), episodes=20)
+>>> report.result("pgd eps=0.05 steps=50").mean
+"""
+
+from __future__ import annotations
+
+import contextlib
+import time
+from collections.abc import Callable, Iterator, Sequence
+from typing import Any
+
+import numpy as np
+import torch
+
+from sarob_audit.attacks import registry
+from sarob_audit.attacks.consistency import ConsistencyCheck, certificate_radii
+from sarob_audit.attacks.episodes import env_factory, run_episodes
+from sarob_audit.attacks.interface import AttackContext, AttackKind, ThreatModel
+from sarob_audit.attacks.report import AttackReport, RunResult, is_gradient
+from sarob_audit.attacks.settings import AttackSpec
+from sarob_audit.attacks.uniform import RandomConfig
+from sarob_audit.certify.document import weights_kind
+from sarob_audit.certify.norms import Norm, resolve_weights
+from sarob_audit.certify.sweep import MAX_SWEEP_CELLS, sweep
+from sarob_audit.core.card import model_card
+from sarob_audit.core.policy import AbstractPolicy
+from sarob_audit.errors import ConfigError, ConsistencyError
+from sarob_audit.progress import Progress, null_progress
+
+#: Differences in mean return smaller than this many standard errors count as episode noise.
+NOISE_SE = 2.0
+
+#: A PGD action-change rate this much below random noise's at the same eps triggers a warning.
+CHANGE_RATE_SLACK = 0.01
+
+#: Networks smaller than this many parameters run single-threaded: batches of a few dozen states
+#: are far too small for intra-op threads to pay, and on a busy machine their spin-waits cost
+#: milliseconds per call.
+SINGLE_THREAD_PARAMS = 1_000_000
+
+
+@contextlib.contextmanager
+def _threads_for(policy: AbstractPolicy) -> Iterator[None]:
+    params = sum(p.numel() for p in policy.parameters())
+    before = torch.get_num_threads()
+    if params < SINGLE_THREAD_PARAMS:
+        torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
+
+
+def threat_model(
+    policy: AbstractPolicy, norm: Norm | str, weights, tau: float | None
+) -> ThreatModel:
+    """The run's threat model from the command-line style options."""
+    if tau is not None and not (np.isfinite(tau) and tau >= 0):
+        raise ConfigError(f"tau must be a finite number >= 0, got {tau}")
+    grid = policy.grid
+    w = resolve_weights(weights, grid.low_array, grid.high_array)
+    t = 0.0 if policy.action.is_discrete else (policy.action.tau if tau is None else float(tau))
+    return ThreatModel(Norm.parse(norm), w, weights_kind(weights), t)
+
+
+def run_attacks(
+    policy: AbstractPolicy,
+    specs: Sequence[AttackSpec],
+    *,
+    episodes: int = 20,
+    seed: int = 0,
+    norm: Norm | str = Norm.INF,
+    weights=None,
+    tau: float | None = None,
+    env: str | Callable[[], Any] | None = None,
+    progress: Progress | None = None,
+    strict: bool = True,
+) -> AttackReport:
+    """Run the clean episodes and every attack of ``specs`` on the same seeded episodes.
+
+    Args:
+        policy: the victim.
+        specs: attacks at their settings (see :func:`sarob_audit.attacks.parse` and suites).
+        episodes: episodes per row; episode ``i`` is reset with ``seed + i``.
+        seed: first episode seed; attack noise streams derive from it too.
+        norm, weights: the threat model (as for certificates: ``weights="range"`` etc.).
+        tau: continuous actions: "same action" tolerance (default: the policy's).
+        env: environment id or factory (default: the policy's ``env_id``).
+        progress: progress reporter (episodes as they finish, critic training).
+        strict: raise :class:`ConsistencyError` after the run if any attack beat a certificate.
+    """
+    if episodes < 1:
+        raise ConfigError(f"episodes must be at least 1, got {episodes}")
+    with _threads_for(policy):
+        return _run(policy, specs, episodes, seed, norm, weights, tau, env, progress, strict)
+
+
+def _run(policy, specs, episodes, seed, norm, weights, tau, env, progress, strict) -> AttackReport:
+    t_start = time.perf_counter()
+    progress = progress or null_progress()
+    threat = threat_model(policy, norm, weights, tau)
+    timing: dict[str, float] = {}
+    t0 = time.perf_counter()
+    table = sweep(policy, progress=progress) if policy.grid.n_cells <= MAX_SWEEP_CELLS else None
+    timing["sweep"] = time.perf_counter() - t0
+    ctx = AttackContext(policy, threat, table, env_factory(policy, env), progress)
+    attacks = [(spec, registry.build(spec, ctx)) for spec in specs]  # fail fast on bad settings
+    baseline_specs = _baselines(specs)
+    attacks += [(spec, registry.build(spec, ctx)) for spec in baseline_specs]
+    radii = certificate_radii(policy, threat, table)
+    differs = policy.action.with_tau(threat.tau).differs
+    seeds = [seed + i for i in range(episodes)]
+    envs = [ctx.make_env() for _ in range(episodes)]
+    rows: list[RunResult] = []
+    try:
+        t0 = time.perf_counter()
+        clean_stats = run_episodes(
+            ctx,
+            envs,
+            seeds,
+            None,
+            np.random.default_rng(seed),
+            progress=progress,
+            description="clean",
+        )
+        timing["clean"] = time.perf_counter() - t0
+        clean = RunResult("clean", None, clean_stats, None, False, (seed,))
+        for spec, attack in attacks:
+            t0 = time.perf_counter()
+            label = _label(spec, baseline_specs)
+            check = ConsistencyCheck(threat, radii, differs)
+            rng_seed = (seed, spec.seed_offset)
+            stats = run_episodes(
+                ctx,
+                envs,
+                seeds,
+                attack,
+                np.random.default_rng(list(rng_seed)),
+                check=check,
+                progress=progress,
+                description=label,
+            )
+            rows.append(
+                RunResult(
+                    label,
+                    spec,
+                    stats,
+                    check.result(),
+                    bool(attack.gradient and _bpda(spec)),
+                    rng_seed,
+                )
+            )
+            timing[label] = time.perf_counter() - t0
+    finally:
+        for e in envs:
+            e.close()
+    timing.update(ctx.timing)
+    timing["total"] = time.perf_counter() - t_start
+    results, baselines = tuple(rows[: len(specs)]), tuple(rows[len(specs) :])
+    report = AttackReport(
+        model=model_card(policy),
+        env_id=env if isinstance(env, str) else policy.env_id,
+        threat=threat,
+        episodes=episodes,
+        seed=seed,
+        clean=clean,
+        results=results,
+        baselines=baselines,
+        warnings=tuple(sanity_warnings(clean, results, baselines)),
+        notes=tuple(ctx.notes) + tuple(_exactness_notes(results)),
+        certificate_strategy="global" if table is not None else "local",
+        artifacts=dict(ctx.artifacts),
+        timing=timing,
+    )
+    if strict and not report.consistent:
+        raise ConsistencyError(consistency_message(report))
+    return report
+
+
+def _bpda(spec: AttackSpec) -> bool:
+    return bool(getattr(spec.config, "bpda", False))
+
+
+def _label(spec: AttackSpec, baselines: list[AttackSpec]) -> str:
+    return f"{spec.label} (baseline)" if any(spec is b for b in baselines) else spec.label
+
+
+def _baselines(specs: Sequence[AttackSpec]) -> list[AttackSpec]:
+    """Random-noise runs at each gradient attack's budget that the request does not already have."""
+    have = {s.budget for s in specs if s.kind is AttackKind.RANDOM and not s.config.corners}
+    out = []
+    for s in specs:
+        if is_gradient(s.kind) and s.budget not in have:
+            have.add(s.budget)
+            out.append(AttackSpec(AttackKind.RANDOM, RandomConfig(eps=s.budget), ()))
+    return out
+
+
+def consistency_message(report: AttackReport) -> str:
+    bad = [r for r in report.rows if r.consistency and not r.consistency.ok]
+    first = bad[0].consistency
+    ex = first.examples[0] if first.examples else None
+    detail = f" (e.g. size {ex.size:.6g} < certificate {ex.radius:.6g})" if ex else ""
+    return (
+        f"consistency check failed: {bad[0].label} changed {first.violations} actions with a "
+        f"perturbation smaller than the state's certificate{detail}: this is a bug, please report it"
+    )
+
+
+def _noise(a: RunResult, b: RunResult) -> float:
+    return NOISE_SE * float(np.hypot(a.sem, b.sem)) + 1e-9 * max(1.0, abs(a.mean), abs(b.mean))
+
+
+def sanity_warnings(clean: RunResult, results, baselines) -> list[str]:
+    """Gradient attacks weaker than random noise; returns that rise as the budget grows; violations."""
+    out = []
+    randoms = {
+        r.spec.budget: r
+        for r in (*results, *baselines)
+        if r.spec.kind is AttackKind.RANDOM and not r.spec.config.corners
+    }
+    for r in results:
+        if r.consistency and not r.consistency.ok:
+            out.append(
+                f"{r.label}: {r.consistency.violations} action changes below the certificate (a bug)"
+            )
+        if not is_gradient(r.spec.kind) or r.spec.budget not in randoms:
+            continue
+        rnd = randoms[r.spec.budget]
+        if r.mean > rnd.mean + _noise(r, rnd):
+            out.append(
+                f"{r.label} is weaker than random noise at the same budget (return {r.mean:.4g} vs "
+                f"{rnd.mean:.4g}): possible gradient masking or a weak objective"
+            )
+        elif r.spec.kind is AttackKind.PGD and (
+            r.stats.action_change_rate + CHANGE_RATE_SLACK < rnd.stats.action_change_rate
+        ):
+            out.append(
+                f"{r.label} changes fewer actions than random noise at the same budget "
+                f"({r.stats.action_change_rate:.1%} vs {rnd.stats.action_change_rate:.1%}): possible gradient masking"
+            )
+    out.extend(_monotonicity(results))
+    return out
+
+
+def _family(r: RunResult) -> tuple:
+    settings = dict(r.spec.settings)
+    settings.pop(r.spec.kind.budget_key)
+    return (r.spec.kind, tuple(sorted((k, repr(v)) for k, v in settings.items())))
+
+
+def _monotonicity(results) -> list[str]:
+    """Within one attack family, the mean return should not rise beyond noise as eps grows."""
+    groups: dict[tuple, list[RunResult]] = {}
+    for r in results:
+        groups.setdefault(_family(r), []).append(r)
+    out = []
+    for rows in groups.values():
+        rows = sorted(rows, key=lambda r: r.spec.budget)
+        for lo, hi in zip(rows, rows[1:]):
+            if hi.spec.budget > lo.spec.budget and hi.mean > lo.mean + _noise(lo, hi):
+                out.append(
+                    f"{hi.label}: return rose from {lo.mean:.4g} at {lo.spec.kind.budget_key}="
+                    f"{lo.spec.budget:g} to {hi.mean:.4g} beyond episode noise: the weaker budget found more"
+                )
+    return out
+
+
+def _exactness_notes(results) -> list[str]:
+    out = []
+    for r in results:
+        frac = r.exact_fraction
+        if frac is not None and frac < 1.0:
+            out.append(
+                f"{r.label}: {1 - frac:.1%} of steps had more reachable cells than the budget and "
+                "searched only the nearest ones (a lower bound on the attack's strength there)"
+            )
+    return out

@@ -1,0 +1,207 @@
+"""``sarob-audit attack [MODEL] --pgd eps=0.05 ...``: attacks in seeded episodes, checked against certificates."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import typer
+from rich.table import Table
+
+from sarob_audit.attacks import (
+    AttackKind,
+    AttackReport,
+    attack_document,
+    load_suite,
+    parse,
+    run_attacks,
+)
+from sarob_audit.attacks.report import BPDA_NOTE
+from sarob_audit.attacks.run import consistency_message
+from sarob_audit.certify.norms import Norm
+from sarob_audit.cli.common import err, fail, handle_errors, load_model, out
+from sarob_audit.errors import ConsistencyError, UsageError
+from sarob_audit.progress import cli_progress
+from sarob_audit.serialize import dumps
+
+
+def _opt(kind: AttackKind, example: str, what: str):
+    return typer.Option(
+        None, kind.option, help=f"{what}, e.g. {kind.option} {example}", show_default=False
+    )
+
+
+@handle_errors
+def attack(
+    model: str = typer.Argument(
+        None, help="Checkpoint path or bundled model name (default: the bundled default)."
+    ),
+    gaussian: list[str] = _opt(
+        AttackKind.GAUSSIAN, "sigma=0.02|0.04", "Gaussian noise; sigma in units of the weights"
+    ),
+    random: list[str] = _opt(
+        AttackKind.RANDOM, "eps=0.05,corners=true", "Uniform noise in the eps-ball"
+    ),
+    pgd: list[str] = _opt(
+        AttackKind.PGD, "eps=0.05,steps=50,restarts=1", "PGD away from the clean action (BPDA)"
+    ),
+    mad: list[str] = _opt(
+        AttackKind.MAD, "eps=0.05,steps=10", "Maximal action deviation, continuous only (BPDA)"
+    ),
+    critic: list[str] = _opt(
+        AttackKind.CRITIC, "eps=0.05", "Minimise the checkpoint's critic (BPDA)"
+    ),
+    rs: list[str] = _opt(
+        AttackKind.RS, "eps=0.05,steps=50", "Minimise a learned Robust Sarsa critic (BPDA; cached)"
+    ),
+    rs_mad: list[str] = _opt(
+        AttackKind.RS_MAD, "eps=0.05,ratio=0.1", "RS value traded against MAD, continuous only"
+    ),
+    cell: list[str] = _opt(
+        AttackKind.CELL, "eps=0.05,by=q", "Exact enumeration of the cells the eps-ball meets"
+    ),
+    suite: Path = typer.Option(
+        None,
+        "--suite",
+        help="Run the attacks declared in a TOML suite (e.g. attacks/table1-mountaincar.toml).",
+    ),
+    episodes: int = typer.Option(
+        None, "--episodes", help="Seeded episodes per row (default 20, or the suite's)."
+    ),
+    seed: int = typer.Option(
+        None, "--seed", help="Episode i is reset with seed + i (default 0, or the suite's)."
+    ),
+    norm: Norm = typer.Option(
+        None, "--norm", help="Perturbation norm: inf, 2 or 1 (default inf, or the suite's)."
+    ),
+    weights: str = typer.Option(
+        None,
+        "--weights",
+        help="Norm weights: 'range' (U - L) or comma-separated numbers (default 1).",
+    ),
+    tau: float = typer.Option(
+        None, "--tau", help="Continuous actions: same action within this l_inf distance."
+    ),
+    json: bool = typer.Option(
+        False, "--json", help="Print one sarob-audit/attack JSON document on stdout."
+    ),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bars."),
+) -> None:
+    """Attack a policy in seeded episodes; every action change is checked against its exact certificate.
+
+    Each attack option takes comma-separated key=value settings; 'a|b|c' sweeps a value
+    (e.g. --pgd eps=0.01|0.03|0.05,steps=50). Options may be repeated. Budgets are measured in
+    the --norm with the --weights, like certificates. Gradient attacks see through the
+    abstraction layer's floor with straight-through (BPDA) gradients.
+    """
+    given = {
+        AttackKind.GAUSSIAN: gaussian,
+        AttackKind.RANDOM: random,
+        AttackKind.PGD: pgd,
+        AttackKind.MAD: mad,
+        AttackKind.CRITIC: critic,
+        AttackKind.RS: rs,
+        AttackKind.RS_MAD: rs_mad,
+        AttackKind.CELL: cell,
+    }
+    loaded = load_suite(suite) if suite is not None else None
+    specs = list(loaded.specs) if loaded else []
+    for kind, texts in given.items():
+        for text in texts or []:
+            specs.extend(parse(kind, text))
+    if not specs:
+        raise UsageError(
+            "no attacks given: add e.g. --pgd eps=0.05 or --suite attacks/table1-mountaincar.toml"
+        )
+    policy = load_model(model)
+    if loaded:
+        loaded.check_model(policy.env_id)
+    report = run_attacks(
+        policy,
+        specs,
+        episodes=_first(episodes, loaded and loaded.episodes, 20),
+        seed=_first(seed, loaded and loaded.seed, 0),
+        norm=_first(norm, loaded and loaded.norm, Norm.INF),
+        weights=_first(weights, loaded and loaded.weights, None),
+        tau=tau,
+        progress=cli_progress(quiet or json),
+        strict=False,
+    )
+    if json:
+        out.print(dumps(attack_document(report)), markup=False, highlight=False)
+    else:
+        render(report)
+    for note in report.notes:
+        err.print(f"[dim]note:[/] {note}", highlight=False)
+    for warning in report.warnings:
+        err.print(f"[bold yellow]warning:[/] {warning}", highlight=False)
+    if not report.consistent:
+        raise fail(consistency_message(report), ConsistencyError.exit_code)
+
+
+def _first(*values):
+    """The first value that is set: the command line, then the suite, then the default."""
+    return next((v for v in values if v is not None and v is not False), None)
+
+
+def _fmt(x: float) -> str:
+    return f"{x:.4g}"
+
+
+def render(report: AttackReport) -> None:
+    """Header lines and one table: the clean run first, then each attack and budget."""
+    m, t = report.model, report.threat
+    out.print(
+        f"[bold]model[/]     {m['path'] or '(in memory)'}  ({report.env_id})  sha256 {m['sha256'][:12]}"
+    )
+    out.print(
+        f"[bold]threat[/]    {t.norm.label}, weights {t.weights_kind} {np.round(t.weights, 6).tolist()}: eps is the {t.units}"
+    )
+    out.print(
+        f"[bold]episodes[/]  {report.episodes} per row, episode i reset with seed {report.seed} + i (clean and attacked alike)"
+    )
+    if report.bpda_attacks:
+        out.print(f"[bold]gradients[/] {BPDA_NOTE}")
+    table = Table(title="accumulated reward under attack (mean ± std over episodes)")
+    for col, justify in (
+        ("attack", "left"),
+        ("setting", "left"),
+        ("return", "right"),
+        ("min", "right"),
+        ("action change", "right"),
+        ("mean ||delta||", "right"),
+        ("certificate check", "left"),
+        ("notes", "left"),
+    ):
+        table.add_column(col, justify=justify)
+    for row in report.rows:
+        kind = row.spec.kind.value if row.spec else "clean"
+        setting = row.label[len(kind) :].strip() if row.spec else "-"
+        if row.consistency is None:
+            check = "-"
+        elif row.consistency.ok:
+            check = f"ok ({row.consistency.checked} changes)"
+        else:
+            check = f"[bold red]VIOLATED x{row.consistency.violations}[/]"
+        notes = []
+        if row.bpda:
+            notes.append("BPDA")
+        if row.exact_fraction is not None:
+            notes.append(
+                "exact"
+                if row.exact_fraction == 1.0
+                else f"exact at {row.exact_fraction:.1%} of steps"
+            )
+        if row.label.endswith("(baseline)"):
+            notes.append("sanity baseline")
+        table.add_row(
+            kind,
+            setting,
+            f"{_fmt(row.mean)} ± {_fmt(row.std)}",
+            _fmt(row.min),
+            f"{row.stats.action_change_rate:.1%}",
+            f"{row.stats.mean_norm:.4g}",
+            check,
+            ", ".join(notes),
+        )
+    out.print(table)
