@@ -11,6 +11,7 @@ import sys
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 
 from sarob_audit.core.checkpoint import load
 from sarob_audit.core.policy import AbstractPolicy
@@ -25,7 +26,7 @@ err = Console(stderr=True, soft_wrap=True, width=None if sys.stderr.isatty() els
 
 def fail(message: str, code: int) -> typer.Exit:
     """Print ``message`` as one red line on stderr and return the exit to raise."""
-    err.print(f"[bold red]error:[/] {message}", markup=True, highlight=False)
+    err.print(f"[bold red]error:[/] {escape(message)}", markup=True, highlight=False)
     return typer.Exit(code)
 
 
