@@ -1,0 +1,157 @@
+"""What the trainers share: the result type, log rows, seeding and thread control.
+
+Each algorithm lives in its own module (``dqn.py``, ...) and reads top to bottom; only the
+small pieces that would otherwise be repeated verbatim live here.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+from collections.abc import Iterator
+from dataclasses import asdict, dataclass
+
+import numpy as np
+import torch
+
+from sarob_audit.core.policy import AbstractPolicy
+from sarob_audit.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class TrainLog:
+    """One row of a training log, written every ``log_every`` environment steps."""
+
+    step: int
+    """Environment steps taken so far."""
+    episodes: int
+    """Episodes finished so far."""
+    recent_return: float
+    """Mean return of the last (up to) 10 finished episodes; NaN before the first one."""
+    loss_nominal: float
+    """The algorithm's own loss on the last update (for DQN the TD loss)."""
+    loss_surrogate: float
+    """The differentiable robust surrogate on the last update (0 when ``k = 1``)."""
+    eq6: float
+    """The paper's Eq. 6, ``m / sum eps_bar(s_i)``, on the last batch (logged, not trained)."""
+    median_certificate: float
+    """Median exact certificate ``eps_bar`` over the last batch."""
+    below_target: float
+    """Share of the last batch whose certificate was below the target radius."""
+    exploration: float
+    """Exploration level at this step (epsilon for DQN, noise scale for others)."""
+
+    def to_dict(self) -> dict:
+        return {k: _json_float(v) for k, v in asdict(self).items()}
+
+
+@dataclass(frozen=True)
+class TrainResult:
+    """A trained policy and how its training went."""
+
+    policy: AbstractPolicy
+    """The trained abstract policy (for DQN its network outputs Q values)."""
+    algo: str
+    """Algorithm name, for example ``"dqn"``."""
+    seed: int
+    """The seed the run was started with."""
+    steps: int
+    """Environment steps taken."""
+    history: tuple[TrainLog, ...]
+    """Log rows in step order."""
+    seconds: float
+    """Wall time of the run."""
+
+    @property
+    def final(self) -> dict:
+        """The last log row as a JSON-safe dict (empty when nothing was logged)."""
+        return self.history[-1].to_dict() if self.history else {}
+
+
+def _json_float(v):
+    if isinstance(v, float) and not math.isfinite(v):
+        return "inf" if v > 0 else ("-inf" if v < 0 else "nan")
+    return v
+
+
+@contextlib.contextmanager
+def torch_threads(n: int) -> Iterator[None]:
+    """Run with ``n`` torch threads, then restore the previous setting.
+
+    Small MLPs train fastest on one thread; more threads mostly add contention.
+    """
+    before = torch.get_num_threads()
+    torch.set_num_threads(max(1, int(n)))
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
+
+
+def linear_schedule(start: float, end: float, duration: int, t: int) -> float:
+    """``start`` moving linearly to ``end`` over ``duration`` steps, then ``end``."""
+    if duration <= 0:
+        return end
+    return start + (end - start) * min(1.0, t / duration)
+
+
+def recent_mean(returns: list[float], last: int = 10) -> float:
+    return float(np.mean(returns[-last:])) if returns else float("nan")
+
+
+def check_positive(name: str, value, *, allow_zero: bool = False) -> None:
+    """Raise :class:`ConfigError` unless ``value`` is a positive (or non-negative) number."""
+    ok = value >= 0 if allow_zero else value > 0
+    if isinstance(value, bool) or not ok:
+        bound = ">= 0" if allow_zero else "positive"
+        raise ConfigError(f"{name} must be {bound}, got {value!r}")
+
+
+class InputNormalizer(torch.nn.Module):
+    """``(x - shift) / scale`` per layer feature: maps each grid dimension to about [-1, 1].
+
+    The abstraction layer emits raw interval bounds, whose scales differ wildly between
+    dimensions (Mountain Car: position ~1, velocity ~0.07). Training sees normalised inputs;
+    :func:`fold_normalizer` then folds the map into the first linear layer, so checkpoints hold
+    a plain MLP computing the same function.
+    """
+
+    def __init__(self, shift: torch.Tensor, scale: torch.Tensor) -> None:
+        super().__init__()
+        self.register_buffer("shift", shift)
+        self.register_buffer("scale", scale)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return (x - self.shift) / self.scale
+
+
+def normalized_mlp(grid, sizes, activation: str, seed: int) -> torch.nn.Sequential:
+    """An MLP over the layer's ``2n`` features, preceded by an :class:`InputNormalizer`."""
+    from sarob_audit.core.policy import build_network, mlp_arch
+
+    centre = (grid.low_array + grid.high_array) / 2
+    half = (grid.high_array - grid.low_array) / 2
+    shift = torch.as_tensor(np.concatenate([centre, centre]), dtype=torch.float32)
+    scale = torch.as_tensor(np.concatenate([half, half]), dtype=torch.float32)
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(seed)
+        net = build_network(mlp_arch(sizes, activation))
+    return torch.nn.Sequential(InputNormalizer(shift, scale), *net)
+
+
+def fold_normalizer(net: torch.nn.Sequential, arch: dict) -> torch.nn.Sequential:
+    """The plain MLP of ``arch`` equal to ``net`` (normaliser folded into the first layer).
+
+    ``W ((x - shift) / scale) + b = (W / scale) x + (b - (W / scale) shift)``.
+    """
+    from sarob_audit.core.policy import build_network
+
+    norm, first = net[0], net[1]
+    plain = build_network(arch)
+    with torch.no_grad():
+        w = first.weight.double() / norm.scale.double()  # (h, 2n)
+        b = first.bias.double() - w @ norm.shift.double()
+        state = {k: v.clone() for k, v in torch.nn.Sequential(*list(net)[1:]).state_dict().items()}
+        state["0.weight"], state["0.bias"] = w.float(), b.float()
+    plain.load_state_dict(state)
+    return plain.eval()

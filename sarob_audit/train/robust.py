@@ -1,0 +1,364 @@
+"""The certificate-guided robust term that every trainer adds to its own loss.
+
+The paper trains on (its Eq. 5)
+
+    LOSS = k * L_nominal + (1 - k) * L_robust,        L_robust = m / sum_i eps_bar(s_i)   (Eq. 6)
+
+over a batch of ``m`` states. ``k = 1`` is nominal training. **Eq. 6 cannot be trained on
+directly**: ``eps_bar(s)`` is the distance from ``s`` to the nearest cell whose action differs,
+and it only changes when some cell's action flips. As a function of the network weights it is
+piecewise constant, so its gradient is zero almost everywhere. This module therefore
+
+* computes Eq. 6 exactly (:func:`eq6_loss`, from :func:`sarob_audit.certify.certify`) so that
+  trainers can *log* it, and
+* trains on a differentiable surrogate that raises the same certificates.
+
+The surrogate. For a batch state ``s`` with action ``a``, let ``N(s)`` be the cells whose action
+differs from ``a`` and that lie closer than a target radius ``r``::
+
+    N(s) = { c : action(c) != a  and  dist_p(s, region(c)) < r }
+
+The nearest of them is the witness cell that sets ``eps_bar(s)``, so ``N(s)`` is empty exactly
+when ``eps_bar(s) >= r``. Up to ``cells_per_state`` of the nearest cells of ``N(s)`` receive a
+loss that makes them agree with ``a``:
+
+* discrete actions (Q values or logits ``z``): a hinge on the margin of ``a``::
+
+      l(c) = max(0, margin - (z_a(c) - max_{b != a} z_b(c)))
+
+* continuous actions: the squared action distance to the state's own (detached) action::
+
+      l(c) = || mu(c) - mu(cell(s)) ||_2^2
+
+and ``L_surrogate = sum over pairs l(c) / m``. Once every cell within ``r`` of every batch state
+agrees with it, the surrogate is zero and every batch certificate is at least ``r``.
+
+Finding ``N(s)`` is cheap: a cell within ``r`` of ``s`` is within ``r`` in every coordinate, so
+it lies in a fixed box of index offsets around the state's cell (the *stencil*, at most
+``floor(r w_i / g_i) + 1`` cells either side in dimension ``i``). Its actions come from an
+action table that :class:`CertificateGuide` re-sweeps every ``table_every`` updates (a
+1,000-cell sweep costs well under a millisecond), or, on grids too large to sweep, from one
+batched forward pass over the stencil. Distances are exact, so the witness found this way is
+the true nearest differing cell of the table in use.
+
+>>> import torch
+>>> from sarob_audit.core.policy import ActionSpec
+>>> q = torch.tensor([[1.0, 0.9, 0.0]], requires_grad=True)  # a cell that prefers action 0
+>>> float(robust_loss(q, torch.tensor([1]), ActionSpec.discrete(3), margin=0.2, n_states=1))
+0.30000001192092896
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from sarob_audit.certify.certificate import Strategy, certify
+from sarob_audit.certify.norms import Norm, resolve_weights
+from sarob_audit.certify.sweep import ActionTable, sweep
+from sarob_audit.core.policy import AbstractPolicy, ActionSpec
+from sarob_audit.errors import ConfigError
+
+#: Grids up to this many cells are swept into an action table; larger ones use live stencils.
+TABLE_LIMIT = 200_000
+
+#: Most stencil cells per state before a target radius is refused as too large.
+MAX_STENCIL = 4096
+
+
+@dataclass(frozen=True)
+class RobustConfig:
+    """How strongly and towards what the certificate-guided term pushes."""
+
+    k: float = 1.0
+    """Weight of the nominal loss in ``k * L_nominal + (1 - k) * L_robust``; 1.0 is nominal."""
+    target_radius: float = 0.01
+    """Cells closer than this to a batch state (in the weighted norm) should share its action."""
+    margin: float = 0.1
+    """Discrete: the Q/logit gap by which a neighbour cell should prefer the state's action."""
+    norm: Norm = Norm.INF
+    """The norm certificates, and hence the target radius, are measured in."""
+    weights: tuple[float, ...] | str | None = None
+    """Norm weights as for :func:`sarob_audit.certify.certify`: None, "range" or numbers."""
+    cells_per_state: int = 2
+    """At most this many nearest differing cells per batch state enter the surrogate."""
+    table_every: int = 10
+    """Calls of :meth:`CertificateGuide.step` (DQN: training rounds) between re-sweeps of the
+    action table that neighbours are read from."""
+
+    @property
+    def enabled(self) -> bool:
+        """Whether the robust term contributes at all (``k < 1``)."""
+        return self.k < 1.0
+
+    def validate(self) -> RobustConfig:
+        """Return ``self``, or raise :class:`ConfigError` naming the bad value."""
+        if not 0.0 <= self.k <= 1.0:
+            raise ConfigError(f"robust k must lie in [0, 1] (1 is nominal training), got {self.k}")
+        if not (math.isfinite(self.target_radius) and self.target_radius > 0):
+            raise ConfigError(f"target radius must be a positive number, got {self.target_radius}")
+        if not (math.isfinite(self.margin) and self.margin >= 0):
+            raise ConfigError(f"robust margin must be >= 0, got {self.margin}")
+        if self.cells_per_state < 1:
+            raise ConfigError(f"cells per state must be at least 1, got {self.cells_per_state}")
+        if self.table_every < 1:
+            raise ConfigError(f"table refresh interval must be at least 1, got {self.table_every}")
+        Norm.parse(self.norm)
+        return self
+
+
+@dataclass(frozen=True)
+class RobustTargets:
+    """Pairs (batch state, nearby differing cell) that the surrogate acts on."""
+
+    rows: np.ndarray
+    """``(M,)`` int64: the batch row of each pair."""
+    cells: np.ndarray
+    """``(M, n)`` int64: the differing cell of each pair."""
+    distance: np.ndarray
+    """``(M,)`` float64: weighted distance from the state to that cell's region."""
+    nearest: np.ndarray
+    """``(B,)`` float64: ``eps_bar`` of each batch state if below the target radius, else inf."""
+    state_actions: np.ndarray
+    """``(M,)`` or ``(M, m)``: the action of each pair's state (from the same table snapshot)."""
+    n_states: int
+    """Number of batch states ``B`` (the surrogate's normaliser)."""
+
+    def __len__(self) -> int:
+        return len(self.rows)
+
+    def select(self, start: int, stop: int) -> RobustTargets:
+        """The pairs of batch rows ``start .. stop - 1``, renumbered from 0."""
+        lo, hi = np.searchsorted(self.rows, [start, stop])  # rows are sorted
+        return RobustTargets(
+            rows=self.rows[lo:hi] - start,
+            cells=self.cells[lo:hi],
+            distance=self.distance[lo:hi],
+            nearest=self.nearest[start:stop],
+            state_actions=self.state_actions[lo:hi],
+            n_states=stop - start,
+        )
+
+    @property
+    def fraction_below_target(self) -> float:
+        """Share of batch states whose certificate is still below the target radius."""
+        return float(np.isfinite(self.nearest).mean()) if self.n_states else 0.0
+
+
+class CertificateGuide:
+    """Finds each batch state's nearby differing cells for the robust surrogate.
+
+    The *stencil* is the box of index offsets ``o`` with ``|o_i| <= floor(r w_i / g_i) + 1``:
+    every cell closer than ``r`` to a state lies at such an offset from the state's cell. After
+    each table refresh the guide lists, for every cell ``c``, the stencil positions whose cell
+    ``c + o`` exists and has an action other than ``c``'s own. A batch query then only gathers
+    those short lists and measures the exact distance from each state to each listed cell,
+    which costs a fixed handful of vectorised operations whatever the grid size. The action a
+    state is compared with is its cell's action in the same table, so "differs" is judged
+    against one consistent snapshot of the policy.
+
+    Grids larger than :data:`TABLE_LIMIT` are not swept: there the actions of every stencil
+    cell are computed with one batched forward pass per query instead.
+
+    Args:
+        policy: the policy being trained (its network is read, never modified).
+        config: the robust settings.
+    """
+
+    def __init__(self, policy: AbstractPolicy, config: RobustConfig) -> None:
+        self.policy = policy
+        self.config = config.validate()
+        grid = policy.grid
+        self.norm = Norm.parse(config.norm)
+        self.weights = resolve_weights(config.weights, grid.low_array, grid.high_array)
+        g = grid.granularity_array
+        reach = np.floor(config.target_radius * self.weights / g).astype(np.int64) + 1
+        reach = np.minimum(reach, np.asarray(grid.shape) - 1)  # (n,)
+        size = int(np.prod(2 * reach + 1))
+        if size > MAX_STENCIL:
+            raise ConfigError(
+                f"target radius {config.target_radius} spans {size} cells around each state "
+                f"(limit {MAX_STENCIL}): use a smaller target radius or a coarser granularity"
+            )
+        axes = np.meshgrid(*[np.arange(-r, r + 1) for r in reach], indexing="ij")
+        self.offsets = np.stack([a.reshape(-1) for a in axes], axis=1)  # (S, n)
+        # Per dimension, the gap from a state to the cell o steps away is
+        #   max(0, sign(o) * (c_o - f)),   f = s - (L + k g)   (the offset inside its own cell),
+        # with c_o = o g above the state's cell and (o + 1) g below it. It is exact for edge
+        # cells too (their unbounded outer side faces away from every state that reaches them).
+        self._sign = np.sign(self.offsets).astype(np.float64)  # (S, n)
+        self._corner = np.where(self.offsets > 0, self.offsets, self.offsets + 1) * g / self.weights
+        self._strides = np.array([int(np.prod(grid.shape[i + 1 :])) for i in range(grid.n)])
+        self.uses_table = grid.n_cells <= TABLE_LIMIT
+        self.table: ActionTable | None = None
+        self._lists: np.ndarray | None = None  # (N, C) stencil positions, -1 padded
+        self._updates = 0
+
+    @property
+    def stencil_size(self) -> int:
+        """Number of index offsets examined around each state."""
+        return len(self.offsets)
+
+    # ------------------------------------------------------------------ table
+    def _neighbours(self, cells: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Flat ids ``(B, S)`` of the stencil cells around ``cells`` and whether each exists."""
+        j = cells[:, None, :] + self.offsets[None, :, :]  # (B, S, n)
+        shape = np.asarray(self.policy.grid.shape)
+        inside = ((j >= 0) & (j < shape)).all(axis=2)  # (B, S)
+        return np.clip(j, 0, shape - 1) @ self._strides, inside
+
+    def refresh(self) -> None:
+        """Re-sweep the action table and rebuild the per-cell lists (tables only)."""
+        if not self.uses_table:
+            return
+        grid = self.policy.grid
+        self.table = sweep(self.policy)
+        actions = self.table.flat  # (N,) or (N, m)
+        flat, inside = self._neighbours(grid.unravel(np.arange(grid.n_cells)))
+        differs = inside & self._differs(actions[flat], actions[:, None])  # (N, S)
+        self._lists = _pack(differs)
+
+    def step(self) -> None:
+        """Count one training round; re-sweep the table every ``table_every`` rounds."""
+        if self.table is None or self._updates % self.config.table_every == 0:
+            self.refresh()
+        self._updates += 1
+
+    def _differs(self, neigh: np.ndarray, own: np.ndarray) -> np.ndarray:
+        if self.policy.action.is_discrete:
+            return neigh != own
+        return np.abs(neigh - own).max(axis=-1) > self.policy.action.tau
+
+    # -------------------------------------------------------------- neighbours
+    def targets(self, states: np.ndarray, cells: np.ndarray | None = None) -> RobustTargets:
+        """The nearest differing cells within the target radius of each state.
+
+        Args:
+            states: ``(B, n)`` batch states.
+            cells: their cell indices ``(B, n)`` if already known.
+        """
+        grid = self.policy.grid
+        s = np.asarray(states, dtype=np.float64)  # (B, n)
+        cells = grid.cell_index(s) if cells is None else np.asarray(cells)
+        here = cells @ self._strides  # (B,) flat cell ids
+        if self.uses_table:
+            if self._lists is None:
+                self.refresh()
+            pos = self._lists[here]  # (B, C), -1 where there is no entry
+            own = self.table.flat[here]  # (B,) or (B, m)
+        else:
+            flat, inside = self._neighbours(cells)
+            neigh = self.policy.cell_actions(grid.unravel(flat.reshape(-1)))
+            neigh = neigh.reshape(flat.shape + neigh.shape[1:])  # (B, S[, m])
+            own = neigh[:, self.stencil_size // 2]
+            pos = np.where(inside & self._differs(neigh, own[:, None]), np.arange(flat.shape[1]), -1)
+        # Only states with some differing stencil cell need distances (usually a minority).
+        active = np.flatnonzero(pos.max(axis=1) >= 0)  # (A,)
+        pos, cells_a = pos[active], cells[active]
+        # Exact weighted distance from each active state to each listed cell.
+        frac = (s[active] - (grid.low_array + cells_a * grid.granularity_array)) / self.weights
+        gap = np.maximum(0.0, self._sign[pos] * (self._corner[pos] - frac[:, None, :]))  # (A, C, n)
+        dist = self.norm.of(gap)  # (A, C)
+        dist[(pos < 0) | (dist >= self.config.target_radius)] = np.inf
+        keep = min(self.config.cells_per_state, dist.shape[1])
+        if 0 < keep < dist.shape[1]:
+            order = np.argpartition(dist, keep - 1, axis=1)[:, :keep]  # (A, keep)
+            dist, pos = np.take_along_axis(dist, order, 1), np.take_along_axis(pos, order, 1)
+        nearest = np.full(len(s), np.inf)
+        nearest[active] = dist.min(axis=1, initial=np.inf)
+        arow, col = np.nonzero(np.isfinite(dist))
+        rows = active[arow]
+        return RobustTargets(
+            rows=rows,
+            cells=cells[rows] + self.offsets[pos[arow, col]],
+            distance=dist[arow, col],
+            nearest=nearest,
+            state_actions=own[rows],
+            n_states=len(s),
+        )
+
+    def cell_features(self, cells: np.ndarray) -> torch.Tensor:
+        """Layer features ``(M, 2n)`` of cells, as the network sees them."""
+        return torch.from_numpy(self.policy.grid.features(cells))
+
+    # ----------------------------------------------------------- certificates
+    def certificates(self, states: np.ndarray) -> np.ndarray:
+        """Exact ``eps_bar`` of ``states`` under the current network (for logging Eq. 6)."""
+        table = sweep(self.policy) if self.uses_table else None
+        strategy = Strategy.GLOBAL if table is not None else Strategy.LOCAL
+        certs = certify(self.policy, states, self.norm, self.weights, strategy, table=table)
+        return certs.radius
+
+
+def _pack(mask: np.ndarray) -> np.ndarray:
+    """Row-wise positions of the true entries of ``mask`` ``(N, S)``, left-aligned, -1 padded."""
+    count = mask.sum(axis=1)
+    width = max(1, int(count.max()) if len(count) else 1)
+    out = np.full((mask.shape[0], width), -1, dtype=np.int64)
+    rows, cols = np.nonzero(mask)
+    slot = np.arange(len(rows)) - np.repeat(np.cumsum(count) - count, count)
+    out[rows, slot] = cols
+    return out
+
+
+def robust_loss(
+    cell_outputs: torch.Tensor,
+    target_actions: torch.Tensor,
+    action: ActionSpec,
+    *,
+    margin: float,
+    n_states: int,
+) -> torch.Tensor:
+    """The differentiable surrogate of Eq. 6 over ``M`` (state, differing cell) pairs.
+
+    Discrete: ``sum_pairs max(0, margin - (z_a - max_{b != a} z_b)) / n_states``. The hinge is
+    evaluated as a masked linear form, ``sum(z * C) + margin * #active``, where the constant
+    ``C`` holds ``+1`` at the strongest rival action and ``-1`` at ``a`` on pairs whose hinge is
+    active: value and gradient equal the hinge's, with two autograd operations instead of six
+    (this term runs on every update, so its cost matters).
+
+    Continuous: ``sum_pairs ||mu(c) - a||_2^2 / n_states`` with ``a`` treated as a constant.
+
+    Args:
+        cell_outputs: ``(M, m)`` network outputs on the differing cells (with gradient).
+        target_actions: discrete: ``(M,)`` integer actions of the pairs' states; continuous:
+            ``(M, m)`` actions of the states' own cells.
+        action: the policy's action spec.
+        margin: discrete only: the required gap ``z_a - max_{b != a} z_b``.
+        n_states: batch size ``B`` the sum is divided by.
+
+    Returns:
+        A scalar tensor; 0 (still attached to the graph) when there are no pairs.
+    """
+    if cell_outputs.shape[0] == 0:
+        return cell_outputs.sum() * 0.0
+    if action.is_discrete:
+        a = target_actions.long().view(-1, 1)  # (M, 1)
+        with torch.no_grad():
+            z = cell_outputs.detach()  # (M, A)
+            rival = z.scatter(1, a, float("-inf")).argmax(dim=1, keepdim=True)  # (M, 1)
+            coef = torch.zeros_like(z).scatter_(1, rival, 1.0).scatter_(1, a, -1.0)  # (M, A)
+            active = (z * coef).sum(dim=1) + margin > 0  # (M,) hinge is positive
+            coef *= active.unsqueeze(1)
+        return ((cell_outputs * coef).sum() + margin * float(active.sum())) / max(1, n_states)
+    mu = action.to_actions(cell_outputs)  # (M, m)
+    return (mu - target_actions.detach()).pow(2).sum() / max(1, n_states)
+
+
+def eq6_loss(radii: np.ndarray) -> float:
+    """The paper's ``L_robust = m / sum_i eps_bar(s_i)`` (Eq. 6); 0 when a radius is inf."""
+    r = np.asarray(radii, dtype=np.float64)
+    total = float(r.sum())
+    if total == 0.0:
+        return math.inf
+    return len(r) / total
+
+
+def combine(nominal: torch.Tensor, robust: torch.Tensor | None, k: float) -> torch.Tensor:
+    """``k * nominal + (1 - k) * robust`` (Eq. 5); the nominal loss itself when ``k == 1``."""
+    if robust is None or k >= 1.0:
+        return nominal
+    return k * nominal + (1.0 - k) * robust
