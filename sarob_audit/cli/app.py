@@ -10,6 +10,7 @@ import sys
 import typer
 
 from sarob_audit.cli import attack_cmd, certify_cmd, inspect_cmd
+from sarob_audit.cli import import_cmd
 
 app = typer.Typer(
     name="sarob-audit",
@@ -22,6 +23,7 @@ app = typer.Typer(
 app.command("certify")(certify_cmd.certify)
 app.command("inspect")(inspect_cmd.inspect)
 app.command("attack")(attack_cmd.attack)
+app.command("import")(import_cmd.import_model)
 
 
 def main() -> None:

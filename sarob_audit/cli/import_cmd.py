@@ -1,0 +1,89 @@
+"""``sarob-audit import FORMAT MODEL --env ID --out FILE``: bring in a model trained elsewhere."""
+
+from __future__ import annotations
+
+import shlex
+from enum import Enum
+from pathlib import Path
+
+import typer
+from rich.markup import escape
+
+from sarob_audit.cli.common import err, handle_errors, out, parse_floats
+from sarob_audit.core.checkpoint import policy_sha256, save
+from sarob_audit.integrations.sb3 import import_sb3
+from sarob_audit.integrations.wrapper import resolve_grid
+
+
+class ImportFormat(str, Enum):
+    """Libraries whose model files can be imported."""
+
+    SB3 = "sb3"
+
+
+def _floats(text: str | None, name: str) -> list[float] | None:
+    return None if text is None else parse_floats(text, name)
+
+
+def _command_line(fmt, model, env, granularity, low, high, out_path) -> str:
+    words = ["sarob-audit", "import", fmt.value, str(model), "--env", env]
+    for flag, value in (("--granularity", granularity), ("--low", low), ("--high", high)):
+        if value is not None:
+            words += [flag, value]
+    return shlex.join([*words, "--out", str(out_path)])
+
+
+@handle_errors
+def import_model(
+    fmt: ImportFormat = typer.Argument(
+        ..., metavar="FORMAT", help="Source library: sb3 (stable-baselines3)."
+    ),
+    model: Path = typer.Argument(
+        ..., metavar="MODEL", help="The model file: for sb3, the .zip that model.save() writes."
+    ),
+    env: str = typer.Option(..., "--env", help="Gymnasium id the model was trained on."),
+    granularity: str = typer.Option(
+        None,
+        "--granularity",
+        help="Grid cell width: one number or one per dimension (default: the env's).",
+    ),
+    low: str = typer.Option(
+        None, "--low", help="Grid lower bounds, comma-separated (default: the env's)."
+    ),
+    high: str = typer.Option(
+        None, "--high", help="Grid upper bounds, comma-separated (default: the env's)."
+    ),
+    out_path: Path = typer.Option(
+        ..., "--out", "-o", help="Where to write the sarob-audit checkpoint (.pt)."
+    ),
+) -> None:
+    """Import a model trained on AbstractionWrapper observations (never unpickles anything)."""
+    gran = _floats(granularity, "--granularity")
+    grid = resolve_grid(
+        env,
+        gran[0] if gran is not None and len(gran) == 1 else gran,
+        _floats(low, "--low"),
+        _floats(high, "--high"),
+    )
+    command = _command_line(fmt, model, env, granularity, low, high, out_path)
+    policy = import_sb3(model, env, grid, command=command)
+    save(policy, out_path)
+    _print_summary(policy, model, out_path)
+
+
+def _print_summary(policy, model: Path, out_path: Path) -> None:
+    info, arch, grid = policy.info, policy.arch, policy.grid
+    rows = (
+        ("imported", f"{info['algorithm']} (stable-baselines3 {info['sb3_version']}) from {model}"),
+        ("network", f"mlp {arch['sizes']}, {arch['activation']}: {info['activation_source']}"),
+        ("actions", policy.action.describe()),
+        ("sb3 rule", info["action_rule"]),
+        ("grid", f"{grid.describe()}, granularity {list(grid.granularity)}"),
+        ("wrote", f"{out_path} (tensors sha256 {policy_sha256(policy)})"),
+    )
+    for label, text in rows:
+        out.print(f"[bold]{label:<10}[/]{escape(text)}", highlight=False)
+    if info["activation_source"].startswith("assumed"):
+        err.print(f"[yellow]note:[/] activation {escape(info['activation_source'])}")
+    if info["observation_bounds"].startswith("not checked"):
+        err.print(f"[yellow]note:[/] observation bounds {escape(info['observation_bounds'])}")
