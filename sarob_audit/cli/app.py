@@ -10,6 +10,7 @@ import sys
 import typer
 
 from sarob_audit.cli import attack_cmd, certify_cmd, inspect_cmd
+from sarob_audit.cli import report_cmd
 from sarob_audit.cli import import_cmd
 
 app = typer.Typer(
@@ -23,6 +24,7 @@ app = typer.Typer(
 app.command("certify")(certify_cmd.certify)
 app.command("inspect")(inspect_cmd.inspect)
 app.command("attack")(attack_cmd.attack)
+app.command("report")(report_cmd.report)
 app.command("import")(import_cmd.import_model)
 
 

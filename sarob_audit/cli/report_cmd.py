@@ -1,0 +1,249 @@
+"""``sarob-audit report [MODEL]``: certify, attack, and write an HTML/Markdown/JSON report folder."""
+
+from __future__ import annotations
+
+import os
+import shlex
+from pathlib import Path
+
+import click
+import typer
+from click.core import ParameterSource
+from rich.markup import escape
+
+from sarob_audit.certify.certificate import DEFAULT_CELL_BUDGET, Strategy
+from sarob_audit.certify.norms import Norm
+from sarob_audit.cli.common import handle_errors, load_model, out, parse_floats
+from sarob_audit.errors import UsageError
+from sarob_audit.models import DEFAULT_MODEL
+from sarob_audit.progress import cli_progress
+from sarob_audit.reports.build import DEFAULT_EPS, ReportConfig, build_report
+from sarob_audit.reports.gates import evaluate, parse_gates
+from sarob_audit.reports.jsonfmt import load_results, read_document
+from sarob_audit.reports.model import AuditReport
+from sarob_audit.reports.output import append_step_summary, write_report
+
+#: Where reports go unless --out says otherwise.
+DEFAULT_FOLDER = Path("reports")
+
+
+def parse_dims(text: str | None) -> tuple[int, int] | None:
+    """``"0,2"`` -> ``(0, 2)``, or :class:`UsageError`."""
+    if text is None:
+        return None
+    parts = [p.strip() for p in text.split(",")]
+    if len(parts) != 2 or not all(p.lstrip("-").isdigit() for p in parts):
+        raise UsageError(f"--dims expects two dimension numbers such as 0,1, got {text!r}")
+    return int(parts[0]), int(parts[1])
+
+
+def command_line(ctx: click.Context) -> str:
+    """The command as the user gave it (options from the command line only), shell-quoted."""
+    words = ["sarob-audit", ctx.info_name or "report"]
+    for param in ctx.command.params:
+        if ctx.get_parameter_source(param.name) is not ParameterSource.COMMANDLINE:
+            continue
+        value = ctx.params[param.name]
+        if isinstance(param, click.Argument):
+            words.append(str(value))
+            continue
+        flag = max(param.opts, key=len)
+        if getattr(param, "is_flag", False):
+            words.append(flag)
+            continue
+        for v in value if isinstance(value, (list, tuple)) else [value]:
+            words += [flag, str(getattr(v, "value", v))]
+    return " ".join(shlex.quote(w) for w in words)
+
+
+def _given(ctx: click.Context, name: str) -> bool:
+    return ctx.get_parameter_source(name) is ParameterSource.COMMANDLINE
+
+
+def _rerender(ctx, source: Path, out_dir: Path | None, gates) -> tuple[AuditReport, Path]:
+    clash = [o for o in ("model", "suite", "certify_json", "attack_json") if _given(ctx, o)]
+    if clash:
+        names = {
+            "model": "MODEL",
+            "suite": "--suite",
+            "certify_json": "--certify-json",
+            "attack_json": "--attack-json",
+        }
+        raise UsageError(
+            f"--from re-renders earlier results and cannot be combined with {names[clash[0]]}"
+        )
+    from sarob_audit.reports.assemble import with_gates
+
+    report = load_results(source)
+    if not gates:
+        gates = parse_gates(g.text for g in report.verdict.gates)
+    report = with_gates(report, evaluate(report, gates))
+    folder = source if source.is_dir() else source.parent
+    return report, out_dir or folder
+
+
+def _config(ctx, policy, gates, **opts) -> ReportConfig:
+    suite = opts["suite"]
+    values = {k: opts[k] for k in ("norm", "weights", "episodes", "seed")}
+    if suite is not None:
+        from sarob_audit.attacks import load_suite
+
+        s = load_suite(suite)
+        s.check_model(policy.env_id)
+        for key in values:
+            default = getattr(s, key)
+            if not _given(ctx, key) and default is not None:
+                if key == "weights" and not isinstance(default, str):
+                    default = ",".join(str(float(w)) for w in default)
+                values[key] = default
+    return ReportConfig(
+        norm=Norm.parse(values["norm"]),
+        weights=values["weights"],
+        eps=tuple(parse_floats(opts["eps"], "--eps")),
+        episodes=int(values["episodes"]),
+        seed=int(values["seed"]),
+        strategy=opts["strategy"],
+        tau=opts["tau"],
+        cell_budget=opts["cell_budget"],
+        top=opts["top"],
+        dims=opts["dims"],
+        slices=opts["slices"],
+        suite=suite,
+        attacks=not opts["no_attacks"],
+        gates=gates,
+    )
+
+
+def _print_outcome(report: AuditReport, folder: Path) -> None:
+    """Failing gates and checks first, then passing gates, then where the report went."""
+    v = report.verdict
+
+    def gate_line(g) -> str:
+        return escape(f"{g.metric} = {g.shown}, required {g.op} {g.threshold}")
+
+    for g in v.gates:
+        if not g.passed:
+            out.print(f"[bold red]FAIL[/] {gate_line(g)}", highlight=False)
+    for c in v.checks:
+        if not c.passed:
+            out.print(f"[bold red]FAIL[/] {escape(f'{c.name} check: {c.detail}')}", highlight=False)
+    for g in v.gates:
+        if g.passed:
+            out.print(f"[green]pass[/] {gate_line(g)}", highlight=False)
+    verdict = "[bold green]PASS[/]" if report.passed else "[bold red]FAIL[/]"
+    where = escape(f"{folder}/ (index.html, report.md, results.json)")
+    out.print(f"{verdict} report written to {where}", highlight=False)
+
+
+def _check_gates_need(gates, attacks: bool) -> None:
+    """Refuse attack gates up front when no attack will run (before any work)."""
+    for g in gates:
+        if g.selector is not None and not attacks:
+            raise UsageError(f"gate {g.text!r} needs attack results: drop --no-attacks or the gate")
+
+
+@handle_errors
+def report(
+    ctx: typer.Context,
+    model: str = typer.Argument(
+        None, help="Checkpoint path or bundled model name (default: the bundled default)."
+    ),
+    out_dir: Path = typer.Option(
+        None, "--out", help="Report folder (default: reports/<model name>)."
+    ),
+    suite: Path = typer.Option(
+        None, "--suite", help="Attack suite file (TOML); default: gaussian, pgd and cell at --eps."
+    ),
+    no_attacks: bool = typer.Option(
+        False, "--no-attacks", help="Certify and map only; run no attack."
+    ),
+    norm: Norm = typer.Option(
+        Norm.INF, "--norm", help="Perturbation norm of certificates and attacks: inf, 2 or 1."
+    ),
+    weights: str = typer.Option(
+        None, "--weights", help="Norm weights: 'range' (U - L) or comma-separated numbers."
+    ),
+    eps: str = typer.Option(
+        ",".join(f"{e:g}" for e in DEFAULT_EPS), "--eps", help="Budgets for the certified fraction."
+    ),
+    episodes: int = typer.Option(
+        10, "--episodes", help="Seeded episodes (certified states and every attack row)."
+    ),
+    seed: int = typer.Option(0, "--seed", help="Episode i is reset with seed + i."),
+    dims: str = typer.Option(
+        None, "--dims", help="Grids with more than 2 dimensions: the pair to map, e.g. 0,2."
+    ),
+    slices: int = typer.Option(
+        3, "--slices", help="Grids with more than 2 dimensions: slices through chosen states."
+    ),
+    top: int = typer.Option(5, "--top", help="How many smallest-certificate states to list."),
+    strategy: Strategy = typer.Option(
+        Strategy.AUTO, "--strategy", help="Certification: auto, global or local."
+    ),
+    tau: float = typer.Option(
+        None, "--tau", help="Continuous actions: same action within this l_inf distance."
+    ),
+    cell_budget: int = typer.Option(
+        DEFAULT_CELL_BUDGET, "--cell-budget", help="Local strategy: cells per state."
+    ),
+    fail_under: list[str] = typer.Option(
+        None, "--fail-under", help="CI gate, e.g. 'certified@0.01>=0.9' (repeatable)."
+    ),
+    from_results: Path = typer.Option(
+        None, "--from", help="Re-render an earlier results.json without recomputing."
+    ),
+    certify_json: Path = typer.Option(
+        None, "--certify-json", help="Use this 'certify --json' output instead of certifying."
+    ),
+    attack_json: Path = typer.Option(
+        None, "--attack-json", help="Use this 'attack --json' output instead of attacking."
+    ),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bars."),
+) -> None:
+    """Certify and attack a model, then write index.html, report.md and results.json.
+
+    Exit codes: 0 every gate passed, 1 a gate or the consistency check failed, 2 usage error,
+    3 bad input.
+    """
+    gates = parse_gates(fail_under)
+    dims_pair = parse_dims(dims)
+    if from_results is not None:
+        result, folder = _rerender(ctx, from_results, out_dir, gates)
+    else:
+        _check_gates_need(gates, not no_attacks or attack_json is not None)
+        policy = load_model(model)
+        config = _config(
+            ctx,
+            policy,
+            gates,
+            suite=suite,
+            norm=norm,
+            weights=weights,
+            episodes=episodes,
+            seed=seed,
+            eps=eps,
+            strategy=strategy,
+            tau=tau,
+            cell_budget=cell_budget,
+            top=top,
+            dims=dims_pair,
+            slices=slices,
+            no_attacks=no_attacks,
+        )
+        result = build_report(
+            policy,
+            config,
+            checkpoint=model or DEFAULT_MODEL,
+            command=command_line(ctx),
+            certify_doc=read_document(certify_json, "certify") if certify_json else None,
+            attack_doc=read_document(attack_json, "attack") if attack_json else None,
+            progress=cli_progress(quiet),
+        )
+        folder = out_dir or DEFAULT_FOLDER / result.title
+    write_report(result, folder)
+    summary = os.environ.get("GITHUB_STEP_SUMMARY")
+    if summary:
+        append_step_summary(summary, result)
+    _print_outcome(result, folder)
+    if not result.passed:
+        raise typer.Exit(1)

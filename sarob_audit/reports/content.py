@@ -1,0 +1,504 @@
+"""The report's content as plain blocks, shared by the Markdown and HTML renderers.
+
+:func:`layout` turns an :class:`AuditReport` into seven numbered sections of text, tables and
+figure slots, in the report's fixed order. The renderers only format these blocks, so the two
+formats always say the same thing: Markdown prints a figure slot as its text alternative and
+data table, HTML draws the figure next to them.
+
+Numbers are shown at one precision everywhere (the precision gates compare at): fractions as
+percentages with one decimal, returns with one decimal, certificates and states with four
+significant digits.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from sarob_audit.reports.figures import action_name, curve_key, slice_title
+from sarob_audit.reports.model import AuditReport, MapSlice
+
+NORM_LABELS = {"inf": "l_inf", "2": "l_2", "1": "l_1"}
+
+
+# ----------------------------------------------------------------------- blocks
+@dataclass(frozen=True)
+class Text:
+    """A paragraph; ``kind`` is ``p``, ``pass``, ``fail`` or ``code``."""
+
+    text: str
+    """The paragraph."""
+    kind: str = "p"
+    """How to show it."""
+
+
+@dataclass(frozen=True)
+class Table:
+    """A table of text cells."""
+
+    headers: tuple[str, ...]
+    """Column headers."""
+    rows: tuple[tuple[str, ...], ...]
+    """Rows of cells."""
+    align: str = ""
+    """One letter per column, ``l`` or ``r`` (default: all left)."""
+    caption: str | None = None
+    """A short title above the table."""
+
+
+@dataclass(frozen=True)
+class Bullets:
+    """A list of short items."""
+
+    items: tuple[str, ...]
+    """The items."""
+
+
+@dataclass(frozen=True)
+class FigureSlot:
+    """Where a figure goes, with its text alternative and data table."""
+
+    key: str
+    """Which figure (see :func:`sarob_audit.reports.html.figure_for`)."""
+    title: str
+    """Caption."""
+    alt: str
+    """Text alternative describing what the figure shows."""
+    table: Table | None
+    """The data behind the figure, or a summary of it."""
+
+
+Block = Text | Table | Bullets | FigureSlot
+
+
+@dataclass(frozen=True)
+class Section:
+    """A numbered section of the report."""
+
+    number: int
+    """1 .. 7."""
+    title: str
+    """Heading."""
+    anchor: str
+    """Identifier for links (``verdict``, ``threat-model`` ...)."""
+    blocks: tuple[Block, ...]
+    """Content in order."""
+
+
+# ------------------------------------------------------------------- formatting
+def num(x: float | None, digits: int = 4) -> str:
+    """Four significant digits; ``inf``; ``-`` for a missing value."""
+    if x is None or (isinstance(x, float) and math.isnan(x)):
+        return "-"
+    if math.isinf(x):
+        return "inf" if x > 0 else "-inf"
+    return f"{x:.{digits}g}"
+
+
+def pct(x: float | None) -> str:
+    """A fraction as a percentage with one decimal."""
+    return "-" if x is None or math.isnan(x) else f"{100 * x:.1f}%"
+
+
+def ret(x: float) -> str:
+    """A return with one decimal."""
+    return "-" if math.isnan(x) else f"{x:.1f}"
+
+
+def vec(v) -> str:
+    """A state or witness: ``[0.1235, -0.003]``."""
+    return "-" if v is None else "[" + ", ".join(num(x) for x in v) + "]"
+
+
+def norm_label(norm: str) -> str:
+    return NORM_LABELS.get(norm, f"l_{norm}")
+
+
+def _seeds(seeds) -> str:
+    seeds = list(seeds)
+    if len(seeds) > 2 and seeds == list(range(seeds[0], seeds[0] + len(seeds))):
+        return f"{seeds[0]}-{seeds[-1]}"
+    return ", ".join(map(str, seeds)) or "none"
+
+
+# ------------------------------------------------------------------- sections
+def _verdict(r: AuditReport) -> Section:
+    v = r.verdict
+    failed = v.failed
+    gates_failed = sum(not g.passed for g in v.gates)
+    checks_failed = sum(not c.passed for c in v.checks)
+    if failed:
+        parts = []
+        if gates_failed:
+            parts.append(f"{gates_failed} of {len(v.gates)} gates failed")
+        if checks_failed:
+            parts.append(", ".join(f"the {c.name} check failed" for c in v.checks if not c.passed))
+        head = Text("FAIL: " + "; ".join(parts) + ".", "fail")
+    elif v.gates:
+        head = Text(
+            f"PASS: all {len(v.gates)} gates passed"
+            + (" and every check held." if v.checks else "."),
+            "pass",
+        )
+    else:
+        head = Text(
+            "PASS: no gate was given (--fail-under), and every check held."
+            if v.checks
+            else "No gate was given (--fail-under) and no check applies.",
+            "pass",
+        )
+    rows = [
+        ("FAIL" if not g.passed else "pass", g.metric, g.shown, f"{g.op} {g.threshold}")
+        for g in v.gates
+    ]
+    rows += [
+        ("FAIL" if not c.passed else "pass", f"{c.name} check", c.detail, "always on")
+        for c in v.checks
+    ]
+    blocks: list = [head]
+    if rows:
+        blocks.append(Table(("result", "gate", "value", "required"), tuple(rows), "llrl"))
+    return Section(1, "Verdict", "verdict", tuple(blocks))
+
+
+def _threat(r: AuditReport) -> Section:
+    t = r.threat_model
+    label = norm_label(t.norm)
+    if t.weights_kind == "unit":
+        weights = "unit: w = 1 in every dimension"
+    elif t.weights_kind == "range":
+        weights = f"range: w = U - L = {vec(t.weights)}"
+    else:
+        weights = f"custom: w = {vec(t.weights)}"
+    actions = (
+        "discrete: an action changes when the argmax changes"
+        if t.tau is None
+        else (f"continuous: actions within tau = {num(t.tau)} (l_inf) count as the same")
+    )
+    bpda = (
+        ", ".join(t.bpda_attacks) + " (straight-through gradient through the abstraction layer)"
+        if t.bpda_attacks
+        else "none of the attacks run used a gradient"
+    )
+    rows = (
+        ("norm", f"{label}: ||delta|| = ||delta / w||_{'inf' if t.norm == 'inf' else t.norm}"),
+        ("weights", weights),
+        ("units of eps", t.units),
+        ("actions", actions),
+        ("out-of-bounds states", t.out_of_bounds),
+        ("BPDA", bpda),
+        (
+            "episodes",
+            f"{t.episodes} (seeds {_seeds(t.seeds)}; episode i is reset with seed {t.seed} + i)",
+        ),
+        ("certified states", t.states_source),
+    )
+    return Section(2, "Threat model", "threat-model", (Table(("", ""), rows),))
+
+
+def _card(r: AuditReport) -> Section:
+    m = r.model
+    g = m.grid
+    dims = Table(
+        ("dim", "name", "low", "high", "granularity", "cells"),
+        tuple(
+            (
+                str(i),
+                g.labels[i],
+                num(g.low[i], 6),
+                num(g.high[i], 6),
+                num(g.granularity[i], 6),
+                str(g.shape[i]),
+            )
+            for i in range(len(g.low))
+        ),
+        "llrrrr",
+        "grid",
+    )
+    rows = [
+        ("checkpoint", m.checkpoint),
+        ("environment", m.env_id or "not recorded"),
+        ("algorithm", m.algorithm or "not recorded"),
+        ("grid", f"{'x'.join(map(str, g.shape))} = {g.n_cells:,} cells"),
+        ("actions", m.action_semantics),
+        ("network", m.architecture),
+        ("checkpoint SHA-256 (file)", m.file_sha256 or "not loaded from a file"),
+        ("checkpoint SHA-256 (tensors)", m.tensor_sha256),
+    ]
+    rows += [(f"training: {k}", v) for k, v in m.provenance.items()] or [
+        ("training", "no provenance recorded")
+    ]
+    rows += [("versions", ", ".join(f"{k} {v}" for k, v in m.versions.items()))]
+    return Section(
+        3,
+        "Model card",
+        "model-card",
+        (
+            Table(("", ""), tuple(rows)),
+            dims,
+            Text("Command that produced this report:"),
+            Text(m.command, "code"),
+        ),
+    )
+
+
+def _quantiles(radii: np.ndarray) -> Table:
+    qs = (0.0, 0.1, 0.25, 0.5, 0.75, 0.9, 1.0)
+    rows = []
+    if len(radii):
+        s = np.sort(radii)
+        for q in qs:
+            # The order statistic at rank ceil(q * n) (a value some state really has).
+            k = min(len(s) - 1, max(0, math.ceil(q * len(s)) - 1))
+            rows.append((f"{q:.0%}", num(float(s[k]))))
+    return Table(("quantile", "certificate"), tuple(rows), "rr", "certificate quantiles")
+
+
+def _certification(r: AuditReport) -> Section:
+    c = r.certification
+    label = norm_label(r.threat_model.norm)
+    how = "exactly" if c.exact else f"({c.not_exact} as lower bounds)"
+    intro = Text(
+        f"{c.states:,} visited states certified {how} with the {c.strategy} strategy ({label}). "
+        f"Smallest certificate {num(c.min)}, median {num(c.median)}, mean {num(c.mean)}. "
+        "A state is certified at eps when its certificate exceeds eps: then no perturbation with "
+        "||delta|| <= eps changes its action."
+    )
+    fractions = Table(
+        ("eps", "certified", "states"),
+        tuple(
+            (num(a.eps), pct(a.fraction), f"{round(a.fraction * c.states):,} of {c.states:,}")
+            for a in c.certified
+        ),
+        "rrr",
+        "certified fraction",
+    )
+    finite = c.radii[np.isfinite(c.radii)]
+    inf_share = 1 - len(finite) / len(c.radii) if len(c.radii) else 0.0
+    cdf = FigureSlot(
+        "cdf",
+        "Distribution of certificates over visited states",
+        f"Step plot of the fraction of the {c.states:,} visited states whose {label} certificate is at "
+        f"most x. Half of the states have a certificate of at most {num(c.median)}; "
+        f"{pct(inf_share)} have no differing cell at all. Dashed lines mark the budgets "
+        + ", ".join(f"{num(a.eps)} ({pct(a.fraction)} certified)" for a in c.certified)
+        + ".",
+        _quantiles(c.radii),
+    )
+    labels = r.model.action_labels
+    low = Table(
+        ("#", "state", "action", "certificate", "witness", "witness action"),
+        tuple(
+            (
+                str(s.index),
+                vec(s.state),
+                action_name(s.action, labels),
+                num(s.radius) + ("" if s.exact else " (lower bound)"),
+                vec(s.witness) if s.witness is not None else "none: no cell differs",
+                action_name(s.witness_action, labels) if s.witness_action is not None else "-",
+            )
+            for s in c.smallest
+        ),
+        "rlrrll",
+        f"the {len(c.smallest)} smallest certificates",
+    )
+    return Section(4, "Certification", "certification", (intro, fractions, cdf, low))
+
+
+def _cert_summary(s: MapSlice) -> Table:
+    v = s.certificates
+    finite = v[np.isfinite(v)]
+    rows = (
+        ("cells", f"{v.size:,}"),
+        ("smallest", num(float(finite.min())) if finite.size else "-"),
+        ("median (finite)", num(float(np.median(finite))) if finite.size else "-"),
+        ("largest (finite)", num(float(finite.max())) if finite.size else "-"),
+        ("no differing cell (inf)", pct(1 - finite.size / v.size) if v.size else "-"),
+    )
+    return Table(("statistic", "value"), rows, "lr", "heatmap summary")
+
+
+def _action_counts(s: MapSlice, labels, discrete: bool) -> Table:
+    if not discrete:
+        a = s.actions
+        rows = (
+            ("min", num(float(a.min()))),
+            ("median", num(float(np.median(a)))),
+            ("max", num(float(a.max()))),
+        )
+        return Table(("first action component", "value"), rows, "lr", "actions on the slice")
+    values, counts = np.unique(s.actions, return_counts=True)
+    regions = (
+        {}
+        if s.regions is None
+        else {int(a): len(np.unique(s.regions[s.actions == a])) for a in values}
+    )
+    rows = tuple(
+        (action_name(int(a), labels), f"{int(n):,}", str(regions.get(int(a), "-")))
+        for a, n in zip(values, counts)
+    )
+    return Table(
+        ("action", "cells", "regions meeting the slice"), rows, "lrr", "actions on the slice"
+    )
+
+
+def _maps(r: AuditReport) -> Section:
+    mp = r.maps
+    if mp is None:
+        why = [n.text for n in r.notes if n.text.startswith("Maps were not drawn")]
+        return Section(5, "Maps", "maps", (Text(why[0] if why else "Maps were not drawn."),))
+    card = r.model
+    discrete = r.threat_model.action_kind == "discrete"
+    label = norm_label(r.threat_model.norm)
+    blocks: list = [Text(f"Shown: {mp.dims_reason}.")]
+    states = {s.index: s for s in r.certification.smallest}
+    for k, s in enumerate(mp.slices):
+        x, y = card.grid.labels[s.dims[0]], card.grid.labels[s.dims[1]]
+        where = slice_title(s)
+        through = f" through state #{s.through}" if s.through is not None else ""
+        plane = f"{x} (x) against {y} (y)" + (f", with {where}" if where else "") + through
+        state = states.get(s.through)
+        mark = f" The cross marks state #{s.through} at {vec(state.state)}." if state else ""
+        present = len(np.unique(s.actions)) if discrete else None
+        blocks.append(
+            FigureSlot(
+                f"actions-{k}",
+                f"Action map: {plane}",
+                f"Map of the action of each of the {s.actions.size:,} cells of the plane {plane}"
+                + (
+                    f"; {present} different actions appear and black lines separate same-action regions."
+                    if discrete
+                    else "; colour is the first action component."
+                )
+                + mark,
+                _action_counts(s, card.action_labels, discrete),
+            )
+        )
+        if s.certificates is not None:
+            finite = s.certificates[np.isfinite(s.certificates)]
+            blocks.append(
+                FigureSlot(
+                    f"certificates-{k}",
+                    f"Certificate heatmap: {plane}",
+                    f"Heatmap of the {label} certificate of each cell centre of the plane {plane}, dark for "
+                    f"small and light for large; the smallest is {num(float(finite.min())) if finite.size else '-'}"
+                    + (
+                        "; grey cells have an infinite certificate (no cell of another action exists)"
+                        if finite.size < s.certificates.size
+                        else ""
+                    )
+                    + ".",
+                    _cert_summary(s),
+                )
+            )
+    if mp.ball is not None:
+        b = mp.ball
+        i, j = b.dims
+        xw = "none" if b.witness_inf is None else vec((b.witness_inf[i], b.witness_inf[j]))
+        x2 = "none" if b.witness_2 is None else vec((b.witness_2[i], b.witness_2[j]))
+        blocks.append(
+            FigureSlot(
+                "ball",
+                f"State #{b.index} with its certificate balls",
+                f"Close-up of state #{b.index} at {vec((b.state[i], b.state[j]))} (action "
+                f"{action_name(b.action, card.action_labels)}) in the plane of dimensions {i} and {j}: the "
+                f"l_inf ball (square) of radius {num(b.radius_inf)} touches the nearest differing cell at "
+                f"{xw}, the l_2 ball (ellipse for unequal weights) of radius {num(b.radius_2)} at {x2}.",
+                Table(
+                    ("norm", "certificate", "witness"),
+                    (
+                        ("l_inf", num(b.radius_inf), vec(b.witness_inf)),
+                        ("l_2", num(b.radius_2), vec(b.witness_2)),
+                    ),
+                    "lrl",
+                    "certificates of the drawn state",
+                ),
+            )
+        )
+    if mp.regions:
+        blocks.append(
+            Table(
+                ("region", "action", "cells"),
+                tuple(
+                    (str(g.id), action_name(g.action, card.action_labels), f"{g.size:,}")
+                    for g in mp.regions
+                ),
+                "rlr",
+                f"largest same-action regions ({mp.region_count:,} in the whole grid)",
+            )
+        )
+    return Section(5, "Maps", "maps", tuple(blocks))
+
+
+def _attacks(r: AuditReport) -> Section:
+    a = r.attacks
+    if a is None:
+        return Section(6, "Attacks", "attacks", (Text("No attack was run."),))
+    rows = tuple(
+        (
+            row.label,
+            ret(row.mean) + " ± " + ret(row.std),
+            ret(row.min),
+            pct(row.action_change_rate),
+            num(row.mean_perturbation),
+            "yes" if row.bpda else "no",
+        )
+        for row in a.rows
+    )
+    table = Table(
+        (
+            "attack",
+            "return (mean ± std)",
+            "worst episode",
+            "action changed",
+            "mean ||delta||",
+            "BPDA",
+        ),
+        rows,
+        "lrrrrl",
+        f"{r.threat_model.episodes} seeded episodes per row; suite: {a.suite}",
+    )
+    blocks: list = [table]
+    curves = [row for row in a.rows if row.budget is not None]
+    if curves:
+        keys = list(dict.fromkeys(curve_key(row) for row in curves))
+        blocks.append(
+            FigureSlot(
+                "returns",
+                "Return against the budget",
+                "Mean accumulated reward with one-standard-deviation error bars against the attack budget for "
+                + ", ".join(keys)
+                + "; the black line and band are the unperturbed return. The numbers are "
+                "in the attack table above.",
+                None,
+            )
+        )
+    blocks.append(
+        Text(
+            ("Consistency check passed: " if a.consistency.passed else "Consistency check FAILED: ")
+            + a.consistency.detail
+            + ".",
+            "pass" if a.consistency.passed else "fail",
+        )
+    )
+    return Section(6, "Attacks", "attacks", tuple(blocks))
+
+
+def _notes(r: AuditReport) -> Section:
+    items = tuple(("Warning: " if n.level == "warning" else "") + n.text for n in r.notes)
+    return Section(7, "Notes", "notes", (Bullets(items),) if items else (Text("Nothing to note."),))
+
+
+def layout(report: AuditReport) -> tuple[Section, ...]:
+    """The seven sections of a report, in order."""
+    return (
+        _verdict(report),
+        _threat(report),
+        _card(report),
+        _certification(report),
+        _maps(report),
+        _attacks(report),
+        _notes(report),
+    )
