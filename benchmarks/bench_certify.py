@@ -25,11 +25,13 @@ from sarob_audit.certify import certify, sweep
 from sarob_audit.certify.maps import certificate_map
 from sarob_audit.certify.sweep import cell_features_range
 
+CLOCK = time.perf_counter
+
 
 def timed(fn):
-    t0 = time.perf_counter()
+    t0 = CLOCK()
     result = fn()
-    return time.perf_counter() - t0, result
+    return CLOCK() - t0, result
 
 
 def bare_forward(policy, feats, batch: int) -> None:
@@ -38,10 +40,17 @@ def bare_forward(policy, feats, batch: int) -> None:
             policy.net(feats[start : start + batch]).argmax(dim=1)
 
 
-def literal_certificate(grid, lo, hi, actions, state, action, w) -> float:
+NORM_OF = {
+    "inf": lambda gap: gap.max(axis=1),
+    "2": lambda gap: np.sqrt((gap * gap).sum(axis=1)),
+    "1": lambda gap: gap.sum(axis=1),
+}
+
+
+def literal_certificate(grid, lo, hi, actions, state, action, w, norm) -> float:
     """The paper's procedure: distance from the state to every cell, minimum over differing ones."""
     gap = np.maximum(0.0, np.maximum(lo - state, state - hi)) / w  # (N, n)
-    dist = gap.max(axis=1)
+    dist = NORM_OF[norm](gap)
     other = actions != action
     return float(dist[other].min()) if other.any() else float("inf")
 
@@ -66,36 +75,40 @@ def bench_sweep_and_map(hidden, repeats) -> None:
     return policy, table
 
 
-def bench_per_state(policy, table, n_states: int, n_literal: int) -> None:
+def bench_per_state(policy, table, n_states: int, n_literal: int, norm: str = "inf") -> None:
     grid = policy.grid
     rng = np.random.default_rng(0)
     states = rng.uniform(grid.low_array, grid.high_array, size=(n_states, grid.n))
-    t_ours, certs = timed(lambda: certify(policy, states, "inf", table=table))
+    t_ours, certs = timed(lambda: certify(policy, states, norm, table=table))
     idx = grid.unravel(np.arange(grid.n_cells))
     lo, hi = grid.cell_region(idx)
     flat = table.flat
     w = np.ones(grid.n)
     pick = states[:n_literal]
     t_lit, lit = timed(
-        lambda: [literal_certificate(grid, lo, hi, flat, s, a, w) for s, a in zip(pick, certs.actions[:n_literal])]
+        lambda: [literal_certificate(grid, lo, hi, flat, s, a, w, norm) for s, a in zip(pick, certs.actions[:n_literal])]
     )
     assert np.allclose(lit, certs.radius[:n_literal], rtol=1e-9), "literal and fast certificates disagree"
     per_ours, per_lit = t_ours / n_states, t_lit / n_literal
-    print(f"[per-state] {n_states} states on {grid.n_cells:,} cells (literal on the first {n_literal})")
+    print(f"[per-state, {norm}] {n_states} states on {grid.n_cells:,} cells (literal on the first {n_literal})")
     print(f"  ours {per_ours * 1e6:.1f} us/state, literal {per_lit * 1e3:.2f} ms/state: "
           f"speed-up {per_lit / per_ours:.0f}x (target >= 100x); results identical on the subset")
 
 
 def bench_local(n_states: int) -> None:
     grid = Grid([-1.0] * 11, [1.0] * 11, 2 / 16)  # 16^11 = 1.8e13 cells: far too many to sweep
-    policy = AbstractPolicy.mlp(grid, (64, 64), 3, seed=0)
     rng = np.random.default_rng(1)
     states = rng.uniform(-1, 1, size=(n_states, 11))
-    for norm in ("inf", "2", "1"):
-        t, certs = timed(lambda norm=norm: certify(policy, states, norm, strategy="local"))
-        print(f"[local] 11-D grid {grid.n_cells:.2e} cells, {norm}: {n_states / t:.1f} states/s, "
-              f"{int((~certs.exact).sum())} lower bounds, median {np.median(certs.cells_evaluated):.0f} "
-              "cells evaluated per state")
+    for scale in (1.0, 10.0):  # first-layer weights x10: a finer decision boundary
+        policy = AbstractPolicy.mlp(grid, (64, 64), 3, seed=0)
+        with torch.no_grad():
+            policy.net[0].weight.mul_(scale)
+        for norm in ("inf", "2", "1"):
+            t, certs = timed(lambda norm=norm, policy=policy: certify(policy, states, norm, strategy="local"))
+            print(f"[local] 11-D grid {grid.n_cells:.2e} cells, MLP 64x64 (first layer x{scale:g}), {norm}: "
+                  f"{n_states / t:.1f} states/s, {int(certs.exact.sum())}/{n_states} exact "
+                  f"(others are lower bounds at the {certs.cells_evaluated.max():,}-cell budget), "
+                  f"median {np.median(certs.cells_evaluated):.0f} cells evaluated per state")
 
 
 def main() -> None:
@@ -105,10 +118,18 @@ def main() -> None:
     parser.add_argument("--states", type=int, default=10_000)
     parser.add_argument("--literal", type=int, default=50)
     parser.add_argument("--local-states", type=int, default=200)
+    parser.add_argument(
+        "--clock", choices=["wall", "cpu"], default="wall",
+        help="wall time, or process CPU time (steadier on a shared machine)",
+    )
     args = parser.parse_args()
+    global CLOCK
+    CLOCK = time.perf_counter if args.clock == "wall" else time.process_time
+    print(f"clock: {args.clock}, torch threads: {torch.get_num_threads()}")
     hidden = tuple(int(h) for h in args.hidden.split(","))
     policy, table = bench_sweep_and_map(hidden, args.repeats)
-    bench_per_state(policy, table, args.states, args.literal)
+    for norm in ("inf", "2", "1"):
+        bench_per_state(policy, table, args.states, args.literal, norm)
     bench_local(args.local_states)
 
 

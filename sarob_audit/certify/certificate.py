@@ -31,7 +31,7 @@ from enum import Enum
 import numpy as np
 
 from sarob_audit.certify.norms import Norm, resolve_weights
-from sarob_audit.certify.search import axis_distances, nearest_differing
+from sarob_audit.certify.search import axis_distances, nearest_differing, table_search
 from sarob_audit.certify.sweep import MAX_SWEEP_CELLS, ActionTable, check_sweepable, sweep
 from sarob_audit.core.policy import AbstractPolicy
 from sarob_audit.errors import ConfigError
@@ -171,50 +171,75 @@ def certify(
         if table is None:
             check_sweepable(grid, MAX_SWEEP_CELLS)
             table = sweep(policy, progress=progress)
-        actions = table.lookup(cells)
-
-        def cell_actions(idx):
-            return table.lookup(idx)
-
-        min_batch = 4096
+        job = _Job(grid, spec, norm, w, strategy, cell_budget, table.lookup, table)
     else:
-        actions = policy.cell_actions(cells)
-        cell_actions = policy.cell_actions
-        min_batch = 64
-    return _certify_states(
-        grid, spec, s, cells, actions, cell_actions, norm, w, strategy, cell_budget, min_batch, progress, t0
-    )
+        job = _Job(grid, spec, norm, w, strategy, cell_budget, policy.cell_actions, None)
+    return _certify_states(job, s, cells, progress, t0)
 
 
-def _certify_states(grid, spec, s, cells, actions, cell_actions, norm, w, strategy, budget, min_batch, progress, t0):
+@dataclass(frozen=True)
+class _Job:
+    """What every state's search shares."""
+
+    grid: object
+    spec: object
+    norm: Norm
+    weights: np.ndarray
+    strategy: Strategy
+    budget: int
+    cell_actions: object  # (M, n) cell indices -> actions
+    table: ActionTable | None  # the swept table (global strategy)
+
+    def search(self, state: np.ndarray, action: np.ndarray):
+        """The nearest differing cell of one state (exact, or a budgeted lower bound)."""
+        dists = axis_distances(self.grid, state, self.weights)
+
+        def differs(idx):
+            return self.spec.differs(self.cell_actions(idx), np.broadcast_to(action, (len(idx), *action.shape)))
+
+        if self.table is not None:
+            table = self.table.actions
+
+            def differs_block(box):
+                block = table[box]
+                if self.spec.is_discrete:
+                    return block != action
+                return np.abs(block - action).max(axis=-1) > self.spec.tau
+
+            return table_search(dists, self.norm, differs_block, differs)
+
+        return nearest_differing(dists, self.norm, differs, budget=self.budget, min_batch=64)
+
+
+def _certify_states(job: _Job, s, cells, progress, t0) -> Certificates:
     b, n = s.shape
+    spec, norm = job.spec, job.norm
+    actions = job.cell_actions(cells)
     radius = np.empty(b)
     exact = np.ones(b, dtype=bool)
     witness = np.full((b, n), np.nan)
     witness_cell = np.full((b, n), -1, dtype=np.int64)
-    w_action = np.full(actions.shape, -1 if spec.is_discrete else np.nan, dtype=actions.dtype if spec.is_discrete else np.float64)
+    if spec.is_discrete:
+        w_action = np.full(actions.shape, -1, dtype=actions.dtype)
+    else:
+        w_action = np.full(actions.shape, np.nan)
     evaluated = np.zeros(b, dtype=np.int64)
     safety = 1.0 - 8 * n * np.finfo(np.float64).eps if norm is not Norm.INF else 1.0
-    with progress.task(f"certifying ({strategy.value}, {norm.label})", total=b) as bar:
+    with progress.task(f"certifying ({job.strategy.value}, {norm.label})", total=b) as bar:
         for k in range(b):
-            a = actions[k : k + 1]
-
-            def differs(idx, a=a):
-                return spec.differs(cell_actions(idx), np.broadcast_to(a, (len(idx),) + a.shape[1:]))
-
-            out = nearest_differing(axis_distances(grid, s[k], w), norm, differs, budget=budget, min_batch=min_batch)
+            out = job.search(s[k], actions[k])
             radius[k] = out.radius * safety if np.isfinite(out.radius) else out.radius
             exact[k] = out.exact
             evaluated[k] = out.evaluated
             if out.cell is not None:
                 witness_cell[k] = out.cell
-                witness[k] = _witness(grid, s[k], out.cell)
-                w_action[k] = cell_actions(out.cell[None, :])[0]
+                witness[k] = _witness(job.grid, s[k], out.cell)
+                w_action[k] = job.cell_actions(out.cell[None, :])[0]
             bar.advance(1)
     return Certificates(
         norm=norm,
-        weights=w,
-        strategy=strategy,
+        weights=job.weights,
+        strategy=job.strategy,
         tau=0.0 if spec.is_discrete else spec.tau,
         states=s,
         cells=cells,

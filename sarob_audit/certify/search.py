@@ -121,9 +121,97 @@ def nearest_differing(
         evaluated += len(cells)
         hit = differs(cells) if len(cells) else np.zeros(0, dtype=bool)
         if hit.any():
-            d = total[hit]
-            best = int(np.argmin(d))
-            radius = float(norm.root(d[best]))
-            return SearchOutcome(radius, cells[hit][best], True, evaluated)
+            best = _pick(total[hit], cells[hit], dists)
+            return SearchOutcome(float(norm.root(total[hit][best])), cells[hit][best], True, evaluated)
         prev_t, prev_box = t, box[t]
     return SearchOutcome(float("inf"), None, True, evaluated)
+
+
+def _box_ranges(dists: list[np.ndarray], thresholds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per threshold and dimension, the index range ``{j : D_i[j] <= t}`` as ``first, last``.
+
+    ``D_i`` falls to 0 at the state's own index and rises on both sides, so the range is
+    contiguous; both ends come from one ``searchsorted`` per side. Shapes ``(T, n)``.
+    """
+    first, last = [], []
+    for d in dists:
+        c = int(np.argmin(d))
+        left = d[: c + 1][::-1]  # non-decreasing away from the state's index
+        right = d[c + 1 :]
+        first.append(c + 1 - np.searchsorted(left, thresholds, side="right"))
+        last.append(c + np.searchsorted(right, thresholds, side="right"))
+    return np.stack(first, axis=1), np.stack(last, axis=1)
+
+
+def table_search(
+    dists: list[np.ndarray],
+    norm: Norm,
+    differs_block: Callable[[tuple[slice, ...]], np.ndarray],
+    differs_cells: Callable[[np.ndarray], np.ndarray],
+) -> SearchOutcome:
+    """Exact nearest differing cell using a full action table (the global strategy).
+
+    The cells within l_inf distance ``t`` form an index box, a slice of the table, so
+    ``differs_block(box)`` answers "does any cell within ``t`` differ?" at C speed. A galloping
+    search over the per-dimension distance values finds the smallest such ``t``: that is the
+    l_inf certificate, and every differing cell in that box is at distance exactly ``t``. For
+    l_1 and l_2, the nearest differing cell of that box gives an upper bound ``U``; the cells of
+    the l_p ball of radius ``U`` are then enumerated (pruned, dimension by dimension) and looked
+    up, and the nearest differing one is exact. Ties go to the smallest sum of gaps.
+    """
+    thresholds = np.unique(np.concatenate(dists))
+    first, last = _box_ranges(dists, thresholds)
+
+    def box_at(k: int) -> tuple[slice, ...]:
+        return tuple(slice(int(a), int(b) + 1) for a, b in zip(first[k], last[k]))
+
+    # Gallop outwards from the smallest box (probes stay near the answer's size, never half
+    # the grid), then bisect between the last miss and the first hit.
+    top = len(thresholds) - 1
+    lo, step = 0, 1
+    while True:
+        probe = min(lo + step - 1, top)
+        if differs_block(box_at(probe)).any():
+            hi = probe
+            break
+        if probe == top:
+            return SearchOutcome(float("inf"), None, True, int(np.prod([len(d) for d in dists])))
+        lo, step = probe + 1, step * 2
+    while lo < hi:  # smallest threshold whose box holds a differing cell
+        mid = (lo + hi) // 2
+        if differs_block(box_at(mid)).any():
+            hi = mid
+        else:
+            lo = mid + 1
+    t = thresholds[lo]
+    box = box_at(lo)
+    block = differs_block(box)
+    power, cell = _nearest_in_box(dists, norm, box, block)
+    if norm is Norm.INF:
+        return SearchOutcome(float(t), cell, True, int(block.size))
+    # l_1 / l_2: every cell closer than this cell lies in the l_p ball of its distance.
+    reach = float(norm.root(power)) * (1 + 1e-12)
+    index = [np.flatnonzero(d <= reach) for d in dists]
+    pos, total = _ball([d[i] for d, i in zip(dists, index)], norm, power, cap=np.iinfo(np.int64).max)
+    cells = np.stack([index[i][pos[:, i]] for i in range(len(dists))], axis=1)  # (M, n)
+    hit = differs_cells(cells)
+    best = _pick(total[hit], cells[hit], dists)
+    return SearchOutcome(float(norm.root(total[hit][best])), cells[hit][best], True, int(block.size + len(cells)))
+
+
+def _pick(total: np.ndarray, cells: np.ndarray, dists) -> int:
+    """Index of the smallest ``total``; ties go to the smallest sum of per-dimension gaps."""
+    gaps = np.sum([d[cells[:, i]] for i, d in enumerate(dists)], axis=0)
+    return int(np.lexsort((gaps, total))[0])
+
+
+def _nearest_in_box(dists, norm: Norm, box, block) -> tuple[float, np.ndarray]:
+    """Power-space distance and index of the nearest flagged cell of a table box."""
+    pos = np.nonzero(block)
+    cells = np.stack([sl.start + p for sl, p in zip(box, pos)], axis=1)  # (M, n)
+    total = None
+    for i, d in enumerate(dists):
+        part = norm.power(d[cells[:, i]])
+        total = part if total is None else norm.combine(total, part)
+    best = _pick(total, cells, dists)
+    return float(total[best]), cells[best]
