@@ -171,10 +171,14 @@ def _read_tensors(raw: bytes, path: Path) -> dict[str, torch.Tensor]:
             state = torch.load(io.BytesIO(raw), map_location="cpu", weights_only=True)
     except pickle.UnpicklingError as exc:
         found = re.search(r"Unsupported global: GLOBAL ([\w.]+)", str(exc))
-        what = f" ({found.group(1)})" if found else ""
+        if found is None:
+            raise CheckpointError(
+                f"{path}: its policy.pth is not a readable torch file (corrupt, or not written "
+                "by torch.save)"
+            ) from None
         raise CheckpointError(
-            f"refusing to import {path}: its policy.pth holds pickled Python objects{what}, "
-            "which sarob-audit never unpickles"
+            f"refusing to import {path}: its policy.pth holds pickled Python objects "
+            f"({found.group(1)}), which sarob-audit never unpickles"
         ) from None
     except Exception as exc:  # any other failure of the restricted loader
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__

@@ -73,13 +73,12 @@ def ppo_tensors(sizes, seed: int = 0, log_std: int | None = None) -> dict[str, t
     return out
 
 
-def box_entry(grid) -> dict:
+def box_entry(grid, payload: bytes) -> dict:
     """The observation_space entry sb3 writes for an AbstractionWrapper space of ``grid``."""
     low, high = abstract_observation_bounds(grid)
-    harmless = pickle.dumps(None)
     return pickled_entry(
         "<class 'gymnasium.spaces.box.Box'>",
-        harmless,
+        payload,
         dtype="float32",
         _shape=[2 * grid.n],
         low=str(low),
@@ -87,31 +86,40 @@ def box_entry(grid) -> dict:
     )
 
 
-def base_data(algorithm: str, grid, action_type: str = "Discrete", policy_kwargs=None) -> dict:
-    """A ``data`` document with the settings the import reads, and no live pickles."""
-    harmless = pickle.dumps(None)
+def base_data(
+    algorithm: str,
+    grid,
+    action_type: str = "Discrete",
+    policy_kwargs=None,
+    payload: bytes | None = None,
+) -> dict:
+    """A ``data`` document with the settings the import reads.
+
+    Every pickled setting carries ``payload`` (default: a harmless pickle of ``None``).
+    """
+    blob = pickle.dumps(None) if payload is None else payload
     module = (
         "stable_baselines3.dqn.policies"
         if algorithm == "DQN"
         else "stable_baselines3.common.policies"
     )
     data = {
-        "policy_class": pickled_entry("<class 'abc.ABCMeta'>", harmless, __module__=module),
+        "policy_class": pickled_entry("<class 'abc.ABCMeta'>", blob, __module__=module),
         "policy_kwargs": {} if policy_kwargs is None else policy_kwargs,
         "num_timesteps": 100,
         "seed": 0,
         "learning_rate": 0.001,
         "gamma": 0.99,
-        "observation_space": box_entry(grid),
+        "observation_space": box_entry(grid, blob),
         "action_space": pickled_entry(
-            f"<class 'gymnasium.spaces.{action_type.lower()}.{action_type}'>", harmless
+            f"<class 'gymnasium.spaces.{action_type.lower()}.{action_type}'>", blob
         ),
         "use_sde": False,
     }
     if algorithm == "DQN":
         data.update(exploration_rate=0.05, target_update_interval=1000)
     else:
-        data.update(clip_range=pickled_entry("<class 'FloatSchedule'>", harmless), n_epochs=10)
+        data.update(clip_range=pickled_entry("<class 'FloatSchedule'>", blob), n_epochs=10)
     return data
 
 

@@ -9,26 +9,13 @@ import numpy as np
 import pytest
 import torch
 from gymnasium.utils.env_checker import check_env
+from integrations.probe_states import boundary_states
 
 from sarob_audit import Grid
 from sarob_audit.core.layer import AbstractionLayer
 from sarob_audit.envs.defaults import default_grid
 from sarob_audit.errors import ConfigError, GridError, StateError
 from sarob_audit.integrations import AbstractionWrapper, abstract_observation_bounds, resolve_grid
-
-
-def boundary_states(grid: Grid, rng: np.random.Generator, count: int) -> np.ndarray:
-    """Each coordinate an edge, one ulp either side of it, or beyond the bounds (clamped)."""
-    cols = []
-    for e in grid.edges:
-        picks = rng.choice(e, size=count)
-        side = rng.integers(0, 3, size=count)
-        vals = np.where(side == 0, np.nextafter(picks, -np.inf), picks)
-        vals = np.where(side == 2, np.nextafter(picks, np.inf), vals)
-        far = rng.random(count) < 0.1
-        vals = np.where(far, np.where(rng.random(count) < 0.5, e[0] - 1.0, e[-1] + 1.0), vals)
-        cols.append(vals)
-    return np.stack(cols, axis=1)
 
 
 def layer_output(grid: Grid, states: np.ndarray) -> np.ndarray:
