@@ -118,6 +118,14 @@ class Certificates:
         }
 
 
+def resolve_strategy(grid, strategy: Strategy | str) -> Strategy:
+    """``auto`` becomes ``global`` up to :data:`AUTO_GLOBAL_LIMIT` cells, ``local`` above."""
+    strategy = Strategy.parse(strategy)
+    if strategy is Strategy.AUTO:
+        return Strategy.GLOBAL if grid.n_cells <= AUTO_GLOBAL_LIMIT else Strategy.LOCAL
+    return strategy
+
+
 def _witness(grid, state: np.ndarray, cell: np.ndarray) -> np.ndarray:
     lo, hi = grid.cell_region(cell[None, :])
     top = np.nextafter(hi[0], -np.inf)  # the largest float still inside [lo, hi)
@@ -163,8 +171,7 @@ def certify(
     w = resolve_weights(weights, grid.low_array, grid.high_array)
     s = grid.check_states(states)
     spec = policy.action if tau is None else policy.action.with_tau(tau)
-    if strategy is Strategy.AUTO:
-        strategy = Strategy.GLOBAL if (table is not None or grid.n_cells <= AUTO_GLOBAL_LIMIT) else Strategy.LOCAL
+    strategy = Strategy.GLOBAL if table is not None and strategy is Strategy.AUTO else resolve_strategy(grid, strategy)
     progress = progress or null_progress()
     cells = grid.cell_index(s)
     if strategy is Strategy.GLOBAL:

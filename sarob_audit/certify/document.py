@@ -39,6 +39,7 @@ def certify_document(
     source: dict,
     weights_option=None,
     top: int = 5,
+    regions=None,
 ) -> dict:
     """Everything certify computed, JSON-ready (numbers as computed, no rounding)."""
     rows = [
@@ -81,5 +82,8 @@ def certify_document(
             "exact": certs.exact,
             "cells_evaluated": certs.cells_evaluated,
         },
+        "regions": None
+        if regions is None
+        else {"count": regions.count, "largest": regions.largest(10)},
         "timing": {"seconds": certs.seconds},
     }

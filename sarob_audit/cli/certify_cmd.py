@@ -8,11 +8,13 @@ import numpy as np
 import typer
 from rich.table import Table
 
-from sarob_audit.certify.certificate import DEFAULT_CELL_BUDGET, Strategy
+from sarob_audit.certify.certificate import DEFAULT_CELL_BUDGET, Strategy, resolve_strategy
 from sarob_audit.certify.certificate import certify as run_certify
 from sarob_audit.certify.document import certify_document, smallest
+from sarob_audit.certify.maps import action_regions
 from sarob_audit.certify.norms import Norm
 from sarob_audit.certify.states import load_states
+from sarob_audit.certify.sweep import sweep
 from sarob_audit.cli.common import err, handle_errors, load_model, out, parse_floats
 from sarob_audit.errors import ConfigError
 from sarob_audit.progress import cli_progress
@@ -69,10 +71,16 @@ def certify(
         batch, source = load_states(states), {"kind": "file", "path": str(states)}
     else:
         batch, source = visited_states(policy, episodes, seed, progress)
+    table = None
+    if resolve_strategy(policy.grid, strategy) is Strategy.GLOBAL:
+        table = sweep(policy, progress=progress)
     certs = run_certify(
-        policy, batch, norm, weights, strategy, tau=tau, cell_budget=cell_budget, progress=progress
+        policy, batch, norm, weights, strategy, table=table, tau=tau, cell_budget=cell_budget, progress=progress
     )
-    doc = certify_document(policy, certs, eps=eps_list, source=source, weights_option=weights, top=top)
+    regions = action_regions(table) if table is not None and policy.action.is_discrete else None
+    doc = certify_document(
+        policy, certs, eps=eps_list, source=source, weights_option=weights, top=top, regions=regions
+    )
     if json:
         out.print(dumps(doc), markup=False, highlight=False)
     else:
@@ -95,6 +103,10 @@ def _print_summary(policy, certs, doc, top: int) -> None:
     out.print(f"[bold]states[/]  {s['states']} from {where}")
     exact = "exact" if certs.all_exact else f"{s['not_exact']} lower bounds"
     out.print(f"[bold]method[/]  {certs.strategy.value} strategy, {exact}, {certs.seconds:.2f} s")
+    if doc.get("regions"):
+        r = doc["regions"]
+        biggest = ", ".join(f"action {a}: {size} cells" for _, a, size in r["largest"][:3])
+        out.print(f"[bold]regions[/] {r['count']} same-action regions (largest: {biggest})")
     stats = Table(title="certificates")
     for col in ("min", "median", "mean"):
         stats.add_column(col, justify="right")
