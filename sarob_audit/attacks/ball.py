@@ -127,5 +127,9 @@ def _project_l1(u: torch.Tensor, eps: float) -> torch.Tensor:
     cond = mu - cssv / k > 0  # (B, n), true on a prefix
     rho = cond.to(torch.int64).sum(dim=1, keepdim=True).clamp_min(1)  # (B, 1)
     theta = cssv.gather(1, rho - 1) / rho.to(u.dtype)  # (B, 1)
-    shrunk = u.sign() * (a - theta).clamp_min(0.0) * _INSIDE
+    shrunk = u.sign() * (a - theta).clamp_min(0.0)
+    total = shrunk.abs().sum(dim=1, keepdim=True)  # eps up to rounding in theta
+    shrunk = shrunk * torch.where(
+        total > eps * _INSIDE, eps * _INSIDE / total.clamp_min(1e-300), 1.0
+    )
     return torch.where(inside[:, None], u, shrunk)

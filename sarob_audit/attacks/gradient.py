@@ -65,6 +65,25 @@ class GradientConfig:
         return self.step_size if self.step_size is not None else 2.0 * self.eps / self.steps
 
 
+#: Networks smaller than this many parameters run single-threaded: batches of a few dozen states
+#: are far too small for intra-op threads to pay, and on a busy machine their spin-waits cost
+#: milliseconds per call.
+SINGLE_THREAD_PARAMS = 1_000_000
+
+
+@contextlib.contextmanager
+def few_threads_for(module: torch.nn.Module) -> Iterator[None]:
+    """Run small networks single-threaded for the duration of the block."""
+    params = sum(p.numel() for p in module.parameters())
+    before = torch.get_num_threads()
+    if params < SINGLE_THREAD_PARAMS:
+        torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
+
+
 @contextlib.contextmanager
 def frozen_parameters(module: torch.nn.Module) -> Iterator[None]:
     """Stop gradients into the weights while attacking (only the input gradient is needed)."""

@@ -128,6 +128,8 @@ class AttackContext:
     """JSON-safe facts attacks record while being built, by attack label (e.g. the critic cache)."""
     timing: dict[str, float] = field(default_factory=dict)
     """Seconds spent preparing, by attack label."""
+    memo: dict[str, Any] = field(default_factory=dict)
+    """Things built once per run and shared by attacks (e.g. RS critics by cache key)."""
 
     def actions(self, states: np.ndarray) -> np.ndarray:
         """The victim's true actions of ``(B, n)`` states (table lookup when swept)."""

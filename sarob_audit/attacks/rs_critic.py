@@ -42,6 +42,7 @@ import torch
 from torch import nn
 
 from sarob_audit.attacks.episodes import to_env_action
+from sarob_audit.attacks.gradient import few_threads_for
 from sarob_audit.attacks.interface import AttackContext
 from sarob_audit.attacks.qfunction import Layout, QFunction, StateInput
 from sarob_audit.attacks.settings import (
@@ -334,20 +335,25 @@ def obtain(policy: AbstractPolicy, config: RSTraining, ctx: AttackContext, label
         raise ConfigError("the RS critic learns from rollouts: this run has no environment")
     t0 = time.perf_counter()
     path = cache_path(policy, config)
-    net = load_critic(path, policy, config)
-    reused = net is not None
+    key = f"rs-critic:{cache_key(policy, config)}"
+    net, origin = ctx.memo.get(key), "shared"
     if net is None:
-        data = collect(policy, ctx.make_env, config, ctx.actions)
-        net = train(policy, data, config, ctx.progress)
+        net, origin = load_critic(path, policy, config), "cache"
+    if net is None:
+        origin = "trained"
+        with few_threads_for(policy):
+            data = collect(policy, ctx.make_env, config, ctx.actions)
+            net = train(policy, data, config, ctx.progress)
         try:
             save_critic(path, policy, net, config, {"transitions": len(data.rewards)})
         except OSError as exc:
             ctx.notes.append(f"could not cache the RS critic at {path}: {exc}")
+    ctx.memo[key] = net
     ctx.artifacts[label] = {
-        "rs_critic": {"path": str(path), "reused": reused, "key": cache_key(policy, config)}
+        "rs_critic": {"path": str(path), "origin": origin, "key": cache_key(policy, config)}
     }
     ctx.timing[f"{label}: rs critic"] = time.perf_counter() - t0
-    ctx.notes.append(
-        f"{label}: RS critic {'reused from' if reused else 'trained and cached at'} {path}"
-    )
+    if origin != "shared":
+        done = "reused from" if origin == "cache" else "trained and cached at"
+        ctx.notes.append(f"RS critic {done} {path}")
     return QFunction(net, policy, StateInput.SCALED, Layout.STATE_ACTION, scaled_actions=True)

@@ -9,17 +9,16 @@
 
 from __future__ import annotations
 
-import contextlib
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
-import torch
 
 from sarob_audit.attacks import registry
 from sarob_audit.attacks.consistency import ConsistencyCheck, certificate_radii
 from sarob_audit.attacks.episodes import env_factory, run_episodes
+from sarob_audit.attacks.gradient import few_threads_for
 from sarob_audit.attacks.interface import AttackContext, AttackKind, ThreatModel
 from sarob_audit.attacks.report import AttackReport, RunResult, is_gradient
 from sarob_audit.attacks.settings import AttackSpec
@@ -37,23 +36,6 @@ NOISE_SE = 2.0
 
 #: A PGD action-change rate this much below random noise's at the same eps triggers a warning.
 CHANGE_RATE_SLACK = 0.01
-
-#: Networks smaller than this many parameters run single-threaded: batches of a few dozen states
-#: are far too small for intra-op threads to pay, and on a busy machine their spin-waits cost
-#: milliseconds per call.
-SINGLE_THREAD_PARAMS = 1_000_000
-
-
-@contextlib.contextmanager
-def _threads_for(policy: AbstractPolicy) -> Iterator[None]:
-    params = sum(p.numel() for p in policy.parameters())
-    before = torch.get_num_threads()
-    if params < SINGLE_THREAD_PARAMS:
-        torch.set_num_threads(1)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(before)
 
 
 def threat_model(
@@ -96,7 +78,7 @@ def run_attacks(
     """
     if episodes < 1:
         raise ConfigError(f"episodes must be at least 1, got {episodes}")
-    with _threads_for(policy):
+    with few_threads_for(policy):
         return _run(policy, specs, episodes, seed, norm, weights, tau, env, progress, strict)
 
 
