@@ -6,9 +6,7 @@ import os
 import shlex
 from pathlib import Path
 
-import click
 import typer
-from click.core import ParameterSource
 from rich.markup import escape
 
 from sarob_audit.certify.certificate import DEFAULT_CELL_BUDGET, Strategy
@@ -37,14 +35,20 @@ def parse_dims(text: str | None) -> tuple[int, int] | None:
     return int(parts[0]), int(parts[1])
 
 
-def command_line(ctx: click.Context) -> str:
+def _from_command_line(ctx: typer.Context, name: str) -> bool:
+    # Compared by name: typer may ship its own copy of click and of its ParameterSource enum.
+    source = ctx.get_parameter_source(name)
+    return source is not None and source.name == "COMMANDLINE"
+
+
+def command_line(ctx: typer.Context) -> str:
     """The command as the user gave it (options from the command line only), shell-quoted."""
     words = ["sarob-audit", ctx.info_name or "report"]
     for param in ctx.command.params:
-        if ctx.get_parameter_source(param.name) is not ParameterSource.COMMANDLINE:
+        if not _from_command_line(ctx, param.name):
             continue
         value = ctx.params[param.name]
-        if isinstance(param, click.Argument):
+        if param.param_type_name == "argument":
             words.append(str(value))
             continue
         flag = max(param.opts, key=len)
@@ -56,12 +60,8 @@ def command_line(ctx: click.Context) -> str:
     return " ".join(shlex.quote(w) for w in words)
 
 
-def _given(ctx: click.Context, name: str) -> bool:
-    return ctx.get_parameter_source(name) is ParameterSource.COMMANDLINE
-
-
 def _rerender(ctx, source: Path, out_dir: Path | None, gates) -> tuple[AuditReport, Path]:
-    clash = [o for o in ("model", "suite", "certify_json", "attack_json") if _given(ctx, o)]
+    clash = [o for o in ("model", "suite", "certify_json", "attack_json") if _from_command_line(ctx, o)]
     if clash:
         names = {
             "model": "MODEL",
@@ -92,7 +92,7 @@ def _config(ctx, policy, gates, **opts) -> ReportConfig:
         s.check_model(policy.env_id)
         for key in values:
             default = getattr(s, key)
-            if not _given(ctx, key) and default is not None:
+            if not _from_command_line(ctx, key) and default is not None:
                 if key == "weights" and not isinstance(default, str):
                     default = ",".join(str(float(w)) for w in default)
                 values[key] = default

@@ -280,7 +280,7 @@ def attacks(doc: dict) -> Attacks:
     return Attacks(
         suite=str(doc.get("suite") or "attacks given on the command line"),
         rows=rows,
-        consistency=Check("consistency", violations == 0, detail),
+        consistency=Check("consistency", violations == 0, f"{violations} violations", detail),
         warnings=tuple(str(w) for w in doc.get("warnings") or ()),
     )
 

@@ -208,6 +208,12 @@ def build_report(
     """
     progress = progress or null_progress()
     t0 = time.perf_counter()
+    if attack_doc is not None:  # check given documents before any work
+        attack_doc = assemble.check_attack_document(normalise(attack_doc))
+        assemble.check_same_model(attack_doc, policy, "attack")
+    if certify_doc is not None:
+        certify_doc = check_document(normalise(certify_doc), CERTIFY_SCHEMA, CERTIFY_VERSION, "certify")
+        assemble.check_same_model(certify_doc, policy, "certify")
     timing: dict[str, float] = {}
     notes: list[Note] = []
     strategy = resolved_strategy(policy, config.strategy)
@@ -223,8 +229,7 @@ def build_report(
         note = _out_of_bounds_note(policy, states)
         if note:
             notes.append(note)
-    certify_doc = check_document(normalise(certify_doc), CERTIFY_SCHEMA, CERTIFY_VERSION, "certify")
-    assemble.check_same_model(certify_doc, policy, "certify")
+    certify_doc = normalise(certify_doc)
 
     t = time.perf_counter()
     maps, map_notes = build_maps(policy, table, certify_doc, dims=config.dims, slices=config.slices)
@@ -233,11 +238,8 @@ def build_report(
 
     if attack_doc is None and config.attacks:
         t = time.perf_counter()
-        attack_doc = run_attack_suite(policy, config, table, progress)
+        attack_doc = normalise(run_attack_suite(policy, config, table, progress))
         timing["attacks_s"] = time.perf_counter() - t
-    if attack_doc is not None:
-        attack_doc = assemble.check_attack_document(normalise(attack_doc))
-        assemble.check_same_model(attack_doc, policy, "attack")
 
     timing["total_s"] = time.perf_counter() - t0
     report = assemble.assemble(

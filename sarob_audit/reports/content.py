@@ -154,7 +154,7 @@ def _verdict(r: AuditReport) -> Section:
         for g in v.gates
     ]
     rows += [
-        ("FAIL" if not c.passed else "pass", f"{c.name} check", c.detail, "always on")
+        ("FAIL" if not c.passed else "pass", f"{c.name} check", c.value, "0 violations (always on)")
         for c in v.checks
     ]
     blocks: list = [head]
@@ -302,7 +302,7 @@ def _certification(r: AuditReport) -> Section:
             for s in c.smallest
         ),
         "rlrrll",
-        f"the {len(c.smallest)} smallest certificates",
+        f"smallest certificates ({len(c.smallest)} of {c.states:,} states)",
     )
     return Section(4, "Certification", "certification", (intro, fractions, cdf, low))
 
@@ -358,7 +358,7 @@ def _maps(r: AuditReport) -> Section:
         x, y = card.grid.labels[s.dims[0]], card.grid.labels[s.dims[1]]
         where = slice_title(s)
         through = f" through state #{s.through}" if s.through is not None else ""
-        plane = f"{x} (x) against {y} (y)" + (f", with {where}" if where else "") + through
+        plane = f"{x} against {y}" + (f", with {where}" if where else "") + through
         state = states.get(s.through)
         mark = f" The cross marks state #{s.through} at {vec(state.state)}." if state else ""
         present = len(np.unique(s.actions)) if discrete else None

@@ -40,7 +40,7 @@ from sarob_audit.reports.model import AttackRow, AuditReport, GateResult
 
 GRAMMAR = (
     "METRIC OP NUMBER such as certified@0.01>=0.9, min_certificate>0.005, "
-    "return[pgd eps=0.05]>=-150 or change_rate[nominal]<=0 (see docs/reports.md)"
+    "return[pgd eps=0.05]>=-150 or change_rate[clean]<=0 (see docs/reports.md)"
 )
 
 

@@ -65,6 +65,8 @@ class Check:
     """Short name, for example ``consistency``."""
     passed: bool
     """Whether the check held."""
+    value: str
+    """The finding in a few words, for example ``0 violations``."""
     detail: str
     """One sentence saying what was checked and what was found."""
 

@@ -1,0 +1,95 @@
+"""results.json: round trip through the model, schema version, JSON Schema, bad documents."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import jsonschema
+import numpy as np
+import pytest
+
+from sarob_audit.errors import ConfigError
+from sarob_audit.reports.jsonfmt import load_results, parse_json, render_json, schema
+from sarob_audit.reports.model import SCHEMA, SCHEMA_VERSION, AuditReport, example_dict
+
+EXAMPLE = Path(__file__).resolve().parents[2] / "reports" / "example" / "results.json"
+
+
+def validate(doc: dict) -> None:
+    jsonschema.Draft202012Validator(schema()).validate(doc)
+
+
+def test_schema_is_a_valid_json_schema():
+    jsonschema.Draft202012Validator.check_schema(schema())
+    assert schema()["properties"]["schema_version"] == {"const": SCHEMA_VERSION}
+
+
+def test_document_carries_schema_and_version(tiny):
+    doc = json.loads(render_json(tiny))
+    assert (doc["schema"], doc["schema_version"]) == (SCHEMA, SCHEMA_VERSION) == ("sarob-audit/report", 1)
+    assert list(doc)[:3] == ["schema", "schema_version", "title"]
+    validate(doc)
+
+
+def test_round_trip_is_exact(tiny):
+    text = render_json(tiny)
+    back = parse_json(text)
+    assert render_json(back) == text
+    assert np.array_equal(back.certification.radii, tiny.certification.radii)
+    assert back.certification.radii[-1] == np.inf  # written as "inf", read back as inf
+    assert back.maps.slices[0].actions.dtype.kind == "i"
+    assert back.verdict.gates == tiny.verdict.gates
+
+
+def test_infinity_is_a_string_in_strict_json(tiny):
+    text = render_json(tiny)
+    assert "Infinity" not in text and "NaN" not in text
+    assert json.loads(text)["certification"]["mean"] == "inf"
+
+
+def test_hand_written_example_document_validates():
+    validate(example_dict())
+    assert AuditReport.from_dict(example_dict()).certification.radii[2] == np.inf
+
+
+@pytest.mark.skipif(not EXAMPLE.is_file(), reason="the committed example report is missing")
+def test_committed_example_report_validates_against_the_schema():
+    doc = json.loads(EXAMPLE.read_text(encoding="utf-8"))
+    validate(doc)
+    report = load_results(EXAMPLE)
+    assert report.maps is not None and report.attacks is not None
+
+
+def test_generated_report_validates(full_report):
+    doc = json.loads((full_report / "results.json").read_text(encoding="utf-8"))
+    validate(doc)
+    assert doc["maps"]["slices"][0]["certificates"] is not None
+    assert {"generated_at", "timing"} <= set(doc["volatile"])
+
+
+@pytest.mark.parametrize(
+    "change, message",
+    [
+        (lambda d: d.update(schema_version=2), "version 2, expected 'sarob-audit/report' version 1"),
+        (lambda d: d.update(schema="sarob-audit/certify"), "has schema 'sarob-audit/certify'"),
+        (lambda d: d["certification"].pop("radii"), "results field results.certification.radii is missing"),
+        (lambda d: d["certification"].update(states="many"), "certification.states should be an integer"),
+        (lambda d: d["threat_model"].update(weights=[1, "x"]), "threat_model.weights[1] should be a number"),
+    ],
+)
+def test_bad_documents_give_one_line_errors(change, message):
+    doc = example_dict()
+    change(doc)
+    with pytest.raises(ConfigError, match=message.replace("[", r"\[").replace("]", r"\]")):
+        AuditReport.from_dict(doc)
+
+
+def test_unreadable_files(tmp_path):
+    with pytest.raises(ConfigError, match="results file not found"):
+        load_results(tmp_path / "nope.json")
+    (tmp_path / "bad.json").write_text("{not json", encoding="utf-8")
+    with pytest.raises(ConfigError, match="is not valid JSON"):
+        load_results(tmp_path / "bad.json")
+    (tmp_path / "results.json").write_text(json.dumps(example_dict()), encoding="utf-8")
+    assert load_results(tmp_path).title == "tiny"  # a report folder works too
