@@ -28,14 +28,18 @@ import torch
 
 from sarob_audit.attacks.ball import Ball
 from sarob_audit.attacks.settings import boolean, budget, optional_budget, positive_int, setting
+from sarob_audit.certify.norms import Norm
 from sarob_audit.core.policy import AbstractPolicy
 
 #: Candidates are kept this far (relatively) inside the ball, so rounding in ``s + u * w`` never
 #: pushes a measured perturbation above ``eps``.
 _MARGIN = 1.0 - 1e-9
 
-#: Added to the judge score of iterates whose action differs from the clean one.
-CHANGED_BONUS = 1e9
+#: Keep every iterate (and choose at the end) while that takes at most this many bytes.
+_KEEP_ALL_BYTES = 64 << 20
+
+#: Added to the (float32) judge score of iterates whose action differs from the clean one.
+CHANGED_BONUS = 1e6
 
 #: ``objective(outputs, x) -> (surrogate, judge)``: both ``(B,)``; the surrogate is maximised by
 #: gradient ascent, the (detached) judge picks the best iterate.
@@ -120,29 +124,79 @@ def search(
     s0 = torch.as_tensor(states, dtype=torch.float64)  # (B, n)
     w = torch.as_tensor(ball.weights, dtype=torch.float64)  # (n,)
     eps = config.eps * _MARGIN
-    best_x = s0.clone()
-    best = torch.full((len(s0),), -torch.inf, dtype=torch.float64)
+    step = _stepper(ball, s0, w, eps, config.alpha)
+    b, k = len(s0), config.steps + 1
+    keep_all = config.restarts * k * s0.numel() * 8 <= _KEEP_ALL_BYTES
+    track = _AllIterates(config.restarts * k, s0) if keep_all else _RunningBest(s0)
+    ones = torch.ones(b)
     with frozen_parameters(policy):
         for _ in range(config.restarts):
-            u = torch.as_tensor(ball.uniform(rng, len(s0), eps), dtype=torch.float64)
-            for t in range(config.steps + 1):
-                last = t == config.steps
-                x = (s0 + u * w).requires_grad_(not last)  # (B, n)
+            x = s0 + torch.as_tensor(ball.uniform(rng, b, eps)) * w  # random start
+            for t in range(k):
+                last = t == k - 1
+                x.requires_grad_(not last)
                 out = policy(x, straight_through=config.bpda)  # exact forward values
                 surrogate, judge = objective(out, x)
-                better = judge.detach().to(torch.float64) > best
-                best = torch.where(better, judge.detach().to(torch.float64), best)
-                best_x = torch.where(better[:, None], x.detach(), best_x)
-                if last:
-                    break
-                grad = _grad(surrogate, x)
-                u = ball.project(ball.ascent(u, grad * w, config.alpha), eps)
-    return ball.contain(states, best_x.numpy(), config.eps)
+                track.add(judge, x.detach())
+                if not last:
+                    x = step(x.detach(), _grad(surrogate, x, ones))
+    return ball.contain(states, track.best().numpy(), config.eps)
 
 
-def _grad(surrogate: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
-    total = surrogate.sum()
-    if not total.requires_grad:  # no path back to x: the floor without BPDA
+class _AllIterates:
+    """Store every iterate and pick the first best at the end (fewest ops per step)."""
+
+    def __init__(self, count: int, s0: torch.Tensor) -> None:
+        self.judges = torch.empty(count, len(s0))  # (T, B)
+        self.points = torch.empty(count, *s0.shape, dtype=s0.dtype)  # (T, B, n)
+        self.t = 0
+
+    def add(self, judge: torch.Tensor, x: torch.Tensor) -> None:
+        self.judges[self.t] = judge
+        self.points[self.t] = x
+        self.t += 1
+
+    def best(self) -> torch.Tensor:
+        pick = self.judges[: self.t].argmax(dim=0)  # first maximum per state (B,)
+        return self.points[pick, torch.arange(self.points.shape[1])]
+
+
+class _RunningBest:
+    """Keep only the best iterate so far (bounded memory for large inputs)."""
+
+    def __init__(self, s0: torch.Tensor) -> None:
+        self.x = s0.clone()
+        self.score = torch.full((len(s0),), -torch.inf)
+
+    def add(self, judge: torch.Tensor, x: torch.Tensor) -> None:
+        better = judge > self.score
+        self.score = torch.maximum(self.score, judge)
+        self.x = torch.where(better[:, None], x, self.x)
+
+    def best(self) -> torch.Tensor:
+        return self.x
+
+
+def _stepper(ball: Ball, s0: torch.Tensor, w: torch.Tensor, eps: float, alpha: float):
+    """``step(x, grad) -> x'``: one steepest-ascent step in normalised units, projected."""
+    if ball.norm is Norm.INF:
+        lo, hi = s0 - eps * w, s0 + eps * w  # (B, n): the ball is a box in state units
+        stride = alpha * w  # (n,); sign(grad * w) == sign(grad) as w > 0
+
+        def box_step(x: torch.Tensor, grad: torch.Tensor) -> torch.Tensor:
+            return torch.clamp(x + stride * grad.sign(), lo, hi)
+
+        return box_step
+
+    def step(x: torch.Tensor, grad: torch.Tensor) -> torch.Tensor:
+        u = ball.project(ball.ascent((x - s0) / w, grad * w, alpha), eps)
+        return s0 + u * w
+
+    return step
+
+
+def _grad(surrogate: torch.Tensor, x: torch.Tensor, ones: torch.Tensor) -> torch.Tensor:
+    if not surrogate.requires_grad:  # no path back to x: the floor without BPDA
         return torch.zeros_like(x)
-    (grad,) = torch.autograd.grad(total, x, allow_unused=True)
+    (grad,) = torch.autograd.grad(surrogate, x, grad_outputs=ones, allow_unused=True)
     return torch.zeros_like(x) if grad is None else grad

@@ -32,8 +32,10 @@ def action_change_objective(spec: ActionSpec, clean_actions: np.ndarray) -> grad
 
         def discrete(out: torch.Tensor, x: torch.Tensor):
             ce = F.cross_entropy(out, target, reduction="none")  # (B,)
-            changed = out.detach().argmax(dim=1) != target
-            return ce, ce.detach() + gradient.CHANGED_BONUS * changed
+            judge = ce.detach()
+            return ce, torch.where(
+                out.detach().argmax(dim=1) != target, judge + gradient.CHANGED_BONUS, judge
+            )
 
         return discrete
     clean = torch.as_tensor(np.asarray(clean_actions), dtype=torch.float32)  # (B, m)

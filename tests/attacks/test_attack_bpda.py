@@ -74,3 +74,16 @@ def test_pgd_never_changes_an_action_inside_the_certificate(bumpy):
     clean = ctx.actions(s[safe])
     adv = attack.perturb(s[safe], clean, np.random.default_rng(1)).states
     assert (ctx.actions(adv) == clean).all()
+
+
+def test_bounded_memory_tracking_keeps_the_same_best_iterate(bumpy, monkeypatch):
+    import sarob_audit.attacks.gradient as gradient
+
+    ctx = _ctx(bumpy)
+    s = _states(bumpy, 200)
+    clean = ctx.actions(s)
+    attack = PGDAttack(parse("pgd", "eps=0.05,steps=10,restarts=2")[0].config, ctx)
+    kept_all = attack.perturb(s, clean, np.random.default_rng(0)).states
+    monkeypatch.setattr(gradient, "_KEEP_ALL_BYTES", 0)
+    running = attack.perturb(s, clean, np.random.default_rng(0)).states
+    np.testing.assert_array_equal(kept_all, running)
