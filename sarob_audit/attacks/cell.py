@@ -13,7 +13,10 @@ victim at the true state ``s`` and moves to the nearest cell with it:
 * ``by=q`` (discrete default): the lowest ``Q(s, a)`` of the victim's own outputs at ``s``, the
   adversary's best one-step choice for a value-based policy;
 * ``by=critic`` / ``by=rs``: the lowest value of the checkpoint's critic / a Robust Sarsa critic;
-* ``by=distance`` (continuous default without a critic): the largest action change.
+* ``by=distance``: the largest action change (no notion of reward; cheap).
+
+``by=auto`` is ``q`` for discrete policies, ``critic`` for continuous ones whose checkpoint
+carries a critic, and ``rs`` otherwise (training, or reusing, a cached Robust Sarsa critic).
 
 When the clean action is already the worst reachable one (for ``by=q`` only when no reachable
 cell has a different action) the state is left unperturbed. With ``l_inf`` and
@@ -58,7 +61,7 @@ class _CellSettings:
     by: CellObjective = setting(
         CellObjective.AUTO, parse=choice(CellObjective), help="q, critic, rs or distance"
     )
-    """How reachable actions are ranked (``auto``: ``q`` for discrete, else critic or distance)."""
+    """How reachable actions are ranked (``auto``: ``q`` discrete, else ``critic`` or ``rs``)."""
     budget: int = setting(DEFAULT_BUDGET, parse=positive_int, help="most cells searched per step")
     """Most cells searched per step; beyond it the step is marked not exact."""
 
@@ -187,12 +190,12 @@ class CellAttack:
 
 
 def resolve_objective(by: CellObjective, ctx: AttackContext) -> CellObjective:
-    """``auto`` -> ``q`` (discrete), ``critic`` (continuous with a critic) or ``distance``."""
+    """``auto`` -> ``q`` (discrete), ``critic`` (continuous with a critic) or ``rs``."""
     discrete = ctx.policy.action.is_discrete
     if by is CellObjective.AUTO:
         if discrete:
             return CellObjective.Q
-        return CellObjective.CRITIC if "critic" in ctx.policy.extras else CellObjective.DISTANCE
+        return CellObjective.CRITIC if "critic" in ctx.policy.extras else CellObjective.RS
     if by is CellObjective.Q and not discrete:
         raise ConfigError(
             "--cell by=q ranks discrete actions by Q values: this model is continuous; use by=critic, rs or distance"

@@ -172,6 +172,8 @@ class AttackSpec:
 
 
 def _show(value: Any) -> str:
+    if isinstance(value, Enum):
+        return str(value.value)
     if isinstance(value, bool):
         return str(value).lower()
     if isinstance(value, float):

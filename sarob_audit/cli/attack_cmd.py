@@ -16,8 +16,10 @@ from sarob_audit.attacks import (
     parse,
     run_attacks,
 )
+from sarob_audit.attacks.registry import REGISTRY
 from sarob_audit.attacks.report import BPDA_NOTE
 from sarob_audit.attacks.run import consistency_message
+from sarob_audit.attacks.settings import describe_settings
 from sarob_audit.certify.norms import Norm
 from sarob_audit.cli.common import err, fail, handle_errors, load_model, out
 from sarob_audit.errors import ConsistencyError, UsageError
@@ -26,8 +28,12 @@ from sarob_audit.serialize import dumps
 
 
 def _opt(kind: AttackKind, example: str, what: str):
+    settings = describe_settings(REGISTRY[kind].config)
     return typer.Option(
-        None, kind.option, help=f"{what}, e.g. {kind.option} {example}", show_default=False
+        None,
+        kind.option,
+        help=f"{what}, e.g. {kind.option} {example}. Settings: {settings}.",
+        show_default=False,
     )
 
 
@@ -87,12 +93,13 @@ def attack(
     ),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bars."),
 ) -> None:
-    """Attack a policy in seeded episodes; every action change is checked against its exact certificate.
+    """Attack a policy in seeded episodes; action changes are checked against certificates.
 
-    Each attack option takes comma-separated key=value settings; 'a|b|c' sweeps a value
-    (e.g. --pgd eps=0.01|0.03|0.05,steps=50). Options may be repeated. Budgets are measured in
-    the --norm with the --weights, like certificates. Gradient attacks see through the
-    abstraction layer's floor with straight-through (BPDA) gradients.
+    Settings are comma-separated key=value pairs; 'a|b|c' sweeps a value.
+    Example: --pgd eps=0.01|0.03|0.05,steps=50 (options may be repeated).
+    Budgets use --norm and --weights, exactly like certificates.
+    Gradient attacks see through the floor with straight-through (BPDA) gradients.
+    Rows: the clean run, suite entries, then options in the order listed below.
     """
     given = {
         AttackKind.GAUSSIAN: gaussian,

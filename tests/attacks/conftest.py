@@ -86,6 +86,11 @@ def pendulum() -> AbstractPolicy:
     return pendulum_policy(with_critic=True)
 
 
+@pytest.fixture
+def pendulum_plain() -> AbstractPolicy:
+    return pendulum_policy(with_critic=False)
+
+
 @pytest.fixture(autouse=True)
 def _private_cache(tmp_path, monkeypatch):
     """RS critics never land in the real user cache during tests."""

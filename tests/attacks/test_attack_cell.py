@@ -122,3 +122,17 @@ def test_continuous_distance_objective_matches_brute_force(pendulum):
         best = np.abs(ctx.table.lookup(cells[ok]) - clean[k]).max()
         got = np.abs(ctx.actions(out.states[k : k + 1])[0] - clean[k]).max()
         assert got == best
+
+
+def test_auto_objective_per_policy_kind(mc_policy, pendulum, pendulum_plain):
+    from sarob_audit.attacks.cell import CellObjective, resolve_objective
+
+    def auto(policy):
+        return resolve_objective(
+            CellObjective.AUTO,
+            AttackContext(policy, ThreatModel(Norm.INF, np.ones(policy.grid.n)), None),
+        )
+
+    assert auto(mc_policy) is CellObjective.Q
+    assert auto(pendulum) is CellObjective.CRITIC
+    assert auto(pendulum_plain) is CellObjective.RS

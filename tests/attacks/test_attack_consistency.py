@@ -31,6 +31,8 @@ CONTINUOUS = [
     ("rs", f"eps=0.2,steps=3,{RS_TINY}"),
     ("rs-mad", f"eps=0.2,steps=3,{RS_TINY}"),
     ("cell", "eps=0.2"),
+    ("cell", f"eps=0.2,by=rs,{RS_TINY}"),
+    ("cell", "eps=0.2,by=distance"),
 ]
 
 
