@@ -167,7 +167,7 @@ def report(
         ",".join(f"{e:g}" for e in DEFAULT_EPS), "--eps", help="Budgets for the certified fraction."
     ),
     episodes: int = typer.Option(
-        10, "--episodes", help="Seeded episodes (certified states and every attack row)."
+        20, "--episodes", help="Seeded episodes (certified states and every attack row)."
     ),
     seed: int = typer.Option(0, "--seed", help="Episode i is reset with seed + i."),
     dims: str = typer.Option(

@@ -52,7 +52,7 @@ class ReportConfig:
     """Norm weights as the user wrote them: None (1), ``"range"`` or comma-separated numbers."""
     eps: tuple[float, ...] = DEFAULT_EPS
     """Budgets at which the certified fraction is reported."""
-    episodes: int = 10
+    episodes: int = 20
     """Seeded episodes: their visited states are certified and every attack replays them."""
     seed: int = 0
     """Episode ``i`` is reset with ``seed + i``."""
