@@ -32,7 +32,9 @@ import torch
 torch.set_num_threads(1)
 from pathlib import Path
 from sarob_audit.cli.common import load_model
-from sarob_audit.reports import ReportConfig, build_report, evaluate, load_results, parse_gates, write_report
+from sarob_audit.reports import (
+    ReportConfig, build_report, evaluate, load_results, parse_gates, write_report,
+)
 from sarob_audit.reports.assemble import with_gates
 
 mode, model, out, suite, episodes = sys.argv[1:6]
@@ -58,21 +60,29 @@ def child(mode: str, model: str, out: Path, suite: str, episodes: int) -> float:
 
 def command(args: list[str]) -> float:
     t0 = time.perf_counter()
-    subprocess.run(["sarob-audit", "report", *args, "--quiet"], capture_output=True, text=True, check=True)
+    subprocess.run(
+        ["sarob-audit", "report", *args, "--quiet"], capture_output=True, text=True, check=True
+    )
     return time.perf_counter() - t0
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("model", nargs="?", default="", help="checkpoint (default: the bundled default)")
-    parser.add_argument("--suite", default="", help="attack suite (default: the report's default attacks)")
+    parser.add_argument(
+        "model", nargs="?", default="", help="checkpoint (default: the bundled default)"
+    )
+    parser.add_argument(
+        "--suite", default="", help="attack suite (default: the report's default attacks)"
+    )
     parser.add_argument("--episodes", type=int, default=20)
     parser.add_argument("--repeat", type=int, default=3)
     a = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "report"
         full = child("full", a.model, out, a.suite, a.episodes)
-        again = statistics.median(child("rerender", a.model, out, a.suite, a.episodes) for _ in range(a.repeat))
+        again = statistics.median(
+            child("rerender", a.model, out, a.suite, a.episodes) for _ in range(a.repeat)
+        )
         cmd = [a.model] if a.model else []
         cmd += ["--episodes", str(a.episodes), "--out", str(Path(tmp) / "cli")]
         cmd += ["--suite", a.suite] if a.suite else []
@@ -80,9 +90,15 @@ def main() -> None:
         cli_again = statistics.median(
             command(["--from", str(Path(tmp) / "cli" / "results.json")]) for _ in range(a.repeat)
         )
-    print(f"model: {a.model or 'bundled default'}, episodes {a.episodes}, suite {a.suite or 'default'}")
+    print(
+        f"model: {a.model or 'bundled default'}, episodes {a.episodes}, "
+        f"suite {a.suite or 'default'}"
+    )
     print(f"work:    full run {full:8.2f} s   re-render {again:6.3f} s   ratio {again / full:6.2%}")
-    print(f"command: full run {cli_full:8.2f} s   re-render {cli_again:6.3f} s   ratio {cli_again / cli_full:6.2%}")
+    print(
+        f"command: full run {cli_full:8.2f} s   re-render {cli_again:6.3f} s   "
+        f"ratio {cli_again / cli_full:6.2%}"
+    )
 
 
 if __name__ == "__main__":

@@ -1,4 +1,4 @@
-"""``sarob-audit report [MODEL]``: certify, attack, and write an HTML/Markdown/JSON report folder."""
+"""``sarob-audit report [MODEL]``: certify, attack, and write an HTML, Markdown and JSON report."""
 
 from __future__ import annotations
 
@@ -61,7 +61,9 @@ def command_line(ctx: typer.Context) -> str:
 
 
 def _rerender(ctx, source: Path, out_dir: Path | None, gates) -> tuple[AuditReport, Path]:
-    clash = [o for o in ("model", "suite", "certify_json", "attack_json") if _from_command_line(ctx, o)]
+    clash = [
+        o for o in ("model", "suite", "certify_json", "attack_json") if _from_command_line(ctx, o)
+    ]
     if clash:
         names = {
             "model": "MODEL",

@@ -128,7 +128,8 @@ def describe_arch(arch: dict | None) -> str:
     if not arch:
         return "not recorded"
     if arch.get("type") == "mlp":
-        return f"MLP {'-'.join(str(s) for s in arch.get('sizes', []))}, {arch.get('activation', 'relu')}"
+        sizes = "-".join(str(s) for s in arch.get("sizes", []))
+        return f"MLP {sizes}, {arch.get('activation', 'relu')}"
     return json.dumps(arch, sort_keys=True)
 
 
@@ -319,7 +320,8 @@ def _check_compatible(cert: dict, att: dict) -> None:
         rtol=1e-12,
     ):
         raise ConfigError(
-            "the certify and attack documents use different norm weights: produce both with the same --weights"
+            "the certify and attack documents use different norm weights: "
+            "produce both with the same --weights"
         )
 
 
@@ -372,8 +374,8 @@ def _notes(
         notes.append(
             Note(
                 "warning",
-                f"{cert.not_exact} certificates are sound lower bounds, not exact values (the local "
-                "strategy's cell budget ran out): raise --cell-budget for exact values.",
+                f"{cert.not_exact} certificates are sound lower bounds, not exact values "
+                "(the local strategy's cell budget ran out): raise --cell-budget for exact values.",
             )
         )
     notes.append(
@@ -388,8 +390,8 @@ def _notes(
         notes.append(
             Note(
                 "info",
-                f"{NORM_LABELS.get(tm.norm, tm.norm)} certificates are rounded down by a few ulps so "
-                "that float summation in another order can never make them optimistic.",
+                f"{NORM_LABELS.get(tm.norm, tm.norm)} certificates are rounded down by a few "
+                "ulps so that float summation in another order can never make them optimistic.",
             )
         )
     if tm.tau is not None:
@@ -446,9 +448,9 @@ def assemble(
             extra.append(
                 Note(
                     "warning",
-                    f"The certified states come from {src.get('episodes')} episodes with seed "
-                    f"{src.get('seed')}, the attacks ran {attack_doc.get('episodes')} episodes with "
-                    f"seed {attack_doc.get('seed')}.",
+                    f"The certified states come from {src.get('episodes')} episodes with "
+                    f"seed {src.get('seed')}, the attacks ran {attack_doc.get('episodes')} "
+                    f"episodes with seed {attack_doc.get('seed')}.",
                 )
             )
     return AuditReport(

@@ -212,7 +212,9 @@ def build_report(
         attack_doc = assemble.check_attack_document(normalise(attack_doc))
         assemble.check_same_model(attack_doc, policy, "attack")
     if certify_doc is not None:
-        certify_doc = check_document(normalise(certify_doc), CERTIFY_SCHEMA, CERTIFY_VERSION, "certify")
+        certify_doc = check_document(
+            normalise(certify_doc), CERTIFY_SCHEMA, CERTIFY_VERSION, "certify"
+        )
         assemble.check_same_model(certify_doc, policy, "certify")
     timing: dict[str, float] = {}
     notes: list[Note] = []

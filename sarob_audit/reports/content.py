@@ -280,9 +280,10 @@ def _certification(r: AuditReport) -> Section:
     cdf = FigureSlot(
         "cdf",
         "Distribution of certificates over visited states",
-        f"Step plot of the fraction of the {c.states:,} visited states whose {label} certificate is at "
-        f"most x. Half of the states have a certificate of at most {num(c.median)}; "
-        f"{pct(inf_share)} have no differing cell at all. Dashed lines mark the budgets "
+        f"Step plot of the fraction of the {c.states:,} visited states whose {label} "
+        f"certificate is at most x. Half of the states have a certificate of at most "
+        f"{num(c.median)}; {pct(inf_share)} have no differing cell at all. Dashed lines mark "
+        "the budgets "
         + ", ".join(f"{num(a.eps)} ({pct(a.fraction)} certified)" for a in c.certified)
         + ".",
         _quantiles(c.radii),
@@ -366,11 +367,12 @@ def _maps(r: AuditReport) -> Section:
             FigureSlot(
                 f"actions-{k}",
                 f"Action map: {plane}",
-                f"Map of the action of each of the {s.actions.size:,} cells of the plane {plane}"
+                f"Map of the action of each of the {s.actions.size:,} cells of the plane {plane}; "
                 + (
-                    f"; {present} different actions appear and black lines separate same-action regions."
+                    f"{present} different actions appear and black lines separate same-action "
+                    "regions."
                     if discrete
-                    else "; colour is the first action component."
+                    else "colour is the first action component."
                 )
                 + mark,
                 _action_counts(s, card.action_labels, discrete),
@@ -382,10 +384,12 @@ def _maps(r: AuditReport) -> Section:
                 FigureSlot(
                     f"certificates-{k}",
                     f"Certificate heatmap: {plane}",
-                    f"Heatmap of the {label} certificate of each cell centre of the plane {plane}, dark for "
-                    f"small and light for large; the smallest is {num(float(finite.min())) if finite.size else '-'}"
+                    f"Heatmap of the {label} certificate of each cell centre of the plane "
+                    f"{plane}, dark for small and light for large; the smallest is "
+                    + (num(float(finite.min())) if finite.size else "-")
                     + (
-                        "; grey cells have an infinite certificate (no cell of another action exists)"
+                        "; grey cells have an infinite certificate (no cell of another action "
+                        "exists)"
                         if finite.size < s.certificates.size
                         else ""
                     )
@@ -403,9 +407,10 @@ def _maps(r: AuditReport) -> Section:
                 "ball",
                 f"State #{b.index} with its certificate balls",
                 f"Close-up of state #{b.index} at {vec((b.state[i], b.state[j]))} (action "
-                f"{action_name(b.action, card.action_labels)}) in the plane of dimensions {i} and {j}: the "
-                f"l_inf ball (square) of radius {num(b.radius_inf)} touches the nearest differing cell at "
-                f"{xw}, the l_2 ball (ellipse for unequal weights) of radius {num(b.radius_2)} at {x2}.",
+                f"{action_name(b.action, card.action_labels)}) in the plane of dimensions {i} and "
+                f"{j}: the l_inf ball (square) of radius {num(b.radius_inf)} touches the nearest "
+                f"differing cell at {xw}, the l_2 ball (ellipse for unequal weights) of radius "
+                f"{num(b.radius_2)} at {x2}.",
                 Table(
                     ("norm", "certificate", "witness"),
                     (
@@ -468,7 +473,8 @@ def _attacks(r: AuditReport) -> Section:
             FigureSlot(
                 "returns",
                 "Return against the budget",
-                "Mean accumulated reward with one-standard-deviation error bars against the attack budget for "
+                "Mean accumulated reward with one-standard-deviation error bars against the "
+                "attack budget for "
                 + ", ".join(keys)
                 + "; the black line and band are the unperturbed return. The numbers are "
                 "in the attack table above.",

@@ -390,7 +390,11 @@ def figure_svg(fig: Figure, prefix: str) -> str:
     """The figure as an inline ``<svg>`` element; element ids are prefixed to stay unique."""
     buf = io.StringIO()
     with rc_context(_RC):
-        fig.savefig(buf, format="svg", metadata={"Date": None, "Creator": None, "Format": None, "Type": None})
+        fig.savefig(
+            buf,
+            format="svg",
+            metadata={"Date": None, "Creator": None, "Format": None, "Type": None},
+        )
     text = buf.getvalue()
     text = text[text.index("<svg") :]
     ids = set(_ID.findall(text))

@@ -83,7 +83,7 @@ def figure_for(report: AuditReport, key: str):
 
 
 def html_page(report: AuditReport, svgs: Mapping[str, str]) -> str:
-    """The page for ``report`` with each figure slot filled from ``svgs`` (key -> ``<svg>`` text)."""
+    """The page for ``report``, each figure slot filled from ``svgs`` (key -> ``<svg>`` text)."""
     sections = layout(report)
     env = _env()
     blocks = env.get_template("blocks.html.j2").module

@@ -178,7 +178,8 @@ def build_maps(
             notes.append(
                 Note(
                     "info",
-                    "The map slice passes through the grid's middle cell: no state has a finite certificate.",
+                    "The map slice passes through the grid's middle cell: "
+                    "no state has a finite certificate.",
                 )
             )
 
@@ -193,7 +194,8 @@ def build_maps(
                 notes.append(
                     Note(
                         "info",
-                        f"The certificate heatmap was left out: a slice has more than {SLICE_CERTIFY_CELLS:,} cells.",
+                        "The certificate heatmap was left out: a slice has more than "
+                        f"{SLICE_CERTIFY_CELLS:,} cells.",
                     )
                 )
         fixed = tuple(
@@ -223,7 +225,8 @@ def build_maps(
         notes.append(
             Note(
                 "info",
-                "Same-action regions are drawn for discrete actions only; the action map shows the first action component.",
+                "Same-action regions are drawn for discrete actions only; "
+                "the action map shows the first action component.",
             )
         )
     ball = _ball(policy, table, chosen[0], dims, weights, tau) if chosen else None

@@ -66,7 +66,7 @@ def render_markdown(report: AuditReport) -> str:
 
 
 def render_summary(report: AuditReport, limit: int = SUMMARY_LIMIT) -> str:
-    """The Markdown for a CI job summary: the report, cut at a section boundary to fit ``limit`` bytes."""
+    """Markdown for a CI job summary: the report, cut at a section boundary to fit ``limit``."""
     head = f"# Robustness report: {escape(report.title)}"
     parts = [head]
     tail = "\n\n*The rest of this report is in report.md and index.html.*\n"

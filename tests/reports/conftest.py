@@ -1,4 +1,4 @@
-"""Fakes for the report tests: a small MountainCar policy, a quick attack suite, a hand-made report."""
+"""Fakes for the report tests: a small MountainCar policy, a quick suite, a hand-made report."""
 
 from __future__ import annotations
 
@@ -111,7 +111,9 @@ def full_report(tmp_path_factory, report_args):
     """One quick report folder, made once per test session (read-only for tests)."""
     out = tmp_path_factory.mktemp("full") / "velocity"
     env = {k: v for k, v in os.environ.items() if k != "GITHUB_STEP_SUMMARY"}
-    result = invoke("report", *report_args, "--out", out, "--fail-under", "certified@0.005>=0.5", env=env)
+    result = invoke(
+        "report", *report_args, "--out", out, "--fail-under", "certified@0.005>=0.5", env=env
+    )
     assert result.exit_code == 0, result.output
     return out
 
@@ -120,7 +122,15 @@ def full_report(tmp_path_factory, report_args):
 def tiny_report(*, failing: bool = True) -> AuditReport:
     """A small, fully fixed report (no run-dependent values) for literal renderer tests."""
     gates = [
-        GateResult("return[pgd eps=0.05]>=-150", "return[pgd eps=0.05]", ">=", "-150", -160.25, "-160.2", False),
+        GateResult(
+            "return[pgd eps=0.05]>=-150",
+            "return[pgd eps=0.05]",
+            ">=",
+            "-150",
+            -160.25,
+            "-160.2",
+            False,
+        ),
         GateResult("certified@0.01>=0.9", "certified@0.01", ">=", "0.9", 0.9375, "0.938", True),
     ]
     if not failing:
@@ -181,16 +191,45 @@ def tiny_report(*, failing: bool = True) -> AuditReport:
         dims_reason="the grid is two-dimensional, so the map shows all of it",
         region_count=2,
         regions=(Region(0, 0, 2), Region(1, 1, 2)),
-        ball=BallView(3, (0, 1), (0.4375, 0.25), 0, (1.0, 1.0), 0.0625, (0.5, 0.25), 0.0625, (0.5, 0.25)),
-    )
-    rows = (
-        AttackRow("clean", "clean", {}, None, None, -120.0, 2.0, -122.0, (-118.0, -122.0), 0.0, 0.0, False, 0),
-        AttackRow(
-            "pgd", "pgd eps=0.05", {"eps": 0.05, "steps": 10.0}, "eps", 0.05,
-            -160.25, 10.25, -170.5, (-150.0, -170.5), 0.125, 0.05, True, 0,
+        ball=BallView(
+            3, (0, 1), (0.4375, 0.25), 0, (1.0, 1.0), 0.0625, (0.5, 0.25), 0.0625, (0.5, 0.25)
         ),
     )
-    attacks = Attacks("tiny suite", rows, Check("consistency", True, "0 violations", "no violation"), ())
+    rows = (
+        AttackRow(
+            "clean",
+            "clean",
+            {},
+            None,
+            None,
+            -120.0,
+            2.0,
+            -122.0,
+            (-118.0, -122.0),
+            0.0,
+            0.0,
+            False,
+            0,
+        ),
+        AttackRow(
+            "pgd",
+            "pgd eps=0.05",
+            {"eps": 0.05, "steps": 10.0},
+            "eps",
+            0.05,
+            -160.25,
+            10.25,
+            -170.5,
+            (-150.0, -170.5),
+            0.125,
+            0.05,
+            True,
+            0,
+        ),
+    )
+    attacks = Attacks(
+        "tiny suite", rows, Check("consistency", True, "0 violations", "no violation"), ()
+    )
     return AuditReport(
         title="tiny",
         verdict=Verdict(tuple(gates), (attacks.consistency,)),

@@ -107,7 +107,8 @@ for k in range(25):
     whole = names == sorted(REPORT_FILES) and len(runs) == 1 and all(
         t == f"{next(iter(runs))} {n}\\n" * 20000 for n, t in texts.items()
     )
-    print(("whole " if whole else "BROKEN ") + " ".join(names) + " " + " ".join(sorted(runs)), flush=True)
+    state = "whole" if whole else "BROKEN"
+    print(state, " ".join(names), " ".join(sorted(runs)), flush=True)
 """
 
 
@@ -116,7 +117,10 @@ def test_killed_writer_leaves_a_whole_report_or_none(tmp_path):
     folder holds three complete files from one single write, or (between the two renames) no
     folder at all; never a mixture or a truncated file."""
     result = subprocess.run(
-        [sys.executable, "-c", KILLER, str(tmp_path / "r")], capture_output=True, text=True, timeout=120
+        [sys.executable, "-c", KILLER, str(tmp_path / "r")],
+        capture_output=True,
+        text=True,
+        timeout=120,
     )
     assert result.returncode == 0, result.stderr
     lines = result.stdout.splitlines()

@@ -23,11 +23,14 @@ import pytest
 
 pytestmark = pytest.mark.browser
 
-CHROMIUM = next((p for p in map(shutil.which, ("chromium", "chromium-browser", "google-chrome")) if p), None)
+CHROMIUM = next(
+    (p for p in map(shutil.which, ("chromium", "chromium-browser", "google-chrome")) if p), None
+)
 EXAMPLE = Path(__file__).resolve().parents[2] / "reports" / "example" / "index.html"
 
 needs_chromium = pytest.mark.skipif(
-    CHROMIUM is None, reason="Chromium is not installed (Debian/Ubuntu: apt-get install -y chromium)"
+    CHROMIUM is None,
+    reason="Chromium is not installed (Debian/Ubuntu: apt-get install -y chromium)",
 )
 
 
@@ -43,19 +46,34 @@ class Browser:
             os.dup2(from_chrome_w, 4)
 
         args = [
-            CHROMIUM, "--headless=new", "--no-sandbox", "--disable-gpu", "--remote-debugging-pipe",
-            f"--user-data-dir={profile}", "--no-first-run", "--no-default-browser-check",
-            "--disable-extensions", "--disable-background-networking", "--hide-scrollbars",
-            "--host-resolver-rules=MAP * ~NOTFOUND", "about:blank",
+            CHROMIUM,
+            "--headless=new",
+            "--no-sandbox",
+            "--disable-gpu",
+            "--remote-debugging-pipe",
+            f"--user-data-dir={profile}",
+            "--no-first-run",
+            "--no-default-browser-check",
+            "--disable-extensions",
+            "--disable-background-networking",
+            "--hide-scrollbars",
+            "--host-resolver-rules=MAP * ~NOTFOUND",
+            "about:blank",
         ]
         self.proc = subprocess.Popen(
-            args, pass_fds=(3, 4), preexec_fn=fds, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+            args,
+            pass_fds=(3, 4),
+            preexec_fn=fds,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
         )
         os.close(to_chrome_r)
         os.close(from_chrome_w)
         self._buf, self._id, self.events = b"", 0, []
         target = self.call("Target.createTarget", url="about:blank")["targetId"]
-        self.session = self.call("Target.attachToTarget", targetId=target, flatten=True)["sessionId"]
+        self.session = self.call("Target.attachToTarget", targetId=target, flatten=True)[
+            "sessionId"
+        ]
         for domain in ("Page", "Runtime", "Log", "Network"):
             self.call(f"{domain}.enable", session=True)
 
@@ -98,14 +116,18 @@ class Browser:
         self.call("Runtime.evaluate", session=True, expression="1")
 
     def evaluate(self, expression: str):
-        return self.call("Runtime.evaluate", session=True, expression=expression, returnByValue=True)[
-            "result"
-        ]["value"]
+        return self.call(
+            "Runtime.evaluate", session=True, expression=expression, returnByValue=True
+        )["result"]["value"]
 
     def screenshot(self, width: int, height: int) -> bytes:
         self.call(
-            "Emulation.setDeviceMetricsOverride", session=True, width=width, height=height,
-            deviceScaleFactor=1, mobile=False,
+            "Emulation.setDeviceMetricsOverride",
+            session=True,
+            width=width,
+            height=height,
+            deviceScaleFactor=1,
+            mobile=False,
         )
         data = self.call("Page.captureScreenshot", session=True, format="png")["data"]
         return base64.b64decode(data)
@@ -145,7 +167,11 @@ def console_errors(events) -> list[str]:
 
 
 def requests(events) -> list[str]:
-    return [e["params"]["request"]["url"] for e in events if e.get("method") == "Network.requestWillBeSent"]
+    return [
+        e["params"]["request"]["url"]
+        for e in events
+        if e.get("method") == "Network.requestWillBeSent"
+    ]
 
 
 def check_page(browser: Browser, page: Path) -> bytes:
@@ -155,7 +181,8 @@ def check_page(browser: Browser, page: Path) -> bytes:
     assert [r for r in requests(browser.events) if r != url and not r.startswith("data:")] == []
     assert browser.evaluate("document.querySelectorAll('section').length") == 7
     plots = browser.evaluate(
-        "Array.from(document.querySelectorAll('.plot svg')).map(s => s.getBoundingClientRect().width)"
+        "Array.from(document.querySelectorAll('.plot svg'))"
+        ".map(s => s.getBoundingClientRect().width)"
     )
     assert plots and min(plots) > 200  # every inline figure laid out at a real size
     height = int(browser.evaluate("document.documentElement.scrollHeight"))

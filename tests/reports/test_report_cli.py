@@ -13,7 +13,11 @@ def load_json(path):
 
 
 def test_full_run_writes_the_three_files(full_report):
-    assert sorted(p.name for p in full_report.iterdir()) == ["index.html", "report.md", "results.json"]
+    assert sorted(p.name for p in full_report.iterdir()) == [
+        "index.html",
+        "report.md",
+        "results.json",
+    ]
     doc = load_json(full_report / "results.json")
     labels = [r["label"] for r in doc["attacks"]["rows"]]
     assert labels[0] == "clean" and "pgd eps=0.01 steps=3" in labels and "cell eps=0.01" in labels
@@ -26,12 +30,21 @@ def test_full_run_writes_the_three_files(full_report):
 
 def test_failing_gate_exits_1_and_is_listed_first(run_cli, full_report, tmp_path):
     result = run_cli(
-        "report", "--from", full_report / "results.json", "--out", tmp_path / "r",
-        "--fail-under", "certified@0.005>=0.0", "--fail-under", "return[pgd eps=0.01]>=0",
+        "report",
+        "--from",
+        full_report / "results.json",
+        "--out",
+        tmp_path / "r",
+        "--fail-under",
+        "certified@0.005>=0.0",
+        "--fail-under",
+        "return[pgd eps=0.01]>=0",
     )
     assert result.exit_code == 1, result.output
     lines = result.stdout.splitlines()
-    assert lines[0].startswith("FAIL return[pgd eps=0.01] = ") and lines[0].endswith("required >= 0")
+    assert lines[0].startswith("FAIL return[pgd eps=0.01] = ") and lines[0].endswith(
+        "required >= 0"
+    )
     assert lines[1].startswith("pass certified@0.005 = ")
     assert lines[-1].startswith("FAIL report written to")
     md = (tmp_path / "r" / "report.md").read_text(encoding="utf-8")
@@ -40,7 +53,13 @@ def test_failing_gate_exits_1_and_is_listed_first(run_cli, full_report, tmp_path
 
 def test_passing_gates_exit_0(run_cli, full_report, tmp_path):
     result = run_cli(
-        "report", "--from", full_report, "--out", tmp_path / "r", "--fail-under", "return[clean]>=-1000"
+        "report",
+        "--from",
+        full_report,
+        "--out",
+        tmp_path / "r",
+        "--fail-under",
+        "return[clean]>=-1000",
     )
     assert result.exit_code == 0, result.output
     assert result.stdout.splitlines()[-1].startswith("PASS report written to")
@@ -69,7 +88,15 @@ def test_from_cannot_be_combined_with_a_model(run_cli, full_report, mc_model, tm
 
 
 def test_attack_gate_with_no_attacks_fails_before_any_work(run_cli, mc_model, tmp_path):
-    result = run_cli("report", mc_model, "--no-attacks", "--fail-under", "return[clean]>=0", "--out", tmp_path / "r")
+    result = run_cli(
+        "report",
+        mc_model,
+        "--no-attacks",
+        "--fail-under",
+        "return[clean]>=0",
+        "--out",
+        tmp_path / "r",
+    )
     assert result.exit_code == 2 and "drop --no-attacks or the gate" in result.stderr
 
 
@@ -78,7 +105,10 @@ def test_attack_gate_with_no_attacks_fails_before_any_work(run_cli, mc_model, tm
     [
         (lambda p: None, "results file not found"),
         (lambda p: p.write_text("[]", encoding="utf-8"), "is not a JSON object"),
-        (lambda p: p.write_text('{"schema": "x"}', encoding="utf-8"), "has schema 'x' version None"),
+        (
+            lambda p: p.write_text('{"schema": "x"}', encoding="utf-8"),
+            "has schema 'x' version None",
+        ),
     ],
 )
 def test_bad_input_exits_3(run_cli, tmp_path, make, message):
@@ -107,7 +137,9 @@ def test_from_re_renders_the_same_report(run_cli, full_report, tmp_path):
     result = run_cli("report", "--from", copy / "results.json")
     assert result.exit_code == 0, result.output
     for name in ("report.md", "results.json"):  # re-rendered in place, identical
-        assert (copy / name).read_text(encoding="utf-8") == (full_report / name).read_text(encoding="utf-8")
+        assert (copy / name).read_text(encoding="utf-8") == (full_report / name).read_text(
+            encoding="utf-8"
+        )
     html = (copy / "index.html").read_text(encoding="utf-8")
     assert html == (full_report / "index.html").read_text(encoding="utf-8")
 
@@ -116,7 +148,12 @@ def test_github_step_summary_is_appended_text_only(run_cli, full_report, tmp_pat
     summary = tmp_path / "summary.md"
     summary.write_text("# earlier step\n", encoding="utf-8")
     result = run_cli(
-        "report", "--from", full_report, "--out", tmp_path / "r", env={"GITHUB_STEP_SUMMARY": str(summary)}
+        "report",
+        "--from",
+        full_report,
+        "--out",
+        tmp_path / "r",
+        env={"GITHUB_STEP_SUMMARY": str(summary)},
     )
     assert result.exit_code == 0, result.output
     text = summary.read_text(encoding="utf-8")
@@ -126,16 +163,28 @@ def test_github_step_summary_is_appended_text_only(run_cli, full_report, tmp_pat
     assert len(text.encode()) < 1024 * 1024
 
 
-def test_documents_of_another_model_are_refused(run_cli, full_report, mc_model, saved_model, tmp_path):
+def test_documents_of_another_model_are_refused(
+    run_cli, full_report, mc_model, saved_model, tmp_path
+):
     cert = run_cli("certify", saved_model, "--episodes", 1, "--json")
     (tmp_path / "c.json").write_text(cert.stdout, encoding="utf-8")
-    result = run_cli("report", mc_model, "--certify-json", tmp_path / "c.json", "--out", tmp_path / "r")
+    result = run_cli(
+        "report", mc_model, "--certify-json", tmp_path / "c.json", "--out", tmp_path / "r"
+    )
     assert result.exit_code == 3
     assert "the certify document is about the model with tensor SHA-256" in result.stderr
-    (tmp_path / "x.json").write_text(json.dumps({"schema": "sarob-audit/attack", "schema_version": 9}))
+    (tmp_path / "x.json").write_text(
+        json.dumps({"schema": "sarob-audit/attack", "schema_version": 9})
+    )
     result = run_cli(
-        "report", saved_model, "--certify-json", tmp_path / "c.json", "--attack-json", tmp_path / "x.json",
-        "--out", tmp_path / "r",
+        "report",
+        saved_model,
+        "--certify-json",
+        tmp_path / "c.json",
+        "--attack-json",
+        tmp_path / "x.json",
+        "--out",
+        tmp_path / "r",
     )
     assert result.exit_code == 3
     assert "the attack document has schema ('sarob-audit/attack', 9), expected" in result.stderr

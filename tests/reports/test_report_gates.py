@@ -87,8 +87,12 @@ def test_row_lookup_errors(tiny):
     with pytest.raises(UsageError, match="matches no attack row"):
         evaluate(tiny, [parse_gate("return[pgd eps=0.03]>=0")])
     pgd = tiny.attacks.rows[1]
-    other = dataclasses.replace(pgd, label="pgd eps=0.05 steps=50", params={"eps": 0.05, "steps": 50.0})
-    two = dataclasses.replace(tiny, attacks=dataclasses.replace(tiny.attacks, rows=(*tiny.attacks.rows, other)))
+    other = dataclasses.replace(
+        pgd, label="pgd eps=0.05 steps=50", params={"eps": 0.05, "steps": 50.0}
+    )
+    two = dataclasses.replace(
+        tiny, attacks=dataclasses.replace(tiny.attacks, rows=(*tiny.attacks.rows, other))
+    )
     with pytest.raises(UsageError, match="matches 2 rows .* add the budget"):
         evaluate(two, [parse_gate("return[pgd eps=0.05]>=0")])
     (g,) = evaluate(two, [parse_gate("return[pgd eps=0.05 steps=50]>=-200")])
@@ -106,7 +110,9 @@ def test_gate_needs_what_the_report_has(tiny):
 def test_certified_eps_is_matched_exactly_not_approximately(tiny):
     cert = dataclasses.replace(tiny.certification, certified=(CertifiedAt(0.1 + 0.2, 0.5),))
     report = dataclasses.replace(tiny, certification=cert)
-    (g,) = evaluate(report, [parse_gate("certified@0.3>=0.5")])  # 0.1 + 0.2 != 0.3 but is the same eps
+    (g,) = evaluate(
+        report, [parse_gate("certified@0.3>=0.5")]
+    )  # 0.1 + 0.2 != 0.3 but is the same eps
     assert g.passed
 
 

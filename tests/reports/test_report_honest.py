@@ -52,7 +52,15 @@ def test_attack_numbers_are_the_attack_numbers(full_report, attack_doc):
     theirs = [attack_doc["clean"], *attack_doc["results"], *attack_doc["baselines"]]
     assert [r["label"] for r in rows] == [r["label"] for r in theirs]
     for mine, t in zip(rows, theirs):
-        for key in ("mean", "std", "min", "returns", "action_change_rate", "mean_perturbation", "bpda"):
+        for key in (
+            "mean",
+            "std",
+            "min",
+            "returns",
+            "action_change_rate",
+            "mean_perturbation",
+            "bpda",
+        ):
             assert mine[key] == t[key], (mine["label"], key)
         assert mine["violations"] == (t["consistency"] or {}).get("violations", 0)
         if t["attack"] != "clean":
@@ -62,7 +70,11 @@ def test_attack_numbers_are_the_attack_numbers(full_report, attack_doc):
 def test_threat_model_and_seeds_agree(full_report, certify_doc, attack_doc):
     tm = load_json(full_report / "results.json")["threat_model"]
     assert tm["norm"] == certify_doc["threat_model"]["norm"] == attack_doc["threat_model"]["norm"]
-    assert tm["weights"] == certify_doc["threat_model"]["weights"] == attack_doc["threat_model"]["weights"]
+    assert (
+        tm["weights"]
+        == certify_doc["threat_model"]["weights"]
+        == attack_doc["threat_model"]["weights"]
+    )
     assert tm["seeds"] == certify_doc["states_source"]["seeds"] == attack_doc["seeds"]
     assert tm["bpda_attacks"] == attack_doc["bpda"]["attacks"]
 
@@ -81,8 +93,14 @@ def test_saved_documents_as_inputs_give_the_same_report(
     (tmp_path / "c.json").write_text(json.dumps(certify_doc), encoding="utf-8")
     (tmp_path / "a.json").write_text(json.dumps(attack_doc), encoding="utf-8")
     result = run_cli(
-        "report", mc_model, "--certify-json", tmp_path / "c.json", "--attack-json", tmp_path / "a.json",
-        "--out", tmp_path / "r",
+        "report",
+        mc_model,
+        "--certify-json",
+        tmp_path / "c.json",
+        "--attack-json",
+        tmp_path / "a.json",
+        "--out",
+        tmp_path / "r",
     )
     assert result.exit_code == 0, result.output
     combined = load_json(tmp_path / "r" / "results.json")

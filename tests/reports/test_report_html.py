@@ -1,4 +1,4 @@
-"""HTML: literal page for a fixed report, autoescaping, one self-contained file with inline figures."""
+"""HTML: the literal page of a fixed report, autoescaping, one self-contained file."""
 
 from __future__ import annotations
 
@@ -63,6 +63,16 @@ def test_generated_report_is_one_self_contained_file(full_report):
     page = (full_report / "index.html").read_text(encoding="utf-8")
     assert _external_references(page) == []
     assert page.count("<svg") >= 5 and page.count("<figure") == page.count("<svg")
-    order = [page.index(f'<section id="{a}">') for a in
-             ("verdict", "threat-model", "model-card", "certification", "maps", "attacks", "notes")]
+    order = [
+        page.index(f'<section id="{a}">')
+        for a in (
+            "verdict",
+            "threat-model",
+            "model-card",
+            "certification",
+            "maps",
+            "attacks",
+            "notes",
+        )
+    ]
     assert order == sorted(order)

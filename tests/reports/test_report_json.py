@@ -27,7 +27,11 @@ def test_schema_is_a_valid_json_schema():
 
 def test_document_carries_schema_and_version(tiny):
     doc = json.loads(render_json(tiny))
-    assert (doc["schema"], doc["schema_version"]) == (SCHEMA, SCHEMA_VERSION) == ("sarob-audit/report", 1)
+    assert (
+        (doc["schema"], doc["schema_version"])
+        == (SCHEMA, SCHEMA_VERSION)
+        == ("sarob-audit/report", 1)
+    )
     assert list(doc)[:3] == ["schema", "schema_version", "title"]
     validate(doc)
 
@@ -71,11 +75,23 @@ def test_generated_report_validates(full_report):
 @pytest.mark.parametrize(
     "change, message",
     [
-        (lambda d: d.update(schema_version=2), "version 2, expected 'sarob-audit/report' version 1"),
+        (
+            lambda d: d.update(schema_version=2),
+            "version 2, expected 'sarob-audit/report' version 1",
+        ),
         (lambda d: d.update(schema="sarob-audit/certify"), "has schema 'sarob-audit/certify'"),
-        (lambda d: d["certification"].pop("radii"), "results field results.certification.radii is missing"),
-        (lambda d: d["certification"].update(states="many"), "certification.states should be an integer"),
-        (lambda d: d["threat_model"].update(weights=[1, "x"]), "threat_model.weights[1] should be a number"),
+        (
+            lambda d: d["certification"].pop("radii"),
+            "results field results.certification.radii is missing",
+        ),
+        (
+            lambda d: d["certification"].update(states="many"),
+            "certification.states should be an integer",
+        ),
+        (
+            lambda d: d["threat_model"].update(weights=[1, "x"]),
+            "threat_model.weights[1] should be a number",
+        ),
     ],
 )
 def test_bad_documents_give_one_line_errors(change, message):

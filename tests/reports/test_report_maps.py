@@ -23,7 +23,9 @@ from sarob_audit.reports.mapdata import build_maps, choose_dims
 def document(policy, states, norm="inf", weights=None):
     certs = certify(policy, states, norm, weights)
     source = {"kind": "file", "path": "states.npy"}
-    return normalise(certify_document(policy, certs, eps=[0.05], source=source, weights_option=weights))
+    return normalise(
+        certify_document(policy, certs, eps=[0.05], source=source, weights_option=weights)
+    )
 
 
 @pytest.fixture(scope="module")
@@ -51,15 +53,22 @@ def test_three_dims_get_slices_through_the_smallest_certificate_states(cube):
         cell = rows[s.through]["cell"]
         (f,) = s.fixed
         assert (f.dim, f.label, f.cell) == (other, f"s{other}", cell[other])
-        assert (f.low, f.high) == (policy.grid.edges[other][f.cell], policy.grid.edges[other][f.cell + 1])
+        assert (f.low, f.high) == (
+            policy.grid.edges[other][f.cell],
+            policy.grid.edges[other][f.cell + 1],
+        )
         index = [slice(None)] * 3
         index[other] = cell[other]
         plane = tuple(index)
         assert np.array_equal(s.actions, table.actions[plane])
         assert np.array_equal(s.certificates, whole[plane])
         assert np.array_equal(s.regions, labels[plane])
-        assert s.x_edges == tuple(policy.grid.edges[dims[0]]) and s.y_edges == tuple(policy.grid.edges[dims[1]])
-    assert len({f.cell for s in maps.slices for f in s.fixed}) == len(maps.slices)  # distinct slices
+        assert s.x_edges == tuple(policy.grid.edges[dims[0]]) and s.y_edges == tuple(
+            policy.grid.edges[dims[1]]
+        )
+    assert len({f.cell for s in maps.slices for f in s.fixed}) == len(
+        maps.slices
+    )  # distinct slices
     assert maps.region_count == action_regions(table).count
 
 
@@ -81,7 +90,9 @@ def test_dims_option_chooses_and_orders_the_axes(cube):
     s = maps.slices[0]
     assert s.dims == (2, 0) and s.actions.shape == (4, 6)
     assert "--dims" in maps.dims_reason
-    with pytest.raises(ConfigError, match="--dims 1,1: need two different dimensions between 0 and 2"):
+    with pytest.raises(
+        ConfigError, match="--dims 1,1: need two different dimensions between 0 and 2"
+    ):
         build_maps(policy, table, doc, dims=(1, 1))
     with pytest.raises(ConfigError, match="--dims 0,3"):
         build_maps(policy, table, doc, dims=(0, 3))
@@ -136,7 +147,9 @@ def slices(cube):
 
 
 def test_figures_are_matplotlib_figures_and_inline_svg(tiny, slices):
-    card = dataclasses.replace(tiny.model, grid=dataclasses.replace(tiny.model.grid, labels=("a", "b", "c")))
+    card = dataclasses.replace(
+        tiny.model, grid=dataclasses.replace(tiny.model.grid, labels=("a", "b", "c"))
+    )
     made = [
         figures.action_map(slices.slices[0], card, discrete=True, state=slices.ball.state),
         figures.certificate_heatmap(slices.slices[0], card, "l_inf"),
