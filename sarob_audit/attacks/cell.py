@@ -149,7 +149,7 @@ class CellAttack:
             return self.policy.q_values(states)
         if self.by is CellObjective.DISTANCE:
             return -(np.arange(k)[None, :] != np.asarray(clean)[:, None]).astype(np.float64)
-        s = torch.as_tensor(states, dtype=torch.float64)
+        s = torch.tensor(np.asarray(states), dtype=torch.float64)
         with torch.no_grad():
             cols = [
                 self.q.value(s, torch.nn.functional.one_hot(torch.full((len(s),), a), k).float())

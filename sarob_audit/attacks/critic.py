@@ -25,7 +25,7 @@ class CriticConfig(gradient.GradientConfig):
 
 def value_objective(q: QFunction, states: np.ndarray) -> gradient.Objective:
     """Maximise ``-Q(s, pi(s~))`` at the true states ``s``; judged with the exact action."""
-    s = torch.as_tensor(states, dtype=torch.float64)  # (B, n)
+    s = torch.tensor(np.asarray(states), dtype=torch.float64)  # (B, n)
 
     def objective(out: torch.Tensor, x: torch.Tensor):
         relaxed = q.value(s, q.policy_action(out))  # (B,)

@@ -121,7 +121,7 @@ def search(
     rng: np.random.Generator,
 ) -> np.ndarray:
     """The best perturbed states ``(B, n)`` found by projected steepest ascent of ``objective``."""
-    s0 = torch.as_tensor(states, dtype=torch.float64)  # (B, n)
+    s0 = torch.tensor(np.asarray(states), dtype=torch.float64)  # (B, n)
     w = torch.as_tensor(ball.weights, dtype=torch.float64)  # (n,)
     eps = config.eps * _MARGIN
     step = _stepper(ball, s0, w, eps, config.alpha)

@@ -44,7 +44,7 @@ def deviation(
 
 
 def mad_objective(spec: ActionSpec, clean_actions: np.ndarray, sigma: float) -> gradient.Objective:
-    clean = torch.as_tensor(np.asarray(clean_actions), dtype=torch.float32)  # (B, m)
+    clean = torch.tensor(np.asarray(clean_actions), dtype=torch.float32)  # (B, m)
 
     def objective(out: torch.Tensor, x: torch.Tensor):
         dev = deviation(spec, out, clean, sigma)

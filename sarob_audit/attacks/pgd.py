@@ -28,7 +28,7 @@ class PGDConfig(gradient.GradientConfig):
 def action_change_objective(spec: ActionSpec, clean_actions: np.ndarray) -> gradient.Objective:
     """The PGD objective for a batch whose clean actions are ``clean_actions``."""
     if spec.is_discrete:
-        target = torch.as_tensor(np.asarray(clean_actions), dtype=torch.int64)  # (B,)
+        target = torch.tensor(np.asarray(clean_actions), dtype=torch.int64)  # (B,)
 
         def discrete(out: torch.Tensor, x: torch.Tensor):
             ce = F.cross_entropy(out, target, reduction="none")  # (B,)
@@ -38,7 +38,7 @@ def action_change_objective(spec: ActionSpec, clean_actions: np.ndarray) -> grad
             )
 
         return discrete
-    clean = torch.as_tensor(np.asarray(clean_actions), dtype=torch.float32)  # (B, m)
+    clean = torch.tensor(np.asarray(clean_actions), dtype=torch.float32)  # (B, m)
     half = (torch.as_tensor(spec.high) - torch.as_tensor(spec.low)).to(torch.float32) / 2
 
     def continuous(out: torch.Tensor, x: torch.Tensor):

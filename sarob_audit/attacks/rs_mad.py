@@ -32,8 +32,8 @@ class RSMADAttack(ValueAttack):
 
     def objective(self, states: np.ndarray, clean_actions: np.ndarray) -> gradient.Objective:
         q, r = self.q, self.config.ratio
-        s = torch.as_tensor(states, dtype=torch.float64)
-        clean = torch.as_tensor(np.asarray(clean_actions), dtype=torch.float32)
+        s = torch.tensor(np.asarray(states), dtype=torch.float64)
+        clean = torch.tensor(np.asarray(clean_actions), dtype=torch.float32)
 
         def objective(out: torch.Tensor, x: torch.Tensor):
             dev = deviation(q.spec, out, clean, 1.0)
