@@ -69,7 +69,7 @@ class ReportConfig:
     slices: int = 3
     """Grids with more than two dimensions: how many slices (one per chosen state)."""
     suite: Path | None = None
-    """Attack suite file; None uses the suite for the model's environment."""
+    """Attack suite file; None runs the default attacks (see :mod:`sarob_audit.reports.suite`)."""
     attacks: bool = True
     """Whether to run the attack suite at all."""
     gates: tuple[Gate, ...] = field(default_factory=tuple)

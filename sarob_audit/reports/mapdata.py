@@ -136,8 +136,9 @@ def build_maps(
         return None, [
             Note(
                 "info",
-                f"Maps were not drawn: the grid has {grid.n_cells:.3g} cells, too many to sweep, "
-                "so certificates were searched locally per state.",
+                "Maps were not drawn: they need the swept action table, and certificates were "
+                f"searched locally per state instead (the local strategy; the grid has "
+                f"{grid.n_cells:.3g} cells).",
             )
         ]
     tm = doc["threat_model"]

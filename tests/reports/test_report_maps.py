@@ -137,7 +137,7 @@ def test_continuous_policy_certifies_the_cell_centres(hand_policy):
 def test_no_table_means_no_maps(cube):
     policy, _, doc = cube
     maps, notes = build_maps(policy, None, doc)
-    assert maps is None and "too many to sweep" in notes[0].text
+    assert maps is None and "Maps were not drawn: they need the swept action table" in notes[0].text
 
 
 @pytest.fixture(scope="module")
