@@ -27,13 +27,15 @@ def value_objective(q: QFunction, states: np.ndarray) -> gradient.Objective:
     """Maximise ``-Q(s, pi(s~))`` at the true states ``s``; judged with the exact action."""
     s = torch.tensor(np.asarray(states), dtype=torch.float64)  # (B, n)
 
-    def objective(out: torch.Tensor, x: torch.Tensor):
-        relaxed = q.value(s, q.policy_action(out))  # (B,)
-        with torch.no_grad():
-            exact = q.value(s, q.exact_action(out.detach()))
-        return -relaxed, -exact
+    def relaxed(out: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+        return -q.value(s, q.policy_action(out))  # (B,)
 
-    return objective
+    def exact(outs: torch.Tensor) -> torch.Tensor:  # (T, B, m) -> (T, B)
+        t, b = outs.shape[:2]
+        flat = q.exact_action(outs.reshape(t * b, -1))
+        return -q.value(s.repeat(t, 1), flat).reshape(t, b)
+
+    return gradient.Objective(relaxed, exact)
 
 
 class ValueAttack:

@@ -14,7 +14,9 @@ Per restart, in normalised coordinates ``u = delta / w``::
     u_{t+1} = Proj_eps(u_t + alpha * d_t),  d_t = argmax_{||d||_p <= 1} <grad_u J(s + u_t w), d>
 
 and the answer is the iterate (over all restarts and steps, the start included) with the highest
-*judge* score, a detached score that ranks "action changed" above any surrogate value.
+*judge* score, a detached score that ranks "action changed" above any surrogate value. The
+judge only needs the policy outputs, which the ascent computes anyway, so every iterate's outputs
+are kept and judged in one batched call at the end.
 """
 
 from __future__ import annotations
@@ -41,9 +43,16 @@ _KEEP_ALL_BYTES = 64 << 20
 #: Added to the (float32) judge score of iterates whose action differs from the clean one.
 CHANGED_BONUS = 1e6
 
-#: ``objective(outputs, x) -> (surrogate, judge)``: both ``(B,)``; the surrogate is maximised by
-#: gradient ascent, the (detached) judge picks the best iterate.
-Objective = Callable[[torch.Tensor, torch.Tensor], tuple[torch.Tensor, torch.Tensor]]
+
+@dataclass(frozen=True)
+class Objective:
+    """What a gradient attack maximises, and how its candidates are ranked."""
+
+    surrogate: Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
+    """``(outputs (B, m), x (B, n)) -> (B,)``, differentiable: gradient ascent follows it."""
+    judge: Callable[[torch.Tensor], torch.Tensor]
+    """``outputs (T, B, m) -> (T, B)``, the true score of the policy outputs at ``T`` iterates
+    (computed once for all iterates); the highest is kept, first one on ties."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -127,7 +136,11 @@ def search(
     step = _stepper(ball, s0, w, eps, config.alpha)
     b, k = len(s0), config.steps + 1
     keep_all = config.restarts * k * s0.numel() * 8 <= _KEEP_ALL_BYTES
-    track = _AllIterates(config.restarts * k, s0) if keep_all else _RunningBest(s0)
+    track = (
+        _AllIterates(objective.judge, config.restarts * k)
+        if keep_all
+        else _RunningBest(objective.judge, s0)
+    )
     ones = torch.ones(b)
     with frozen_parameters(policy):
         for _ in range(config.restarts):
@@ -136,41 +149,48 @@ def search(
                 last = t == k - 1
                 x.requires_grad_(not last)
                 out = policy(x, straight_through=config.bpda)  # exact forward values
-                surrogate, judge = objective(out, x)
-                track.add(judge, x.detach())
+                track.add(out.detach(), x.detach())
                 if not last:
-                    x = step(x.detach(), _grad(surrogate, x, ones))
+                    x = step(x.detach(), _grad(objective.surrogate(out, x), x, ones))
     return ball.contain(states, track.best().numpy(), config.eps)
 
 
 class _AllIterates:
-    """Store every iterate and pick the first best at the end (fewest ops per step)."""
+    """Copy every iterate's outputs and point into preallocated buffers; judge all at the end."""
 
-    def __init__(self, count: int, s0: torch.Tensor) -> None:
-        self.judges = torch.empty(count, len(s0))  # (T, B)
-        self.points = torch.empty(count, *s0.shape, dtype=s0.dtype)  # (T, B, n)
-        self.t = 0
+    def __init__(self, judge, count: int) -> None:
+        self.judge, self.count, self.t = judge, count, 0
+        self.outs: torch.Tensor | None = None
+        self.points: torch.Tensor | None = None
 
-    def add(self, judge: torch.Tensor, x: torch.Tensor) -> None:
-        self.judges[self.t] = judge
+    def add(self, out: torch.Tensor, x: torch.Tensor) -> None:
+        if self.outs is None:
+            self.outs = out.new_empty((self.count, *out.shape))  # (T, B, m)
+            self.points = x.new_empty((self.count, *x.shape))  # (T, B, n)
+        self.outs[self.t] = out
         self.points[self.t] = x
         self.t += 1
 
     def best(self) -> torch.Tensor:
-        pick = self.judges[: self.t].argmax(dim=0)  # first maximum per state (B,)
-        return self.points[pick, torch.arange(self.points.shape[1])]
+        with torch.no_grad():
+            scores = self.judge(self.outs[: self.t])  # (T, B)
+        pick = scores.argmax(dim=0)  # first maximum per state (B,)
+        return self.points[pick, torch.arange(scores.shape[1])]  # (B, n)
 
 
 class _RunningBest:
-    """Keep only the best iterate so far (bounded memory for large inputs)."""
+    """Judge each iterate as it comes and keep only the best (bounded memory for large inputs)."""
 
-    def __init__(self, s0: torch.Tensor) -> None:
+    def __init__(self, judge, s0: torch.Tensor) -> None:
+        self.judge = judge
         self.x = s0.clone()
         self.score = torch.full((len(s0),), -torch.inf)
 
-    def add(self, judge: torch.Tensor, x: torch.Tensor) -> None:
-        better = judge > self.score
-        self.score = torch.maximum(self.score, judge)
+    def add(self, out: torch.Tensor, x: torch.Tensor) -> None:
+        with torch.no_grad():
+            score = self.judge(out[None])[0]
+        better = score > self.score
+        self.score = torch.maximum(self.score, score)
         self.x = torch.where(better[:, None], x, self.x)
 
     def best(self) -> torch.Tensor:

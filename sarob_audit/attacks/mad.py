@@ -39,18 +39,17 @@ def require_continuous(policy: AbstractPolicy, option: str) -> None:
 def deviation(
     spec: ActionSpec, out: torch.Tensor, clean: torch.Tensor, sigma: float
 ) -> torch.Tensor:
-    """``sum(((mu(s~) - mu(s)) / sigma)^2)`` per row ``(B,)``."""
-    return (((spec.to_actions(out) - clean) / sigma) ** 2).sum(dim=1)
+    """``sum(((mu(s~) - mu(s)) / sigma)^2)`` over the last axis: ``(..., B, m) -> (..., B)``."""
+    return (((spec.to_actions(out) - clean) / sigma) ** 2).sum(dim=-1)
 
 
 def mad_objective(spec: ActionSpec, clean_actions: np.ndarray, sigma: float) -> gradient.Objective:
     clean = torch.tensor(np.asarray(clean_actions), dtype=torch.float32)  # (B, m)
 
-    def objective(out: torch.Tensor, x: torch.Tensor):
-        dev = deviation(spec, out, clean, sigma)
-        return dev, dev.detach()
+    def dev(out: torch.Tensor, x: torch.Tensor | None = None) -> torch.Tensor:
+        return deviation(spec, out, clean, sigma)
 
-    return objective
+    return gradient.Objective(dev, dev)
 
 
 class MADAttack:

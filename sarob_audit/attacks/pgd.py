@@ -30,24 +30,28 @@ def action_change_objective(spec: ActionSpec, clean_actions: np.ndarray) -> grad
     if spec.is_discrete:
         target = torch.tensor(np.asarray(clean_actions), dtype=torch.int64)  # (B,)
 
-        def discrete(out: torch.Tensor, x: torch.Tensor):
-            ce = F.cross_entropy(out, target, reduction="none")  # (B,)
-            judge = ce.detach()
-            return ce, torch.where(
-                out.detach().argmax(dim=1) != target, judge + gradient.CHANGED_BONUS, judge
-            )
+        def cross_entropy(out: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+            return F.cross_entropy(out, target, reduction="none")  # (B,)
 
-        return discrete
+        def judge(outs: torch.Tensor) -> torch.Tensor:  # (T, B, k) -> (T, B)
+            t, b, k = outs.shape
+            flat = outs.reshape(t * b, k)
+            ce = F.cross_entropy(flat, target.repeat(t), reduction="none").reshape(t, b)
+            return torch.where(outs.argmax(dim=2) != target, ce + gradient.CHANGED_BONUS, ce)
+
+        return gradient.Objective(cross_entropy, judge)
     clean = torch.tensor(np.asarray(clean_actions), dtype=torch.float32)  # (B, m)
     half = (torch.as_tensor(spec.high) - torch.as_tensor(spec.low)).to(torch.float32) / 2
 
-    def continuous(out: torch.Tensor, x: torch.Tensor):
-        a = spec.to_actions(out)  # (B, m)
-        dist = (((a - clean) / half) ** 2).sum(dim=1)
-        changed = (a.detach() - clean).abs().amax(dim=1) > spec.tau
-        return dist, dist.detach() + gradient.CHANGED_BONUS * changed
+    def distance(out: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+        return (((spec.to_actions(out) - clean) / half) ** 2).sum(dim=-1)
 
-    return continuous
+    def judge_continuous(outs: torch.Tensor) -> torch.Tensor:
+        a = spec.to_actions(outs)  # (T, B, m)
+        changed = (a - clean).abs().amax(dim=-1) > spec.tau
+        return distance(outs, None) + gradient.CHANGED_BONUS * changed
+
+    return gradient.Objective(distance, judge_continuous)
 
 
 class PGDAttack:

@@ -32,15 +32,20 @@ class RSMADAttack(ValueAttack):
 
     def objective(self, states: np.ndarray, clean_actions: np.ndarray) -> gradient.Objective:
         q, r = self.q, self.config.ratio
-        s = torch.tensor(np.asarray(states), dtype=torch.float64)
-        clean = torch.tensor(np.asarray(clean_actions), dtype=torch.float32)
+        s = torch.tensor(np.asarray(states), dtype=torch.float64)  # (B, n)
+        clean = torch.tensor(np.asarray(clean_actions), dtype=torch.float32)  # (B, m)
 
-        def objective(out: torch.Tensor, x: torch.Tensor):
-            dev = deviation(q.spec, out, clean, 1.0)
-            score = r * dev - (1 - r) * q.value(s, q.policy_action(out))
-            return score, score.detach()
+        def score(out: torch.Tensor, x: torch.Tensor | None = None) -> torch.Tensor:
+            return r * deviation(q.spec, out, clean, 1.0) - (1 - r) * q.value(
+                s, q.policy_action(out)
+            )
 
-        return objective
+        def judge(outs: torch.Tensor) -> torch.Tensor:  # (T, B, m) -> (T, B)
+            t, b = outs.shape[:2]
+            value = q.value(s.repeat(t, 1), q.exact_action(outs.reshape(t * b, -1)))
+            return r * deviation(q.spec, outs, clean, 1.0) - (1 - r) * value.reshape(t, b)
+
+        return gradient.Objective(score, judge)
 
 
 def build(config: RSMADConfig, ctx: AttackContext, label: str = "rs-mad") -> RSMADAttack:
