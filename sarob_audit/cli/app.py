@@ -11,6 +11,7 @@ import typer
 
 from sarob_audit.cli import attack_cmd, certify_cmd, inspect_cmd
 from sarob_audit.cli import report_cmd
+from sarob_audit.cli import train_cmd
 from sarob_audit.cli import import_cmd
 
 app = typer.Typer(
@@ -25,6 +26,7 @@ app.command("certify")(certify_cmd.certify)
 app.command("inspect")(inspect_cmd.inspect)
 app.command("attack")(attack_cmd.attack)
 app.command("report")(report_cmd.report)
+app.command("train")(train_cmd.train)
 app.command("import")(import_cmd.import_model)
 
 

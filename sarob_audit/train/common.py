@@ -38,6 +38,8 @@ class TrainLog:
     """Median exact certificate ``eps_bar`` over the last batch."""
     below_target: float
     """Share of the last batch whose certificate was below the target radius."""
+    robust_pairs: float
+    """Mean number of (state, differing cell) pairs per update since the previous row."""
     exploration: float
     """Exploration level at this step (epsilon for DQN, noise scale for others)."""
 
@@ -61,6 +63,10 @@ class TrainResult:
     """Log rows in step order."""
     seconds: float
     """Wall time of the run."""
+    selected_step: int = 0
+    """The step whose weights were returned (the last step unless validation picked another)."""
+    validation: tuple[tuple[int, float], ...] = ()
+    """(step, mean validation return) of each validation check, if any."""
 
     @property
     def final(self) -> dict:

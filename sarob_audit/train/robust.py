@@ -85,6 +85,11 @@ class RobustConfig:
     """Norm weights as for :func:`sarob_audit.certify.certify`: None, "range" or numbers."""
     cells_per_state: int = 2
     """At most this many nearest differing cells per batch state enter the surrogate."""
+    ramp_start: float = 0.0
+    """Share of the training steps before the robust term switches on."""
+    ramp_end: float = 0.0
+    """Share of the steps by which the target radius has grown linearly from 0 to its value
+    (as robust-RL methods ramp their perturbation budget); <= ``ramp_start`` means no ramp."""
     table_every: int = 10
     """Calls of :meth:`CertificateGuide.step` (DQN: training rounds) between re-sweeps of the
     action table that neighbours are read from."""
@@ -93,6 +98,15 @@ class RobustConfig:
     def enabled(self) -> bool:
         """Whether the robust term contributes at all (``k < 1``)."""
         return self.k < 1.0
+
+    def radius_at(self, progress: float) -> float:
+        """The target radius after ``progress`` (0..1) of training; 0 while switched off."""
+        if not self.enabled or progress < self.ramp_start:
+            return 0.0
+        if self.ramp_end <= self.ramp_start:
+            return self.target_radius
+        share = (progress - self.ramp_start) / (self.ramp_end - self.ramp_start)
+        return self.target_radius * min(1.0, share)
 
     def validate(self) -> RobustConfig:
         """Return ``self``, or raise :class:`ConfigError` naming the bad value."""
@@ -104,6 +118,11 @@ class RobustConfig:
             raise ConfigError(f"robust margin must be >= 0, got {self.margin}")
         if self.cells_per_state < 1:
             raise ConfigError(f"cells per state must be at least 1, got {self.cells_per_state}")
+        if not (0.0 <= self.ramp_start <= 1.0 and 0.0 <= self.ramp_end <= 1.0):
+            raise ConfigError(
+                f"robust ramp must lie in [0, 1] (shares of the steps), got "
+                f"{self.ramp_start} .. {self.ramp_end}"
+            )
         if self.table_every < 1:
             raise ConfigError(f"table refresh interval must be at least 1, got {self.table_every}")
         Norm.parse(self.norm)
@@ -233,13 +252,17 @@ class CertificateGuide:
         return np.abs(neigh - own).max(axis=-1) > self.policy.action.tau
 
     # -------------------------------------------------------------- neighbours
-    def targets(self, states: np.ndarray, cells: np.ndarray | None = None) -> RobustTargets:
+    def targets(
+        self, states: np.ndarray, cells: np.ndarray | None = None, radius: float | None = None
+    ) -> RobustTargets:
         """The nearest differing cells within the target radius of each state.
 
         Args:
             states: ``(B, n)`` batch states.
             cells: their cell indices ``(B, n)`` if already known.
+            radius: a radius below the configured one (during a ramp); default: the configured.
         """
+        radius = self.config.target_radius if radius is None else min(radius, self.config.target_radius)
         grid = self.policy.grid
         s = np.asarray(states, dtype=np.float64)  # (B, n)
         cells = grid.cell_index(s) if cells is None else np.asarray(cells)
@@ -262,7 +285,7 @@ class CertificateGuide:
         frac = (s[active] - (grid.low_array + cells_a * grid.granularity_array)) / self.weights
         gap = np.maximum(0.0, self._sign[pos] * (self._corner[pos] - frac[:, None, :]))  # (A, C, n)
         dist = self.norm.of(gap)  # (A, C)
-        dist[(pos < 0) | (dist >= self.config.target_radius)] = np.inf
+        dist[(pos < 0) | (dist >= radius)] = np.inf
         keep = min(self.config.cells_per_state, dist.shape[1])
         if 0 < keep < dist.shape[1]:
             order = np.argpartition(dist, keep - 1, axis=1)[:, :keep]  # (A, keep)

@@ -206,3 +206,21 @@ def test_minimising_the_surrogate_raises_certificates():
     after = certify(policy, states, weights="range", table=sweep(policy)).radius
     assert np.mean(after < radius) < 0.5 * np.mean(before < radius)
     assert np.median(after) >= np.median(before)
+
+
+def test_ramp_grows_the_radius_linearly():
+    cfg = RobustConfig(k=0.5, target_radius=0.04, ramp_start=0.25, ramp_end=0.75)
+    assert [cfg.radius_at(p) for p in (0.0, 0.2, 0.25, 0.5, 0.75, 1.0)] == pytest.approx(
+        [0.0, 0.0, 0.0, 0.02, 0.04, 0.04]
+    )
+    assert RobustConfig(k=0.5, target_radius=0.04).radius_at(0.0) == 0.04
+    assert RobustConfig(k=1.0, target_radius=0.04).radius_at(0.5) == 0.0
+
+
+def test_smaller_radius_finds_a_subset():
+    grid = Grid([-1.2, -0.07], [0.6, 0.07], [0.1, 0.01])
+    guide = CertificateGuide(_noisy_policy(grid, 4), RobustConfig(k=0.5, target_radius=0.03))
+    states = _states(grid, 200, seed=8)
+    full, part = guide.targets(states), guide.targets(states, radius=0.01)
+    assert 0 < len(part) < len(full)
+    assert np.all(part.distance < 0.01)

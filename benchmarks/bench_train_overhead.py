@@ -1,0 +1,64 @@
+"""Training overhead of the certificate-guided robust term, measured side by side in one run.
+
+Trains nominal DQN (``k = 1``) and certificate-guided DQN (``k < 1``) on the same environment,
+seed and step budget, alternating the two in every repetition so that machine load affects
+both alike, and prints the median of the per-repetition wall-time ratios robust / nominal.
+Target: <= 1.10 (aim 1.05).
+
+Each run's logging (which computes exact certificates of the last batch) is switched off, so
+the ratio measures the training loop itself.
+
+Run: ``python benchmarks/bench_train_overhead.py [--env MountainCar-v0] [--steps 20000]
+[--repeats 3]``; the robust settings default to those of the bundled robust model.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+from dataclasses import replace
+
+import torch
+
+from sarob_audit.train.algorithms import Algorithm, TrainRequest, build_config, run
+from sarob_audit.train.robust import RobustConfig
+
+#: Robust settings of the bundled ``mountaincar-dqn-robust`` model (scripts/train_bundled.sh).
+BUNDLED_ROBUST = dict(k=0.5, target_radius=0.01, margin=0.1)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--env", default="MountainCar-v0")
+    parser.add_argument("--steps", type=int, default=20_000)
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--robust-k", type=float, default=BUNDLED_ROBUST["k"])
+    parser.add_argument("--target-radius", type=float, default=BUNDLED_ROBUST["target_radius"])
+    parser.add_argument("--margin", type=float, default=BUNDLED_ROBUST["margin"])
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+
+    def config(k: float):
+        robust = RobustConfig(k=k, target_radius=args.target_radius, margin=args.margin)
+        request = TrainRequest(args.env, Algorithm.DQN, steps=args.steps, robust=robust)
+        return replace(build_config(request), log_every=10**12)  # only the final row logs
+
+    nominal, robust = config(1.0), config(args.robust_k)
+    ratios = []
+    print(f"{args.env}, DQN, {args.steps:,} steps, seed {args.seed}, robust k={args.robust_k}")
+    for rep in range(args.repeats):
+        order = [("nominal", nominal), ("robust", robust)]
+        if rep % 2:
+            order.reverse()  # alternate who runs first
+        seconds = {name: run(cfg, seed=args.seed).seconds for name, cfg in order}
+        ratios.append(seconds["robust"] / seconds["nominal"])
+        print(
+            f"  repetition {rep + 1}: nominal {seconds['nominal']:.2f} s, "
+            f"robust {seconds['robust']:.2f} s, ratio {ratios[-1]:.3f}"
+        )
+    print(f"median robust/nominal wall-time ratio: {statistics.median(ratios):.3f} (target <= 1.10)")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,150 @@
+"""``sarob-audit train``: train a nominal or certificate-guided policy and save a checkpoint."""
+
+from __future__ import annotations
+
+import shlex
+from pathlib import Path
+
+import typer
+from rich.table import Table
+
+from sarob_audit.certify.norms import Norm
+from sarob_audit.cli.common import err, handle_errors, out, parse_floats
+from sarob_audit.core.checkpoint import save
+from sarob_audit.errors import ConfigError, UsageError
+from sarob_audit.progress import cli_progress
+from sarob_audit.serialize import dumps
+from sarob_audit.train.algorithms import Algorithm, TrainRequest, build_config, run
+from sarob_audit.train.provenance import evaluate, provenance
+from sarob_audit.train.robust import RobustConfig
+
+#: Options in the order the recorded command lists them.
+_RECORDED = (
+    ("env", "--env"), ("algo", "--algo"), ("robust_k", "--robust-k"),
+    ("target_radius", "--target-radius"), ("margin", "--margin"),
+    ("cells_per_state", "--cells-per-state"), ("ramp", "--ramp"), ("norm", "--norm"),
+    ("weights", "--weights"),
+    ("granularity", "--granularity"), ("hidden", "--hidden"), ("lr", "--lr"),
+    ("steps", "--steps"), ("seed", "--seed"), ("out_path", "--out"),
+    ("eval_episodes", "--eval-episodes"), ("eval_seed", "--eval-seed"),
+)
+
+_DEFAULTS = RobustConfig()
+
+
+def recorded_command(ctx: typer.Context) -> str:
+    """The command line as given: every option the user set, in a fixed order."""
+    words = ["sarob-audit", "train"]
+    for name, flag in _RECORDED:
+        source = ctx.get_parameter_source(name)
+        if source is not None and source.name == "COMMANDLINE":
+            value = ctx.params[name]
+            words += [flag, str(getattr(value, "value", value))]
+    return shlex.join(words)
+
+
+def _default_algo(env_id: str) -> Algorithm:
+    from sarob_audit.envs.defaults import env_defaults
+
+    name = env_defaults(env_id).algorithm
+    try:
+        return Algorithm(name)
+    except ValueError:
+        known = ", ".join(a.value for a in Algorithm)
+        raise ConfigError(
+            f"{env_id!r} defaults to {name!r}, which this version cannot train: pass --algo ({known})"
+        ) from None
+
+
+def _ints(text: str, name: str) -> tuple[int, ...]:
+    values = parse_floats(text, name)
+    if any(v != int(v) or v < 1 for v in values):
+        raise UsageError(f"{name} expects positive whole numbers, got {text!r}")
+    return tuple(int(v) for v in values)
+
+
+def _ramp(text: str | None) -> tuple[float, float]:
+    if text is None:
+        return 0.0, 0.0
+    values = parse_floats(text, "--ramp")
+    if len(values) != 2:
+        raise UsageError(f"--ramp expects START,END (two shares of the steps), got {text!r}")
+    return values[0], values[1]
+
+
+@handle_errors
+def train(
+    ctx: typer.Context,
+    env: str = typer.Option(..., "--env", help="Gymnasium id, e.g. MountainCar-v0."),
+    algo: Algorithm = typer.Option(None, "--algo", help="Training algorithm (default: the environment's)."),
+    out_path: Path = typer.Option(..., "--out", help="Where to write the checkpoint (.pt)."),
+    robust_k: float = typer.Option(1.0, "--robust-k", help="Weight k of the nominal loss; 1 = nominal, < 1 adds the robust term."),
+    target_radius: float = typer.Option(_DEFAULTS.target_radius, "--target-radius", help="Robust term: certificate each batch state should reach."),
+    margin: float = typer.Option(_DEFAULTS.margin, "--margin", help="Robust term (discrete): Q-value gap neighbours should give the state's action."),
+    cells_per_state: int = typer.Option(_DEFAULTS.cells_per_state, "--cells-per-state", help="Robust term: nearest differing cells per state."),
+    ramp: str = typer.Option(None, "--ramp", help="Robust term: START,END shares of the steps over which the target radius grows from 0."),
+    norm: Norm = typer.Option(_DEFAULTS.norm, "--norm", help="Robust term: norm of the target radius."),
+    weights: str = typer.Option(None, "--weights", help="Robust term: norm weights, 'range' or comma-separated numbers."),
+    granularity: str = typer.Option(None, "--granularity", help="Grid cell widths: one number or one per dimension (default: the env's grid)."),
+    hidden: str = typer.Option(None, "--hidden", help="Hidden layer widths, e.g. 64,64."),
+    lr: float = typer.Option(None, "--lr", help="Learning rate (default: the preset)."),
+    steps: int = typer.Option(None, "--steps", help="Environment steps (default: the preset)."),
+    seed: int = typer.Option(0, "--seed", help="Seeds the network, exploration, replay and environment."),
+    eval_episodes: int = typer.Option(20, "--eval-episodes", help="Seeded episodes to evaluate after training (0: skip)."),
+    eval_seed: int = typer.Option(0, "--eval-seed", help="Evaluation episode i is reset with this seed + i."),
+    json: bool = typer.Option(False, "--json", help="Print the recorded provenance as JSON on stdout."),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
+) -> None:
+    """Train a policy with an abstraction layer (nominal, or certificate-guided with --robust-k < 1)."""
+    if out_path.exists() and out_path.is_dir():
+        raise UsageError(f"--out {out_path} is a directory: give a file name such as model.pt")
+    if eval_episodes < 0:
+        raise UsageError(f"--eval-episodes must be >= 0, got {eval_episodes}")
+    start, end = _ramp(ramp)
+    robust = RobustConfig(
+        k=robust_k, target_radius=target_radius, margin=margin, norm=norm,
+        weights=weights if weights is None or weights == "range" else tuple(parse_floats(weights, "--weights")),
+        cells_per_state=cells_per_state, ramp_start=start, ramp_end=end,
+    ).validate()
+    request = TrainRequest(
+        env_id=env,
+        algo=algo or _default_algo(env),
+        steps=steps,
+        granularity=tuple(parse_floats(granularity, "--granularity")) if granularity else None,
+        hidden=_ints(hidden, "--hidden") if hidden else None,
+        learning_rate=lr,
+        robust=robust,
+    )
+    config = build_config(request)
+    result = run(config, seed=seed, progress=cli_progress(quiet))
+    policy = result.policy
+    evaluation = evaluate(policy, env, episodes=eval_episodes, seed=eval_seed) if eval_episodes else None
+    policy.env_id = env
+    policy.info = provenance(
+        command=recorded_command(ctx), config=config, result=result, evaluation=evaluation
+    )
+    save(policy, out_path)
+    if json:
+        out.print(dumps(policy.info), markup=False, highlight=False)
+        return
+    _print_summary(out_path, policy.info)
+    err.print(f"wrote {out_path}")
+
+
+def _print_summary(path: Path, info: dict) -> None:
+    table = Table(title=f"trained {info['algo']} on {info['env_id']}", show_header=False)
+    table.add_column("field", style="bold")
+    table.add_column("value")
+    table.add_row("checkpoint", str(path))
+    table.add_row("seed / steps", f"{info['seed']} / {info['steps']:,}")
+    table.add_row("robust k", f"{info['robust_k']:g}" + ("  (nominal)" if info["robust_k"] >= 1 else ""))
+    table.add_row("training time", f"{info['training_seconds']:.1f} s")
+    final = info["final_metrics"]
+    if final:
+        table.add_row("recent return", f"{final['recent_return']}")
+        table.add_row("eq. 6 (last batch)", f"{final['eq6']}")
+    ev = info.get("evaluation")
+    if ev:
+        table.add_row("eval return", f"{ev['mean_return']:.1f} ± {ev['std_return']:.1f} ({ev['episodes']} episodes)")
+        table.add_row("median l_inf certificate", f"{ev['median_certificate']}")
+    out.print(table)

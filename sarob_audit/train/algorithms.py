@@ -1,0 +1,98 @@
+"""The training algorithms by name, their per-environment presets, and one entry point.
+
+:class:`Algorithm` is the closed set the ``train`` command offers; :func:`build_config` turns a
+:class:`TrainRequest` (the options every algorithm shares) into that algorithm's own config,
+starting from a preset tuned for the environment where one exists; :func:`run` trains.
+
+>>> cfg = build_config(TrainRequest("MountainCar-v0", Algorithm.DQN, steps=500))
+>>> type(cfg).__name__, cfg.steps, cfg.robust.k
+('DQNConfig', 500, 1.0)
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from enum import Enum
+
+from sarob_audit.errors import ConfigError
+from sarob_audit.progress import Progress
+from sarob_audit.train import dqn
+from sarob_audit.train.common import TrainResult
+from sarob_audit.train.robust import RobustConfig
+
+
+class Algorithm(str, Enum):
+    """Training algorithms."""
+
+    DQN = "dqn"
+
+
+#: Hyperparameters tuned per environment (fields of the algorithm's config).
+PRESETS: dict[Algorithm, dict[str, dict]] = {
+    Algorithm.DQN: {
+        "MountainCar-v0": dict(
+            steps=120_000,
+            learning_rate=4e-3,
+            buffer_size=10_000,
+            gamma=0.98,
+            target_update=600,
+            train_frequency=16,
+            gradient_steps=8,
+            exploration_fraction=0.2,
+            epsilon_end=0.07,
+        ),
+    },
+}
+
+_CONFIGS = {Algorithm.DQN: dqn.DQNConfig}
+_TRAINERS = {Algorithm.DQN: dqn.train}
+
+
+@dataclass(frozen=True)
+class TrainRequest:
+    """The options every algorithm shares; ``None`` keeps the preset or default."""
+
+    env_id: str
+    """The gymnasium id to train on."""
+    algo: Algorithm
+    """Which algorithm trains."""
+    steps: int | None = None
+    """Environment steps."""
+    granularity: tuple[float, ...] | None = None
+    """Grid cell widths (one per dimension, or one for all)."""
+    hidden: tuple[int, ...] | None = None
+    """Hidden layer widths."""
+    learning_rate: float | None = None
+    """Optimiser step size."""
+    robust: RobustConfig = field(default_factory=RobustConfig)
+    """The certificate-guided term (``k = 1``: nominal)."""
+
+
+def preset(algo: Algorithm, env_id: str) -> dict:
+    """The tuned hyperparameters of ``algo`` on ``env_id`` (empty when there are none)."""
+    return dict(PRESETS.get(algo, {}).get(env_id, {}))
+
+
+def build_config(request: TrainRequest):
+    """The algorithm's config: defaults, then the environment preset, then the request."""
+    algo = Algorithm(request.algo)
+    fields = {"env_id": request.env_id, **preset(algo, request.env_id)}
+    for name in ("steps", "granularity", "hidden", "learning_rate"):
+        value = getattr(request, name)
+        if value is not None:
+            fields[name] = value
+    if request.granularity is not None and len(request.granularity) == 1:
+        fields["granularity"] = request.granularity[0]  # one width for every dimension
+    try:
+        config = _CONFIGS[algo](**fields)
+    except TypeError as exc:
+        raise ConfigError(f"invalid {algo.value} options: {exc}") from None
+    return replace(config, robust=request.robust).validate()
+
+
+def run(config, *, seed: int, progress: Progress | None = None) -> TrainResult:
+    """Train with the algorithm that ``config`` belongs to."""
+    for algo, cls in _CONFIGS.items():
+        if isinstance(config, cls):
+            return _TRAINERS[algo](config, seed=seed, progress=progress)
+    raise ConfigError(f"no trainer for a {type(config).__name__}")

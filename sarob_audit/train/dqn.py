@@ -1,0 +1,425 @@
+"""Deep Q-learning on an abstraction-layer network, nominal or certificate-guided.
+
+One visible loop in the style of cleanrl: epsilon-greedy acting, a replay buffer, a target
+network, and the TD loss of the paper's Eq. 7/8,
+
+    y_i = r_i + gamma * (1 - done_i) * max_a' Q_target(s'_i, a')
+    L_nominal = mean_i (y_i - Q(s_i, a_i))^2            (Huber instead of the square if asked)
+
+combined with the robust surrogate of :mod:`sarob_audit.train.robust` as
+``k * L_nominal + (1 - k) * L_surrogate`` (Eq. 5). With ``k = 1`` (the default) this is plain
+DQN and the robust machinery is never called. The exact Eq. 6 value on the current batch is
+computed every ``log_every`` steps and logged; it is not differentiable and is never trained on.
+
+Because the network only sees cell bounds, the replay buffer stores each state's layer features
+(the ``2n`` interval bounds) next to the raw state, which the robust term needs for exact
+distances.
+
+>>> from sarob_audit.train.dqn import DQNConfig, train
+>>> result = train(DQNConfig(steps=300, learning_starts=100, log_every=100), seed=0)
+>>> result.policy.env_id, len(result.history)
+('MountainCar-v0', 3)
+"""
+
+from __future__ import annotations
+
+import copy
+import time
+from dataclasses import dataclass, field, replace
+from enum import Enum
+
+import gymnasium
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from sarob_audit.core.policy import AbstractPolicy, ActionSpec, mlp_arch
+from sarob_audit.envs.defaults import default_grid, env_defaults, make_env
+from sarob_audit.errors import ConfigError
+from sarob_audit.progress import Progress, null_progress
+from sarob_audit.train.common import (
+    TrainLog,
+    TrainResult,
+    check_positive,
+    fold_normalizer,
+    linear_schedule,
+    normalized_mlp,
+    recent_mean,
+    torch_threads,
+)
+from sarob_audit.train.robust import CertificateGuide, RobustConfig, combine, eq6_loss, robust_loss
+
+
+class TDLoss(str, Enum):
+    """Penalty on the TD error."""
+
+    MSE = "mse"
+    HUBER = "huber"
+
+
+@dataclass(frozen=True)
+class DQNConfig:
+    """Everything a DQN run needs besides its seed."""
+
+    env_id: str = "MountainCar-v0"
+    """A gymnasium id with discrete actions (its default grid comes from :mod:`sarob_audit.envs`)."""
+    steps: int = 100_000
+    """Environment steps to train for."""
+    granularity: float | tuple[float, ...] | None = None
+    """Grid cell widths; None uses the environment's default grid."""
+    hidden: tuple[int, ...] = (64, 64)
+    """Hidden layer widths of the Q network after the abstraction layer."""
+    activation: str = "relu"
+    """Hidden activation (see :class:`sarob_audit.core.policy.Activation`)."""
+    learning_rate: float = 1e-3
+    """Adam step size."""
+    buffer_size: int = 50_000
+    """Replay buffer capacity in transitions."""
+    batch_size: int = 128
+    """Transitions per gradient step."""
+    gamma: float = 0.99
+    """Discount factor."""
+    learning_starts: int = 1_000
+    """Environment steps of pure exploration before the first update."""
+    train_frequency: int = 4
+    """Environment steps between rounds of gradient steps."""
+    gradient_steps: int = 1
+    """Gradient steps per round."""
+    target_update: int = 500
+    """Environment steps between copies of the online network into the target network."""
+    epsilon_start: float = 1.0
+    """Exploration rate at step 0."""
+    epsilon_end: float = 0.05
+    """Exploration rate after the decay."""
+    exploration_fraction: float = 0.3
+    """Share of ``steps`` over which epsilon decays linearly."""
+    exploration_repeat: int = 1
+    """An exploratory action is held for a uniform 1..N steps (1: plain epsilon-greedy).
+    Holding random actions is what lets exploration swing a Mountain Car up."""
+    td_loss: TDLoss = TDLoss.MSE
+    """Squared TD error (the paper's Eq. 8) or Huber."""
+    max_grad_norm: float | None = 10.0
+    """Clip the gradient norm to this value; None disables clipping."""
+    robust: RobustConfig = field(default_factory=RobustConfig)
+    """The certificate-guided term; ``robust.k = 1`` is nominal DQN."""
+    eval_every: int = 0
+    """Every this many steps, run greedy validation episodes and remember the best weights;
+    the run returns them if they beat the final weights. 0 keeps the final weights."""
+    eval_episodes: int = 10
+    """Validation episodes per check."""
+    eval_seed: int = 10_000
+    """Validation episode i is reset with this seed + i (far from the usual evaluation seeds)."""
+    log_every: int = 2_000
+    """Environment steps between log rows (each computes exact batch certificates); the last
+    step always logs."""
+    normalize_inputs: bool = True
+    """Train on features scaled to about [-1, 1] per dimension; the scaling is folded into the
+    first layer afterwards, so the saved network is a plain MLP."""
+    threads: int = 1
+    """Torch threads during training (restored afterwards)."""
+
+    def validate(self) -> DQNConfig:
+        """Return ``self``, or raise :class:`ConfigError` naming the first bad value."""
+        for name in ("steps", "buffer_size", "batch_size", "train_frequency", "gradient_steps",
+                     "target_update", "log_every", "exploration_repeat", "eval_episodes"):
+            check_positive(name, getattr(self, name))
+        check_positive("learning_starts", self.learning_starts, allow_zero=True)
+        check_positive("eval_every", self.eval_every, allow_zero=True)
+        check_positive("learning_rate", self.learning_rate)
+        if not 0.0 <= self.gamma <= 1.0:
+            raise ConfigError(f"gamma must lie in [0, 1], got {self.gamma}")
+        for name in ("epsilon_start", "epsilon_end", "exploration_fraction"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ConfigError(f"{name} must lie in [0, 1], got {getattr(self, name)}")
+        self.robust.validate()
+        return self
+
+    def with_robust(self, **changes) -> DQNConfig:
+        """A copy with some robust settings changed, e.g. ``cfg.with_robust(k=0.5)``."""
+        return replace(self, robust=replace(self.robust, **changes))
+
+
+class ReplayBuffer:
+    """A circular buffer of transitions; states are kept raw and as layer features."""
+
+    def __init__(self, capacity: int, n: int) -> None:
+        self.capacity, self.size, self.pos = capacity, 0, 0
+        self.states = np.zeros((capacity, n), dtype=np.float64)
+        self.cells = np.zeros((capacity, n), dtype=np.int64)
+        self.feats = np.zeros((capacity, 2 * n), dtype=np.float32)
+        self.next_feats = np.zeros((capacity, 2 * n), dtype=np.float32)
+        self.actions = np.zeros(capacity, dtype=np.int64)
+        self.rewards = np.zeros(capacity, dtype=np.float32)
+        self.dones = np.zeros(capacity, dtype=np.float32)
+
+    def add(self, state, cell, feats, action, reward, next_feats, terminated) -> None:
+        i = self.pos
+        self.states[i], self.cells[i] = state, cell
+        self.feats[i], self.next_feats[i] = feats, next_feats
+        self.actions[i], self.rewards[i], self.dones[i] = action, reward, float(terminated)
+        self.pos = (i + 1) % self.capacity
+        self.size = min(self.size + 1, self.capacity)
+
+    def sample(self, batch: int, rng: np.random.Generator) -> np.ndarray:
+        return rng.integers(0, self.size, size=batch)
+
+    def batch(self, idx: np.ndarray) -> Batch:
+        return Batch(
+            x=torch.from_numpy(self.feats[idx]),
+            actions=torch.from_numpy(self.actions[idx]),
+            rewards=torch.from_numpy(self.rewards[idx]),
+            dones=torch.from_numpy(self.dones[idx]),
+            next_x=torch.from_numpy(self.next_feats[idx]),
+        )
+
+
+@dataclass(frozen=True)
+class Batch:
+    """Replayed transitions as tensors."""
+
+    x: torch.Tensor
+    """``(B, 2n)`` layer features of the states."""
+    actions: torch.Tensor
+    """``(B,)`` actions taken."""
+    rewards: torch.Tensor
+    """``(B,)`` rewards received."""
+    dones: torch.Tensor
+    """``(B,)`` 1.0 where the episode terminated (not merely truncated)."""
+    next_x: torch.Tensor
+    """``(B, 2n)`` layer features of the next states."""
+
+
+def dqn_loss(
+    q_net: torch.nn.Module,
+    target_net: torch.nn.Module,
+    batch: Batch,
+    config: DQNConfig,
+    action: ActionSpec,
+    pair_x: torch.Tensor | None = None,
+    pair_actions: torch.Tensor | None = None,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
+    """Eq. 5 for DQN: ``k * TD loss + (1 - k) * surrogate``; returns (loss, nominal, surrogate).
+
+    The pairs' cells ride along in the same forward pass as the batch (one network call).
+    Without pairs (or with ``k = 1``) the loss is the TD loss itself.
+    """
+    b = len(batch.actions)
+    with torch.no_grad():
+        next_q = target_net(batch.next_x).max(dim=1).values  # (B,)
+        y = batch.rewards + config.gamma * (1.0 - batch.dones) * next_q  # (B,)
+    use_pairs = pair_x is not None and config.robust.enabled
+    out = q_net(torch.cat([batch.x, pair_x]) if use_pairs else batch.x)  # (B [+ M], A)
+    q = out[:b].gather(1, batch.actions.view(-1, 1)).squeeze(1)  # (B,)
+    if config.td_loss is TDLoss.HUBER:
+        nominal = F.smooth_l1_loss(q, y)
+    else:
+        nominal = F.mse_loss(q, y)
+    surrogate = None
+    if use_pairs:
+        rc = config.robust
+        surrogate = robust_loss(out[b:], pair_actions, action, margin=rc.margin, n_states=b)
+    return combine(nominal, surrogate, config.robust.k), nominal, surrogate
+
+
+def make_policy(config: DQNConfig, seed: int) -> AbstractPolicy:
+    """A fresh Q network on the configured grid (weights drawn from ``seed``).
+
+    With ``normalize_inputs`` the network starts with an :class:`InputNormalizer`; call
+    :func:`export_policy` after training to get the plain-MLP policy a checkpoint stores.
+    """
+    env = make_env(config.env_id)
+    try:
+        if not isinstance(env.action_space, gymnasium.spaces.Discrete):
+            raise ConfigError(
+                f"DQN needs discrete actions but {config.env_id!r} has {env.action_space}: "
+                "use a continuous-action algorithm"
+            )
+        n_actions = int(env.action_space.n)
+    finally:
+        env.close()
+    grid = default_grid(config.env_id, config.granularity)
+    action = ActionSpec.discrete(n_actions, env_defaults(config.env_id).action_labels)
+    sizes = [2 * grid.n, *config.hidden, n_actions]
+    arch = mlp_arch(sizes, config.activation)
+    if config.normalize_inputs:
+        net = normalized_mlp(grid, sizes, config.activation, seed)
+        return AbstractPolicy(grid, net, action, env_id=config.env_id)
+    policy = AbstractPolicy.mlp(
+        grid, config.hidden, n_actions, config.activation, env_id=config.env_id, seed=seed
+    )
+    policy.action = action
+    policy.arch = arch
+    return policy
+
+
+def export_policy(policy: AbstractPolicy, config: DQNConfig) -> AbstractPolicy:
+    """The trained policy with a plain MLP network (normaliser folded in), ready to save."""
+    if policy.arch is not None:
+        return policy.eval()
+    arch = mlp_arch([2 * policy.grid.n, *config.hidden, policy.action.size], config.activation)
+    net = fold_normalizer(policy.net, arch)
+    return AbstractPolicy(policy.grid, net, policy.action, arch=arch, env_id=policy.env_id).eval()
+
+
+def train(config: DQNConfig, *, seed: int, progress: Progress | None = None) -> TrainResult:
+    """Train a DQN policy; the same ``(config, seed)`` gives the same weights.
+
+    Args:
+        config: the run's settings (see :class:`DQNConfig`).
+        seed: seeds the network, the exploration, the replay sampling and the environment.
+        progress: optional progress reporter (one bar over the environment steps).
+    """
+    config = config.validate()
+    progress = progress or null_progress()
+    with torch_threads(config.threads), progress.task("training dqn", total=config.steps) as bar:
+        return _train(config, seed, bar)
+
+
+def _train(config: DQNConfig, seed: int, bar) -> TrainResult:
+    t0 = time.perf_counter()
+    rc = config.robust
+    # --- setup: networks, optimiser, buffer, the robust guide, seeded randomness -------------
+    q_policy = make_policy(config, seed)
+    grid, n_actions = q_policy.grid, q_policy.action.size
+    q_net = q_policy.net
+    target_net = q_policy.clone().net.eval()
+    optimizer = torch.optim.Adam(q_net.parameters(), lr=config.learning_rate)
+    buffer = ReplayBuffer(config.buffer_size, grid.n)
+    guide = CertificateGuide(q_policy, rc)
+    rng = np.random.default_rng(seed)
+    env = make_env(config.env_id)
+    env.action_space.seed(seed)
+    obs, _ = env.reset(seed=seed)
+    cell = grid.cell_index(obs)[0]  # (n,)
+    feats = grid.features(cell[None])[0]  # (2n,)
+    returns: list[float] = []
+    episode_return, repeat_left, action = 0.0, 0, 0
+    history: list[TrainLog] = []
+    last = {"nominal": float("nan"), "surrogate": 0.0, "pairs": 0, "updates": 0}
+    validation: list[tuple[int, float]] = []
+    best = None  # (step, validation return, weights)
+    batch_states = None
+
+    for step in range(config.steps):
+        # --- act: epsilon-greedy on the Q values of the current cell ------------------------
+        epsilon = linear_schedule(
+            config.epsilon_start, config.epsilon_end,
+            int(config.exploration_fraction * config.steps), step,
+        )
+        if repeat_left > 0:  # an exploratory action still running
+            repeat_left -= 1
+        elif rng.random() < epsilon:
+            # Temporally extended epsilon-greedy: hold the random action for 1..N steps.
+            action = int(rng.integers(n_actions))
+            repeat_left = int(rng.integers(config.exploration_repeat))
+        else:
+            with torch.no_grad():
+                action = int(q_net(torch.from_numpy(feats)[None]).argmax(dim=1)[0])
+        next_obs, reward, terminated, truncated, _ = env.step(action)
+        next_cell = grid.cell_index(next_obs)[0]
+        next_feats = grid.features(next_cell[None])[0]
+        # Only a true termination stops bootstrapping; a time-limit truncation does not.
+        buffer.add(obs, cell, feats, action, reward, next_feats, terminated)
+        episode_return += float(reward)
+        if terminated or truncated:
+            returns.append(episode_return)
+            episode_return, repeat_left = 0.0, 0
+            next_obs, _ = env.reset()
+            next_cell = grid.cell_index(next_obs)[0]
+            next_feats = grid.features(next_cell[None])[0]
+        obs, cell, feats = next_obs, next_cell, next_feats
+
+        # --- learn: TD loss (+ robust surrogate) on replayed batches ----------------------
+        if step >= config.learning_starts and step % config.train_frequency == 0:
+            b, rounds = config.batch_size, config.gradient_steps
+            all_idx = buffer.sample(b * rounds, rng)  # (G * B,) this round's batches
+            batch_states = buffer.states[all_idx]  # (G * B, n)
+            radius = rc.radius_at(step / config.steps)  # 0 until the robust term switches on
+            if radius > 0:
+                # One vectorised neighbour search for the whole round, against one table.
+                guide.step()
+                round_pairs = guide.targets(batch_states, buffer.cells[all_idx], radius)
+            for j in range(rounds):
+                batch = buffer.batch(all_idx[j * b : (j + 1) * b])
+                pair_x = pair_a = None
+                if radius > 0:
+                    pairs = round_pairs.select(j * b, (j + 1) * b)
+                    pair_x = guide.cell_features(pairs.cells)  # (M, 2n)
+                    pair_a = torch.from_numpy(pairs.state_actions)  # (M,)
+                    last["pairs"] += len(pairs)
+                loss, nominal, surrogate = dqn_loss(
+                    q_net, target_net, batch, config, q_policy.action, pair_x, pair_a
+                )
+                optimizer.zero_grad()
+                loss.backward()
+                if config.max_grad_norm is not None:
+                    torch.nn.utils.clip_grad_norm_(q_net.parameters(), config.max_grad_norm)
+                optimizer.step()
+                last["updates"] += 1
+            last["nominal"] = float(nominal.detach())
+            last["surrogate"] = float(surrogate.detach()) if surrogate is not None else 0.0
+
+        # --- sync the target network -------------------------------------------------------
+        if step % config.target_update == 0:
+            target_net.load_state_dict(q_net.state_dict())
+
+        # --- log: exact certificates (and Eq. 6) on the last batch --------------------------
+        if (step + 1) % config.log_every == 0 or step + 1 == config.steps:
+            recent = None if batch_states is None else batch_states[-config.batch_size :]
+            history.append(_log_row(step + 1, returns, last, recent, guide, rc, epsilon))
+
+        # --- select: keep the weights that do best on held-out validation episodes ---------
+        if config.eval_every and (step + 1) % config.eval_every == 0:
+            score = validation_return(q_policy, config)
+            validation.append((step + 1, score))
+            if best is None or score > best[1]:
+                best = (step + 1, score, copy.deepcopy(q_net.state_dict()))
+        bar.advance(1)
+
+    env.close()
+    selected = config.steps
+    if best is not None and best[1] > validation_return(q_policy, config):
+        selected = best[0]
+        q_net.load_state_dict(best[2])
+    return TrainResult(
+        policy=export_policy(q_policy, config),
+        algo="dqn",
+        seed=seed,
+        steps=config.steps,
+        history=tuple(history),
+        seconds=time.perf_counter() - t0,
+        selected_step=selected,
+        validation=tuple(validation),
+    )
+
+
+def validation_return(policy: AbstractPolicy, config: DQNConfig) -> float:
+    """Mean greedy return over the validation episodes (seeds disjoint from evaluation's)."""
+    from sarob_audit.envs.rollout import collect_states
+
+    roll = collect_states(
+        policy, config.env_id, episodes=config.eval_episodes, seed=config.eval_seed
+    )
+    return roll.mean_return
+
+
+def _log_row(step, returns, last, batch_states, guide, rc, epsilon) -> TrainLog:
+    eq6 = median = below = float("nan")
+    if batch_states is not None:
+        radii = guide.certificates(batch_states)
+        eq6, median = eq6_loss(radii), float(np.median(radii))
+        below = float(np.mean(radii < rc.target_radius))
+    pairs = last["pairs"] / max(1, last["updates"])
+    last["pairs"] = last["updates"] = 0
+    return TrainLog(
+        step=step,
+        episodes=len(returns),
+        recent_return=recent_mean(returns),
+        loss_nominal=last["nominal"],
+        loss_surrogate=last["surrogate"],
+        eq6=eq6,
+        median_certificate=median,
+        below_target=below,
+        robust_pairs=pairs,
+        exploration=epsilon,
+    )

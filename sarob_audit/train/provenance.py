@@ -1,0 +1,99 @@
+"""What a trained checkpoint records about how it was made, and a standard evaluation.
+
+:func:`provenance` builds the JSON-safe dict stored as ``policy.info``: the command, seed,
+algorithm, step budget, robust settings, the full resolved config, library versions and the
+final training metrics. :func:`evaluate` measures a policy the way the bundled models are
+judged: mean return over seeded greedy episodes and the median exact l_inf certificate over
+the states those episodes visit.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import platform
+from importlib import metadata
+
+import numpy as np
+
+from sarob_audit.certify.certificate import certify
+from sarob_audit.certify.norms import Norm
+from sarob_audit.core.policy import AbstractPolicy
+from sarob_audit.train.common import TrainResult
+
+
+def library_versions() -> dict[str, str]:
+    """Versions of the libraries that shape a training run."""
+    out = {"python": platform.python_version()}
+    for name in ("sarob-audit", "torch", "gymnasium", "numpy"):
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name] = "not installed"
+    return out
+
+
+def _jsonable(value):
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return {f.name: _jsonable(getattr(value, f.name)) for f in dataclasses.fields(value)}
+    if isinstance(value, enum.Enum):
+        return value.value
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, float) and not np.isfinite(value):
+        return str(value)
+    return value
+
+
+def evaluate(policy: AbstractPolicy, env_id: str, *, episodes: int = 20, seed: int = 0) -> dict:
+    """Mean return over seeded greedy episodes and certificates of the visited states.
+
+    Episode ``i`` is reset with ``seed + i``; certificates are exact, l_inf, unit weights.
+    """
+    from sarob_audit.envs.rollout import collect_states
+
+    roll = collect_states(policy, env_id, episodes=episodes, seed=seed)
+    certs = certify(policy, roll.states, Norm.INF)
+    radius = certs.radius
+    return {
+        "episodes": episodes,
+        "seed": seed,
+        "mean_return": roll.mean_return,
+        "std_return": roll.std_return,
+        "states": int(len(radius)),
+        "norm": Norm.INF.value,
+        "weights": "unit",
+        "median_certificate": _jsonable(float(np.median(radius))),
+        "mean_certificate": _jsonable(float(np.mean(radius))),
+    }
+
+
+def provenance(
+    *,
+    command: str,
+    config,
+    result: TrainResult,
+    evaluation: dict | None = None,
+) -> dict:
+    """The ``policy.info`` dict of a freshly trained checkpoint."""
+    info = {
+        "trained_by": "sarob-audit train",
+        "command": command,
+        "algo": result.algo,
+        "env_id": config.env_id,
+        "seed": result.seed,
+        "steps": result.steps,
+        "robust_k": config.robust.k,
+        "robust": _jsonable(config.robust),
+        "config": _jsonable(config),
+        "versions": library_versions(),
+        "training_seconds": round(result.seconds, 2),
+        "final_metrics": result.final,
+        "selected_step": result.selected_step,
+        "validation_returns": [[step, value] for step, value in result.validation],
+    }
+    if evaluation is not None:
+        info["evaluation"] = evaluation
+    return info

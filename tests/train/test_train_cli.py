@@ -1,0 +1,78 @@
+"""``sarob-audit train``: a short run writes a checkpoint with full provenance; bad options fail
+with one line."""
+
+import json
+
+import pytest
+from typer.testing import CliRunner
+
+from sarob_audit import load
+from sarob_audit.cli.app import app
+
+runner = CliRunner()
+FAST = ["--steps", "300", "--eval-episodes", "1"]
+
+
+def run(*args):
+    result = runner.invoke(app, [str(a) for a in args])
+    assert "Traceback" not in result.output
+    return result
+
+
+def test_train_writes_checkpoint_with_provenance(tmp_path):
+    out = tmp_path / "m.pt"
+    result = run("train", "--env", "MountainCar-v0", "--algo", "dqn", "--robust-k", "0.5",
+                 "--granularity", "0.1,0.01", *FAST, "--seed", "7", "--out", out, "--quiet")
+    assert result.exit_code == 0, result.output
+    assert "trained dqn on MountainCar-v0" in result.stdout
+    policy = load(out)
+    info = policy.info
+    assert policy.env_id == "MountainCar-v0"
+    assert policy.grid.shape == (18, 14)
+    assert info["command"] == (
+        f"sarob-audit train --env MountainCar-v0 --algo dqn --robust-k 0.5 --granularity "
+        f"0.1,0.01 --steps 300 --seed 7 --out {out} --eval-episodes 1"
+    )
+    assert (info["seed"], info["algo"], info["steps"], info["robust_k"]) == (7, "dqn", 300, 0.5)
+    assert set(info["versions"]) >= {"torch", "gymnasium", "numpy", "sarob-audit"}
+    assert info["final_metrics"]["step"] == 300
+    assert info["evaluation"]["episodes"] == 1
+    assert info["config"]["robust"]["k"] == 0.5
+
+
+def test_json_prints_the_provenance(tmp_path):
+    result = run("train", "--env", "MountainCar-v0", *FAST, "--eval-episodes", "0",
+                 "--out", tmp_path / "m.pt", "--json", "-q")
+    assert result.exit_code == 0, result.output
+    doc = json.loads(result.stdout)
+    assert doc["algo"] == "dqn" and "evaluation" not in doc and doc["robust_k"] == 1.0
+
+
+@pytest.mark.parametrize(
+    "args,code,message",
+    [
+        (["--env", "NoSuchEnv-v0"], 3, "unknown environment 'NoSuchEnv-v0'"),
+        (["--env", "Pendulum-v1", "--algo", "dqn"], 3, "DQN needs discrete actions"),
+        (["--env", "MountainCar-v0", "--robust-k", "1.5"], 3, "robust k must lie in [0, 1]"),
+        (["--env", "MountainCar-v0", "--granularity", "abc"], 2, "--granularity expects comma-separated numbers"),
+        (["--env", "MountainCar-v0", "--granularity", "0.07"], 3, "does not divide the bounds"),
+        (["--env", "MountainCar-v0", "--hidden", "64,0.5"], 2, "--hidden expects positive whole numbers"),
+        (["--env", "MountainCar-v0", "--steps", "0"], 3, "steps must be positive"),
+        (["--env", "MountainCar-v0", "--target-radius", "-1", "--robust-k", "0.5"], 3, "target radius must be a positive number"),
+        (["--env", "MountainCar-v0", "--eval-episodes", "-2"], 2, "--eval-episodes must be >= 0"),
+        (["--env", "MountainCar-v0", "--ramp", "0.5"], 2, "--ramp expects START,END"),
+        (["--env", "MountainCar-v0", "--ramp", "0.5,2"], 3, "robust ramp must lie in [0, 1]"),
+    ],
+)
+def test_bad_options_fail_with_one_line(tmp_path, args, code, message):
+    result = run("train", *args, "--out", tmp_path / "m.pt", "-q")
+    assert result.exit_code == code, result.output
+    assert message in result.output
+    assert len(result.output.strip().splitlines()) == 1
+    assert not (tmp_path / "m.pt").exists()
+
+
+def test_out_directory_is_refused(tmp_path):
+    result = run("train", "--env", "MountainCar-v0", "--out", tmp_path, "-q")
+    assert result.exit_code == 2
+    assert "is a directory" in result.output
