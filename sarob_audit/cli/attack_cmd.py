@@ -131,7 +131,7 @@ def attack(
         norm=_first(norm, loaded and loaded.norm, Norm.INF),
         weights=_first(weights, loaded and loaded.weights, None),
         tau=tau,
-        progress=cli_progress(quiet or json),
+        progress=cli_progress(quiet),
         strict=False,
     )
     if json:

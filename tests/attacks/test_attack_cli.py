@@ -145,3 +145,17 @@ def test_help_documents_the_grammar():
     res = CliRunner().invoke(app, ["attack", "--help"])
     assert res.exit_code == 0
     assert "key=value" in res.output and "sweeps" in res.output and "--rs-mad" in res.output
+
+
+def test_a_consistency_violation_is_loud_and_exits_4(model, monkeypatch):
+    import numpy as np
+
+    import sarob_audit.attacks.run as run_mod
+
+    monkeypatch.setattr(
+        run_mod, "certificate_radii", lambda p, t, table: lambda s: np.full(len(s), np.inf)
+    )
+    res = _run(model, "--cell", "eps=0.01", "--episodes", "1")
+    assert res.exit_code == 4
+    assert "VIOLATED" in res.output
+    assert "consistency check failed: cell eps=0.01 changed" in res.output
