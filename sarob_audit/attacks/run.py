@@ -206,11 +206,12 @@ def sanity_warnings(clean: RunResult, results, baselines) -> list[str]:
         for r in (*results, *baselines)
         if r.spec.kind is AttackKind.RANDOM and not r.spec.config.corners
     }
-    for r in results:
+    for r in (*results, *baselines):
         if r.consistency and not r.consistency.ok:
             out.append(
                 f"{r.label}: {r.consistency.violations} action changes below the certificate (a bug)"
             )
+    for r in results:
         if not is_gradient(r.spec.kind) or r.spec.budget not in randoms:
             continue
         rnd = randoms[r.spec.budget]
