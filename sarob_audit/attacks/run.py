@@ -31,8 +31,11 @@ from sarob_audit.core.policy import AbstractPolicy
 from sarob_audit.errors import ConfigError, ConsistencyError
 from sarob_audit.progress import Progress, null_progress
 
-#: Differences in mean return smaller than this many standard errors count as episode noise.
+#: Differences in mean return smaller than this many standard errors count as episode noise ...
 NOISE_SE = 2.0
+
+#: ... and so do differences below this share of the return (near-deterministic episodes).
+NOISE_RELATIVE = 0.01
 
 #: A PGD action-change rate this much below random noise's at the same eps triggers a warning.
 CHANGE_RATE_SLACK = 0.01
@@ -195,7 +198,9 @@ def consistency_message(report: AttackReport) -> str:
 
 
 def _noise(a: RunResult, b: RunResult) -> float:
-    return NOISE_SE * float(np.hypot(a.sem, b.sem)) + 1e-9 * max(1.0, abs(a.mean), abs(b.mean))
+    """What a difference of mean returns must exceed to count: two standard errors and 1%."""
+    scale = max(1.0, abs(a.mean), abs(b.mean))
+    return max(NOISE_SE * float(np.hypot(a.sem, b.sem)), NOISE_RELATIVE * scale)
 
 
 def sanity_warnings(clean: RunResult, results, baselines) -> list[str]:

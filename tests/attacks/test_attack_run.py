@@ -173,3 +173,10 @@ def test_bad_run_options(mc_policy):
 def test_cell_by_q_needs_a_discrete_policy(pendulum):
     with pytest.raises(ConfigError, match="by=q ranks discrete actions"):
         run_attacks(pendulum, parse("cell", "eps=0.1,by=q"), episodes=1)
+
+
+def test_tiny_differences_of_deterministic_returns_are_noise():
+    clean = _row("clean", None, [-618, -618])
+    rs = _row("rs", ("rs", "eps=0.4"), [-617, -617])  # 0.2% higher than random, zero spread
+    rnd = _row("random", ("random", "eps=0.4"), [-618.2, -618.2])
+    assert sanity_warnings(clean, [rs], [rnd]) == []
