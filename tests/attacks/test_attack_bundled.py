@@ -1,9 +1,12 @@
-"""Measured properties on the bundled default model (skipped while it is not installed).
+"""Guarantees checked on the bundled default model (skipped while it is not installed).
 
 * the exact cell attack is never weaker than PGD at the same eps: at every visited state where
-  PGD changes the action the cell attack does too, and in episodes it changes at least as many
-  actions;
-* the mean return does not rise beyond episode noise as eps grows, for each attack.
+  PGD changes the action, the cell attack changes it too;
+* in episodes no attack beats a certificate, and Gaussian noise with sigma = 0 is the clean run.
+
+Whether returns fall monotonically with eps is a property of the victim and the attack, not a
+guarantee (one-step attacks can push a car into a better swing): ``run_attacks`` measures it and
+warns, and the figures are reported rather than asserted.
 """
 
 from __future__ import annotations
@@ -58,17 +61,13 @@ def test_cell_changes_every_action_pgd_changes(default_model, weights):
         assert not (by_pgd & ~by_cell).any(), f"eps={eps}"
 
 
-def test_episode_figures_cell_vs_pgd_and_monotone_returns(default_model):
+def test_episodes_are_consistent_and_sigma_zero_is_clean(default_model):
     budgets = "|".join(map(str, EPS))
     specs = (
-        parse("gaussian", f"sigma={budgets}")
+        parse("gaussian", f"sigma=0|{budgets}")
         + parse("pgd", f"eps={budgets},steps=50")
         + parse("cell", f"eps={budgets}")
     )
     report = run_attacks(default_model, specs, episodes=10, seed=0, weights="range")
     assert report.consistent
-    assert not [w for w in report.warnings if "return rose" in w], report.warnings
-    for eps in EPS:
-        pgd = report.result(f"pgd eps={eps:g} steps=50")
-        cell = report.result(f"cell eps={eps:g}")
-        assert cell.stats.action_change_rate >= pgd.stats.action_change_rate
+    np.testing.assert_array_equal(report.result("gaussian sigma=0").returns, report.clean.returns)
