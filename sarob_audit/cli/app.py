@@ -9,10 +9,7 @@ import sys
 
 import typer
 
-from sarob_audit.cli import attack_cmd, certify_cmd, inspect_cmd
-from sarob_audit.cli import report_cmd
-from sarob_audit.cli import train_cmd
-from sarob_audit.cli import import_cmd
+from sarob_audit.cli import attack_cmd, certify_cmd, import_cmd, inspect_cmd, report_cmd, train_cmd
 
 app = typer.Typer(
     name="sarob-audit",
@@ -23,10 +20,10 @@ app = typer.Typer(
 )
 
 app.command("certify")(certify_cmd.certify)
-app.command("inspect")(inspect_cmd.inspect)
 app.command("attack")(attack_cmd.attack)
 app.command("report")(report_cmd.report)
 app.command("train")(train_cmd.train)
+app.command("inspect")(inspect_cmd.inspect)
 app.command("import")(import_cmd.import_model)
 
 
