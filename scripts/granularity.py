@@ -30,6 +30,7 @@ import torch
 from sarob_audit.attacks import AttackReport, Suite, load_suite, run_attacks
 from sarob_audit.certify.certificate import certify
 from sarob_audit.certify.norms import Norm
+from sarob_audit.certify.sweep import sweep
 from sarob_audit.core.checkpoint import save
 from sarob_audit.core.grid import Grid
 from sarob_audit.core.policy import AbstractPolicy
@@ -63,6 +64,10 @@ class GranularityRun:
     """Cell widths per dimension, in state units."""
     grid: Grid
     """The grid the model was trained on."""
+    k: float
+    """Weight of the nominal loss it trained with (1: nominal, below 1: certificate-guided)."""
+    actions_used: int
+    """Distinct actions over every cell of the grid (1: the policy collapsed to one action)."""
     report: AttackReport
     """Clean and attacked episodes (the suite's rows)."""
     median_certificate: float
@@ -90,11 +95,13 @@ class GranularityTable:
     episodes: int
     """Evaluation episodes per row."""
     robust: RobustConfig
-    """The robust objective of every model."""
+    """The robust objective of every certificate-guided model."""
+    nominal: bool
+    """Whether a nominal (k = 1) reference was trained per granularity too."""
     suite: Suite
     """The attack suite."""
     runs: tuple[GranularityRun, ...]
-    """One per granularity, in the order given."""
+    """Per granularity in the order given: the certificate-guided model, then the nominal one."""
     max_steps: int | None
     """Evaluation episode cap, if any."""
     seconds: float
@@ -108,7 +115,7 @@ def _env_arg(max_steps: int | None):
 
 
 def train_one(granularity, *, steps: int, seed: int, robust: RobustConfig, progress: Progress):
-    """One certificate-guided DQN on the given grid (the environment's tuned preset otherwise)."""
+    """One DQN on the given grid with ``robust`` (the environment's tuned preset otherwise)."""
     request = TrainRequest(
         ENV_ID, Algorithm.DQN, steps=steps, granularity=tuple(granularity), robust=robust
     )
@@ -133,56 +140,71 @@ def build_table(
     seed: int = 0,
     episodes: int = 20,
     robust: RobustConfig | None = None,
+    nominal: bool = True,
     max_steps: int | None = None,
     save_dir: Path | None = None,
     command: str = "",
     progress: Progress | None = None,
     log=print,
 ) -> GranularityTable:
-    """Train and evaluate one model per granularity."""
+    """Train and evaluate one certificate-guided model (and a nominal one) per granularity."""
     t0 = time.perf_counter()
     progress = progress or cli_progress(True)
     robust = (robust or RobustConfig(k=ROBUST_K, target_radius=TARGET_RADIUS)).validate()
+    objectives = [robust] + ([RobustConfig(k=1.0)] if nominal else [])
     suite = load_suite(SUITE)
     grids = [default_grid(ENV_ID, g) for g in granularities]  # refuse a bad one before training
     runs = []
     budget = None
     for g, grid in zip(granularities, grids):
-        log(f"granularity {g}: training ({grid.describe()}) ...")
-        result = train_one(g, steps=steps, seed=seed, robust=robust, progress=progress)
-        budget = result.steps
-        policy = result.policy
-        if save_dir is not None:
-            save(
-                policy,
-                Path(save_dir) / f"mountaincar-dqn-robust-g{grid.shape[0]}x{grid.shape[1]}.pt",
+        for objective in objectives:
+            name = _model_name(grid, objective.k)
+            log(f"{name}: training on {grid.describe()} ...")
+            result = train_one(g, steps=steps, seed=seed, robust=objective, progress=progress)
+            budget = result.steps
+            if save_dir is not None:
+                save(result.policy, Path(save_dir) / f"{name}.pt")
+            log(f"{name}: trained in {result.seconds:.0f} s, evaluating ...")
+            runs.append(
+                evaluate(result, g, grid, objective.k, suite, episodes, seed, max_steps, progress)
             )
-        log(f"granularity {g}: trained in {result.seconds:.0f} s, evaluating ...")
-        report = run_attacks(
-            policy,
-            suite.specs,
-            episodes=episodes,
-            seed=seed,
-            norm=suite.norm or Norm.INF,
-            weights=suite.weights,
-            env=_env_arg(max_steps),
-            progress=progress,
-            strict=False,
-        )
-        state, ranged, n = visited_certificates(policy, episodes, seed, max_steps)
-        runs.append(
-            GranularityRun(tuple(g), grid, report, state, ranged, n, result.seconds, result.final)
-        )
     return GranularityTable(
         command=command,
         steps=int(budget or 0),
         seed=seed,
         episodes=episodes,
         robust=robust,
+        nominal=nominal,
         suite=suite,
         runs=tuple(runs),
         max_steps=max_steps,
         seconds=time.perf_counter() - t0,
+    )
+
+
+def _model_name(grid: Grid, k: float) -> str:
+    kind = "nominal" if k >= 1.0 else "robust"
+    return f"mountaincar-dqn-{kind}-g{grid.shape[0]}x{grid.shape[1]}"
+
+
+def evaluate(result, g, grid, k, suite, episodes, seed, max_steps, progress) -> GranularityRun:
+    """The suite's attacks, the visited states' certificates and the actions the grid uses."""
+    policy = result.policy
+    report = run_attacks(
+        policy,
+        suite.specs,
+        episodes=episodes,
+        seed=seed,
+        norm=suite.norm or Norm.INF,
+        weights=suite.weights,
+        env=_env_arg(max_steps),
+        progress=progress,
+        strict=False,
+    )
+    state, ranged, n = visited_certificates(policy, episodes, seed, max_steps)
+    used = len(np.unique(sweep(policy).actions))
+    return GranularityRun(
+        tuple(g), grid, k, used, report, state, ranged, n, result.seconds, result.final
     )
 
 
@@ -210,10 +232,17 @@ def _column(spec) -> str:
     return f"{spec.kind.value.upper()} ε={spec.budget:g}" + (f" ({steps} steps)" if steps else "")
 
 
-def render_markdown(t: GranularityTable) -> str:
-    """The whole document (a pure function of the measurements)."""
-    specs = t.suite.specs
+def _objective(r: GranularityRun) -> str:
+    return "nominal (k = 1)" if r.k >= 1.0 else f"SaRob (k = {r.k:g})"
+
+
+def _intro(t: GranularityTable) -> list[str]:
     rc = t.robust
+    models = (
+        "a certificate-guided and a nominal DQN policy"
+        if t.nominal
+        else ("a certificate-guided DQN policy")
+    )
     lines = [
         "# Granularity against return and robustness (Mountain Car, DQN)",
         "",
@@ -224,11 +253,13 @@ def render_markdown(t: GranularityTable) -> str:
         "```",
         "",
         "The question of the paper's Table V (there: SAC on MuJoCo tasks at three granularities) "
-        "asked on the cheapest system here: three certificate-guided DQN policies for "
-        f"`{ENV_ID}`, trained in-process with `sarob_audit.train` with the same seed ({t.seed}), "
-        f"the same budget ({t.steps:,} environment steps, the DQN preset otherwise) and the same "
-        f"robust objective (k = {rc.k:g}, target radius {rc.target_radius:g} in "
-        f"l_{Norm.parse(rc.norm).value} state units, margin {rc.margin:g}); only the grid differs.",
+        f"asked on the cheapest system here. For each granularity, {models} for `{ENV_ID}` were "
+        "trained in-process with `sarob_audit.train`, all with the same seed "
+        f"({t.seed}) and budget ({t.steps:,} environment steps, the DQN preset otherwise); the "
+        f"certificate-guided ones with the same robust objective (k = {rc.k:g}, target radius "
+        f"{rc.target_radius:g} in l_{Norm.parse(rc.norm).value} state units, margin "
+        f"{rc.margin:g}). Only the grid differs"
+        + (", and the nominal models (k = 1) show what the grid alone does." if t.nominal else "."),
         "",
         f"Each model ran the suite `attacks/{t.suite.path.name}` on the same {t.episodes} seeded "
         f"episodes (episode i reset with seed {t.seed} + i). Budgets are a fraction of each grid "
@@ -242,85 +273,109 @@ def render_markdown(t: GranularityTable) -> str:
             f"**Evaluation episodes were cut after {t.max_steps} steps: a quick look, "
             "not a result.**",
         ]
-    header = [
-        "granularity (position, velocity)",
-        "grid",
-        "w/o perturbation",
-        *[_column(s) for s in specs],
-    ]
-    lines += [
-        "",
-        "## Returns (mean ± std over episodes)",
-        "",
-        _row(header),
-        _row(["---"] * len(header)),
-    ]
+    return lines
+
+
+def _returns(t: GranularityTable) -> list[str]:
+    header = ["granularity (position, velocity)", "grid", "objective", "w/o perturbation"]
+    header += [_column(s) for s in t.suite.specs]
+    lines = ["## Returns (mean ± std over episodes)", "", _row(header), _row(["---"] * len(header))]
     for r in t.runs:
-        cells = [_ms(r.report.clean.mean, r.report.clean.std)]
+        cells = [_g(r.granularity), f"{r.grid.shape[0]}x{r.grid.shape[1]}", _objective(r)]
+        cells.append(_ms(r.report.clean.mean, r.report.clean.std))
         cells += [_ms(x.mean, x.std) for x in r.report.results]
-        lines.append(_row([_g(r.granularity), f"{r.grid.shape[0]}x{r.grid.shape[1]}", *cells]))
-    lines += [
-        "",
+        lines.append(_row(cells))
+    return lines
+
+
+def _certificates(t: GranularityTable) -> list[str]:
+    header = [
+        "granularity",
+        "cells",
+        "objective",
+        "median certificate (state units)",
+        "median certificate (fraction of range)",
+        "states",
+        "actions used on the grid",
+        "training time",
+    ]
+    lines = [
         "## Certificates",
         "",
         "Median exact l_inf certificate over the states each model visits in its clean episodes. "
         "A certificate is a distance in state units (the largest perturbation that cannot change "
         "the action), so it compares across grids although each grid has its own cells; the "
-        "second column gives the same distance as a fraction of each dimension's range.",
+        "next column gives the same distance as a fraction of each dimension's range. `inf` "
+        "means no cell of the grid has another action: a policy that uses one action everywhere "
+        "(see the actions column) is trivially robust and useless.",
         "",
-        _row(
-            [
-                "granularity",
-                "cells",
-                "median certificate (state units)",
-                "median certificate (fraction of range)",
-                "states",
-                "training time",
-                "last-batch median certificate in training",
-            ]
-        ),
-        _row(["---"] * 7),
+        _row(header),
+        _row(["---"] * len(header)),
     ]
     for r in t.runs:
-        last = r.final_log.get("median_certificate", float("nan"))
-        last = _num(last) if isinstance(last, float) else str(last)
         lines.append(
             _row(
                 [
                     _g(r.granularity),
                     f"{r.grid.n_cells:,}",
+                    _objective(r),
                     _num(r.median_certificate),
                     _num(r.median_certificate_range),
                     str(r.states),
+                    str(r.actions_used),
                     f"{r.train_seconds:.0f} s",
-                    last,
                 ]
             )
         )
-    lines += ["", "## Sanity checks", ""]
+    return lines
+
+
+def _sanity(t: GranularityTable) -> list[str]:
+    lines = ["## Sanity checks", ""]
     for r in t.runs:
         bad = sum(x.consistency.violations for x in r.report.rows if x.consistency)
         status = f"**{bad} CONSISTENCY VIOLATIONS (a bug)**" if bad else "no consistency violation"
-        lines.append(
-            f"- {_g(r.granularity)}: {status}; "
-            + ("; ".join(r.report.warnings) if r.report.warnings else "no warning")
-        )
-    lines += ["", NOTES.rstrip()]
-    return "\n".join(lines).rstrip() + "\n"
+        warnings = "; ".join(r.report.warnings) if r.report.warnings else "no warning"
+        lines.append(f"- {_g(r.granularity)}, {_objective(r)}: {status}; {warnings}")
+    return lines
+
+
+def _radius_note(t: GranularityTable) -> str:
+    """How many cells the target radius spans on each grid, per dimension."""
+    r = t.robust.target_radius
+    spans = []
+    for g in dict.fromkeys(x.granularity for x in t.runs):
+        spans.append(f"{_g(tuple(round(r / x, 3) for x in g))} on the {_g(g)} grid")
+    return (
+        f"- The robust target radius ({r:g}) is the same distance in state units for every grid, "
+        "so it spans a different number of cells on each (position, velocity): "
+        + ", ".join(spans)
+        + ". The DQN preset was tuned on the default grid only."
+    )
+
+
+def render_markdown(t: GranularityTable) -> str:
+    """The whole document (a pure function of the measurements)."""
+    parts = [
+        _intro(t),
+        _returns(t),
+        _certificates(t),
+        _sanity(t),
+        [NOTES.rstrip(), _radius_note(t)],
+    ]
+    return "\n\n".join("\n".join(p) for p in parts).rstrip() + "\n"
 
 
 NOTES = """\
 ## Reading the table
 
-- One seed per granularity: differences of a few points of return are within training noise.
-  The paper reports the same trade-off for its MuJoCo tasks (a middle granularity best, the
-  coarsest losing return even unperturbed); whether it holds here is what the rows show.
-- A coarser grid makes each cell larger, so a policy that keeps one action over a region covers
-  more of the state space per cell, but its action boundaries can only sit on coarse cell edges,
-  and a state's certificate is never larger than the distance to the nearest edge where the
-  action changes.
-- The robust objective's target radius is the same distance in state units for every grid, so
-  on the fine grid it spans more cells.
+- One seed per model: differences of a few points of return are within training noise.
+  The paper reports a trade-off for its MuJoCo tasks (the middle granularity best, the coarsest
+  losing return even unperturbed); whether something like it holds here is what the rows show.
+- A state's certificate is its distance to the nearest cell with another action. On a coarse
+  grid the action can only change at coarse cell edges, so same-action regions come in larger
+  blocks; on a fine grid the policy can follow the task more closely but has more cells whose
+  actions may disagree with their neighbours.
 """
 
 
@@ -359,6 +414,11 @@ def _parser() -> argparse.ArgumentParser:
         default=TARGET_RADIUS,
         help="robust target radius, l_inf state units",
     )
+    p.add_argument(
+        "--no-nominal",
+        action="store_true",
+        help="skip the nominal (k = 1) reference model of each granularity",
+    )
     p.add_argument("--out", type=Path, default=Path("docs/granularity.md"), help="Markdown file")
     p.add_argument("--save-dir", type=Path, default=None, help="also save the trained models here")
     p.add_argument(
@@ -384,6 +444,7 @@ def main(argv: list[str] | None = None) -> int:
             seed=args.seed,
             episodes=args.episodes,
             robust=RobustConfig(k=args.robust_k, target_radius=args.target_radius),
+            nominal=not args.no_nominal,
             max_steps=args.max_steps,
             save_dir=args.save_dir,
             command=shlex.join(["python", SCRIPT, *argv]),

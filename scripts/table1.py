@@ -538,8 +538,10 @@ def _comparison(res: PairResult) -> str:
     )
 
 
-def _threat(suite: Suite) -> str:
+def _threat(suite: Suite, short: bool = False) -> str:
     norm = Norm.parse(suite.norm or Norm.INF).value
+    if suite.weights == "range" and short:
+        return f"l_{norm}, fraction of each grid range (the suite's units)"
     if suite.weights == "range":
         return f"l_{norm}, eps and sigma as a fraction of each grid dimension's range"
     if suite.weights is None:
@@ -560,7 +562,7 @@ def _certificate_lines(res: PairResult) -> list[str]:
     ]
     if n.median_certificate_threat is not None:
         lines.append(
-            f"| {_threat(res.suite)} | {_cert(n.median_certificate_threat)} | "
+            f"| {_threat(res.suite, short=True)} | {_cert(n.median_certificate_threat)} | "
             f"{_cert(r.median_certificate_threat)} | "
             f"{_ratio(r.median_certificate_threat, n.median_certificate_threat)} |"
         )

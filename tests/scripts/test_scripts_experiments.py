@@ -83,7 +83,9 @@ def test_table1_writes_rows_next_to_the_papers(table1, models, tmp_path):
     assert "train_steps=10, data_episodes=2" in md
     assert "## Why our numbers differ from the paper's" in md
     # a certificate row per pair
-    assert len(re.findall(r"\| l_inf, state units \| (?:[0-9.e+-]+|inf) \(\d+ states\) \|", md)) == 2
+    assert (
+        len(re.findall(r"\| l_inf, state units \| (?:[0-9.e+-]+|inf) \(\d+ states\) \|", md)) == 2
+    )
     assert not [p for p in out.parent.iterdir() if p.name != "table1.md"]  # no temp file left
 
 
@@ -138,9 +140,31 @@ def test_granularity_trains_three_grids_and_writes_their_rows(granularity, tmp_p
         ("(0.05, 0.005)", "36x28"),
         ("(0.025, 0.0025)", "72x56"),
     ):
-        assert f"| {g} | {shape} |" in md
+        assert f"| {g} | {shape} | SaRob (k = 0.5) |" in md
+        assert f"| {g} | {shape} | nominal (k = 1) |" in md
     assert "Gaussian σ=0.06" in md and "PGD ε=0.01 (50 steps)" in md
-    assert md.count("no consistency violation") == 3
+    assert md.count("no consistency violation") == 6
+
+
+def test_granularity_models_share_seed_and_budget_and_differ_in_grid(granularity, tmp_path):
+    table = granularity.build_table(
+        granularities=((0.1, 0.01), (0.2, 0.02)),
+        steps=200,
+        seed=4,
+        episodes=1,
+        nominal=False,
+        max_steps=5,
+        save_dir=tmp_path,
+        log=lambda *_: None,
+    )
+    assert [r.grid.shape for r in table.runs] == [(18, 14), (9, 7)]
+    assert [r.k for r in table.runs] == [0.5, 0.5]
+    assert table.steps == 200 and table.seed == 4
+    saved = sorted(p.name for p in tmp_path.glob("*.pt"))
+    assert saved == ["mountaincar-dqn-robust-g18x14.pt", "mountaincar-dqn-robust-g9x7.pt"]
+    md = granularity.render_markdown(table)
+    assert "nominal (k = 1)" not in md
+    assert "(0.05, 0.5) on the (0.2, 0.02) grid" in md  # radius 0.01 in cells of 0.2 and 0.02
 
 
 def test_granularity_refuses_a_grid_that_does_not_divide(granularity, tmp_path, capsys):
