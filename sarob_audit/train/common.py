@@ -131,18 +131,32 @@ class InputNormalizer(torch.nn.Module):
         return (x - self.shift) / self.scale
 
 
-def normalized_mlp(grid, sizes, activation: str, seed: int) -> torch.nn.Sequential:
-    """An MLP over the layer's ``2n`` features, preceded by an :class:`InputNormalizer`."""
-    from sarob_audit.core.policy import build_network, mlp_arch
-
+def feature_scaling(grid) -> tuple[np.ndarray, np.ndarray]:
+    """Shift and scale ``(2n,)`` that map each layer feature of ``grid`` to about [-1, 1]."""
     centre = (grid.low_array + grid.high_array) / 2
     half = (grid.high_array - grid.low_array) / 2
-    shift = torch.as_tensor(np.concatenate([centre, centre]), dtype=torch.float32)
-    scale = torch.as_tensor(np.concatenate([half, half]), dtype=torch.float32)
+    return np.concatenate([centre, centre]), np.concatenate([half, half])
+
+
+def normalized_mlp(grid, sizes, activation: str, seed: int, extra=None) -> torch.nn.Sequential:
+    """An MLP over the layer's ``2n`` features, preceded by an :class:`InputNormalizer`.
+
+    ``extra`` optionally appends ``(shift, scale)`` for further inputs after the features (a
+    critic's action inputs, for example).
+    """
+    from sarob_audit.core.policy import build_network, mlp_arch
+
+    shift, scale = feature_scaling(grid)
+    if extra is not None:
+        shift = np.concatenate([shift, np.asarray(extra[0], dtype=np.float64)])
+        scale = np.concatenate([scale, np.asarray(extra[1], dtype=np.float64)])
+    norm = InputNormalizer(
+        torch.as_tensor(shift, dtype=torch.float32), torch.as_tensor(scale, dtype=torch.float32)
+    )
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)
         net = build_network(mlp_arch(sizes, activation))
-    return torch.nn.Sequential(InputNormalizer(shift, scale), *net)
+    return torch.nn.Sequential(norm, *net)
 
 
 def fold_normalizer(net: torch.nn.Sequential, arch: dict) -> torch.nn.Sequential:

@@ -235,10 +235,14 @@ class CertificateGuide:
             return
         grid = self.policy.grid
         self.table = sweep(self.policy)
-        actions = self.table.flat  # (N,) or (N, m)
-        flat, inside = self._neighbours(grid.unravel(np.arange(grid.n_cells)))
-        differs = inside & self._differs(actions[flat], actions[:, None])  # (N, S)
-        self._lists = _pack(differs)
+        table = self.table.actions  # grid.shape, or grid.shape + (m,)
+        differs = np.zeros((*grid.shape, self.stencil_size), dtype=bool)
+        for k, offset in enumerate(self.offsets):
+            # Cells c with c + offset inside the grid, compared with that neighbour in one go.
+            src = tuple(slice(max(0, -o), grid.shape[i] - max(0, o)) for i, o in enumerate(offset))
+            dst = tuple(slice(s.start + o, s.stop + o) for s, o in zip(src, offset))
+            differs[(*src, k)] = self._differs(table[dst], table[src])
+        self._lists = _pack(differs.reshape(grid.n_cells, self.stencil_size))
 
     def step(self) -> None:
         """Count one training round; re-sweep the table every ``table_every`` rounds."""

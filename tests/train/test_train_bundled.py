@@ -1,0 +1,56 @@
+"""Bundled trained checkpoints: each loads safely and records the exact command in
+scripts/train_bundled.sh that made it, with its seed and step budget."""
+
+import shlex
+from pathlib import Path
+
+import pytest
+
+from sarob_audit import load
+from sarob_audit.models import DEFAULT_MODEL, bundled_models
+
+SCRIPT = Path(__file__).resolve().parents[2] / "scripts" / "train_bundled.sh"
+
+
+def script_commands() -> dict[str, str]:
+    """``{model name: command line}`` for every ``sarob-audit train`` line of the script."""
+    out = {}
+    for line in SCRIPT.read_text().splitlines():
+        line = line.strip()
+        if line.startswith("sarob-audit train "):
+            words = shlex.split(line)
+            path = Path(words[words.index("--out") + 1])
+            out[path.stem] = shlex.join(words)
+    return out
+
+
+def test_script_builds_the_default_model_and_pairs_share_seed_and_budget():
+    commands = script_commands()
+    assert DEFAULT_MODEL in commands
+    for name, line in commands.items():
+        if name.endswith("-robust"):
+            twin = commands[name.removesuffix("-robust") + "-nominal"]
+
+            def option(cmd, flag):
+                words = shlex.split(cmd)
+                return words[words.index(flag) + 1] if flag in words else None
+
+            for flag in ("--env", "--algo", "--seed", "--steps", "--granularity"):
+                assert option(line, flag) == option(twin, flag), (name, flag)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", sorted(script_commands()))
+def test_bundled_model_records_its_command(name):
+    models = bundled_models()
+    assert name in models, f"{name}.pt is missing: run scripts/train_bundled.sh"
+    policy = load(models[name])
+    info = policy.info
+    command = script_commands()[name]
+    assert info["command"] == command
+    words = shlex.split(command)
+    assert info["seed"] == int(words[words.index("--seed") + 1])
+    assert info["steps"] == int(words[words.index("--steps") + 1])
+    assert policy.env_id == words[words.index("--env") + 1]
+    assert {"torch", "gymnasium", "numpy", "sarob-audit"} <= set(info["versions"])
+    assert models[name].stat().st_size < 1_000_000
