@@ -10,8 +10,9 @@ over the cell regions ``[lo_c, hi_c)`` of the grid (edge regions unbounded outwa
 ``s`` clamped into ``[lo_c, nextafter(hi_c, -inf)]``. Its distance equals ``eps_bar(s)`` up to one
 ulp per coordinate (the upper edge of a cell belongs to the next cell), and its action differs.
 
-For l_1 and l_2 the reported radius is rounded down by a few ulps (relative ``8 n 2^-52``) so
-that float summation in another order can never make it optimistic; l_inf is returned as is.
+The reported radius is rounded down by a few ulps (relative ``8 n 2^-52``, ``n`` the number of
+dimensions) so that float rounding in the subtraction, the weighting or a summation in another
+order can never make it optimistic.
 
 Two strategies give the same numbers:
 
@@ -178,6 +179,8 @@ def certify(
         if table is None:
             check_sweepable(grid, MAX_SWEEP_CELLS)
             table = sweep(policy, progress=progress)
+        elif table.grid != grid or table.action.kind is not spec.kind or table.action.size != spec.size:
+            raise ConfigError("the action table was swept from another grid or action space than this policy")
         job = _Job(grid, spec, norm, w, strategy, cell_budget, table.lookup, table)
     else:
         job = _Job(grid, spec, norm, w, strategy, cell_budget, policy.cell_actions, None)
@@ -231,7 +234,7 @@ def _certify_states(job: _Job, s, cells, progress, t0) -> Certificates:
     else:
         w_action = np.full(actions.shape, np.nan)
     evaluated = np.zeros(b, dtype=np.int64)
-    safety = 1.0 - 8 * n * np.finfo(np.float64).eps if norm is not Norm.INF else 1.0
+    safety = 1.0 - 8 * n * np.finfo(np.float64).eps  # never optimistic by a rounding error
     with progress.task(f"certifying ({job.strategy.value}, {norm.label})", total=b) as bar:
         for k in range(b):
             out = job.search(s[k], actions[k])

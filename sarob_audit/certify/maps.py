@@ -57,8 +57,8 @@ def _first_pass(mask: np.ndarray, axis: int, kern: np.ndarray) -> np.ndarray:
 def _pass(values: np.ndarray, axis: int, kern: np.ndarray, norm: Norm, cap: float) -> np.ndarray:
     """Min-convolution of ``values`` with the kernel along ``axis``.
 
-    Stops at the first shift whose kernel value reaches ``cap`` (no candidate from there on can
-    beat a value the caller needs) or every current value. Slices are taken along ``axis`` in
+    Stops at the first shift whose kernel value exceeds ``cap`` (no candidate from there on can
+    be a value the caller needs) or reaches every current value. Slices are taken along ``axis`` in
     place, so each elementwise operation runs over contiguous trailing dimensions.
     """
     out = values.copy()
@@ -69,7 +69,9 @@ def _pass(values: np.ndarray, axis: int, kern: np.ndarray, norm: Norm, cap: floa
         return arr[(slice(None),) * axis + (slice(start, stop),)]
 
     for m in range(1, k):
-        if kern[m] >= cap or kern[m] >= out.max():
+        # Candidates from here on are >= kern[m]. Equal to cap can still be a needed value (a
+        # cell whose only route is this shift), so stop only strictly above it.
+        if kern[m] > cap or kern[m] >= out.max():
             break
         for dst, src in ((slice(m, None), slice(None, k - m)), (slice(None, k - m), slice(m, None))):
             tmp = cut(scratch, dst.start, dst.stop)

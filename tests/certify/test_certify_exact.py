@@ -136,9 +136,11 @@ def test_sound_and_tight_property(n, seed, norm, strategy):
     state = interesting_states(policy, rng, 1)[rng.integers(0, 1 + 3 * 3 * n)]
     c = certify(policy, state[None], norm, w, strategy)
     nrm, r, a = Norm.parse(norm), c.radius[0], c.actions[0]
-    assert np.isclose(r, brute_force(policy, state, norm, w), rtol=1e-9) or np.isinf(r)
+    want = brute_force(policy, state, norm, w)
+    assert np.isinf(r) == np.isinf(want)
     if np.isinf(r):
         return
+    assert np.isclose(r, want, rtol=1e-9)
     pts = np.concatenate([_inside_points(state, r, w, nrm, rng, 300), _boundary_points(state, c.witness[0], r, w, grid)])
     inside = nrm.of(np.abs(pts - state) / w) < r
     assert inside.any() or r == 0.0  # a state on an edge can have a certificate of 0

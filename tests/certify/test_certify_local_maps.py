@@ -61,13 +61,15 @@ def test_local_is_exact_on_an_11_dimensional_grid_without_a_table(norm):
     assert c.cells_evaluated.max() < 100_000
 
 
+@pytest.mark.parametrize("unit_weights", [True, False])
 @pytest.mark.parametrize("norm", ["inf", "2", "1"])
-def test_certificate_map_equals_certificates_of_cell_centres(norm):
-    for seed in range(4):
+def test_certificate_map_equals_certificates_of_cell_centres(norm, unit_weights):
+    for seed in range(30):
         policy = random_policy(2 + seed % 3, seed=seed)
         grid = policy.grid
         table = sweep(policy)
-        w = np.random.default_rng(seed).uniform(0.5, 2.0, size=grid.n)
+        rng = np.random.default_rng(seed)
+        w = np.ones(grid.n) if unit_weights else rng.uniform(0.5, 2.0, size=grid.n)
         centres = grid.cell_centre(grid.unravel(np.arange(grid.n_cells)))
         want = certify(policy, centres, norm, w, table=table).radius
         got = certificate_map(table, norm, w).reshape(-1)
@@ -78,6 +80,20 @@ def test_certificate_map_by_hand():
     table = sweep(threshold_policy())  # action 0 only in the last column (x >= 0.75)
     m = certificate_map(table, "inf")
     assert np.allclose(m, np.array([0.625, 0.375, 0.125, 0.125])[:, None])  # rows are x
+
+
+@pytest.mark.parametrize("norm", ["inf", "2", "1"])
+def test_certificate_map_stripe_needs_the_shift_equal_to_the_bound(norm):
+    # Action 1 in columns 2-3 of a 4x4 grid of unit cells: column 0's centre is 1.5 away
+    # along one axis, exactly the single-axis bound, so that shift must still be applied.
+    from sarob_audit.certify.sweep import ActionTable
+
+    grid = Grid([0, 0], [4, 4], 1.0)
+    actions = np.zeros((4, 4), dtype=np.int8)
+    actions[:, 2:] = 1
+    table = ActionTable(grid, threshold_policy().action, actions, 0.0)
+    m = certificate_map(table, norm)
+    assert np.allclose(m, np.array([1.5, 0.5, 0.5, 1.5])[None, :])
 
 
 def test_regions_are_the_connected_components():
