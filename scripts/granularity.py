@@ -1,8 +1,9 @@
 """The paper's Table V question on Mountain Car: how does the grid's granularity trade return
 against robustness?
 
-Three certificate-guided DQN policies are trained in-process with :mod:`sarob_audit.train`, one
-per granularity, with the same seed, budget and robust objective; only the grid differs. Each
+For each of three granularities a certificate-guided DQN policy (and, as a reference, a nominal
+one) is trained in-process with :mod:`sarob_audit.train`, all with the same seed and budget and
+the certificate-guided ones with the same robust objective; only the grid differs. Each model
 is then run through the Mountain Car Table I suite (``attacks/table1-mountaincar.toml``: clean
 episodes, Gaussian noise, PGD with 50 steps) on the same seeded episodes, and the median exact
 l_inf certificate over the states it visits is recorded::
@@ -50,8 +51,8 @@ SUITE = REPO / "attacks" / "table1-mountaincar.toml"
 #: Cell widths (position, velocity): twice as coarse, the default grid, twice as fine.
 GRANULARITIES = ((0.1, 0.01), (0.05, 0.005), (0.025, 0.0025))
 
-#: The certificate-guided objective every model trains with (Eq. 5 weight ``k`` and the
-#: surrogate's target radius in l_inf state units).
+#: The certificate-guided objective (Eq. 5 weight ``k`` and the surrogate's target radius in
+#: l_inf state units), the same as the bundled ``mountaincar-dqn-robust`` model's.
 ROBUST_K = 0.5
 TARGET_RADIUS = RobustConfig().target_radius
 

@@ -24,7 +24,8 @@ _RECORDED = (
     ("target_radius", "--target-radius"), ("margin", "--margin"),
     ("cells_per_state", "--cells-per-state"), ("ramp", "--ramp"), ("norm", "--norm"),
     ("weights", "--weights"),
-    ("granularity", "--granularity"), ("hidden", "--hidden"), ("lr", "--lr"),
+    ("action_tau", "--action-tau"), ("granularity", "--granularity"), ("hidden", "--hidden"),
+    ("lr", "--lr"),
     ("steps", "--steps"), ("seed", "--seed"), ("out_path", "--out"),
     ("eval_episodes", "--eval-episodes"), ("eval_seed", "--eval-seed"),
 )
@@ -85,6 +86,7 @@ def train(
     ramp: str = typer.Option(None, "--ramp", help="Robust term: START,END shares of the steps over which the target radius grows from 0."),
     norm: Norm = typer.Option(_DEFAULTS.norm, "--norm", help="Robust term: norm of the target radius."),
     weights: str = typer.Option(None, "--weights", help="Robust term: norm weights, 'range' or comma-separated numbers."),
+    action_tau: float = typer.Option(None, "--action-tau", help="Continuous actions: certificates count actions within this l_inf distance as the same (default: the preset)."),
     granularity: str = typer.Option(None, "--granularity", help="Grid cell widths: one number or one per dimension (default: the env's grid)."),
     hidden: str = typer.Option(None, "--hidden", help="Hidden layer widths, e.g. 64,64."),
     lr: float = typer.Option(None, "--lr", help="Learning rate (default: the preset)."),
@@ -113,6 +115,7 @@ def train(
         granularity=tuple(parse_floats(granularity, "--granularity")) if granularity else None,
         hidden=_ints(hidden, "--hidden") if hidden else None,
         learning_rate=lr,
+        action_tau=action_tau,
         robust=robust,
     )
     config = build_config(request)

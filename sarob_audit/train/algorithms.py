@@ -16,7 +16,7 @@ from enum import Enum
 
 from sarob_audit.errors import ConfigError
 from sarob_audit.progress import Progress
-from sarob_audit.train import dqn
+from sarob_audit.train import ddpg, dqn
 from sarob_audit.train.common import TrainResult
 from sarob_audit.train.robust import RobustConfig
 
@@ -25,6 +25,7 @@ class Algorithm(str, Enum):
     """Training algorithms."""
 
     DQN = "dqn"
+    DDPG = "ddpg"
 
 
 #: Hyperparameters tuned per environment (fields of the algorithm's config).
@@ -46,8 +47,8 @@ PRESETS: dict[Algorithm, dict[str, dict]] = {
     },
 }
 
-_CONFIGS = {Algorithm.DQN: dqn.DQNConfig}
-_TRAINERS = {Algorithm.DQN: dqn.train}
+_CONFIGS = {Algorithm.DQN: dqn.DQNConfig, Algorithm.DDPG: ddpg.DDPGConfig}
+_TRAINERS = {Algorithm.DQN: dqn.train, Algorithm.DDPG: ddpg.train}
 
 
 @dataclass(frozen=True)
@@ -66,6 +67,8 @@ class TrainRequest:
     """Hidden layer widths."""
     learning_rate: float | None = None
     """Optimiser step size."""
+    action_tau: float | None = None
+    """Continuous actions: certificates treat actions within this l_inf distance as the same."""
     robust: RobustConfig = field(default_factory=RobustConfig)
     """The certificate-guided term (``k = 1``: nominal)."""
 
@@ -79,10 +82,14 @@ def build_config(request: TrainRequest):
     """The algorithm's config: defaults, then the environment preset, then the request."""
     algo = Algorithm(request.algo)
     fields = {"env_id": request.env_id, **preset(algo, request.env_id)}
-    for name in ("steps", "granularity", "hidden", "learning_rate"):
+    for name in ("steps", "granularity", "hidden", "learning_rate", "action_tau"):
         value = getattr(request, name)
         if value is not None:
             fields[name] = value
+    if "action_tau" in fields and "action_tau" not in _CONFIGS[algo].__dataclass_fields__:
+        raise ConfigError(
+            f"--action-tau applies to continuous actions, but {algo.value} has discrete actions"
+        )
     if request.granularity is not None and len(request.granularity) == 1:
         fields["granularity"] = request.granularity[0]  # one width for every dimension
     try:

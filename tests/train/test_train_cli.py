@@ -61,6 +61,8 @@ def test_json_prints_the_provenance(tmp_path):
         (["--env", "MountainCar-v0", "--target-radius", "-1", "--robust-k", "0.5"], 3, "target radius must be a positive number"),
         (["--env", "MountainCar-v0", "--eval-episodes", "-2"], 2, "--eval-episodes must be >= 0"),
         (["--env", "MountainCar-v0", "--ramp", "0.5"], 2, "--ramp expects START,END"),
+        (["--env", "MountainCar-v0", "--action-tau", "0.1"], 3, "--action-tau applies to continuous"),
+        (["--env", "Pendulum-v1", "--algo", "ddpg", "--action-tau", "-1"], 3, "action_tau must be >= 0"),
         (["--env", "MountainCar-v0", "--ramp", "0.5,2"], 3, "robust ramp must lie in [0, 1]"),
     ],
 )
@@ -70,6 +72,16 @@ def test_bad_options_fail_with_one_line(tmp_path, args, code, message):
     assert message in result.output
     assert len(result.output.strip().splitlines()) == 1
     assert not (tmp_path / "m.pt").exists()
+
+
+def test_train_ddpg_on_a_continuous_env(tmp_path):
+    out = tmp_path / "p.pt"
+    result = run("train", "--env", "sarob_audit/B1-v0", "--algo", "ddpg", "--action-tau", "0.1",
+                 "--steps", "200", "--eval-episodes", "1", "--out", out, "-q")
+    assert result.exit_code == 0, result.output
+    policy = load(out)
+    assert policy.action.tau == 0.1 and "critic" in policy.extras
+    assert policy.info["algo"] == "ddpg"
 
 
 def test_out_directory_is_refused(tmp_path):

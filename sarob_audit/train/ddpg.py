@@ -1,0 +1,420 @@
+"""DDPG on an abstraction-layer actor, nominal or certificate-guided (continuous actions).
+
+One visible loop in the style of cleanrl: Gaussian exploration noise, a replay buffer, target
+networks with Polyak averaging, and the two DDPG losses
+
+    y_i = r_i + gamma * (1 - done_i) * Q_target(s'_i, mu_target(s'_i))
+    L_critic = mean_i (y_i - Q(s_i, a_i))^2
+    L_actor  = -mean_i Q(s_i, mu(s_i))                 (the nominal loss of Eq. 5)
+
+The certificate-guided term of :mod:`sarob_audit.train.robust` joins the actor loss as
+``k * L_actor + (1 - k) * L_surrogate``, where the surrogate pulls the actions of nearby
+cells whose action differs by more than ``action_tau`` towards the state's own action
+(``||mu(c) - mu(cell(s))||^2``). The critic is trained nominally either way.
+
+Both networks see the abstraction layer's ``2n`` cell features of the state; the critic also
+sees the action. The saved checkpoint carries the critic as ``policy.extras["critic"]``, so a
+critic attack can use it: ``critic(features (2n), action (m)) -> Q``.
+
+>>> from sarob_audit.train.ddpg import DDPGConfig, train
+>>> result = train(DDPGConfig(env_id="Pendulum-v1", steps=300, learning_starts=100), seed=0)
+>>> sorted(result.policy.extras), result.policy.action.is_discrete
+(['critic'], False)
+"""
+
+from __future__ import annotations
+
+import copy
+import time
+from dataclasses import dataclass, field, replace
+
+import gymnasium
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from sarob_audit.core.policy import AbstractPolicy, ActionSpec, Extra, mlp_arch
+from sarob_audit.envs.defaults import default_grid, make_env
+from sarob_audit.errors import ConfigError
+from sarob_audit.progress import Progress, null_progress
+from sarob_audit.train.common import (
+    TrainLog,
+    TrainResult,
+    check_positive,
+    fold_normalizer,
+    normalized_mlp,
+    recent_mean,
+    torch_threads,
+)
+from sarob_audit.train.robust import CertificateGuide, RobustConfig, combine, eq6_loss, robust_loss
+
+
+@dataclass(frozen=True)
+class DDPGConfig:
+    """Everything a DDPG run needs besides its seed."""
+
+    env_id: str = "Pendulum-v1"
+    """A gymnasium id with a Box action space."""
+    steps: int = 30_000
+    """Environment steps to train for."""
+    granularity: float | tuple[float, ...] | None = None
+    """Grid cell widths; None uses the environment's default grid."""
+    hidden: tuple[int, ...] = (64, 64)
+    """Hidden widths of the actor after the abstraction layer (the critic uses the same)."""
+    activation: str = "relu"
+    """Hidden activation of both networks."""
+    learning_rate: float = 1e-3
+    """Adam step size of the actor."""
+    critic_learning_rate: float = 1e-3
+    """Adam step size of the critic."""
+    buffer_size: int = 100_000
+    """Replay buffer capacity in transitions."""
+    batch_size: int = 128
+    """Transitions per gradient step."""
+    gamma: float = 0.99
+    """Discount factor."""
+    polyak: float = 0.005
+    """Target networks move this share towards the online networks after each update."""
+    learning_starts: int = 1_000
+    """Environment steps of uniformly random actions before the first update."""
+    train_frequency: int = 2
+    """Environment steps between rounds of gradient steps."""
+    gradient_steps: int = 2
+    """Gradient steps per round."""
+    exploration_noise: float = 0.1
+    """Std of the Gaussian action noise, as a share of each action's half-range."""
+    action_tau: float = 0.0
+    """Certificates treat actions within this l_inf distance as the same (stored in the
+    checkpoint's action spec); the robust term pushes only cells beyond it."""
+    robust: RobustConfig = field(default_factory=RobustConfig)
+    """The certificate-guided term on the actor; ``robust.k = 1`` is nominal DDPG."""
+    eval_every: int = 0
+    """Every this many steps, run greedy validation episodes and remember the best actor;
+    the run returns it if it beats the final one. 0 keeps the final weights."""
+    eval_episodes: int = 5
+    """Validation episodes per check."""
+    eval_seed: int = 10_000
+    """Validation episode i is reset with this seed + i (far from the usual evaluation seeds)."""
+    log_every: int = 2_000
+    """Environment steps between log rows; the last step always logs."""
+    threads: int = 1
+    """Torch threads during training (restored afterwards)."""
+
+    def validate(self) -> DDPGConfig:
+        """Return ``self``, or raise :class:`ConfigError` naming the first bad value."""
+        for name in ("steps", "buffer_size", "batch_size", "train_frequency", "gradient_steps",
+                     "log_every", "eval_episodes", "learning_rate", "critic_learning_rate"):
+            check_positive(name, getattr(self, name))
+        for name in ("learning_starts", "eval_every", "exploration_noise", "action_tau"):
+            check_positive(name, getattr(self, name), allow_zero=True)
+        if not 0.0 <= self.gamma <= 1.0:
+            raise ConfigError(f"gamma must lie in [0, 1], got {self.gamma}")
+        if not 0.0 < self.polyak <= 1.0:
+            raise ConfigError(f"polyak must lie in (0, 1], got {self.polyak}")
+        self.robust.validate()
+        return self
+
+    def with_robust(self, **changes) -> DDPGConfig:
+        """A copy with some robust settings changed, e.g. ``cfg.with_robust(k=0.5)``."""
+        return replace(self, robust=replace(self.robust, **changes))
+
+
+class ReplayBuffer:
+    """A circular buffer of transitions; states are kept raw and as layer features."""
+
+    def __init__(self, capacity: int, n: int, m: int) -> None:
+        self.capacity, self.size, self.pos = capacity, 0, 0
+        self.states = np.zeros((capacity, n), dtype=np.float64)
+        self.cells = np.zeros((capacity, n), dtype=np.int64)
+        self.feats = np.zeros((capacity, 2 * n), dtype=np.float32)
+        self.next_feats = np.zeros((capacity, 2 * n), dtype=np.float32)
+        self.actions = np.zeros((capacity, m), dtype=np.float32)
+        self.rewards = np.zeros(capacity, dtype=np.float32)
+        self.dones = np.zeros(capacity, dtype=np.float32)
+
+    def add(self, state, cell, feats, action, reward, next_feats, terminated) -> None:
+        i = self.pos
+        self.states[i], self.cells[i] = state, cell
+        self.feats[i], self.next_feats[i] = feats, next_feats
+        self.actions[i], self.rewards[i], self.dones[i] = action, reward, float(terminated)
+        self.pos = (i + 1) % self.capacity
+        self.size = min(self.size + 1, self.capacity)
+
+    def sample(self, batch: int, rng: np.random.Generator) -> np.ndarray:
+        return rng.integers(0, self.size, size=batch)
+
+    def batch(self, idx: np.ndarray) -> Batch:
+        return Batch(
+            x=torch.from_numpy(self.feats[idx]),
+            actions=torch.from_numpy(self.actions[idx]),
+            rewards=torch.from_numpy(self.rewards[idx]),
+            dones=torch.from_numpy(self.dones[idx]),
+            next_x=torch.from_numpy(self.next_feats[idx]),
+        )
+
+
+@dataclass(frozen=True)
+class Batch:
+    """Replayed transitions as tensors."""
+
+    x: torch.Tensor
+    """``(B, 2n)`` layer features of the states."""
+    actions: torch.Tensor
+    """``(B, m)`` actions taken."""
+    rewards: torch.Tensor
+    """``(B,)`` rewards received."""
+    dones: torch.Tensor
+    """``(B,)`` 1.0 where the episode terminated (not merely truncated)."""
+    next_x: torch.Tensor
+    """``(B, 2n)`` layer features of the next states."""
+
+
+@dataclass
+class Networks:
+    """The four networks of DDPG and how actions are read from the actor."""
+
+    actor: torch.nn.Module
+    critic: torch.nn.Module
+    actor_target: torch.nn.Module
+    critic_target: torch.nn.Module
+    action: ActionSpec
+
+
+def critic_value(critic: torch.nn.Module, x: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
+    """``Q(s, a)`` ``(B,)`` from cell features ``(B, 2n)`` and actions ``(B, m)``."""
+    return critic(torch.cat([x, a], dim=1)).squeeze(1)
+
+
+def critic_loss(nets: Networks, batch: Batch, config: DDPGConfig) -> torch.Tensor:
+    """The TD loss of the critic."""
+    with torch.no_grad():
+        next_a = nets.action.to_actions(nets.actor_target(batch.next_x))  # (B, m)
+        next_q = critic_value(nets.critic_target, batch.next_x, next_a)  # (B,)
+        y = batch.rewards + config.gamma * (1.0 - batch.dones) * next_q
+    return F.mse_loss(critic_value(nets.critic, batch.x, batch.actions), y)
+
+
+def actor_loss(
+    nets: Networks, batch: Batch, config: DDPGConfig, pair_x=None, pair_rows=None
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
+    """Eq. 5 on the actor: ``k * (-mean Q(s, mu(s))) + (1 - k) * surrogate``.
+
+    Returns (loss, nominal, surrogate). The pairs' cells ride along in the actor's forward
+    pass; their target is the (detached) action of their state's cell.
+    """
+    b = len(batch.rewards)
+    use_pairs = pair_x is not None and config.robust.enabled
+    out = nets.actor(torch.cat([batch.x, pair_x]) if use_pairs else batch.x)  # (B [+ M], m)
+    mu = nets.action.to_actions(out[:b])  # (B, m)
+    nominal = -critic_value(nets.critic, batch.x, mu).mean()
+    surrogate = None
+    if use_pairs:
+        target = mu.detach()[pair_rows]  # (M, m)
+        surrogate = robust_loss(out[b:], target, nets.action, margin=0.0, n_states=b)
+    return combine(nominal, surrogate, config.robust.k), nominal, surrogate
+
+
+def _polyak(target: torch.nn.Module, online: torch.nn.Module, share: float) -> None:
+    with torch.no_grad():
+        for t, o in zip(target.parameters(), online.parameters()):
+            t.lerp_(o, share)
+
+
+def make_networks(config: DDPGConfig, seed: int) -> tuple[AbstractPolicy, Networks]:
+    """A fresh actor policy and critic on the configured grid (weights drawn from ``seed``)."""
+    env = make_env(config.env_id)
+    try:
+        space = env.action_space
+        if not isinstance(space, gymnasium.spaces.Box):
+            raise ConfigError(
+                f"DDPG needs continuous (Box) actions but {config.env_id!r} has {space}: "
+                "use --algo dqn or ppo"
+            )
+        low, high = np.asarray(space.low, np.float64), np.asarray(space.high, np.float64)
+    finally:
+        env.close()
+    grid = default_grid(config.env_id, config.granularity)
+    action = ActionSpec.continuous(low, high, config.action_tau)
+    m = action.size
+    actor = normalized_mlp(grid, [2 * grid.n, *config.hidden, m], config.activation, seed)
+    critic = normalized_mlp(
+        grid, [2 * grid.n + m, *config.hidden, 1], config.activation, seed + 1,
+        extra=((low + high) / 2, (high - low) / 2),
+    )
+    policy = AbstractPolicy(grid, actor, action, env_id=config.env_id)
+    nets = Networks(actor, critic, copy.deepcopy(actor), copy.deepcopy(critic), action)
+    return policy, nets
+
+
+def export_policy(policy: AbstractPolicy, critic: torch.nn.Module, config: DDPGConfig) -> AbstractPolicy:
+    """The trained actor as a plain-MLP policy carrying its critic as ``extras["critic"]``."""
+    n, m = policy.grid.n, policy.action.size
+    actor_arch = mlp_arch([2 * n, *config.hidden, m], config.activation)
+    critic_arch = mlp_arch([2 * n + m, *config.hidden, 1], config.activation)
+    info = {
+        "role": "DDPG critic Q(s, a)",
+        "inputs": f"the state's cell features ({2 * n}: the {n} lower bounds, then the {n} "
+                  f"upper bounds), then the action ({m}), concatenated",
+        "output": "Q value (1)",
+    }
+    extra = Extra(critic_arch, fold_normalizer(critic, critic_arch), info)
+    return AbstractPolicy(
+        policy.grid, fold_normalizer(policy.net, actor_arch), policy.action,
+        arch=actor_arch, env_id=policy.env_id, extras={"critic": extra},
+    ).eval()
+
+
+def train(config: DDPGConfig, *, seed: int, progress: Progress | None = None) -> TrainResult:
+    """Train a DDPG policy; the same ``(config, seed)`` gives the same weights.
+
+    Args:
+        config: the run's settings (see :class:`DDPGConfig`).
+        seed: seeds the networks, the noise, the replay sampling and the environment.
+        progress: optional progress reporter (one bar over the environment steps).
+    """
+    config = config.validate()
+    progress = progress or null_progress()
+    with torch_threads(config.threads), progress.task("training ddpg", total=config.steps) as bar:
+        return _train(config, seed, bar)
+
+
+def _train(config: DDPGConfig, seed: int, bar) -> TrainResult:
+    t0 = time.perf_counter()
+    rc = config.robust
+    # --- setup: networks, optimisers, buffer, the robust guide, seeded randomness -------------
+    policy, nets = make_networks(config, seed)
+    grid, spec = policy.grid, policy.action
+    low, high = np.asarray(spec.low), np.asarray(spec.high)
+    noise_std = config.exploration_noise * (high - low) / 2
+    actor_opt = torch.optim.Adam(nets.actor.parameters(), lr=config.learning_rate)
+    critic_opt = torch.optim.Adam(nets.critic.parameters(), lr=config.critic_learning_rate)
+    buffer = ReplayBuffer(config.buffer_size, grid.n, spec.size)
+    guide = CertificateGuide(policy, rc)
+    rng = np.random.default_rng(seed)
+    env = make_env(config.env_id)
+    env.action_space.seed(seed)
+    obs, _ = env.reset(seed=seed)
+    cell = grid.cell_index(obs)[0]  # (n,)
+    feats = grid.features(cell[None])[0]  # (2n,)
+    returns: list[float] = []
+    episode_return = 0.0
+    history: list[TrainLog] = []
+    last = {"nominal": float("nan"), "surrogate": 0.0, "pairs": 0, "updates": 0}
+    validation: list[tuple[int, float]] = []
+    best = None  # (step, validation return, actor weights, critic weights)
+    batch_states = None
+
+    for step in range(config.steps):
+        # --- act: uniform at first, then the actor's action plus Gaussian noise -------------
+        if step < config.learning_starts:
+            action = rng.uniform(low, high)
+        else:
+            with torch.no_grad():
+                mu = spec.to_actions(nets.actor(torch.from_numpy(feats)[None]))[0].numpy()
+            action = np.clip(mu + rng.normal(0.0, noise_std), low, high)
+        action = action.astype(np.float32)
+        next_obs, reward, terminated, truncated, _ = env.step(action)
+        next_cell = grid.cell_index(next_obs)[0]
+        next_feats = grid.features(next_cell[None])[0]
+        # Only a true termination stops bootstrapping; a time-limit truncation does not.
+        buffer.add(obs, cell, feats, action, reward, next_feats, terminated)
+        episode_return += float(reward)
+        if terminated or truncated:
+            returns.append(episode_return)
+            episode_return = 0.0
+            next_obs, _ = env.reset()
+            next_cell = grid.cell_index(next_obs)[0]
+            next_feats = grid.features(next_cell[None])[0]
+        obs, cell, feats = next_obs, next_cell, next_feats
+
+        # --- learn: critic TD loss, then actor loss (+ robust surrogate) ----------------------
+        if step >= config.learning_starts and step % config.train_frequency == 0:
+            b, rounds = config.batch_size, config.gradient_steps
+            all_idx = buffer.sample(b * rounds, rng)  # (G * B,) this round's batches
+            batch_states = buffer.states[all_idx]
+            radius = rc.radius_at(step / config.steps)  # 0 until the robust term switches on
+            if radius > 0:
+                guide.step()
+                round_pairs = guide.targets(batch_states, buffer.cells[all_idx], radius)
+            for j in range(rounds):
+                batch = buffer.batch(all_idx[j * b : (j + 1) * b])
+                loss_c = critic_loss(nets, batch, config)
+                critic_opt.zero_grad()
+                loss_c.backward()
+                critic_opt.step()
+                pair_x = pair_rows = None
+                if radius > 0:
+                    pairs = round_pairs.select(j * b, (j + 1) * b)
+                    pair_x = guide.cell_features(pairs.cells)  # (M, 2n)
+                    pair_rows = torch.from_numpy(pairs.rows)  # (M,)
+                    last["pairs"] += len(pairs)
+                loss_a, nominal, surrogate = actor_loss(nets, batch, config, pair_x, pair_rows)
+                actor_opt.zero_grad()
+                loss_a.backward()
+                actor_opt.step()
+                _polyak(nets.actor_target, nets.actor, config.polyak)
+                _polyak(nets.critic_target, nets.critic, config.polyak)
+                last["updates"] += 1
+            last["nominal"] = float(nominal.detach())
+            last["surrogate"] = float(surrogate.detach()) if surrogate is not None else 0.0
+
+        # --- log: exact certificates (and Eq. 6) on the last batch --------------------------
+        if (step + 1) % config.log_every == 0 or step + 1 == config.steps:
+            recent = None if batch_states is None else batch_states[-config.batch_size :]
+            history.append(_log_row(step + 1, returns, last, recent, guide, rc, config))
+
+        # --- select: keep the actor that does best on held-out validation episodes ----------
+        if config.eval_every and (step + 1) % config.eval_every == 0:
+            score = validation_return(policy, config)
+            validation.append((step + 1, score))
+            if best is None or score > best[1]:
+                best = (step + 1, score, copy.deepcopy(nets.actor.state_dict()),
+                        copy.deepcopy(nets.critic.state_dict()))
+        bar.advance(1)
+
+    env.close()
+    selected = config.steps
+    if best is not None and best[1] > validation_return(policy, config):
+        selected = best[0]
+        nets.actor.load_state_dict(best[2])
+        nets.critic.load_state_dict(best[3])
+    return TrainResult(
+        policy=export_policy(policy, nets.critic, config),
+        algo="ddpg",
+        seed=seed,
+        steps=config.steps,
+        history=tuple(history),
+        seconds=time.perf_counter() - t0,
+        selected_step=selected,
+        validation=tuple(validation),
+    )
+
+
+def validation_return(policy: AbstractPolicy, config: DDPGConfig) -> float:
+    """Mean greedy return over the validation episodes (seeds disjoint from evaluation's)."""
+    from sarob_audit.envs.rollout import collect_states
+
+    roll = collect_states(policy, config.env_id, episodes=config.eval_episodes, seed=config.eval_seed)
+    return roll.mean_return
+
+
+def _log_row(step, returns, last, batch_states, guide, rc, config) -> TrainLog:
+    eq6 = median = below = float("nan")
+    if batch_states is not None:
+        radii = guide.certificates(batch_states)
+        eq6, median = eq6_loss(radii), float(np.median(radii))
+        below = float(np.mean(radii < rc.target_radius))
+    pairs = last["pairs"] / max(1, last["updates"])
+    last["pairs"] = last["updates"] = 0
+    return TrainLog(
+        step=step,
+        episodes=len(returns),
+        recent_return=recent_mean(returns),
+        loss_nominal=last["nominal"],
+        loss_surrogate=last["surrogate"],
+        eq6=eq6,
+        median_certificate=median,
+        below_target=below,
+        robust_pairs=pairs,
+        exploration=config.exploration_noise,
+    )
