@@ -1,10 +1,12 @@
 """``run_attacks``: the clean run, every requested attack, the consistency check and the sanity checks.
 
->>> # doctest: +SKIP
->>> from sarob_audit import load
->>> from sarob_audit.attacks import parse, run_attacks
->>> report = run_attacks(load("model.pt"), parse("pgd", "eps=0.01|0.05,steps=50"), episodes=20)
->>> report.result("pgd eps=0.05 steps=50").mean
+Example (needs a checkpoint on disk, so it is not run as a doctest)::
+
+    from sarob_audit import load
+    from sarob_audit.attacks import parse, run_attacks
+
+    report = run_attacks(load("model.pt"), parse("pgd", "eps=0.01|0.05,steps=50"), episodes=20)
+    report.result("pgd eps=0.05 steps=50").mean
 """
 
 from __future__ import annotations
