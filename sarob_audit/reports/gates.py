@@ -9,11 +9,13 @@ A gate is one string::
     name      := "return"                          mean accumulated reward over episodes
                | "min_return"                      worst episode's accumulated reward
                | "change_rate"                     fraction of steps whose action changed (0 .. 1)
-    selector  := "nominal" | attack (" " key "=" number)*
-    op        := ">=" | ">" | "<=" | "<" | "="     ("=" is short for ">=")
+    selector  := "clean"                           the unperturbed episodes ("nominal" is the same)
+               | attack (" " key "=" number)*      an attack kind such as pgd, and its settings
+    op        := ">=" | ">" | "<=" | "<" | "=="    ("==": equal as displayed)
 
 for example ``certified@0.01>=0.90``, ``return[pgd eps=0.05]>=-150`` or
-``change_rate[gaussian sigma=0.02]<=0.1``. Spaces around the operator are allowed.
+``change_rate[gaussian sigma=0.02]<=0.1``. Spaces around the operator are allowed. A single
+``=`` is refused (it could mean "at least" or "equal"): write ``>=`` or ``==``.
 
 A value is compared **at the precision the report displays it**, so a gate never fails on a
 digit nobody can see: fractions to 3 decimals, returns to 1 decimal, certificates to 4
@@ -25,6 +27,8 @@ threshold as written.
 ('certified@0.01', '>=', '0.90')
 >>> shown(Metric.CERTIFIED, 0.89951), compare(shown(Metric.CERTIFIED, 0.89951), ">=", "0.90")
 ('0.900', True)
+>>> parse_gate("return[nominal]>=-120").metric
+'return[clean]'
 """
 
 from __future__ import annotations
@@ -35,12 +39,14 @@ from dataclasses import dataclass
 from decimal import Decimal
 from enum import Enum
 
+from sarob_audit.attacks.interface import AttackKind
 from sarob_audit.errors import UsageError
 from sarob_audit.reports.model import AttackRow, AuditReport, GateResult
 
 GRAMMAR = (
     "METRIC OP NUMBER such as certified@0.01>=0.9, min_certificate>0.005, "
-    "return[pgd eps=0.05]>=-150 or change_rate[clean]<=0 (see docs/reports.md)"
+    "return[pgd eps=0.05]>=-150 or change_rate[clean]<=0, with OP one of >= > <= < == "
+    "(see docs/reports.md)"
 )
 
 
@@ -82,7 +88,15 @@ _OPS = {
     ">": lambda a, b: a > b,
     "<=": lambda a, b: a <= b,
     "<": lambda a, b: a < b,
+    "==": lambda a, b: a == b,
 }
+
+#: The selector of the clean row, and the other word accepted for it.
+CLEAN = "clean"
+CLEAN_ALIASES = ("nominal",)
+
+#: Selector words that name a row kind.
+ROW_KINDS = (CLEAN, *(k.value for k in AttackKind))
 
 
 def compare(shown_value: str, op: str, threshold: str) -> bool:
@@ -97,7 +111,7 @@ class Selector:
     """Which attack row a gate refers to: a name and the parameters that must match."""
 
     attack: str
-    """Attack name (lower case), or ``nominal``."""
+    """Attack kind (lower case, an :class:`AttackKind` value), or ``clean`` for the clean row."""
     params: tuple[tuple[str, float], ...]
     """``key=value`` pairs, for example ``(("eps", 0.05),)``."""
 
@@ -125,7 +139,7 @@ class Gate:
     selector: Selector | None
     """Attack metrics only: the row."""
     op: str
-    """``>=``, ``>``, ``<=`` or ``<``."""
+    """``>=``, ``>``, ``<=``, ``<`` or ``==``."""
     threshold: str
     """The threshold as written (a decimal number)."""
 
@@ -144,7 +158,7 @@ class Gate:
 
 _NUMBER = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
 _GATE = re.compile(
-    rf"^\s*(?P<metric>(?:[^<>=\[\]]|\[[^\]]*\])+?)\s*(?P<op>>=|<=|>|<|=)\s*(?P<num>{_NUMBER})\s*$"
+    rf"^\s*(?P<metric>(?:[^<>=\[\]]|\[[^\]]*\])+?)\s*(?P<op>==|>=|<=|>|<|=)\s*(?P<num>{_NUMBER})\s*$"
 )
 _CERT = re.compile(rf"^certified\s*@\s*(?P<eps>{_NUMBER})$")
 _ROW = re.compile(r"^(?P<name>[a-z_]+)\s*\[\s*(?P<sel>[^\]]*)\]$")
@@ -161,7 +175,11 @@ def parse_gate(text: str) -> Gate:
     if not m:
         raise bad("no comparison with a number")
     metric, op, num = m.group("metric").strip().lower(), m.group("op"), m.group("num")
-    op = ">=" if op == "=" else op
+    if op == "=":
+        raise UsageError(
+            f"malformed gate {text!r}: '=' is ambiguous: write '>=' for at least "
+            "or '==' for equal as displayed (see docs/reports.md)"
+        )
     if (c := _CERT.match(metric)) is not None:
         eps = float(c.group("eps"))
         if not eps >= 0:
@@ -181,13 +199,20 @@ def parse_gate(text: str) -> Gate:
     words = r.group("sel").split()
     if not words:
         raise bad("empty [attack]")
-    params = []
+    attack = CLEAN if words[0] in CLEAN_ALIASES else words[0]
+    if attack not in ROW_KINDS:
+        raise bad(f"unknown attack {words[0]!r} (known: {', '.join(ROW_KINDS)})")
+    if attack == CLEAN and len(words) > 1:
+        raise bad(f"[{words[0]}] is the clean row and takes no settings")
+    params: dict[str, float] = {}
     for word in words[1:]:
         p = _PARAM.match(word)
         if p is None:
             raise bad(f"{word!r} is not key=number")
-        params.append((p.group("key"), float(p.group("val"))))
-    return Gate(kind, None, Selector(words[0], tuple(params)), op, num)
+        if p.group("key") in params:
+            raise bad(f"{p.group('key')!r} is given twice")
+        params[p.group("key")] = float(p.group("val"))
+    return Gate(kind, None, Selector(attack, tuple(params.items())), op, num)
 
 
 def parse_gates(texts) -> tuple[Gate, ...]:

@@ -60,6 +60,8 @@ def test_passing_gates_exit_0(run_cli, full_report, tmp_path):
         tmp_path / "r",
         "--fail-under",
         "return[clean]>=-1000",
+        "--fail-under",
+        "min_return[nominal]>-1000",
     )
     assert result.exit_code == 0, result.output
     assert result.stdout.splitlines()[-1].startswith("PASS report written to")
@@ -70,6 +72,8 @@ def test_passing_gates_exit_0(run_cli, full_report, tmp_path):
     [
         (["--fail-under", "certified>0.5"], 2, "malformed gate 'certified>0.5': unknown metric"),
         (["--fail-under", "return[mad eps=1]>=0"], 2, "matches no attack row"),
+        (["--fail-under", "certified@0.01=0.5"], 2, "'=' is ambiguous"),
+        (["--fail-under", "return[nominal eps=1]>=0"], 2, "the clean row and takes no settings"),
         (["--fail-under", "certified@0.3>=0.5"], 2, "certified fractions at eps 0.005, 0.01 only"),
         (["--dims", "1"], 2, "--dims expects two dimension numbers"),
     ],

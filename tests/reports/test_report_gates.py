@@ -15,12 +15,15 @@ from sarob_audit.reports.model import AttackRow, CertifiedAt
     "text, metric, op, threshold",
     [
         ("certified@0.01>=0.90", "certified@0.01", ">=", "0.90"),
-        ("certified@0.01 = 0.9", "certified@0.01", ">=", "0.9"),  # '=' is short for '>='
+        ("certified@0.01 == 0.9", "certified@0.01", "==", "0.9"),
         ("  return[pgd eps=0.05] >= -150 ", "return[pgd eps=0.05]", ">=", "-150"),
         ("min_return[cell eps=0.01]>-200", "min_return[cell eps=0.01]", ">", "-200"),
         ("change_rate[gaussian sigma=0.02]<=0.1", "change_rate[gaussian sigma=0.02]", "<=", "0.1"),
         ("min_certificate<1e-3", "min_certificate", "<", "1e-3"),
         ("RETURN[clean]>=-200", "return[clean]", ">=", "-200"),
+        ("return[nominal]>=-200", "return[clean]", ">=", "-200"),  # the same row, one spelling
+        ("min_return[ Nominal ]>-1", "min_return[clean]", ">", "-1"),
+        ("change_rate[rs-mad eps=0.1]<0.5", "change_rate[rs-mad eps=0.1]", "<", "0.5"),
     ],
 )
 def test_grammar(text, metric, op, threshold):
@@ -41,6 +44,12 @@ def test_grammar(text, metric, op, threshold):
         ("return[pgd eps]>=-100", "'eps' is not key=number"),
         ("min_certificate[pgd]>=1", "min_certificate takes no [attack]"),
         ("certified@-0.1>=0.5", "eps must be >= 0, got -0.1"),
+        ("return[pdg eps=0.05]>=-150", "unknown attack 'pdg' (known: clean, gaussian, random"),
+        ("return[clean eps=0.05]>=-150", "[clean] is the clean row and takes no settings"),
+        ("return[nominal steps=5]>=-150", "[nominal] is the clean row and takes no settings"),
+        ("return[pgd eps=0.05 eps=0.03]>=-150", "'eps' is given twice"),
+        ("certified@0.01=0.9", "'=' is ambiguous: write '>=' for at least or '==' for equal"),
+        ("return[pgd eps=0.05] = -150", "'=' is ambiguous"),
     ],
 )
 def test_malformed_gates_name_the_gate_and_the_fix(text, why):
@@ -60,6 +69,20 @@ def test_values_are_compared_at_the_displayed_precision():
     assert shown(Metric.RETURN, -150.06) == "-150.1" and not compare("-150.1", ">=", "-150")
     assert shown(Metric.MIN_CERTIFICATE, float("inf")) == "inf" and compare("inf", ">", "1e9")
     assert not compare("nan", ">=", "0") and not compare("nan", "<", "0")
+
+
+def test_equality_is_at_the_displayed_precision():
+    assert compare(shown(Metric.CERTIFIED, 0.89951), "==", "0.9")
+    assert not compare(shown(Metric.CERTIFIED, 0.8994), "==", "0.9")
+    assert compare(shown(Metric.RETURN, -150.04), "==", "-150")
+    assert not compare("nan", "==", "0")
+
+
+def test_clean_and_nominal_select_the_clean_row(tiny):
+    for text in ("return[clean]>=-122", "return[nominal]>=-122"):
+        (g,) = evaluate(tiny, [parse_gate(text)])
+        assert g.metric == "return[clean]" and g.value == tiny.attacks.rows[0].mean
+    assert tiny.attacks.rows[0].attack == "clean"
 
 
 def test_evaluate_lists_failures_first_with_shown_values(tiny):
@@ -117,7 +140,7 @@ def test_certified_eps_is_matched_exactly_not_approximately(tiny):
 
 
 def test_row_with_no_change_rate(tiny):
-    row = AttackRow("x", "x", {}, None, None, 0.0, 0.0, 0.0, (0.0,), None, None, False, 0)
+    row = AttackRow("mad", "mad", {}, None, None, 0.0, 0.0, 0.0, (0.0,), None, None, False, 0)
     report = dataclasses.replace(tiny, attacks=dataclasses.replace(tiny.attacks, rows=(row,)))
     with pytest.raises(UsageError, match="records no action-change rate"):
-        evaluate(report, [parse_gate("change_rate[x]<=0")])
+        evaluate(report, [parse_gate("change_rate[mad]<=0")])
