@@ -147,9 +147,42 @@ def load_meta(path: str | os.PathLike) -> tuple[dict, dict[str, torch.Tensor]]:
         tensors = dict(payload["tensors"])
     except (KeyError, TypeError, json.JSONDecodeError) as exc:
         raise CheckpointError(f"{path} has a malformed description: {exc}") from None
+    if not isinstance(meta, dict):
+        raise CheckpointError(
+            f"{path} has a malformed description: expected a JSON object, got {type(meta).__name__}"
+        )
     if not all(isinstance(t, torch.Tensor) for t in tensors.values()):
         raise CheckpointError(f"{path} holds non-tensor values in its tensor table")
     return meta, tensors
+
+
+def _check_extras(extras, path) -> dict:
+    """``meta["extras"]``: a mapping from name to ``{"arch": ..., "info": ...}``."""
+    if not isinstance(extras, dict):
+        raise CheckpointError(f"{path}: 'extras' must be a JSON object, got {type(extras).__name__}")
+    for name, spec in extras.items():
+        if not isinstance(spec, dict) or "arch" not in spec:
+            raise CheckpointError(f"{path}: extra network {name!r} has no architecture spec ('arch')")
+    return extras
+
+
+def _check_arch_fits(arch: dict, grid: Grid, action: ActionSpec, path) -> None:
+    """The policy network reads the layer's ``2n`` values and writes one value per action."""
+    try:
+        sizes = [int(v) for v in arch["sizes"]]
+    except (KeyError, TypeError, ValueError):
+        return  # build_network names what is wrong with the spec itself
+    if len(sizes) < 2:
+        return
+    if sizes[0] != 2 * grid.n:
+        raise CheckpointError(
+            f"{path}: the network takes {sizes[0]} inputs but the {grid.n}-D grid's layer "
+            f"gives 2n = {2 * grid.n}"
+        )
+    if sizes[-1] != action.size:
+        raise CheckpointError(
+            f"{path}: the network has {sizes[-1]} outputs but the action space has size {action.size}"
+        )
 
 
 def _load_module(arch: dict, tensors: dict[str, torch.Tensor], prefix: str, path) -> torch.nn.Module:
@@ -170,14 +203,16 @@ def load(path: str | os.PathLike) -> AbstractPolicy:
         grid = Grid.from_dict(meta["grid"])
         action = ActionSpec.from_dict(meta["action"])
         arch = meta["arch"]
+        extra_specs = _check_extras(meta.get("extras", {}), path)
     except GridError as exc:
         raise CheckpointError(f"{path}: invalid grid: {exc}") from None
     except KeyError as exc:
         raise CheckpointError(f"{path} description lacks the field {exc}") from None
+    _check_arch_fits(arch, grid, action, path)
     net = _load_module(arch, tensors, "net.", path)
     extras = {
         name: Extra(spec["arch"], _load_module(spec["arch"], tensors, f"extra.{name}.", path), spec.get("info", {}))
-        for name, spec in meta.get("extras", {}).items()
+        for name, spec in extra_specs.items()
     }
     policy = AbstractPolicy(
         grid, net, action, arch=arch, env_id=meta.get("env_id"), info=meta.get("info", {}), extras=extras

@@ -1,3 +1,4 @@
+import json
 import os
 import pickle
 
@@ -113,3 +114,53 @@ def test_saving_a_network_without_spec_is_refused(tmp_path):
     pol = AbstractPolicy.from_network(Grid([0], [1], 0.5), torch.nn.Linear(2, 2), ActionSpec.discrete(2))
     with pytest.raises(CheckpointError, match="no architecture spec"):
         save(pol, tmp_path / "m.pt")
+
+
+def _rewrite_meta(tmp_path, edit):
+    """Save the test policy, then rewrite its JSON description (plain dicts and tensors only)."""
+    path = save(_policy(), tmp_path / "m.pt")
+    payload = torch.load(path, weights_only=True)
+    meta = json.loads(payload["meta"])
+    payload["meta"] = json.dumps(edit(meta))
+    torch.save(payload, path)
+    return path
+
+
+def _set(meta, keys, value):
+    target = meta
+    for k in keys[:-1]:
+        target = target[k]
+    target[keys[-1]] = value
+    return meta
+
+
+@pytest.mark.parametrize(
+    ("edit", "message"),
+    [
+        (lambda m: [m], "malformed description: expected a JSON object, got list"),
+        (lambda m: "text", "malformed description: expected a JSON object, got str"),
+        (lambda m: _set(m, ["extras"], {"critic": {"info": {}}}), "extra network 'critic' has no architecture spec"),
+        (lambda m: _set(m, ["extras"], {"critic": 3}), "extra network 'critic' has no architecture spec"),
+        (lambda m: _set(m, ["extras"], [1]), "'extras' must be a JSON object, got list"),
+        (lambda m: _set(m, ["arch", "sizes"], [6, 8, 8, 3]), r"takes 6 inputs but the 2-D grid's layer gives 2n = 4"),
+        (lambda m: _set(m, ["arch", "sizes"], [4, 8, 8, 5]), "has 5 outputs but the action space has size 3"),
+        (lambda m: _set(m, ["arch"], {"type": "cnn"}), "unsupported architecture type 'cnn'"),
+        (lambda m: {k: v for k, v in m.items() if k != "arch"}, "lacks the field 'arch'"),
+    ],
+)
+def test_malformed_descriptions_get_one_line_errors(tmp_path, edit, message):
+    path = _rewrite_meta(tmp_path, edit)
+    with pytest.raises(CheckpointError, match=message) as info:
+        load(path)
+    assert len(str(info.value).splitlines()) == 1
+
+
+def test_extras_without_arch_in_the_command_line(tmp_path):
+    from typer.testing import CliRunner
+
+    from sarob_audit.cli.app import app
+
+    path = _rewrite_meta(tmp_path, lambda m: _set(m, ["extras"], {"critic": {}}))
+    result = CliRunner().invoke(app, ["inspect", str(path)])
+    assert result.exit_code == 3 and "Traceback" not in result.output
+    assert "extra network 'critic' has no architecture spec" in result.stderr
