@@ -16,7 +16,7 @@ from enum import Enum
 
 from sarob_audit.errors import ConfigError
 from sarob_audit.progress import Progress
-from sarob_audit.train import ddpg, dqn
+from sarob_audit.train import ddpg, dqn, ppo
 from sarob_audit.train.common import TrainResult
 from sarob_audit.train.robust import RobustConfig
 
@@ -25,6 +25,7 @@ class Algorithm(str, Enum):
     """Training algorithms."""
 
     DQN = "dqn"
+    PPO = "ppo"
     DDPG = "ddpg"
 
 
@@ -45,10 +46,27 @@ PRESETS: dict[Algorithm, dict[str, dict]] = {
             eval_every=5_000,
         ),
     },
+    Algorithm.PPO: {
+        # PPOConfig's defaults are tuned on CartPole; 50k steps is enough for it.
+        "CartPole-v1": dict(steps=50_000),
+        "Pendulum-v1": dict(
+            steps=60_000,
+            num_steps=2_048,
+            num_minibatches=32,
+            update_epochs=10,
+            learning_rate=1e-3,
+            reward_scale=0.1,
+            log_every=10_000,
+        ),
+    },
 }
 
-_CONFIGS = {Algorithm.DQN: dqn.DQNConfig, Algorithm.DDPG: ddpg.DDPGConfig}
-_TRAINERS = {Algorithm.DQN: dqn.train, Algorithm.DDPG: ddpg.train}
+_CONFIGS = {
+    Algorithm.DQN: dqn.DQNConfig,
+    Algorithm.PPO: ppo.PPOConfig,
+    Algorithm.DDPG: ddpg.DDPGConfig,
+}
+_TRAINERS = {Algorithm.DQN: dqn.train, Algorithm.PPO: ppo.train, Algorithm.DDPG: ddpg.train}
 
 
 @dataclass(frozen=True)
