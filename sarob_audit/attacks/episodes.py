@@ -9,6 +9,11 @@ perturbed batch with its true forward pass.
 Per step the runner records the clean action ``pi(s)`` next to the attacked one ``pi(s~)``, the
 perturbation size ``||s~ - s||`` in the threat model's norm, and hands the step to the
 consistency check.
+
+An environment without a time limit could run forever, so the runner stops every episode after
+:data:`MAX_EPISODE_STEPS` steps. Such an episode is **capped**: its return is partial (it never
+terminated nor hit the environment's own time limit). Capped episodes are counted per row and
+flagged in every output, since their returns are not comparable with complete episodes.
 """
 
 from __future__ import annotations
@@ -23,7 +28,7 @@ from sarob_audit.attacks.interface import Attack, AttackContext, Perturbed
 from sarob_audit.errors import ConfigError
 from sarob_audit.progress import Progress
 
-#: Hard stop for environments without a time limit.
+#: Hard stop for environments without a time limit (episodes cut here are flagged as capped).
 MAX_EPISODE_STEPS = 100_000
 
 
@@ -45,6 +50,13 @@ class EpisodeStats:
     """Steps whose perturbation came from a complete enumeration (cell attack)."""
     enumerated_steps: int
     """Steps the attack reported exactness for (0 for attacks that do not)."""
+    capped: np.ndarray | None = None
+    """Episodes cut by :data:`MAX_EPISODE_STEPS` before they ended ``(E,)`` bool (None: none)."""
+
+    @property
+    def capped_episodes(self) -> int:
+        """How many episodes the step cap cut (their returns are partial)."""
+        return 0 if self.capped is None else int(np.sum(self.capped))
 
     @property
     def steps(self) -> int:
@@ -121,7 +133,7 @@ def run_episodes(
     active = np.ones(e, dtype=bool)
     norm_sum, norm_max, exact_steps, enumerated = 0.0, 0.0, 0, 0
     with progress.task(description, total=e) as bar:
-        for _ in range(MAX_EPISODE_STEPS):
+        for _ in range(MAX_EPISODE_STEPS):  # read at call time, so a test can lower the cap
             live = np.flatnonzero(active)
             if not len(live):
                 break
@@ -153,4 +165,9 @@ def run_episodes(
                 if terminated or truncated:
                     active[i] = False
                     bar.advance(1)
-    return EpisodeStats(returns, lengths, changed, norm_sum, norm_max, exact_steps, enumerated)
+        capped = active.copy()  # still running when the cap stopped the loop
+        if capped.any():
+            bar.advance(int(capped.sum()))
+    return EpisodeStats(
+        returns, lengths, changed, norm_sum, norm_max, exact_steps, enumerated, capped
+    )

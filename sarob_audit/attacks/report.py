@@ -95,6 +95,7 @@ class RunResult:
             "max_perturbation": self.stats.norm_max,
             "bpda": self.bpda,
             "exact_fraction": self.exact_fraction,
+            "capped_episodes": self.stats.capped_episodes,
             "consistency": self.consistency.to_dict() if self.consistency else None,
             "rng_seed": list(self.rng_seed),
         }

@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from sarob_audit.attacks import episodes as episode_runner
 from sarob_audit.attacks import registry
 from sarob_audit.attacks.consistency import ConsistencyCheck, certificate_radii
 from sarob_audit.attacks.episodes import env_factory, run_episodes
@@ -25,9 +26,10 @@ from sarob_audit.attacks.interface import AttackContext, AttackKind, ThreatModel
 from sarob_audit.attacks.report import AttackReport, RunResult, is_gradient
 from sarob_audit.attacks.settings import AttackSpec
 from sarob_audit.attacks.uniform import RandomConfig
+from sarob_audit.certify.certificate import Strategy, resolve_strategy
 from sarob_audit.certify.document import weights_kind
 from sarob_audit.certify.norms import Norm, resolve_weights
-from sarob_audit.certify.sweep import MAX_SWEEP_CELLS, sweep
+from sarob_audit.certify.sweep import ActionTable, sweep
 from sarob_audit.core.card import model_card
 from sarob_audit.core.policy import AbstractPolicy
 from sarob_audit.errors import ConfigError, ConsistencyError
@@ -67,6 +69,8 @@ def run_attacks(
     env: str | Callable[[], Any] | None = None,
     progress: Progress | None = None,
     strict: bool = True,
+    strategy: Strategy | str = Strategy.AUTO,
+    table: ActionTable | None = None,
 ) -> AttackReport:
     """Run the clean episodes and every attack of ``specs`` on the same seeded episodes.
 
@@ -80,21 +84,55 @@ def run_attacks(
         env: environment id or factory (default: the policy's ``env_id``).
         progress: progress reporter (episodes as they finish, critic training).
         strict: raise :class:`ConsistencyError` after the run if any attack beat a certificate.
+        strategy: how the consistency check (and the cell attack's lookups) get actions:
+            ``global`` sweeps the grid once, ``local`` never sweeps; ``auto`` picks as
+            certification does (see :func:`~sarob_audit.certify.certificate.resolve_strategy`).
+        table: an action table already swept from this policy (a report's sweep), reused
+            instead of sweeping again; implies the global strategy.
     """
     if episodes < 1:
         raise ConfigError(f"episodes must be at least 1, got {episodes}")
-    with few_threads_for(policy):
-        return _run(policy, specs, episodes, seed, norm, weights, tau, env, progress, strict)
-
-
-def _run(policy, specs, episodes, seed, norm, weights, tau, env, progress, strict) -> AttackReport:
-    t_start = time.perf_counter()
     progress = progress or null_progress()
-    threat = threat_model(policy, norm, weights, tau)
-    timing: dict[str, float] = {}
-    t0 = time.perf_counter()
-    table = sweep(policy, progress=progress) if policy.grid.n_cells <= MAX_SWEEP_CELLS else None
-    timing["sweep"] = time.perf_counter() - t0
+    threat = threat_model(policy, norm, weights, tau)  # bad options fail before any work
+    with few_threads_for(policy):
+        t_start = time.perf_counter()
+        swept = table is None
+        table = action_table(policy, strategy, table, progress)
+        timing = {"sweep": time.perf_counter() - t_start} if swept and table is not None else {}
+        return _run(
+            policy,
+            specs,
+            threat=threat,
+            table=table,
+            timing=timing,
+            t_start=t_start,
+            episodes=episodes,
+            seed=seed,
+            env=env,
+            progress=progress,
+            strict=strict,
+        )
+
+
+def action_table(
+    policy: AbstractPolicy, strategy: Strategy | str, table: ActionTable | None, progress: Progress
+) -> ActionTable | None:
+    """The run's action table: the given one, a fresh sweep (global), or None (local)."""
+    if table is not None:
+        if table.grid != policy.grid or table.action.kind is not policy.action.kind:
+            raise ConfigError(
+                "the action table was swept from another grid or action space than this policy"
+            )
+        return table
+    if resolve_strategy(policy.grid, strategy) is Strategy.LOCAL:
+        return None
+    return sweep(policy, progress=progress)
+
+
+def _run(
+    policy, specs, *, threat, table, timing, t_start, episodes, seed, env, progress, strict
+) -> AttackReport:
+    """The rows of one run (``timing`` already holds the sweep's seconds when it swept)."""
     ctx = AttackContext(policy, threat, table, env_factory(policy, env), progress)
     attacks = [(spec, registry.build(spec, ctx)) for spec in specs]  # fail fast on bad settings
     baseline_specs = _baselines(specs)
@@ -159,7 +197,11 @@ def _run(policy, specs, episodes, seed, norm, weights, tau, env, progress, stric
         results=results,
         baselines=baselines,
         warnings=tuple(sanity_warnings(clean, results, baselines)),
-        notes=tuple(ctx.notes) + tuple(_exactness_notes(results)),
+        notes=(
+            *ctx.notes,
+            *_capped_notes((clean, *results, *baselines)),
+            *_exactness_notes(results),
+        ),
         certificate_strategy="global" if table is not None else "local",
         artifacts=dict(ctx.artifacts),
         timing=timing,
@@ -259,6 +301,22 @@ def _monotonicity(results) -> list[str]:
                     f"{lo.spec.budget:g} to {hi.mean:.4g} beyond episode noise: the weaker budget found more"
                 )
     return out
+
+
+def capped_note(label: str, capped: int, episodes: int) -> str:
+    """The note of a row whose episodes the step cap cut."""
+    return (
+        f"{label}: {capped} of {episodes} episodes were cut at the cap of "
+        f"{episode_runner.MAX_EPISODE_STEPS:,} steps before they ended: their returns are partial"
+    )
+
+
+def _capped_notes(rows) -> list[str]:
+    return [
+        capped_note(r.label, r.stats.capped_episodes, len(r.returns))
+        for r in rows
+        if r.stats.capped_episodes
+    ]
 
 
 def _exactness_notes(results) -> list[str]:

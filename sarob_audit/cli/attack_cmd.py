@@ -20,6 +20,7 @@ from sarob_audit.attacks.registry import REGISTRY
 from sarob_audit.attacks.report import BPDA_NOTE
 from sarob_audit.attacks.run import consistency_message
 from sarob_audit.attacks.settings import describe_settings
+from sarob_audit.certify.certificate import Strategy
 from sarob_audit.certify.norms import Norm
 from sarob_audit.cli.common import err, fail, handle_errors, load_model, out
 from sarob_audit.errors import ConsistencyError, UsageError
@@ -88,6 +89,11 @@ def attack(
     tau: float = typer.Option(
         None, "--tau", help="Continuous actions: same action within this l_inf distance."
     ),
+    strategy: Strategy = typer.Option(
+        Strategy.AUTO,
+        "--strategy",
+        help="Certificates of the consistency check: auto, global (sweep once) or local (never).",
+    ),
     json: bool = typer.Option(
         False, "--json", help="Print one sarob-audit/attack JSON document on stdout."
     ),
@@ -133,6 +139,7 @@ def attack(
         tau=tau,
         progress=cli_progress(quiet),
         strict=False,
+        strategy=strategy,
     )
     if json:
         out.print(dumps(attack_document(report)), markup=False, highlight=False)
@@ -199,6 +206,8 @@ def render(report: AttackReport) -> None:
                 if row.exact_fraction == 1.0
                 else f"exact at {row.exact_fraction:.1%} of steps"
             )
+        if row.stats.capped_episodes:
+            notes.append(f"[bold yellow]{row.stats.capped_episodes} capped[/]")
         if row.label.endswith("(baseline)"):
             notes.append("sanity baseline")
         table.add_row(

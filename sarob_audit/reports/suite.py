@@ -57,6 +57,8 @@ def run_suite_document(
         tau=config.tau,
         progress=progress,
         strict=False,  # a violation is shown in the report and fails its verdict
+        strategy=config.strategy,
+        table=table,  # the report's own sweep: the policy is swept once per report
     )
     doc = attack_document(result)
     doc["suite"] = name
