@@ -7,7 +7,9 @@ C order, in chunks, so memory stays bounded by the chunk size whatever the grid 
 
 from __future__ import annotations
 
+import contextlib
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -23,6 +25,10 @@ MAX_SWEEP_CELLS = 200_000_000
 
 #: Cells per forward pass.
 DEFAULT_CHUNK = 1 << 16
+
+#: Grids with fewer cells are swept on one torch thread: their few small forward passes cost
+#: less than waking and synchronising a thread pool (see ``benchmarks/bench_certify.py``).
+SINGLE_THREAD_CELLS = 50_000
 
 
 @dataclass(frozen=True)
@@ -57,6 +63,19 @@ def check_sweepable(grid: Grid, limit: int = MAX_SWEEP_CELLS) -> None:
             f"grid has {grid.n_cells:.3g} cells (limit {limit:.3g}): "
             "use --strategy local or a coarser --granularity"
         )
+
+
+@contextlib.contextmanager
+def threads_for(n_cells: int) -> Iterator[None]:
+    """One torch thread while evaluating fewer than :data:`SINGLE_THREAD_CELLS` cells."""
+    before = torch.get_num_threads()
+    if n_cells < SINGLE_THREAD_CELLS and before > 1:
+        torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        if torch.get_num_threads() != before:
+            torch.set_num_threads(before)
 
 
 def _axis_tables(grid: Grid) -> list[tuple[torch.Tensor, torch.Tensor]]:
@@ -127,7 +146,7 @@ def sweep(
     tables = _axis_tables(grid)
     t0 = time.perf_counter()
     block = None
-    with torch.inference_mode(), progress.task("sweeping cells", total=n) as bar:
+    with threads_for(n), torch.inference_mode(), progress.task("sweeping cells", total=n) as bar:
         for start, lead, split in _blocks(grid, chunk):
             if block is None:  # trailing-dimension features, shared by every block
                 sub = Grid(grid.low[split:], grid.high[split:], grid.granularity[split:])
