@@ -26,7 +26,7 @@ Two strategies give the same numbers:
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from enum import Enum
 
 import numpy as np
@@ -91,7 +91,10 @@ class Certificates:
     cells_evaluated: np.ndarray
     """Cells looked at per state ``(B,)``."""
     seconds: float
-    """Wall time, including the sweep when one was needed."""
+    """Total wall time: the certificates plus the sweep that built the action table, whether
+    this call swept or was handed the table (global strategy)."""
+    sweep_seconds: float = 0.0
+    """Wall time of that sweep (part of ``seconds``; 0 for the local strategy)."""
 
     def __len__(self) -> int:
         return len(self.radius)
@@ -168,6 +171,8 @@ def certify(
     t0 = time.perf_counter()
     grid = policy.grid
     norm = Norm.parse(norm)
+    if int(cell_budget) < 1:
+        raise ConfigError(f"the cell budget must be at least 1, got {cell_budget}")
     strategy = Strategy.parse(strategy)
     w = resolve_weights(weights, grid.low_array, grid.high_array)
     s = grid.check_states(states)
@@ -175,16 +180,22 @@ def certify(
     strategy = Strategy.GLOBAL if table is not None and strategy is Strategy.AUTO else resolve_strategy(grid, strategy)
     progress = progress or null_progress()
     cells = grid.cell_index(s)
+    swept_here = 0.0
     if strategy is Strategy.GLOBAL:
         if table is None:
             check_sweepable(grid, MAX_SWEEP_CELLS)
             table = sweep(policy, progress=progress)
+            swept_here = table.seconds
         elif table.grid != grid or table.action.kind is not spec.kind or table.action.size != spec.size:
             raise ConfigError("the action table was swept from another grid or action space than this policy")
-        job = _Job(grid, spec, norm, w, strategy, cell_budget, table.lookup, table)
+        job = _Job(grid, spec, norm, w, strategy, int(cell_budget), table.lookup, table)
     else:
-        job = _Job(grid, spec, norm, w, strategy, cell_budget, policy.cell_actions, None)
-    return _certify_states(job, s, cells, progress, t0)
+        job = _Job(grid, spec, norm, w, strategy, int(cell_budget), policy.cell_actions, None)
+    certs = _certify_states(job, s, cells, progress)
+    sweep_s = table.seconds if table is not None else 0.0
+    # A handed-in table's sweep happened before this call: add it so ``seconds`` is the total.
+    total = time.perf_counter() - t0 + (sweep_s - swept_here)
+    return replace(certs, seconds=total, sweep_seconds=sweep_s)
 
 
 @dataclass(frozen=True)
@@ -221,7 +232,7 @@ class _Job:
         return nearest_differing(dists, self.norm, differs, budget=self.budget, min_batch=64)
 
 
-def _certify_states(job: _Job, s, cells, progress, t0) -> Certificates:
+def _certify_states(job: _Job, s, cells, progress) -> Certificates:
     b, n = s.shape
     spec, norm = job.spec, job.norm
     actions = job.cell_actions(cells)
@@ -260,5 +271,5 @@ def _certify_states(job: _Job, s, cells, progress, t0) -> Certificates:
         witness_cell=witness_cell,
         witness_action=w_action,
         cells_evaluated=evaluated,
-        seconds=time.perf_counter() - t0,
+        seconds=0.0,  # set by the caller, which knows about the sweep
     )

@@ -85,5 +85,5 @@ def certify_document(
         "regions": None
         if regions is None
         else {"count": regions.count, "largest": regions.largest(10)},
-        "timing": {"seconds": certs.seconds},
+        "timing": {"seconds": certs.seconds, "sweep_seconds": certs.sweep_seconds},
     }

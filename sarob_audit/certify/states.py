@@ -1,4 +1,4 @@
-"""Reading states to certify from ``.npy`` or ``.csv`` files."""
+"""The states to certify: read from ``.npy`` or ``.csv`` files, or visited in seeded episodes."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sarob_audit.errors import StateError
+from sarob_audit.errors import ConfigError, StateError
 
 
 def load_states(path: str | Path) -> np.ndarray:
@@ -48,3 +48,29 @@ def _is_numeric_row(line: str) -> bool:
     except ValueError:
         return False
     return bool(line.strip())
+
+
+def visited_states(
+    policy, episodes: int, seed: int, *, no_env_hint: str = "pass --states FILE to certify given states"
+) -> tuple[np.ndarray, dict]:
+    """States the policy acts on in ``episodes`` seeded episodes of its own environment.
+
+    Returns the ``(B, n)`` states and the ``states_source`` record of the certify document.
+    ``no_env_hint`` says what to do instead when the model names no environment.
+    """
+    from sarob_audit.envs.rollout import collect_states
+
+    if not policy.env_id:
+        raise ConfigError(f"this model names no environment, so no episodes can be run: {no_env_hint}")
+    if episodes < 1:
+        raise ConfigError(f"--episodes must be at least 1, got {episodes}")
+    roll = collect_states(policy, policy.env_id, episodes=episodes, seed=seed)
+    source = {
+        "kind": "episodes",
+        "env_id": policy.env_id,
+        "episodes": episodes,
+        "seed": seed,
+        "seeds": list(roll.seeds),
+        "mean_return": float(np.mean(roll.returns)),
+    }
+    return roll.states, source

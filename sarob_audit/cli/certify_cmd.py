@@ -13,10 +13,10 @@ from sarob_audit.certify.certificate import certify as run_certify
 from sarob_audit.certify.document import certify_document, smallest
 from sarob_audit.certify.maps import action_regions
 from sarob_audit.certify.norms import Norm
-from sarob_audit.certify.states import load_states
+from sarob_audit.certify.states import load_states, visited_states
 from sarob_audit.certify.sweep import sweep
 from sarob_audit.cli.common import err, handle_errors, load_model, out, parse_floats
-from sarob_audit.errors import ConfigError
+from sarob_audit.errors import UsageError
 from sarob_audit.progress import cli_progress
 from sarob_audit.serialize import dumps
 
@@ -25,26 +25,6 @@ DEFAULT_EPS = "0.01,0.03,0.05"
 
 def _fmt(x: float) -> str:
     return "inf" if np.isinf(x) else f"{x:.6g}"
-
-
-def visited_states(policy, episodes: int, seed: int, progress) -> tuple[np.ndarray, dict]:
-    """States the policy acts on in ``episodes`` seeded episodes of its own environment."""
-    from sarob_audit.envs.rollout import collect_states
-
-    if not policy.env_id:
-        raise ConfigError("this model names no environment: pass --states FILE to certify given states")
-    if episodes < 1:
-        raise ConfigError(f"--episodes must be at least 1, got {episodes}")
-    roll = collect_states(policy, policy.env_id, episodes=episodes, seed=seed)
-    source = {
-        "kind": "episodes",
-        "env_id": policy.env_id,
-        "episodes": episodes,
-        "seed": seed,
-        "seeds": list(roll.seeds),
-        "mean_return": float(np.mean(roll.returns)),
-    }
-    return roll.states, source
 
 
 @handle_errors
@@ -64,13 +44,17 @@ def certify(
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bars."),
 ) -> None:
     """Compute exact robustness certificates (largest safe perturbation) with witnesses."""
-    eps_list = parse_floats(eps, "--eps")
+    eps_list = parse_floats(eps, "--eps", minimum=0.0)
+    if top < 0:
+        raise UsageError(f"--top must be 0 or more, got {top}")
+    if cell_budget < 1:
+        raise UsageError(f"--cell-budget must be at least 1, got {cell_budget}")
     policy = load_model(model)
     progress = cli_progress(quiet)
     if states is not None:
         batch, source = load_states(states), {"kind": "file", "path": str(states)}
     else:
-        batch, source = visited_states(policy, episodes, seed, progress)
+        batch, source = visited_states(policy, episodes, seed)
     table = None
     if resolve_strategy(policy.grid, strategy) is Strategy.GLOBAL:
         table = sweep(policy, progress=progress)
@@ -102,7 +86,10 @@ def _print_summary(policy, certs, doc, top: int) -> None:
     where = f"{src['episodes']} episodes of {src['env_id']} (seed {src['seed']})" if src["kind"] == "episodes" else src["path"]
     out.print(f"[bold]states[/]  {s['states']} from {where}")
     exact = "exact" if certs.all_exact else f"{s['not_exact']} lower bounds"
-    out.print(f"[bold]method[/]  {certs.strategy.value} strategy, {exact}, {certs.seconds:.2f} s")
+    took = f"{certs.seconds:.2f} s"
+    if certs.sweep_seconds:
+        took += f" (sweep {certs.sweep_seconds:.2f} s)"
+    out.print(f"[bold]method[/]  {certs.strategy.value} strategy, {exact}, {took}")
     if doc.get("regions"):
         r = doc["regions"]
         biggest = ", ".join(f"action {a}: {size} cells" for _, a, size in r["largest"][:3])
@@ -120,12 +107,18 @@ def _print_summary(policy, certs, doc, top: int) -> None:
     for col in ("state", "action", "radius", "witness", "witness action"):
         low.add_column(col)
     for i in smallest(certs, top):
-        has = certs.has_witness[i]
-        low.add_row(
-            np.array2string(certs.states[i], precision=5),
-            str(certs.actions[i]),
-            _fmt(certs.radius[i]),
-            np.array2string(certs.witness[i], precision=5) if has else "none (no cell differs)",
-            str(certs.witness_action[i]) if has else "-",
-        )
+        low.add_row(np.array2string(certs.states[i], precision=5), str(certs.actions[i]), *_witness_cells(certs, i))
     out.print(low)
+
+
+def _witness_cells(certs, i: int) -> tuple[str, str, str]:
+    """Radius, witness and witness action of state ``i`` as the table shows them."""
+    if not certs.exact[i]:  # the local search ran out of budget: the radius is a lower bound
+        return f">= {_fmt(certs.radius[i])}", "not found within --cell-budget", "-"
+    if not certs.has_witness[i]:
+        return _fmt(certs.radius[i]), "none (no cell differs)", "-"
+    return (
+        _fmt(certs.radius[i]),
+        np.array2string(certs.witness[i], precision=5),
+        str(certs.witness_action[i]),
+    )

@@ -7,6 +7,7 @@ Every :class:`~sarob_audit.errors.SarobError` becomes one red line and the error
 from __future__ import annotations
 
 import functools
+import math
 import sys
 
 import typer
@@ -50,14 +51,24 @@ def load_model(model: str | None) -> AbstractPolicy:
     return load(resolve_model(model))
 
 
-def parse_floats(text: str, name: str) -> list[float]:
-    """``"0.01,0.03"`` -> ``[0.01, 0.03]``, or a :class:`UsageError` naming the option."""
+def parse_floats(text: str, name: str, *, minimum: float | None = None) -> list[float]:
+    """``"0.01,0.03"`` -> ``[0.01, 0.03]``, or a :class:`UsageError` naming the option.
+
+    With ``minimum``, every value must also be finite and at least ``minimum``.
+
+    >>> parse_floats("0.01, 0.05", "--eps", minimum=0.0)
+    [0.01, 0.05]
+    """
     try:
         values = [float(v) for v in text.split(",") if v.strip()]
     except ValueError:
         raise UsageError(f"{name} expects comma-separated numbers, got {text!r}") from None
     if not values:
         raise UsageError(f"{name} expects at least one number")
+    if minimum is not None:
+        bad = [v for v in values if not math.isfinite(v) or v < minimum]
+        if bad:
+            raise UsageError(f"{name} values must be finite and at least {minimum:g}, got {bad[0]:g}")
     return values
 
 

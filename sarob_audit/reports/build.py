@@ -19,15 +19,16 @@ from pathlib import Path
 import numpy as np
 
 from sarob_audit.certify.certificate import (
-    AUTO_GLOBAL_LIMIT,
     DEFAULT_CELL_BUDGET,
     Strategy,
     certify,
+    resolve_strategy,
 )
 from sarob_audit.certify.document import SCHEMA as CERTIFY_SCHEMA
 from sarob_audit.certify.document import SCHEMA_VERSION as CERTIFY_VERSION
 from sarob_audit.certify.document import certify_document
 from sarob_audit.certify.norms import Norm
+from sarob_audit.certify.states import visited_states
 from sarob_audit.certify.sweep import MAX_SWEEP_CELLS, ActionTable, sweep
 from sarob_audit.core.policy import AbstractPolicy
 from sarob_audit.errors import ConfigError
@@ -106,41 +107,16 @@ def check_document(doc: dict, schema: str, version: int, what: str) -> dict:
     return doc
 
 
-def resolved_strategy(policy: AbstractPolicy, strategy: Strategy) -> Strategy:
-    """The strategy ``certify`` would pick for this policy (auto resolved as certify does)."""
-    if strategy is Strategy.AUTO:
-        return Strategy.GLOBAL if policy.grid.n_cells <= AUTO_GLOBAL_LIMIT else Strategy.LOCAL
-    return strategy
-
-
-def visited_states(policy: AbstractPolicy, episodes: int, seed: int) -> tuple[np.ndarray, dict]:
-    """States the policy acts on in seeded episodes, and the source record certify writes."""
-    from sarob_audit.envs.rollout import collect_states
-
-    if not policy.env_id:
-        raise ConfigError(
-            "this model names no environment, so no episodes can be run: pass "
-            "--certify-json with certificates of given states"
-        )
-    if episodes < 1:
-        raise ConfigError(f"--episodes must be at least 1, got {episodes}")
-    roll = collect_states(policy, policy.env_id, episodes=episodes, seed=seed)
-    source = {
-        "kind": "episodes",
-        "env_id": policy.env_id,
-        "episodes": episodes,
-        "seed": seed,
-        "seeds": list(roll.seeds),
-        "mean_return": float(np.mean(roll.returns)),
-    }
-    return roll.states, source
-
-
 def run_certification(
     policy: AbstractPolicy, config: ReportConfig, table: ActionTable | None, progress: Progress
 ) -> tuple[dict, np.ndarray]:
     """The certify document of the visited states (as ``certify --json`` would print it)."""
-    states, source = visited_states(policy, config.episodes, config.seed)
+    states, source = visited_states(
+        policy,
+        config.episodes,
+        config.seed,
+        no_env_hint="pass --certify-json with certificates of given states",
+    )
     certs = certify(
         policy,
         states,
@@ -218,7 +194,7 @@ def build_report(
         assemble.check_same_model(certify_doc, policy, "certify")
     timing: dict[str, float] = {}
     notes: list[Note] = []
-    strategy = resolved_strategy(policy, config.strategy)
+    strategy = resolve_strategy(policy.grid, config.strategy)
     table = None
     if strategy is Strategy.GLOBAL and policy.grid.n_cells <= MAX_SWEEP_CELLS:
         table = sweep(policy, progress=progress)

@@ -136,3 +136,53 @@ def test_grid_too_large_suggests_local(tmp_path):
     result = run("certify", path, "--states", tmp_path / "s.npy", "--strategy", "global")
     assert result.exit_code == 3
     assert "grid has 1.76e+13 cells (limit 2e+08): use --strategy local" in result.stderr
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--eps", "nan"], "--eps values must be finite and at least 0, got nan"),
+        (["--eps", "0.01,-0.1"], "--eps values must be finite and at least 0, got -0.1"),
+        (["--eps", "inf"], "--eps values must be finite and at least 0, got inf"),
+        (["--top", "-1"], "--top must be 0 or more, got -1"),
+        (["--cell-budget", "0"], "--cell-budget must be at least 1, got 0"),
+    ],
+)
+def test_bad_numbers_are_usage_errors(saved_model, args, message):
+    result = run("certify", saved_model, *args)
+    assert result.exit_code == 2, result.output
+    assert message in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1
+
+
+def test_budget_exhausted_witness_is_not_shown_as_exact(saved_model, tmp_path):
+    np.save(tmp_path / "s.npy", np.array([[-0.5, 0.0], [0.3, 0.03]]))
+    args = ("certify", saved_model, "--states", tmp_path / "s.npy", "--strategy", "local")
+    result = run(*args, "--cell-budget", 1)
+    assert result.exit_code == 0, result.output
+    assert "2 lower bounds" in result.stdout
+    assert result.stdout.count("not found within --cell-budget") == 2
+    assert ">= 0" in result.stdout and "none (no cell differs)" not in result.stdout
+    assert "certificates are lower bounds" in result.stderr
+    exact = run(*args)
+    assert exact.exit_code == 0 and "not found within" not in exact.stdout
+
+
+def test_json_timing_includes_the_sweep(saved_model, tmp_path):
+    np.save(tmp_path / "s.npy", np.array([[-0.5, 0.0]]))
+    for strategy in ("global", "local"):
+        result = run("certify", saved_model, "--states", tmp_path / "s.npy", "--strategy", strategy, "--json")
+        assert result.exit_code == 0, result.output
+        timing = json.loads(result.stdout)["timing"]
+        assert set(timing) == {"seconds", "sweep_seconds"}
+        if strategy == "global":
+            assert 0 < timing["sweep_seconds"] <= timing["seconds"]
+        else:
+            assert timing["sweep_seconds"] == 0 and timing["seconds"] > 0
+
+
+def test_model_without_environment_needs_states(tmp_path):
+    path = _save(tmp_path, Grid([0, 0], [1, 1], 0.5), None)
+    result = run("certify", path)
+    assert result.exit_code == 3
+    assert "names no environment, so no episodes can be run: pass --states FILE" in result.stderr
