@@ -1,4 +1,4 @@
-"""JSON conversion and atomic file writes shared by every output of the tool.
+"""JSON conversion, atomic file writes and library versions shared by every output of the tool.
 
 JSON has no infinity, and certificates are often ``+inf`` (every cell has the same action), so
 documents write ``+inf`` as the string ``"inf"`` and NaN as ``null``; :func:`from_json_number`
@@ -10,12 +10,16 @@ reads them back.
 
 from __future__ import annotations
 
+import contextlib
 import enum
 import json
 import math
 import os
+import platform
 import tempfile
+from collections.abc import Iterator
 from dataclasses import asdict, is_dataclass
+from importlib import metadata
 from pathlib import Path
 
 import numpy as np
@@ -63,16 +67,42 @@ def dumps(doc, *, indent: int | None = 2) -> str:
     return json.dumps(to_jsonable(doc), indent=indent, allow_nan=False, sort_keys=False)
 
 
-def write_atomic(path: str | os.PathLike, text: str) -> Path:
-    """Write ``text`` to ``path`` via a temporary file in the same folder and a rename."""
+@contextlib.contextmanager
+def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
+    """A temporary path in ``path``'s folder; on success it is renamed over ``path``.
+
+    Readers see the old file or the complete new one, never a half-written file; on an error
+    the temporary file is removed and ``path`` is untouched.
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    os.close(fd)
     try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
+        yield Path(tmp)
         os.replace(tmp, path)
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)
-    return path
+
+
+def write_atomic(path: str | os.PathLike, text: str) -> Path:
+    """Write ``text`` to ``path`` via a temporary file in the same folder and a rename."""
+    with atomic_path(path) as tmp:
+        tmp.write_text(text, encoding="utf-8")
+    return Path(path)
+
+
+#: Libraries whose versions provenance records and model cards list.
+LIBRARIES = ("sarob-audit", "torch", "numpy", "scipy", "gymnasium", "matplotlib", "jinja2")
+
+
+def library_versions(names: tuple[str, ...] = LIBRARIES) -> dict[str, str]:
+    """Versions of Python and of the libraries that computed a result."""
+    out = {"python": platform.python_version()}
+    for name in names:
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name] = "not installed"
+    return out

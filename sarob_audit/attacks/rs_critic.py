@@ -32,7 +32,6 @@ import copy
 import hashlib
 import json
 import os
-import tempfile
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -52,7 +51,7 @@ from sarob_audit.attacks.settings import (
     setting,
     unit_interval,
 )
-from sarob_audit.core.checkpoint import policy_sha256
+from sarob_audit.core.checkpoint import policy_sha256, torch_save_atomic
 from sarob_audit.core.policy import AbstractPolicy, build_network, mlp_arch
 from sarob_audit.errors import ConfigError
 from sarob_audit.models import bundled_dir
@@ -300,15 +299,7 @@ def save_critic(
         "meta": json.dumps(meta, sort_keys=True),
         "tensors": {k: v.detach().cpu().contiguous() for k, v in net.state_dict().items()},
     }
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    os.close(fd)
-    try:
-        torch.save(payload, tmp)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    torch_save_atomic(payload, path)
 
 
 def load_critic(path: Path, policy: AbstractPolicy, config: RSTraining) -> nn.Module | None:

@@ -68,6 +68,10 @@ class Norm(str, Enum):
         return np.sqrt(x) if self is Norm.L2 else x
 
 
+#: Display label of each norm by its value (``"inf"`` -> ``"l_inf"``).
+NORM_LABELS = {norm.value: norm.label for norm in Norm}
+
+
 def resolve_weights(weights, low: np.ndarray, high: np.ndarray) -> np.ndarray:
     """Per-dimension norm weights: ``None`` (all 1), ``"range"`` (``U - L``), or numbers."""
     n = len(low)

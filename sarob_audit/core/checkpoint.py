@@ -17,7 +17,6 @@ import hashlib
 import json
 import os
 import pickle
-import tempfile
 import warnings
 import zipfile
 from dataclasses import dataclass
@@ -28,6 +27,7 @@ import torch
 from sarob_audit.core.grid import Grid
 from sarob_audit.core.policy import AbstractPolicy, ActionSpec, Extra, build_network
 from sarob_audit.errors import CheckpointError, GridError
+from sarob_audit.serialize import atomic_path
 
 FORMAT = "sarob-audit/checkpoint"
 SCHEMA_VERSION = 1
@@ -87,17 +87,14 @@ def save(policy: AbstractPolicy, path: str | os.PathLike) -> Path:
         "meta": json.dumps(meta, sort_keys=True),
         "tensors": _tensors(policy),
     }
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    os.close(fd)
-    try:
+    return torch_save_atomic(payload, path)
+
+
+def torch_save_atomic(payload: dict, path: str | os.PathLike) -> Path:
+    """``torch.save`` a plain dict of tensors and JSON strings to ``path`` atomically."""
+    with atomic_path(path) as tmp:
         torch.save(payload, tmp)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-    return path
+    return Path(path)
 
 
 def _read_payload(path: Path) -> dict:

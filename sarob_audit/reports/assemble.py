@@ -10,12 +10,11 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
-import platform
-from importlib import metadata
 from pathlib import Path
 
 import numpy as np
 
+from sarob_audit.certify.norms import NORM_LABELS
 from sarob_audit.core.checkpoint import policy_sha256
 from sarob_audit.core.policy import AbstractPolicy
 from sarob_audit.errors import ConfigError
@@ -35,15 +34,11 @@ from sarob_audit.reports.model import (
     ThreatModel,
     Verdict,
 )
-from sarob_audit.serialize import from_json_number
+from sarob_audit.serialize import from_json_number, library_versions
 
 ATTACK_SCHEMA = "sarob-audit/attack"
 ATTACK_VERSION = 1
 
-#: Libraries whose versions the model card lists.
-LIBRARIES = ("sarob-audit", "torch", "numpy", "scipy", "gymnasium", "matplotlib", "jinja2")
-
-NORM_LABELS = {"inf": "l_inf", "2": "l_2", "1": "l_1"}
 
 
 # ------------------------------------------------------------------------ checks
@@ -90,17 +85,6 @@ def file_sha256(policy: AbstractPolicy) -> str | None:
         for block in iter(lambda: fh.read(1 << 20), b""):
             h.update(block)
     return h.hexdigest()
-
-
-def library_versions() -> dict[str, str]:
-    """Versions of Python and of the libraries that computed the results."""
-    out = {"python": platform.python_version()}
-    for name in LIBRARIES:
-        try:
-            out[name] = metadata.version(name)
-        except metadata.PackageNotFoundError:
-            out[name] = "not installed"
-    return out
 
 
 # ------------------------------------------------------------------ model card

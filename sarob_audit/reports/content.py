@@ -17,10 +17,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sarob_audit.certify.norms import NORM_LABELS
 from sarob_audit.reports.figures import action_name, curve_key, slice_title
 from sarob_audit.reports.model import AuditReport, MapSlice
-
-NORM_LABELS = {"inf": "l_inf", "2": "l_2", "1": "l_1"}
 
 
 # ----------------------------------------------------------------------- blocks

@@ -11,26 +11,14 @@ from __future__ import annotations
 
 import dataclasses
 import enum
-import platform
-from importlib import metadata
 
 import numpy as np
 
 from sarob_audit.certify.certificate import certify
 from sarob_audit.certify.norms import Norm
 from sarob_audit.core.policy import AbstractPolicy
+from sarob_audit.serialize import library_versions
 from sarob_audit.train.common import TrainResult
-
-
-def library_versions() -> dict[str, str]:
-    """Versions of the libraries that shape a training run."""
-    out = {"python": platform.python_version()}
-    for name in ("sarob-audit", "torch", "gymnasium", "numpy"):
-        try:
-            out[name] = metadata.version(name)
-        except metadata.PackageNotFoundError:
-            out[name] = "not installed"
-    return out
 
 
 def _jsonable(value):
