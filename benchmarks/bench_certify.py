@@ -22,6 +22,7 @@ import torch
 
 from sarob_audit import AbstractPolicy, Grid
 from sarob_audit.certify import certify, sweep
+from sarob_audit.certify.certificate import DEFAULT_CELL_BUDGET
 from sarob_audit.certify.maps import certificate_map
 from sarob_audit.certify.sweep import cell_features_range
 
@@ -107,8 +108,9 @@ def bench_local(n_states: int) -> None:
             t, certs = timed(lambda norm=norm, policy=policy: certify(policy, states, norm, strategy="local"))
             print(f"[local] 11-D grid {grid.n_cells:.2e} cells, MLP 64x64 (first layer x{scale:g}), {norm}: "
                   f"{n_states / t:.1f} states/s, {int(certs.exact.sum())}/{n_states} exact "
-                  f"(others are lower bounds at the {certs.cells_evaluated.max():,}-cell budget), "
-                  f"median {np.median(certs.cells_evaluated):.0f} cells evaluated per state")
+                  f"(others are lower bounds: cell budget {DEFAULT_CELL_BUDGET:,} per state); "
+                  f"cells evaluated per state: median {np.median(certs.cells_evaluated):.0f}, "
+                  f"max {certs.cells_evaluated.max():,}")
 
 
 def main() -> None:

@@ -146,6 +146,9 @@ def _set(meta, keys, value):
         (lambda m: _set(m, ["arch", "sizes"], [4, 8, 8, 5]), "has 5 outputs but the action space has size 3"),
         (lambda m: _set(m, ["arch"], {"type": "cnn"}), "unsupported architecture type 'cnn'"),
         (lambda m: {k: v for k, v in m.items() if k != "arch"}, "lacks the field 'arch'"),
+        (lambda m: _set(m, ["grid", "granularity"], [0.0, 0.5]), "invalid grid: granularity of dimension 0 must be positive"),
+        (lambda m: _set(m, ["grid", "granularity"], [0.3, 0.5]), "invalid grid: .*does not divide the bounds"),
+        (lambda m: _set(m, ["grid", "high"], [float("inf"), 1.0]), "invalid grid: .*infinite bounds"),
     ],
 )
 def test_malformed_descriptions_get_one_line_errors(tmp_path, edit, message):
