@@ -24,6 +24,10 @@ from sarob_audit.reports.model import AuditReport
 #: The files of a report folder.
 REPORT_FILES = ("index.html", "report.md", "results.json")
 
+#: Files a report folder may also hold, which a new report replaces (drops) with the rest: a
+#: picture of the page would show the earlier report.
+REPLACED_FILES = ("screenshot.png",)
+
 
 def render_files(report: AuditReport) -> dict[str, str]:
     """File name -> text of every file of the report folder."""
@@ -40,7 +44,8 @@ def _check_target(out: Path) -> None:
             f"--out {out} is a file: give a folder for the report, such as reports/NAME"
         )
     if out.is_dir():
-        foreign = sorted(p.name for p in out.iterdir() if p.name not in REPORT_FILES)
+        known = (*REPORT_FILES, *REPLACED_FILES)
+        foreign = sorted(p.name for p in out.iterdir() if p.name not in known)
         if foreign:
             raise ConfigError(
                 f"--out {out} holds other files ({', '.join(foreign[:3])}) and would be replaced: "

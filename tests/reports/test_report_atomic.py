@@ -32,6 +32,18 @@ def test_writes_and_replaces(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["r"]  # no temporary folders left
 
 
+def test_a_screenshot_of_the_earlier_report_is_replaced_other_files_are_refused(tmp_path):
+    out = tmp_path / "r"
+    write_folder(out, files("old"))
+    (out / "screenshot.png").write_bytes(b"picture of the old page")
+    write_folder(out, files("new"))
+    assert read(out) == files("new")  # the stale picture went with the old report
+    (out / "keep.txt").write_text("mine", encoding="utf-8")
+    with pytest.raises(output.ConfigError, match=r"holds other files \(keep.txt\)"):
+        write_folder(out, files("newer"))
+    assert (out / "keep.txt").read_text(encoding="utf-8") == "mine"
+
+
 def test_failure_while_writing_keeps_the_old_report(tmp_path, monkeypatch):
     out = tmp_path / "r"
     write_folder(out, files("old"))

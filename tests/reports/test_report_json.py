@@ -109,3 +109,15 @@ def test_unreadable_files(tmp_path):
         load_results(tmp_path / "bad.json")
     (tmp_path / "results.json").write_text(json.dumps(example_dict()), encoding="utf-8")
     assert load_results(tmp_path).title == "tiny"  # a report folder works too
+
+
+@pytest.mark.skipif(not EXAMPLE.is_file(), reason="the committed example report is missing")
+def test_committed_example_is_small_and_its_markdown_is_its_results():
+    from sarob_audit.reports.markdown import render_markdown
+
+    folder = EXAMPLE.parent
+    assert sum(p.stat().st_size for p in folder.iterdir()) < 600_000
+    assert (folder / "screenshot.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # report.md is a pure function of results.json: a stale example shows up here
+    text = (folder / "report.md").read_text(encoding="utf-8")
+    assert render_markdown(load_results(EXAMPLE)) == text
