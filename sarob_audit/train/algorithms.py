@@ -16,7 +16,7 @@ from enum import Enum
 
 from sarob_audit.errors import ConfigError
 from sarob_audit.progress import Progress
-from sarob_audit.train import ddpg, dqn, ppo
+from sarob_audit.train import ddpg, dqn, ppo, sac
 from sarob_audit.train.common import TrainResult
 from sarob_audit.train.robust import RobustConfig
 
@@ -27,6 +27,7 @@ class Algorithm(str, Enum):
     DQN = "dqn"
     PPO = "ppo"
     DDPG = "ddpg"
+    SAC = "sac"
 
 
 #: Hyperparameters tuned per environment (fields of the algorithm's config).
@@ -65,8 +66,14 @@ _CONFIGS = {
     Algorithm.DQN: dqn.DQNConfig,
     Algorithm.PPO: ppo.PPOConfig,
     Algorithm.DDPG: ddpg.DDPGConfig,
+    Algorithm.SAC: sac.SACConfig,
 }
-_TRAINERS = {Algorithm.DQN: dqn.train, Algorithm.PPO: ppo.train, Algorithm.DDPG: ddpg.train}
+_TRAINERS = {
+    Algorithm.DQN: dqn.train,
+    Algorithm.PPO: ppo.train,
+    Algorithm.DDPG: ddpg.train,
+    Algorithm.SAC: sac.train,
+}
 
 
 @dataclass(frozen=True)
