@@ -60,19 +60,33 @@ def command_line(ctx: typer.Context) -> str:
     return " ".join(shlex.quote(w) for w in words)
 
 
+#: Options that change what is computed, and so mean nothing with --from (parameter -> flag).
+_COMPUTING = {
+    "model": "MODEL",
+    "suite": "--suite",
+    "certify_json": "--certify-json",
+    "attack_json": "--attack-json",
+    "no_attacks": "--no-attacks",
+    "norm": "--norm",
+    "weights": "--weights",
+    "eps": "--eps",
+    "episodes": "--episodes",
+    "seed": "--seed",
+    "dims": "--dims",
+    "slices": "--slices",
+    "top": "--top",
+    "strategy": "--strategy",
+    "tau": "--tau",
+    "cell_budget": "--cell-budget",
+}
+
+
 def _rerender(ctx, source: Path, out_dir: Path | None, gates) -> tuple[AuditReport, Path]:
-    clash = [
-        o for o in ("model", "suite", "certify_json", "attack_json") if _from_command_line(ctx, o)
-    ]
+    clash = [name for name in _COMPUTING if _from_command_line(ctx, name)]
     if clash:
-        names = {
-            "model": "MODEL",
-            "suite": "--suite",
-            "certify_json": "--certify-json",
-            "attack_json": "--attack-json",
-        }
         raise UsageError(
-            f"--from re-renders earlier results and cannot be combined with {names[clash[0]]}"
+            f"--from re-renders earlier results and cannot be combined with {_COMPUTING[clash[0]]}"
+            ": it would be ignored (run without --from to recompute)"
         )
     from sarob_audit.reports.assemble import with_gates
 

@@ -156,6 +156,7 @@ def _verdict(r: AuditReport) -> Section:
         ("FAIL" if not c.passed else "pass", f"{c.name} check", c.value, "0 violations (always on)")
         for c in v.checks
     ]
+    rows.sort(key=lambda row: row[0] != "FAIL")  # every failing line first, as on the terminal
     blocks: list = [head]
     if rows:
         blocks.append(Table(("result", "gate", "value", "required"), tuple(rows), "llrl"))

@@ -66,10 +66,15 @@ def render_markdown(report: AuditReport) -> str:
 
 
 def render_summary(report: AuditReport, limit: int = SUMMARY_LIMIT) -> str:
-    """Markdown for a CI job summary: the report, cut at a section boundary to fit ``limit``."""
+    """Markdown for a CI job summary: the report, cut at a section boundary to fit ``limit``.
+
+    Empty when not even the title fits (the summary file is nearly full already).
+    """
     head = f"# Robustness report: {escape(report.title)}"
     parts = [head]
     tail = "\n\n*The rest of this report is in report.md and index.html.*\n"
+    if len((head + tail).encode()) > limit:
+        return ""
     for s in layout(report):
         text = section(s)
         if len("\n\n".join([*parts, text]).encode()) + len(tail.encode()) > limit:

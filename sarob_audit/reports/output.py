@@ -102,6 +102,8 @@ def append_step_summary(path: str | os.PathLike, report: AuditReport) -> int:
     path = Path(path)
     used = path.stat().st_size if path.exists() else 0
     text = render_summary(report, limit=max(0, SUMMARY_LIMIT - used - 2))
+    if not text:
+        return 0
     data = ("\n" if used else "") + text
     with open(path, "a", encoding="utf-8") as fh:
         fh.write(data)

@@ -76,6 +76,8 @@ def test_passing_gates_exit_0(run_cli, full_report, tmp_path):
         (["--fail-under", "return[nominal eps=1]>=0"], 2, "the clean row and takes no settings"),
         (["--fail-under", "certified@0.3>=0.5"], 2, "certified fractions at eps 0.005, 0.01 only"),
         (["--dims", "1"], 2, "--dims expects two dimension numbers"),
+        (["--episodes", "5"], 2, "cannot be combined with --episodes: it would be ignored"),
+        (["--norm", "2"], 2, "cannot be combined with --norm"),
     ],
 )
 def test_usage_errors_exit_2_with_one_line(run_cli, full_report, tmp_path, args, code, message):

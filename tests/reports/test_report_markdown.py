@@ -169,6 +169,17 @@ def test_failing_gates_come_first(tiny):
     assert text.index("## 1. Verdict") < text.index("| FAIL |") < text.index("## 2. Threat model")
 
 
+def test_a_failing_check_comes_before_passing_gates(tiny):
+    checks = tuple(dataclasses.replace(c, passed=False) for c in tiny.verdict.checks)
+    gates = tuple(g for g in tiny.verdict.gates if g.passed)
+    report = dataclasses.replace(
+        tiny, verdict=dataclasses.replace(tiny.verdict, gates=gates, checks=checks)
+    )
+    assert checks and gates
+    text = render_markdown(report)
+    assert text.index("| FAIL | consistency check") < text.index("| pass | certified@0.01")
+
+
 def test_sections_are_in_the_fixed_order(tiny):
     text = render_markdown(tiny)
     titles = ["Verdict", "Threat model", "Model card", "Certification", "Maps", "Attacks", "Notes"]
@@ -207,6 +218,16 @@ def test_summary_is_cut_at_a_section_to_fit_the_limit(tiny):
     assert len(cut.encode()) <= limit
     assert "## 3. Model card" in cut and "## 4. Certification" not in cut
     assert cut.endswith("*The rest of this report is in report.md and index.html.*\n")
+
+
+def test_summary_is_empty_when_not_even_the_title_fits(tiny, tmp_path):
+    from sarob_audit.reports import output
+
+    assert render_summary(tiny, limit=10) == ""
+    summary = tmp_path / "summary.md"
+    summary.write_bytes(b"x" * (output.SUMMARY_LIMIT - 20))
+    assert output.append_step_summary(summary, tiny) == 0
+    assert summary.stat().st_size == output.SUMMARY_LIMIT - 20
 
 
 def test_markdown_has_no_images(tiny):
