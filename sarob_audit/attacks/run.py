@@ -135,8 +135,8 @@ def _run(
     """The rows of one run (``timing`` already holds the sweep's seconds when it swept)."""
     ctx = AttackContext(policy, threat, table, env_factory(policy, env), progress)
     attacks = [(spec, registry.build(spec, ctx)) for spec in specs]  # fail fast on bad settings
-    baseline_specs = _baselines(specs)
-    attacks += [(spec, registry.build(spec, ctx)) for spec in baseline_specs]
+    baselines_planned = baseline_specs(specs)
+    attacks += [(spec, registry.build(spec, ctx)) for spec in baselines_planned]
     radii = certificate_radii(policy, threat, table)
     differs = policy.action.with_tau(threat.tau).differs
     seeds = [seed + i for i in range(episodes)]
@@ -157,7 +157,7 @@ def _run(
         clean = RunResult("clean", None, clean_stats, None, False, (seed,))
         for spec, attack in attacks:
             t0 = time.perf_counter()
-            label = _label(spec, baseline_specs)
+            label = _label(spec, baselines_planned)
             check = ConsistencyCheck(threat, radii, differs)
             rng_seed = (seed, spec.seed_offset)
             stats = run_episodes(
@@ -219,7 +219,7 @@ def _label(spec: AttackSpec, baselines: list[AttackSpec]) -> str:
     return f"{spec.label} (baseline)" if any(spec is b for b in baselines) else spec.label
 
 
-def _baselines(specs: Sequence[AttackSpec]) -> list[AttackSpec]:
+def baseline_specs(specs: Sequence[AttackSpec]) -> list[AttackSpec]:
     """Random-noise runs at each gradient attack's budget that the request does not already have."""
     have = {s.budget for s in specs if s.kind is AttackKind.RANDOM and not s.config.corners}
     out = []

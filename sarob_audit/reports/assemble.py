@@ -220,12 +220,9 @@ def _budget_key(attack: str) -> str | None:
 
 
 def _attack_row(r: dict) -> AttackRow:
-    settings = r.get("settings") or {}
-    params = {
-        k: float(v)
-        for k, v in settings.items()
-        if isinstance(v, (int, float)) and not isinstance(v, bool)
-    }
+    from sarob_audit.reports.suite import numeric_settings
+
+    params = numeric_settings(r.get("settings") or {})
     key = _budget_key(str(r["attack"]))
     cons = r.get("consistency") or {}
     return AttackRow(

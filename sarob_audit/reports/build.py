@@ -34,7 +34,7 @@ from sarob_audit.core.policy import AbstractPolicy
 from sarob_audit.errors import ConfigError
 from sarob_audit.progress import Progress, null_progress
 from sarob_audit.reports import assemble
-from sarob_audit.reports.gates import Gate, evaluate
+from sarob_audit.reports.gates import Gate, check_planned_rows, evaluate
 from sarob_audit.reports.mapdata import build_maps
 from sarob_audit.reports.model import AuditReport, Note
 from sarob_audit.serialize import dumps
@@ -161,6 +161,16 @@ def _out_of_bounds_note(policy: AbstractPolicy, states: np.ndarray) -> Note | No
     )
 
 
+def _check_gate_rows(policy: AbstractPolicy, config: ReportConfig, attack_doc: dict | None):
+    """Attack gates must each select one row of the table-to-be, before any work starts."""
+    from sarob_audit.reports.suite import document_rows, planned_rows
+
+    if attack_doc is not None:
+        check_planned_rows(config.gates, document_rows(attack_doc))
+    elif config.attacks:
+        check_planned_rows(config.gates, planned_rows(policy, config))
+
+
 def build_report(
     policy: AbstractPolicy,
     config: ReportConfig,
@@ -192,6 +202,7 @@ def build_report(
             normalise(certify_doc), CERTIFY_SCHEMA, CERTIFY_VERSION, "certify"
         )
         assemble.check_same_model(certify_doc, policy, "certify")
+    _check_gate_rows(policy, config, attack_doc)
     timing: dict[str, float] = {}
     notes: list[Note] = []
     strategy = resolve_strategy(policy.grid, config.strategy)

@@ -116,10 +116,14 @@ class Selector:
     """``key=value`` pairs, for example ``(("eps", 0.05),)``."""
 
     def matches(self, row: AttackRow) -> bool:
-        if row.attack.lower() != self.attack:
+        return self.matches_setting(row.attack, row.params)
+
+    def matches_setting(self, attack: str, params: dict[str, float]) -> bool:
+        """Whether a row of this kind and these numeric settings is the one selected."""
+        if attack.lower() != self.attack:
             return False
         for key, value in self.params:
-            have = row.params.get(key)
+            have = params.get(key)
             if have is None or not math.isclose(have, value, rel_tol=1e-9, abs_tol=1e-12):
                 return False
         return True
@@ -233,6 +237,29 @@ def _row(report: AuditReport, gate: Gate) -> AttackRow:
         f"gate {gate.text!r} matches {len(rows)} rows ({', '.join(r.label for r in rows)}): "
         "add the budget, for example eps=0.05"
     )
+
+
+def check_planned_rows(gates, rows) -> None:
+    """Before a run: every attack gate must select exactly one of the rows the run will have.
+
+    ``rows`` are ``(attack, params, label)`` triples of the planned attack table (the clean row
+    included), so a gate naming a budget the suite lacks fails before any work, not after it.
+    """
+    for gate in gates:
+        if gate.selector is None:
+            continue
+        hits = [
+            label for attack, params, label in rows if gate.selector.matches_setting(attack, params)
+        ]
+        if len(hits) == 1:
+            continue
+        if not hits:
+            known = ", ".join(label for _, _, label in rows)
+            raise UsageError(f"gate {gate.text!r} matches no attack row: the rows will be {known}")
+        raise UsageError(
+            f"gate {gate.text!r} matches {len(hits)} rows ({', '.join(hits)}): "
+            "add the budget, for example eps=0.05"
+        )
 
 
 def metric_value(report: AuditReport, gate: Gate) -> float:

@@ -11,6 +11,7 @@ attacks, episodes, seed, norm and weights.
 from __future__ import annotations
 
 from sarob_audit.attacks import attack_document, load_suite, parse, run_attacks
+from sarob_audit.attacks.run import baseline_specs
 from sarob_audit.attacks.settings import AttackSpec
 from sarob_audit.certify.sweep import ActionTable
 from sarob_audit.core.policy import AbstractPolicy
@@ -40,6 +41,35 @@ def suite_specs(policy: AbstractPolicy, config) -> tuple[list[AttackSpec], str]:
     suite = load_suite(config.suite)
     suite.check_model(policy.env_id)
     return list(suite.specs), f"{suite.name} ({config.suite.as_posix()})"
+
+
+def numeric_settings(settings: dict) -> dict[str, float]:
+    """The settings a gate selector can name: the numbers (booleans and words left out)."""
+    return {
+        k: float(v)
+        for k, v in settings.items()
+        if isinstance(v, (int, float)) and not isinstance(v, bool)
+    }
+
+
+def planned_rows(policy: AbstractPolicy, config) -> list[tuple[str, dict[str, float], str]]:
+    """``(attack, settings, label)`` of each row the report's attack table will have."""
+    specs, _ = suite_specs(policy, config)
+    rows = [("clean", {}, "clean")]
+    rows += [(s.kind.value, numeric_settings(s.settings), s.label) for s in specs]
+    rows += [
+        (s.kind.value, numeric_settings(s.settings), f"{s.label} (baseline)")
+        for s in baseline_specs(specs)
+    ]
+    return rows
+
+
+def document_rows(doc: dict) -> list[tuple[str, dict[str, float], str]]:
+    """``(attack, settings, label)`` of each row of an attack document."""
+    rows = [doc["clean"], *doc["results"], *doc.get("baselines", ())]
+    return [
+        (str(r["attack"]), numeric_settings(r.get("settings") or {}), str(r["label"])) for r in rows
+    ]
 
 
 def run_suite_document(

@@ -195,3 +195,44 @@ def test_documents_of_another_model_are_refused(
     assert result.exit_code == 3
     assert "the attack document has schema ('sarob-audit/attack', 9), expected" in result.stderr
     assert not (tmp_path / "r").exists()
+
+
+@pytest.mark.parametrize(
+    "gate, message",
+    [
+        (
+            "return[pgd eps=0.07]>=0",
+            "matches no attack row: the rows will be clean, gaussian sigma=0.005, pgd eps=0.005 "
+            "steps=3, pgd eps=0.01 steps=3, cell eps=0.01, random eps=0.005 (baseline), "
+            "random eps=0.01 (baseline)",
+        ),
+        ("return[pgd]>=0", "matches 2 rows (pgd eps=0.005 steps=3, pgd eps=0.01 steps=3)"),
+    ],
+)
+def test_attack_gates_are_checked_against_the_suite_before_any_work(
+    run_cli, mc_model, quick_suite, tmp_path, monkeypatch, gate, message
+):
+    from sarob_audit.reports import build
+
+    def no_work(*args, **kwargs):
+        raise AssertionError("the run started")
+
+    monkeypatch.setattr(build, "run_certification", no_work)
+    result = run_cli(
+        "report", mc_model, "--suite", quick_suite, "--fail-under", gate, "--out", tmp_path / "r"
+    )
+    assert result.exit_code == 2, result.output
+    assert message in result.stderr and len(result.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "r").exists()
+
+
+def test_a_gate_may_name_a_baseline_row(mc_model, quick_suite):
+    from sarob_audit.reports.build import ReportConfig
+    from sarob_audit.reports.gates import check_planned_rows, parse_gates
+    from sarob_audit.reports.suite import planned_rows
+
+    from .conftest import velocity_policy
+
+    config = ReportConfig(suite=quick_suite)
+    rows = planned_rows(velocity_policy(), config)
+    check_planned_rows(parse_gates(["return[random eps=0.01]>=-200", "return[clean]>0"]), rows)
