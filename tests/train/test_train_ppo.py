@@ -13,7 +13,7 @@ from sarob_audit.cli.app import app
 from sarob_audit.core.checkpoint import policy_sha256
 from sarob_audit.core.policy import ActionSpec
 from sarob_audit.errors import ConfigError
-from sarob_audit.train.ppo import PPOConfig, Rollout, train
+from sarob_audit.train.ppo import PPOConfig, Rollout, export_policy, make_networks, train
 
 DISCRETE = PPOConfig(env_id="CartPole-v1", steps=256, num_steps=128, log_every=128)
 CONTINUOUS = PPOConfig(env_id="sarob_audit/B1-v0", steps=200, num_steps=64, log_every=100,
@@ -48,6 +48,18 @@ def test_continuous_run_acts_by_the_squashed_mean(tmp_path):
     acts = back.act(states)
     assert acts.shape == (20, 1) and np.all(np.abs(acts) <= 1.0)
     np.testing.assert_allclose(acts, policy.act(states))
+
+
+def test_saved_policy_is_the_trained_actor_mean():
+    policy, nets = make_networks(CONTINUOUS, seed=2)
+    with torch.no_grad():
+        nets.actor[-1].weight.mul_(100.0)  # away from the near-zero initial outputs
+    x = torch.from_numpy(policy.grid.features(np.array([[10, 20], [70, 3], [99, 99]])))
+    saved = export_policy(policy, CONTINUOUS)
+    with torch.no_grad():
+        want = nets.action.to_actions(nets.distribution(nets.actor(x)).mean)
+        got = saved.action.to_actions(saved.net(x))
+    torch.testing.assert_close(got, want, rtol=0, atol=1e-5)
 
 
 def test_same_seed_same_weights():
