@@ -46,41 +46,43 @@ def _first_pass(mask: np.ndarray, axis: int, kern: np.ndarray) -> np.ndarray:
     k = mask.shape[axis]
     shape = [1] * mask.ndim
     shape[axis] = k
-    pos = np.arange(k).reshape(shape)
-    big = 2 * k + 1
+    pos = np.arange(k, dtype=np.int32).reshape(shape)  # int32 halves the memory traffic
+    big = np.int32(2 * k + 1)
     before = np.maximum.accumulate(np.where(mask, pos, -big), axis=axis)
     after = np.flip(np.minimum.accumulate(np.flip(np.where(mask, pos, big), axis), axis=axis), axis)
     gap = np.minimum(pos - before, after - pos)  # k or more where the line has no such cell
     return kern[np.minimum(gap, k)]
 
 
+#: ``_pass`` looks at the largest current value only every this many shifts (it is a full
+#: reduction; a few extra shifts past the point where no value can fall change nothing).
+_MAX_EVERY = 4
+
+
 def _pass(values: np.ndarray, axis: int, kern: np.ndarray, norm: Norm, cap: float) -> np.ndarray:
     """Min-convolution of ``values`` with the kernel along ``axis``.
 
     Stops at the first shift whose kernel value exceeds ``cap`` (no candidate from there on can
-    be a value the caller needs) or reaches every current value. Slices are taken along ``axis`` in
-    place, so each elementwise operation runs over contiguous trailing dimensions.
+    be a value the caller needs) or reaches every current value. The work is done with ``axis``
+    moved to the front of a contiguous copy, so every shifted slice is one contiguous block and
+    each elementwise operation runs at full speed; the result is returned in that layout
+    (``axis`` first).
     """
-    out = values.copy()
-    k = values.shape[axis]
-    scratch = np.empty_like(values)
-
-    def cut(arr, start, stop):
-        return arr[(slice(None),) * axis + (slice(start, stop),)]
-
+    front = np.ascontiguousarray(np.moveaxis(values, axis, 0))
+    out = front.copy()
+    k = front.shape[0]
+    scratch = np.empty_like(front)
+    combine = np.maximum if norm is Norm.INF else np.add
     for m in range(1, k):
         # Candidates from here on are >= kern[m]. Equal to cap can still be a needed value (a
         # cell whose only route is this shift), so stop only strictly above it.
-        if kern[m] > cap or kern[m] >= out.max():
+        if kern[m] > cap or (m % _MAX_EVERY == 1 and kern[m] >= out.max()):
             break
-        for dst, src in ((slice(m, None), slice(None, k - m)), (slice(None, k - m), slice(m, None))):
-            tmp = cut(scratch, dst.start, dst.stop)
-            if norm is Norm.INF:
-                np.maximum(cut(values, src.start, src.stop), kern[m], out=tmp)
-            else:
-                np.add(cut(values, src.start, src.stop), kern[m], out=tmp)
-            view = cut(out, dst.start, dst.stop)
-            np.minimum(view, tmp, out=view)
+        tmp = scratch[: k - m]
+        combine(front[: k - m], kern[m], out=tmp)  # cells m above their source
+        np.minimum(out[m:], tmp, out=out[m:])
+        combine(front[m:], kern[m], out=tmp)  # cells m below their source
+        np.minimum(out[: k - m], tmp, out=out[: k - m])
     return out
 
 
@@ -89,17 +91,29 @@ def distance_transform(mask: np.ndarray, grid, norm: Norm, weights: np.ndarray, 
 
     With ``needed`` (a boolean array), only the values at those cells are guaranteed; others may
     be overestimated. The needed values are first bounded by the distance along the best single
-    axis (two scans per axis), and every convolution stops at that bound.
+    axis (two scans per axis), and every convolution stops at that bound. After each pass the
+    needed values are distances over routes in the axes done so far, so they are upper bounds
+    too and tighten the bound for the passes that follow.
     """
     kerns = [_kernel(k, g, w, norm) for k, g, w in zip(grid.shape, grid.granularity, weights)]
     cap = np.inf
-    if needed is not None and needed.any():
-        single = np.min([_first_pass(mask, axis, kerns[axis]) for axis in range(grid.n)], axis=0)
-        cap = float(single[needed].max())
     values = _first_pass(mask, 0, kerns[0])
+    need = needed if needed is not None and needed.any() else None
+    if need is not None:
+        single = values.copy()
+        for axis in range(1, grid.n):
+            np.minimum(single, _first_pass(mask, axis, kerns[axis]), out=single)
+        cap = float(single[need].max())
+    # Each pass returns its axis first; ``order`` tracks which grid axis sits where.
+    order = list(range(grid.n))
     for axis in range(1, grid.n):
-        values = _pass(values, axis, kerns[axis], norm, cap)
-    return norm.root(values)
+        at = order.index(axis)
+        values = _pass(values, at, kerns[axis], norm, cap)
+        order.insert(0, order.pop(at))
+        if need is not None and axis < grid.n - 1:
+            need = np.moveaxis(need, at, 0)  # the same layout as ``values``
+            cap = min(cap, float(values[need].max()))
+    return norm.root(np.transpose(values, np.argsort(order)))
 
 
 def certificate_map(table: ActionTable, norm: Norm | str = Norm.INF, weights=None) -> np.ndarray:
