@@ -34,9 +34,10 @@ def action_change_objective(spec: ActionSpec, clean_actions: np.ndarray) -> grad
             return F.cross_entropy(out, target, reduction="none")  # (B,)
 
         def judge(outs: torch.Tensor) -> torch.Tensor:  # (T, B, k) -> (T, B)
-            t, b, k = outs.shape
-            flat = outs.reshape(t * b, k)
-            ce = F.cross_entropy(flat, target.repeat(t), reduction="none").reshape(t, b)
+            # cross-entropy = logsumexp(out) - out[target], without flattening T and B
+            t, b, _ = outs.shape
+            picked = outs.gather(2, target.expand(t, b)[..., None])[..., 0]  # (T, B)
+            ce = torch.logsumexp(outs, dim=2) - picked
             return torch.where(outs.argmax(dim=2) != target, ce + gradient.CHANGED_BONUS, ce)
 
         return gradient.Objective(cross_entropy, judge)
