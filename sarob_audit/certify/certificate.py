@@ -33,7 +33,13 @@ import numpy as np
 
 from sarob_audit.certify.norms import Norm, resolve_weights
 from sarob_audit.certify.search import axis_distances, nearest_differing, table_search
-from sarob_audit.certify.sweep import MAX_SWEEP_CELLS, ActionTable, check_sweepable, sweep
+from sarob_audit.certify.sweep import (
+    MAX_SWEEP_CELLS,
+    ActionTable,
+    check_sweepable,
+    sweep,
+    threads_for,
+)
 from sarob_audit.core.policy import AbstractPolicy
 from sarob_audit.errors import ConfigError
 from sarob_audit.progress import Progress, null_progress
@@ -130,6 +136,16 @@ def resolve_strategy(grid, strategy: Strategy | str) -> Strategy:
     return strategy
 
 
+def _few_threads(cell_actions):
+    """``cell_actions`` on one torch thread for the local search's small batches."""
+
+    def run(idx: np.ndarray) -> np.ndarray:
+        with threads_for(len(idx)):
+            return cell_actions(idx)
+
+    return run
+
+
 def _witness(grid, state: np.ndarray, cell: np.ndarray) -> np.ndarray:
     lo, hi = grid.cell_region(cell[None, :])
     top = np.nextafter(hi[0], -np.inf)  # the largest float still inside [lo, hi)
@@ -190,7 +206,7 @@ def certify(
             raise ConfigError("the action table was swept from another grid or action space than this policy")
         job = _Job(grid, spec, norm, w, strategy, int(cell_budget), table.lookup, table)
     else:
-        job = _Job(grid, spec, norm, w, strategy, int(cell_budget), policy.cell_actions, None)
+        job = _Job(grid, spec, norm, w, strategy, int(cell_budget), _few_threads(policy.cell_actions), None)
     certs = _certify_states(job, s, cells, progress)
     sweep_s = table.seconds if table is not None else 0.0
     # A handed-in table's sweep happened before this call: add it so ``seconds`` is the total.
