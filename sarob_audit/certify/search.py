@@ -191,12 +191,42 @@ def table_search(
         return SearchOutcome(float(t), cell, True, int(block.size))
     # l_1 / l_2: every cell closer than this cell lies in the l_p ball of its distance.
     reach = float(norm.root(power)) * (1 + 1e-12)
-    index = [np.flatnonzero(d <= reach) for d in dists]
-    pos, total = _ball([d[i] for d, i in zip(dists, index)], norm, power, cap=np.iinfo(np.int64).max)
-    cells = np.stack([index[i][pos[:, i]] for i in range(len(dists))], axis=1)  # (M, n)
-    hit = differs_cells(cells)
-    best = _pick(total[hit], cells[hit], dists)
-    return SearchOutcome(float(norm.root(total[hit][best])), cells[hit][best], True, int(block.size + len(cells)))
+    index = [np.flatnonzero(d <= reach) for d in dists]  # contiguous ranges: the ball's box
+    if np.prod([float(len(i)) for i in index]) <= DENSE_BOX_CELLS:
+        total, cells = _differing_in_box(dists, norm, index, power, differs_block)
+        looked = int(np.prod([len(i) for i in index]))
+    else:
+        pos, total = _ball([d[i] for d, i in zip(dists, index)], norm, power, cap=np.iinfo(np.int64).max)
+        cells = np.stack([index[i][pos[:, i]] for i in range(len(dists))], axis=1)  # (M, n)
+        hit = differs_cells(cells)
+        total, cells, looked = total[hit], cells[hit], len(hit)
+    best = _pick(total, cells, dists)
+    return SearchOutcome(float(norm.root(total[best])), cells[best], True, int(block.size + looked))
+
+
+#: l_1 / l_2 with a table: a ball whose bounding box has at most this many cells is read as one
+#: table slice (vectorised) instead of being enumerated cell by cell.
+DENSE_BOX_CELLS = 1 << 16
+
+
+def _differing_in_box(dists, norm: Norm, index, power: float, differs_block):
+    """Differing cells of the box ``index`` within power-space distance ``power``, in C order.
+
+    Returns ``(total (M,), cells (M, n))``: the same cells, order and float values as
+    enumerating the ball with :func:`_ball` and keeping the differing ones, because the
+    contributions are combined in the same dimension order.
+    """
+    n = len(dists)
+    box = tuple(slice(int(i[0]), int(i[-1]) + 1) for i in index)
+    total = np.zeros((1,) * n)
+    for k, (d, i) in enumerate(zip(dists, index)):
+        shape = [1] * n
+        shape[k] = len(i)
+        total = norm.combine(total, norm.power(d[i]).reshape(shape))  # broadcasts to the box
+    keep = differs_block(box) & (total <= power)
+    pos = np.nonzero(keep)
+    cells = np.stack([sl.start + p for sl, p in zip(box, pos)], axis=1)  # (M, n)
+    return total[keep], cells
 
 
 def _pick(total: np.ndarray, cells: np.ndarray, dists) -> int:
