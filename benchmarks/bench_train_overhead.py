@@ -5,26 +5,47 @@ seed and step budget, alternating the two in every repetition so that machine lo
 both alike, and prints the median of the per-repetition wall-time ratios robust / nominal.
 Target: <= 1.10 (aim 1.05).
 
-Each run's logging (which computes exact certificates of the last batch) is switched off, so
-the ratio measures the training loop itself.
+Each run's logging (which computes exact certificates of the last batch) and its validation
+episodes are switched off, so the ratio measures the training loop itself. The robust settings
+(k, target radius, margin, ramp) are read from the default model's line in
+``scripts/train_bundled.sh``, so the benchmark follows the bundled model when it is retrained.
 
 Run: ``python benchmarks/bench_train_overhead.py [--env MountainCar-v0] [--steps 20000]
-[--repeats 3]``; the robust settings default to those of the bundled robust model.
+[--repeats 3]``.
 """
 
 from __future__ import annotations
 
 import argparse
+import shlex
 import statistics
 from dataclasses import replace
+from pathlib import Path
 
 import torch
 
+from sarob_audit.models import DEFAULT_MODEL
 from sarob_audit.train.algorithms import Algorithm, TrainRequest, build_config, run
 from sarob_audit.train.robust import RobustConfig
 
-#: Robust settings of the bundled ``mountaincar-dqn-robust`` model (scripts/train_bundled.sh).
-BUNDLED_ROBUST = dict(k=0.5, target_radius=0.01, margin=0.1)
+SCRIPT = Path(__file__).resolve().parent.parent / "scripts" / "train_bundled.sh"
+
+
+def bundled_robust() -> RobustConfig:
+    """The robust settings on the default model's ``sarob-audit train`` line of the script."""
+    for line in SCRIPT.read_text().splitlines():
+        if line.startswith("sarob-audit train ") and f"{DEFAULT_MODEL}.pt" in line:
+            words = shlex.split(line)
+            flags = dict(zip(words[2::2], words[3::2]))
+            ramp = [float(x) for x in flags.get("--ramp", "0,0").split(",")]
+            return RobustConfig(
+                k=float(flags["--robust-k"]),
+                target_radius=float(flags.get("--target-radius", RobustConfig.target_radius)),
+                margin=float(flags.get("--margin", RobustConfig.margin)),
+                ramp_start=ramp[0],
+                ramp_end=ramp[1],
+            )
+    raise SystemExit(f"no training line for {DEFAULT_MODEL} in {SCRIPT.name}")
 
 
 def main() -> None:
@@ -33,20 +54,19 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=20_000)
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--robust-k", type=float, default=BUNDLED_ROBUST["k"])
-    parser.add_argument("--target-radius", type=float, default=BUNDLED_ROBUST["target_radius"])
-    parser.add_argument("--margin", type=float, default=BUNDLED_ROBUST["margin"])
     args = parser.parse_args()
     torch.set_num_threads(1)
+    settings = bundled_robust()
 
-    def config(k: float):
-        robust = RobustConfig(k=k, target_radius=args.target_radius, margin=args.margin)
+    def config(robust: RobustConfig):
         request = TrainRequest(args.env, Algorithm.DQN, steps=args.steps, robust=robust)
-        return replace(build_config(request), log_every=10**12)  # only the final row logs
+        # only the final row logs; no validation episodes
+        return replace(build_config(request), log_every=10**12, eval_every=0)
 
-    nominal, robust = config(1.0), config(args.robust_k)
+    nominal, robust = config(replace(settings, k=1.0)), config(settings)
     ratios = []
-    print(f"{args.env}, DQN, {args.steps:,} steps, seed {args.seed}, robust k={args.robust_k}")
+    print(f"{args.env}, DQN, {args.steps:,} steps, seed {args.seed}, robust settings of "
+          f"{DEFAULT_MODEL}: {settings}")
     for rep in range(args.repeats):
         order = [("nominal", nominal), ("robust", robust)]
         if rep % 2:
