@@ -7,8 +7,8 @@ Target: <= 1.10 (aim 1.05).
 
 Each run's logging (which computes exact certificates of the last batch) and its validation
 episodes are switched off, so the ratio measures the training loop itself. The robust settings
-(k, target radius, margin, ramp) are read from the default model's line in
-``scripts/train_bundled.sh``, so the benchmark follows the bundled model when it is retrained.
+(k, target radius, margin, ramp) are those the default model recorded in its
+checkpoint, so the benchmark follows the bundled model when it is retrained.
 
 Run: ``python benchmarks/bench_train_overhead.py [--env MountainCar-v0] [--steps 20000]
 [--repeats 3]``.
@@ -17,35 +17,20 @@ Run: ``python benchmarks/bench_train_overhead.py [--env MountainCar-v0] [--steps
 from __future__ import annotations
 
 import argparse
-import shlex
 import statistics
 from dataclasses import replace
-from pathlib import Path
 
 import torch
 
-from sarob_audit.models import DEFAULT_MODEL
+from sarob_audit.core.checkpoint import load
+from sarob_audit.models import DEFAULT_MODEL, bundled_models
 from sarob_audit.train.algorithms import Algorithm, TrainRequest, build_config, run
 from sarob_audit.train.robust import RobustConfig
 
-SCRIPT = Path(__file__).resolve().parent.parent / "scripts" / "train_bundled.sh"
-
 
 def bundled_robust() -> RobustConfig:
-    """The robust settings on the default model's ``sarob-audit train`` line of the script."""
-    for line in SCRIPT.read_text().splitlines():
-        if line.startswith("sarob-audit train ") and f"{DEFAULT_MODEL}.pt" in line:
-            words = shlex.split(line)
-            flags = dict(zip(words[2::2], words[3::2]))
-            ramp = [float(x) for x in flags.get("--ramp", "0,0").split(",")]
-            return RobustConfig(
-                k=float(flags["--robust-k"]),
-                target_radius=float(flags.get("--target-radius", RobustConfig.target_radius)),
-                margin=float(flags.get("--margin", RobustConfig.margin)),
-                ramp_start=ramp[0],
-                ramp_end=ramp[1],
-            )
-    raise SystemExit(f"no training line for {DEFAULT_MODEL} in {SCRIPT.name}")
+    """The robust settings the default model was trained with (its recorded provenance)."""
+    return RobustConfig.from_record(load(bundled_models()[DEFAULT_MODEL]).info["robust"])
 
 
 def main() -> None:

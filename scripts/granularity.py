@@ -22,7 +22,7 @@ import math
 import shlex
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -32,12 +32,13 @@ from sarob_audit.attacks import AttackReport, Suite, load_suite, run_attacks
 from sarob_audit.certify.certificate import certify
 from sarob_audit.certify.norms import Norm
 from sarob_audit.certify.sweep import sweep
-from sarob_audit.core.checkpoint import save
+from sarob_audit.core.checkpoint import load, save
 from sarob_audit.core.grid import Grid
 from sarob_audit.core.policy import AbstractPolicy
 from sarob_audit.envs.defaults import default_grid, make_env
 from sarob_audit.envs.rollout import collect_states
 from sarob_audit.errors import SarobError, UsageError
+from sarob_audit.models import DEFAULT_MODEL, bundled_models
 from sarob_audit.progress import Progress, cli_progress
 from sarob_audit.serialize import write_atomic
 from sarob_audit.train.algorithms import Algorithm, TrainRequest, build_config, run
@@ -51,10 +52,9 @@ SUITE = REPO / "attacks" / "table1-mountaincar.toml"
 #: Cell widths (position, velocity): twice as coarse, the default grid, twice as fine.
 GRANULARITIES = ((0.1, 0.01), (0.05, 0.005), (0.025, 0.0025))
 
-#: The certificate-guided objective (Eq. 5 weight ``k`` and the surrogate's target radius in
-#: l_inf state units), the same as the bundled ``mountaincar-dqn-robust`` model's.
-ROBUST_K = 0.5
-TARGET_RADIUS = RobustConfig().target_radius
+#: The certificate-guided objective: the one the bundled default model recorded in its checkpoint
+#: (Eq. 5 weight ``k``, the surrogate's target radius in l_inf state units, margin and ramp).
+BUNDLED_ROBUST = RobustConfig.from_record(load(bundled_models()[DEFAULT_MODEL]).info["robust"])
 
 
 @dataclass(frozen=True)
@@ -151,7 +151,7 @@ def build_table(
     """Train and evaluate one certificate-guided model (and a nominal one) per granularity."""
     t0 = time.perf_counter()
     progress = progress or cli_progress(True)
-    robust = (robust or RobustConfig(k=ROBUST_K, target_radius=TARGET_RADIUS)).validate()
+    robust = (robust or BUNDLED_ROBUST).validate()
     objectives = [robust] + ([RobustConfig(k=1.0)] if nominal else [])
     suite = load_suite(SUITE)
     grids = [default_grid(ENV_ID, g) for g in granularities]  # refuse a bad one before training
@@ -259,7 +259,8 @@ def _intro(t: GranularityTable) -> list[str]:
         f"({t.seed}) and budget ({t.steps:,} environment steps, the DQN preset otherwise); the "
         f"certificate-guided ones with the same robust objective (k = {rc.k:g}, target radius "
         f"{rc.target_radius:g} in l_{Norm.parse(rc.norm).value} state units, margin "
-        f"{rc.margin:g}). Only the grid differs"
+        f"{rc.margin:g}, radius ramped from 0 over {rc.ramp_start:.0%} to {rc.ramp_end:.0%} of the "
+        f"steps). Only the grid differs"
         + (", and the nominal models (k = 1) show what the grid alone does." if t.nominal else "."),
         "",
         f"Each model ran the suite `attacks/{t.suite.path.name}` on the same {t.episodes} seeded "
@@ -408,11 +409,13 @@ def _parser() -> argparse.ArgumentParser:
         help="cell widths 'position,velocity'; repeat for each model "
         "(default: 0.1,0.01 0.05,0.005 0.025,0.0025)",
     )
-    p.add_argument("--robust-k", type=float, default=ROBUST_K, help="weight of the nominal loss")
+    p.add_argument(
+        "--robust-k", type=float, default=BUNDLED_ROBUST.k, help="weight of the nominal loss"
+    )
     p.add_argument(
         "--target-radius",
         type=float,
-        default=TARGET_RADIUS,
+        default=BUNDLED_ROBUST.target_radius,
         help="robust target radius, l_inf state units",
     )
     p.add_argument(
@@ -444,7 +447,7 @@ def main(argv: list[str] | None = None) -> int:
             steps=args.steps,
             seed=args.seed,
             episodes=args.episodes,
-            robust=RobustConfig(k=args.robust_k, target_radius=args.target_radius),
+            robust=replace(BUNDLED_ROBUST, k=args.robust_k, target_radius=args.target_radius),
             nominal=not args.no_nominal,
             max_steps=args.max_steps,
             save_dir=args.save_dir,

@@ -94,6 +94,18 @@ class RobustConfig:
     """Calls of :meth:`CertificateGuide.step` (DQN: training rounds) between re-sweeps of the
     action table that neighbours are read from."""
 
+    @classmethod
+    def from_record(cls, record: dict) -> RobustConfig:
+        """The config a checkpoint's provenance recorded (``policy.info["robust"]``)."""
+        fields = dict(record)
+        fields["norm"] = Norm.parse(fields.get("norm", "inf"))
+        if isinstance(fields.get("weights"), list):
+            fields["weights"] = tuple(fields["weights"])
+        try:
+            return cls(**fields).validate()
+        except TypeError as exc:
+            raise ConfigError(f"not a recorded robust config: {exc}") from None
+
     @property
     def enabled(self) -> bool:
         """Whether the robust term contributes at all (``k < 1``)."""
