@@ -9,10 +9,22 @@ The public API::
 :func:`sarob_audit.certify.sweep.sweep`.
 """
 
-import sarob_audit.certify as certify  # the sub-package, callable as the certify function
-from sarob_audit.certify import sweep
-from sarob_audit.core import AbstractPolicy, ActionKind, ActionSpec, Grid, Policy, load, save
+import importlib
+
 from sarob_audit.errors import SarobError
+
+#: Public name -> the module that defines it, loaded on first use so that light modules (the
+#: command line's options, re-rendering a report) import without torch.
+_HOMES = {
+    "AbstractPolicy": "sarob_audit.core",
+    "ActionKind": "sarob_audit.core",
+    "ActionSpec": "sarob_audit.core",
+    "Grid": "sarob_audit.core",
+    "Policy": "sarob_audit.core",
+    "load": "sarob_audit.core",
+    "save": "sarob_audit.core",
+    "sweep": "sarob_audit.certify",
+}
 
 __version__ = "0.1.0"
 
@@ -29,3 +41,17 @@ __all__ = [
     "save",
     "sweep",
 ]
+
+
+def __getattr__(name: str):
+    if name == "certify":  # the sub-package, callable as the certify function
+        return importlib.import_module("sarob_audit.certify")
+    if name not in _HOMES:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(_HOMES[name]), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))

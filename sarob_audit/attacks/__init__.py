@@ -13,18 +13,38 @@ consistency check (:mod:`.consistency`), the suite loader (:mod:`.suite`) and th
     doc = attack_document(report)        # the sarob-audit/attack JSON document
 """
 
-from sarob_audit.attacks.interface import AttackKind, ThreatModel
-from sarob_audit.attacks.registry import REGISTRY, parse
-from sarob_audit.attacks.report import (
-    SCHEMA,
-    SCHEMA_VERSION,
-    AttackReport,
-    RunResult,
-    attack_document,
-)
-from sarob_audit.attacks.run import run_attacks
-from sarob_audit.attacks.settings import AttackSpec
-from sarob_audit.attacks.suite import Suite, load_suite
+import importlib
+
+#: Public name -> the module that defines it; loaded on first use, so that the light modules
+#: (:mod:`.kinds`, :mod:`.settings`) import without torch.
+_HOMES = {
+    "REGISTRY": "sarob_audit.attacks.registry",
+    "SCHEMA": "sarob_audit.attacks.report",
+    "SCHEMA_VERSION": "sarob_audit.attacks.report",
+    "AttackKind": "sarob_audit.attacks.kinds",
+    "AttackReport": "sarob_audit.attacks.report",
+    "AttackSpec": "sarob_audit.attacks.settings",
+    "RunResult": "sarob_audit.attacks.report",
+    "Suite": "sarob_audit.attacks.suite",
+    "ThreatModel": "sarob_audit.attacks.interface",
+    "attack_document": "sarob_audit.attacks.report",
+    "load_suite": "sarob_audit.attacks.suite",
+    "parse": "sarob_audit.attacks.registry",
+    "run_attacks": "sarob_audit.attacks.run",
+}
+
+
+def __getattr__(name: str):
+    if name not in _HOMES:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(_HOMES[name]), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))
+
 
 __all__ = [
     "REGISTRY",

@@ -13,39 +13,16 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from enum import Enum
 from typing import Any, Protocol
 
 import numpy as np
 
 from sarob_audit.attacks.ball import Ball
+from sarob_audit.attacks.kinds import AttackKind as AttackKind  # re-exported for the attacks
 from sarob_audit.certify.norms import Norm
 from sarob_audit.certify.sweep import ActionTable
 from sarob_audit.core.policy import AbstractPolicy
 from sarob_audit.progress import Progress, null_progress
-
-
-class AttackKind(str, Enum):
-    """The attacks the tool runs; each value is also its command-line option (``--<value>``)."""
-
-    GAUSSIAN = "gaussian"
-    RANDOM = "random"
-    PGD = "pgd"
-    MAD = "mad"
-    CRITIC = "critic"
-    RS = "rs"
-    RS_MAD = "rs-mad"
-    CELL = "cell"
-
-    @property
-    def option(self) -> str:
-        """The command-line option that requests it, e.g. ``--rs-mad``."""
-        return f"--{self.value}"
-
-    @property
-    def budget_key(self) -> str:
-        """The setting that sizes the attack: ``sigma`` for Gaussian noise, else ``eps``."""
-        return "sigma" if self is AttackKind.GAUSSIAN else "eps"
 
 
 @dataclass(frozen=True)

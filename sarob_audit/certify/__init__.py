@@ -8,25 +8,61 @@ this package and the function (``sarob_audit.certify(policy, states)`` and
 >>> pol = sarob_audit.AbstractPolicy.mlp(sarob_audit.Grid([0], [1], 0.5), (4,), 2, seed=0)
 >>> sarob_audit.certify(pol, [[0.2]]).strategy.value
 'global'
+
+The names below are loaded on first use, so that importing a light module of this package
+(:mod:`.norms`, :mod:`.strategy`) does not import torch.
 """
 
+import importlib
 import inspect
 import sys
 import types
 
-from sarob_audit.certify.certificate import Certificates, Strategy, certify
-from sarob_audit.certify.norms import Norm
-from sarob_audit.certify.sweep import ActionTable, sweep
-
 __all__ = ["ActionTable", "Certificates", "Norm", "Strategy", "certify", "sweep"]
+
+#: Public name -> the module that defines it.
+_HOMES = {
+    "ActionTable": "sarob_audit.certify.sweep",
+    "Certificates": "sarob_audit.certify.certificate",
+    "Norm": "sarob_audit.certify.norms",
+    "Strategy": "sarob_audit.certify.strategy",
+    "certify": "sarob_audit.certify.certificate",
+}
+
+
+def __getattr__(name: str):
+    if name == "__signature__":
+        return inspect.signature(__getattr__("certify"))
+    if name not in _HOMES:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(_HOMES[name]), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))
 
 
 class _CallableModule(types.ModuleType):
     """This package, callable as :func:`~sarob_audit.certify.certificate.certify`."""
 
-    def __call__(self, *args, **kwargs) -> Certificates:
+    def __call__(self, *args, **kwargs):
+        from sarob_audit.certify.certificate import certify
+
         return certify(*args, **kwargs)
+
+    @property
+    def sweep(self):
+        """The sweep function (the submodule of that name stays in ``sys.modules``)."""
+        from sarob_audit.certify.sweep import sweep
+
+        return sweep
+
+    @sweep.setter
+    def sweep(self, module) -> None:
+        # Importing the submodule ``sweep`` binds it here; the package attribute stays the function.
+        pass
 
 
 sys.modules[__name__].__class__ = _CallableModule
-__signature__ = inspect.signature(certify)

@@ -27,12 +27,12 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, replace
-from enum import Enum
 
 import numpy as np
 
 from sarob_audit.certify.norms import Norm, resolve_weights
 from sarob_audit.certify.search import axis_distances, nearest_differing, table_search
+from sarob_audit.certify.strategy import DEFAULT_CELL_BUDGET, Strategy
 from sarob_audit.certify.sweep import (
     MAX_SWEEP_CELLS,
     ActionTable,
@@ -46,24 +46,6 @@ from sarob_audit.progress import Progress, null_progress
 
 #: ``auto`` sweeps grids up to this many cells and searches locally above it.
 AUTO_GLOBAL_LIMIT = 20_000_000
-
-#: Default most cells the local strategy evaluates per state.
-DEFAULT_CELL_BUDGET = 200_000
-
-
-class Strategy(str, Enum):
-    """How certificates are computed."""
-
-    AUTO = "auto"
-    GLOBAL = "global"
-    LOCAL = "local"
-
-    @classmethod
-    def parse(cls, value) -> Strategy:
-        try:
-            return cls(str(getattr(value, "value", value)).lower())
-        except ValueError:
-            raise ConfigError(f"unknown strategy {value!r}: use auto, global or local") from None
 
 
 @dataclass(frozen=True)
