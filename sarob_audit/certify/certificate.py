@@ -31,7 +31,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from sarob_audit.certify.norms import Norm, resolve_weights
-from sarob_audit.certify.search import axis_distances, nearest_differing, table_search
+from sarob_audit.certify.search import TableSearch, axis_distances, nearest_differing
 from sarob_audit.certify.strategy import DEFAULT_CELL_BUDGET, Strategy
 from sarob_audit.certify.sweep import (
     MAX_SWEEP_CELLS,
@@ -128,10 +128,11 @@ def _few_threads(cell_actions):
     return run
 
 
-def _witness(grid, state: np.ndarray, cell: np.ndarray) -> np.ndarray:
-    lo, hi = grid.cell_region(cell[None, :])
-    top = np.nextafter(hi[0], -np.inf)  # the largest float still inside [lo, hi)
-    return np.minimum(np.maximum(state, lo[0]), top)
+def _witness(grid, states: np.ndarray, cells: np.ndarray) -> np.ndarray:
+    """Per row, the state clamped into ``[lo, nextafter(hi, -inf)]`` of its cell ``(M, n)``."""
+    lo, hi = grid.cell_region(cells)
+    top = np.nextafter(hi, -np.inf)  # the largest float still inside [lo, hi)
+    return np.minimum(np.maximum(states, lo), top)
 
 
 def certify(
@@ -210,24 +211,30 @@ class _Job:
     table: ActionTable | None  # the swept table (global strategy)
 
     def search(self, state: np.ndarray, action: np.ndarray):
-        """The nearest differing cell of one state (exact, or a budgeted lower bound)."""
+        """The nearest differing cell of one state, evaluating cells (budgeted local search)."""
         dists = axis_distances(self.grid, state, self.weights)
 
         def differs(idx):
             return self.spec.differs(self.cell_actions(idx), np.broadcast_to(action, (len(idx), *action.shape)))
 
-        if self.table is not None:
-            table = self.table.actions
-
-            def differs_block(box):
-                block = table[box]
-                if self.spec.is_discrete:
-                    return block != action
-                return np.abs(block - action).max(axis=-1) > self.spec.tau
-
-            return table_search(dists, self.norm, differs_block, differs)
-
         return nearest_differing(dists, self.norm, differs, budget=self.budget, min_batch=64)
+
+
+#: Global strategy: states searched in the swept table together, per call.
+TABLE_CHUNK = 512
+
+
+def _search_table(job: _Job, s, actions, bar):
+    """Radius, cells evaluated and nearest differing cell of every state, from the table."""
+    search = TableSearch(job.table, job.spec, job.norm, job.weights)
+    radius, evaluated = np.empty(len(s)), np.empty(len(s), dtype=np.int64)
+    cell = np.empty(s.shape, dtype=np.int64)
+    for start in range(0, len(s), TABLE_CHUNK):
+        part = slice(start, start + TABLE_CHUNK)
+        out = search.nearest(s[part], actions[part])
+        radius[part], evaluated[part], cell[part] = out.radius, out.evaluated, out.cell
+        bar.advance(len(out.radius))
+    return radius, evaluated, cell
 
 
 def _certify_states(job: _Job, s, cells, progress) -> Certificates:
@@ -245,16 +252,21 @@ def _certify_states(job: _Job, s, cells, progress) -> Certificates:
     evaluated = np.zeros(b, dtype=np.int64)
     safety = 1.0 - 8 * n * np.finfo(np.float64).eps  # never optimistic by a rounding error
     with progress.task(f"certifying ({job.strategy.value}, {norm.label})", total=b) as bar:
-        for k in range(b):
-            out = job.search(s[k], actions[k])
-            radius[k] = out.radius * safety if np.isfinite(out.radius) else out.radius
-            exact[k] = out.exact
-            evaluated[k] = out.evaluated
-            if out.cell is not None:
-                witness_cell[k] = out.cell
-                witness[k] = _witness(job.grid, s[k], out.cell)
-                w_action[k] = job.cell_actions(out.cell[None, :])[0]
-            bar.advance(1)
+        if job.table is not None:
+            radius, evaluated, witness_cell = _search_table(job, s, actions, bar)
+        else:
+            for k in range(b):
+                out = job.search(s[k], actions[k])
+                radius[k], exact[k], evaluated[k] = out.radius, out.exact, out.evaluated
+                if out.cell is not None:
+                    witness_cell[k] = out.cell
+                bar.advance(1)
+    finite = np.isfinite(radius)
+    radius[finite] *= safety
+    found = witness_cell[:, 0] >= 0
+    if found.any():
+        witness[found] = _witness(job.grid, s[found], witness_cell[found])
+        w_action[found] = job.cell_actions(witness_cell[found])
     return Certificates(
         norm=norm,
         weights=job.weights,

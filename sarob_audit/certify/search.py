@@ -26,7 +26,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from sarob_audit.certify.norms import Norm
+from sarob_audit.certify.sweep import ActionTable
 from sarob_audit.core.grid import Grid
+from sarob_audit.core.policy import ActionSpec
 
 
 @dataclass(frozen=True)
@@ -245,3 +247,198 @@ def _nearest_in_box(dists, norm: Norm, box, block) -> tuple[float, np.ndarray]:
         total = part if total is None else norm.combine(total, part)
     best = _pick(total, cells, dists)
     return float(total[best]), cells[best]
+
+
+@dataclass(frozen=True)
+class TableOutcome:
+    """Nearest differing cells of a batch of states, found in a full action table."""
+
+    radius: np.ndarray
+    """The exact certificate per state ``(B,)``; ``inf`` where no cell differs."""
+    cell: np.ndarray
+    """Index of each state's nearest differing cell ``(B, n)``; -1 where there is none."""
+    evaluated: np.ndarray
+    """Cells whose action was read per state ``(B,)``."""
+
+
+#: Target number of cells per block of :class:`TableSearch` (the block count then stays near
+#: the number of cells per block, balancing the per-block bounds against the cells read).
+BLOCK_CELLS = 256
+
+
+class TableSearch:
+    """Exact nearest differing cell of many states at once, by branch and bound over blocks.
+
+    The table is cut into blocks of ``b_i`` consecutive indices per dimension (the last block
+    of a dimension may be shorter). For a state with per-dimension distances ``D_i`` (see
+    :func:`axis_distances`) a block's cells lie at distances between
+
+        LB = combine_i power(min_{j in block_i} D_i[j])  and  UB = combine_i power(max_{j in block_i} D_i[j])
+
+    computed in the same dimension order as a cell's own distance, so ``LB`` is never above
+    the float distance of any cell of the block. Which blocks hold a cell of another action is
+    read from per-block summaries of the table. An upper bound on the answer comes from the
+    blocks that certainly hold a differing cell; then the blocks that may hold one are read in
+    increasing ``LB`` order, a few per state and round, all states of a round together, and a
+    state is done once every block left has ``LB`` above the best distance found. Blocks with
+    ``LB`` equal to it are still read, so ties are settled over all cells at that distance:
+    the smallest distance, then the smallest sum of per-dimension gaps, then the first cell in
+    C order (the same choice as :func:`nearest_differing`).
+    """
+
+    def __init__(
+        self, table: ActionTable, spec: ActionSpec, norm: Norm, weights: np.ndarray, block_cells: int = BLOCK_CELLS
+    ):
+        grid = table.grid
+        self.table, self.spec, self.norm = table, spec, norm
+        self.weights = np.asarray(weights, dtype=np.float64)
+        self.shape = np.asarray(grid.shape)
+        side = max(1, int(round(block_cells ** (1 / grid.n))))
+        self.size = np.minimum(self.shape, side)  # b_i
+        self.counts = -(-self.shape // self.size)  # blocks per dimension
+        self.start = np.stack(np.unravel_index(np.arange(int(np.prod(self.counts))), self.counts), axis=1) * self.size
+        self.offsets = np.stack(np.unravel_index(np.arange(int(np.prod(self.size))), self.size), axis=1)
+        # Intervals of each dimension with the edge cells unbounded outwards.
+        self.lo = [np.concatenate([[-np.inf], e[1:-1]]) for e in grid.edges]
+        self.hi = [np.concatenate([e[1:-1], [np.inf]]) for e in grid.edges]
+        self._summarise(table)
+
+    def _blocked(self, values: np.ndarray) -> np.ndarray:
+        """Per-cell ``values`` (grid shape, trailing dims allowed) as ``(blocks, cells per block, ...)``.
+
+        Short last blocks are padded by repeating their last cell, which changes no block's
+        set of values.
+        """
+        n = len(self.shape)
+        pad = [(0, int(c * b - k)) for c, b, k in zip(self.counts, self.size, self.shape)]
+        padded = np.pad(values, pad + [(0, 0)] * (values.ndim - n), mode="edge")
+        split = padded.reshape(*[v for c, b in zip(self.counts, self.size) for v in (c, b)], *values.shape[n:])
+        order = [*range(0, 2 * n, 2), *range(1, 2 * n, 2), *range(2 * n, split.ndim)]
+        return split.transpose(order).reshape(len(self.start), len(self.offsets), *values.shape[n:])
+
+    def _summarise(self, table: ActionTable) -> None:
+        blocked = self._blocked(table.actions)
+        if self.spec.is_discrete:
+            self.values = np.unique(table.actions)
+            present = np.stack([(blocked == v).any(axis=1) for v in self.values])  # (V, blocks)
+            self.present = present
+            self.others = present.sum(axis=0)[None, :] - present > 0  # another action is present
+        else:
+            self.low_action = blocked.min(axis=1)  # (blocks, m)
+            self.high_action = blocked.max(axis=1)
+
+    def _block_flags(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Per state and block ``(B, blocks)``: may hold, surely holds, and holds only differing cells."""
+        if self.spec.is_discrete:
+            k = np.searchsorted(self.values, actions)
+            k = np.minimum(k, len(self.values) - 1)
+            found = self.values[k] == actions
+            some = np.where(found[:, None], self.others[k], True)
+            only = np.where(found[:, None], ~self.present[k], True)
+            return some, some, only
+        tau = self.spec.tau
+        a = actions[:, None, :]  # (B, 1, m)
+        above, below = self.high_action[None] - a, a - self.low_action[None]  # (B, blocks, m)
+        maybe = ((above > tau) | (below > tau)).any(axis=-1)
+        only = ((-below > tau) | (-above > tau)).any(axis=-1)  # every cell is farther than tau
+        return maybe, only, only
+
+    def distances(self, states: np.ndarray) -> list[np.ndarray]:
+        """``D_i`` of each state ``(B, K_i)``, the same floats as :func:`axis_distances`."""
+        s = states.T[:, :, None]  # (n, B, 1)
+        return [np.maximum(0.0, np.maximum(lo - si, si - hi)) / w for lo, hi, si, w in zip(self.lo, self.hi, s, self.weights)]
+
+    def _combine(self, parts: list[np.ndarray]) -> np.ndarray:
+        """``combine_i power(parts_i)`` over all blocks: ``(B, blocks)`` from ``(B, blocks_i)`` parts."""
+        n = len(parts)
+        total = None
+        for i, p in enumerate(parts):
+            shape = [p.shape[0]] + [1] * n
+            shape[1 + i] = p.shape[1]
+            term = self.norm.power(p).reshape(shape)
+            total = term if total is None else self.norm.combine(total, term)
+        return total.reshape(len(total), -1)
+
+    def nearest(self, states: np.ndarray, actions: np.ndarray) -> TableOutcome:
+        """The nearest differing cell of each of ``states`` (``(B, n)``) with actions ``actions``."""
+        b = len(states)
+        dists = self.distances(states)
+        lows, highs = [], []
+        for d, c, size in zip(dists, self.counts, self.size):
+            padded = np.pad(d, [(0, 0), (0, int(c * size) - d.shape[1])], mode="edge").reshape(b, c, size)
+            lows.append(padded.min(axis=2))  # (B, blocks_i)
+            highs.append(padded.max(axis=2))
+        lower, upper = self._combine(lows), self._combine(highs)  # (B, blocks)
+        maybe, some, only = self._block_flags(actions)
+        bound = np.minimum(np.where(only, lower, np.inf), np.where(some, upper, np.inf)).min(axis=1)  # (B,)
+        best = _Best(b)
+        evaluated = np.zeros(b, dtype=np.int64)
+        todo = maybe.copy()
+        rows, per_round = np.arange(b), 4
+        while len(rows):
+            cand = todo[rows] & (lower[rows] <= bound[rows, None])  # (R, blocks)
+            alive = cand.any(axis=1)
+            rows, cand = rows[alive], cand[alive]
+            if not len(rows):
+                break
+            k = min(per_round, cand.shape[1])
+            key = np.where(cand, lower[rows], np.inf)
+            pick = np.argpartition(key, k - 1, axis=1)[:, :k] if k < cand.shape[1] else np.indices(key.shape)[1]
+            take = np.take_along_axis(cand, pick, axis=1)  # (R, k)
+            r, j = np.nonzero(take)
+            row, block = rows[r], pick[r, j]  # (P,) pairs, grouped by row
+            todo[row, block] = False
+            self._read_blocks(row, block, dists, actions, bound, best, evaluated)
+            bound = np.minimum(bound, best.total)
+            per_round *= 2
+        radius = self.norm.root(best.total)
+        return TableOutcome(radius, best.cell(self.shape), evaluated)
+
+    def _read_blocks(self, row, block, dists, actions, bound, best, evaluated) -> None:
+        """Distances and actions of every cell of the ``(row, block)`` pairs; update ``best``."""
+        n = len(self.shape)
+        idx = self.start[block][:, None, :] + self.offsets[None]  # (P, C, n)
+        valid = (idx < self.shape).all(axis=2)  # (P, C)
+        idx = np.minimum(idx, self.shape - 1)
+        np.add.at(evaluated, row, valid.sum(axis=1))
+        gap = [d[row[:, None], idx[..., i]] for i, d in enumerate(dists)]  # n x (P, C)
+        total = self.norm.power(gap[0])
+        gaps = gap[0]
+        for g in gap[1:]:
+            total = self.norm.combine(total, self.norm.power(g))
+            gaps = gaps + g
+        cell_actions = self.table.actions[tuple(idx[..., i] for i in range(n))]  # (P, C, ...)
+        flat_actions = cell_actions.reshape(-1, *cell_actions.shape[2:])
+        reference = np.repeat(actions[row], idx.shape[1], axis=0)
+        differ = self.spec.differs(flat_actions, reference).reshape(valid.shape)
+        keep = valid & differ & (total <= bound[row][:, None])
+        p, c = np.nonzero(keep)
+        flat = np.ravel_multi_index(tuple(idx[p, c].T), tuple(self.shape))
+        best.update(row[p], total[p, c], gaps[p, c], flat)
+
+
+class _Best:
+    """Per state the best cell so far: smallest distance, then sum of gaps, then flat index."""
+
+    def __init__(self, b: int):
+        self.total = np.full(b, np.inf)
+        self.gaps = np.full(b, np.inf)
+        self.flat = np.full(b, -1, dtype=np.int64)
+
+    def update(self, row, total, gaps, flat) -> None:
+        if not len(row):
+            return
+        order = np.lexsort((flat, gaps, total, row))
+        row, total, gaps, flat = row[order], total[order], gaps[order], flat[order]
+        first = np.r_[True, row[1:] != row[:-1]]
+        row, total, gaps, flat = row[first], total[first], gaps[first], flat[first]
+        t, g, f = self.total[row], self.gaps[row], self.flat[row]
+        better = (total < t) | ((total == t) & ((gaps < g) | ((gaps == g) & ((flat < f) | (f < 0)))))
+        row = row[better]
+        self.total[row], self.gaps[row], self.flat[row] = total[better], gaps[better], flat[better]
+
+    def cell(self, shape) -> np.ndarray:
+        out = np.full((len(self.flat), len(shape)), -1, dtype=np.int64)
+        found = self.flat >= 0
+        out[found] = np.stack(np.unravel_index(self.flat[found], tuple(shape)), axis=1)
+        return out
