@@ -1,30 +1,109 @@
 """The ``sarob-audit`` command line: a thin shell over the library.
 
-Each command lives in its own module beside this one and is registered below.
+Each command lives in its own module beside this one and is listed in :data:`COMMANDS`. A
+command's module is imported only when that command runs or shows its help, so that
+``sarob-audit --help`` and ``sarob-audit report --from ...`` never pay for torch, gymnasium or
+matplotlib when they do not use them.
 """
 
 from __future__ import annotations
 
+import importlib
 import sys
 
 import typer
+from typer.core import TyperCommand, TyperGroup
 
-from sarob_audit.cli import attack_cmd, certify_cmd, import_cmd, inspect_cmd, report_cmd, train_cmd
+#: Command name -> (module in this package, function, one-line help shown by ``--help``).
+#: The line repeats the first line of the function's docstring (a test keeps them equal).
+COMMANDS: dict[str, tuple[str, str, str]] = {
+    "certify": (
+        "certify_cmd",
+        "certify",
+        "Compute exact robustness certificates (largest safe perturbation) with witnesses.",
+    ),
+    "attack": (
+        "attack_cmd",
+        "attack",
+        "Attack a policy in seeded episodes; action changes are checked against certificates.",
+    ),
+    "report": (
+        "report_cmd",
+        "report",
+        "Certify and attack a model, then write index.html, report.md and results.json.",
+    ),
+    "train": (
+        "train_cmd",
+        "train",
+        "Train a policy with an abstraction layer (nominal, or certificate-guided with --robust-k < 1).",
+    ),
+    "inspect": (
+        "inspect_cmd",
+        "inspect",
+        "Show a checkpoint's environment, grid, actions, architecture, provenance and SHA-256.",
+    ),
+    "import": (
+        "import_cmd",
+        "import_model",
+        "Import a model trained on AbstractionWrapper observations (never unpickles anything).",
+    ),
+}
+
+
+def load_command(name: str):
+    """The function behind command ``name`` (imports its module)."""
+    module, func, _ = COMMANDS[name]
+    return getattr(importlib.import_module(f"sarob_audit.cli.{module}"), func)
+
+
+def build_command(name: str) -> TyperCommand:
+    """The click command of ``name``, its options built by typer from the function's signature."""
+    single = typer.Typer(add_completion=False, pretty_exceptions_enable=False)
+    single.command(name)(load_command(name))
+    return typer.main.get_command(single)
+
+
+class LazyGroup(TyperGroup):
+    """A group that imports a command's module only when the command is used.
+
+    Listing the commands (``sarob-audit --help``) shows each one's help line from
+    :data:`COMMANDS` instead of importing every module.
+    """
+
+    _listing = False
+
+    def list_commands(self, ctx) -> list[str]:
+        return list(COMMANDS)
+
+    def get_command(self, ctx, cmd_name: str):
+        if cmd_name not in COMMANDS:
+            return None
+        if self._listing:
+            return TyperCommand(cmd_name, help=COMMANDS[cmd_name][2])
+        return build_command(cmd_name)
+
+    def format_help(self, ctx, formatter) -> None:
+        self._listing = True
+        try:
+            super().format_help(ctx, formatter)
+        finally:
+            self._listing = False
+
 
 app = typer.Typer(
     name="sarob-audit",
+    cls=LazyGroup,
     help="Exact robustness certificates and attack audits for abstraction-layer RL policies.",
     no_args_is_help=True,
     pretty_exceptions_enable=False,
     add_completion=False,
 )
 
-app.command("certify")(certify_cmd.certify)
-app.command("attack")(attack_cmd.attack)
-app.command("report")(report_cmd.report)
-app.command("train")(train_cmd.train)
-app.command("inspect")(inspect_cmd.inspect)
-app.command("import")(import_cmd.import_model)
+
+@app.callback()
+def _group() -> None:
+    # Makes ``app`` a group; the commands come from LazyGroup.
+    pass
 
 
 def main() -> None:

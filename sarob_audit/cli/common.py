@@ -9,15 +9,17 @@ from __future__ import annotations
 import functools
 import math
 import sys
+from typing import TYPE_CHECKING
 
 import typer
 from rich.console import Console
 from rich.markup import escape
 
-from sarob_audit.core.checkpoint import load
-from sarob_audit.core.policy import AbstractPolicy
 from sarob_audit.errors import SarobError, UsageError
 from sarob_audit.models import resolve_model
+
+if TYPE_CHECKING:
+    from sarob_audit.core.policy import AbstractPolicy
 
 # Piped output (CI logs, files) gets a fixed wide layout instead of rich's 80-column default.
 _WIDTH = None if sys.stdout.isatty() else 160
@@ -48,6 +50,8 @@ def handle_errors(func):
 
 def load_model(model: str | None) -> AbstractPolicy:
     """Load ``MODEL`` (a path or a bundled name; ``None`` is the bundled default)."""
+    from sarob_audit.core.checkpoint import load  # torch: only commands that load a model
+
     return load(resolve_model(model))
 
 

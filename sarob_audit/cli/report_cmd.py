@@ -5,21 +5,26 @@ from __future__ import annotations
 import os
 import shlex
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import typer
 from rich.markup import escape
 
-from sarob_audit.certify.certificate import DEFAULT_CELL_BUDGET, Strategy
 from sarob_audit.certify.norms import Norm
+from sarob_audit.certify.strategy import DEFAULT_CELL_BUDGET, Strategy
 from sarob_audit.cli.common import handle_errors, load_model, out, parse_floats
 from sarob_audit.errors import UsageError
 from sarob_audit.models import DEFAULT_MODEL
 from sarob_audit.progress import cli_progress
-from sarob_audit.reports.build import DEFAULT_EPS, ReportConfig, build_report
 from sarob_audit.reports.gates import evaluate, parse_gates
 from sarob_audit.reports.jsonfmt import load_results, read_document
-from sarob_audit.reports.model import AuditReport
-from sarob_audit.reports.output import append_step_summary, write_report
+from sarob_audit.reports.model import DEFAULT_EPS, AuditReport
+
+if TYPE_CHECKING:
+    from sarob_audit.reports.build import ReportConfig
+
+# The options above import neither torch nor matplotlib: --help and --from stay quick. The
+# computing modules (certification, attacks) and the renderers (figures) load inside the command.
 
 #: Where reports go unless --out says otherwise.
 DEFAULT_FOLDER = Path("reports")
@@ -99,6 +104,8 @@ def _rerender(ctx, source: Path, out_dir: Path | None, gates) -> tuple[AuditRepo
 
 
 def _config(ctx, policy, gates, **opts) -> ReportConfig:
+    from sarob_audit.reports.build import ReportConfig
+
     suite = opts["suite"]
     values = {k: opts[k] for k in ("norm", "weights", "episodes", "seed")}
     if suite is not None:
@@ -246,6 +253,8 @@ def report(
             slices=slices,
             no_attacks=no_attacks,
         )
+        from sarob_audit.reports.build import build_report
+
         result = build_report(
             policy,
             config,
@@ -256,6 +265,8 @@ def report(
             progress=cli_progress(quiet),
         )
         folder = out_dir or DEFAULT_FOLDER / result.title
+    from sarob_audit.reports.output import append_step_summary, write_report
+
     write_report(result, folder)
     summary = os.environ.get("GITHUB_STEP_SUMMARY")
     if summary:

@@ -9,13 +9,40 @@
 * :mod:`.output`: the atomic report folder and the CI job summary.
 """
 
-from sarob_audit.reports.build import ReportConfig, build_report
-from sarob_audit.reports.gates import evaluate, parse_gate, parse_gates
-from sarob_audit.reports.html import render_html
-from sarob_audit.reports.jsonfmt import load_results, render_json
-from sarob_audit.reports.markdown import render_markdown, render_summary
-from sarob_audit.reports.model import SCHEMA, SCHEMA_VERSION, AuditReport
-from sarob_audit.reports.output import append_step_summary, write_report
+import importlib
+
+#: Public name -> the module that defines it, loaded on first use: re-rendering a report needs
+#: neither the certification code (torch) nor, for text output, matplotlib.
+_HOMES = {
+    "SCHEMA": "sarob_audit.reports.model",
+    "SCHEMA_VERSION": "sarob_audit.reports.model",
+    "AuditReport": "sarob_audit.reports.model",
+    "ReportConfig": "sarob_audit.reports.build",
+    "append_step_summary": "sarob_audit.reports.output",
+    "build_report": "sarob_audit.reports.build",
+    "evaluate": "sarob_audit.reports.gates",
+    "load_results": "sarob_audit.reports.jsonfmt",
+    "parse_gate": "sarob_audit.reports.gates",
+    "parse_gates": "sarob_audit.reports.gates",
+    "render_html": "sarob_audit.reports.html",
+    "render_json": "sarob_audit.reports.jsonfmt",
+    "render_markdown": "sarob_audit.reports.markdown",
+    "render_summary": "sarob_audit.reports.markdown",
+    "write_report": "sarob_audit.reports.output",
+}
+
+
+def __getattr__(name: str):
+    if name not in _HOMES:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(_HOMES[name]), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))
+
 
 __all__ = [
     "SCHEMA",

@@ -11,12 +11,11 @@ import dataclasses
 import hashlib
 import json
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from sarob_audit.certify.norms import NORM_LABELS
-from sarob_audit.core.checkpoint import policy_sha256
-from sarob_audit.core.policy import AbstractPolicy
 from sarob_audit.errors import ConfigError
 from sarob_audit.reports.model import (
     AttackRow,
@@ -36,6 +35,9 @@ from sarob_audit.reports.model import (
 )
 from sarob_audit.serialize import from_json_number, library_versions
 
+if TYPE_CHECKING:
+    from sarob_audit.core.policy import AbstractPolicy
+
 ATTACK_SCHEMA = "sarob-audit/attack"
 ATTACK_VERSION = 1
 
@@ -43,6 +45,8 @@ ATTACK_VERSION = 1
 
 # ------------------------------------------------------------------------ checks
 def model_sha(policy: AbstractPolicy) -> str:
+    from sarob_audit.core.checkpoint import policy_sha256
+
     return policy.source.sha256 if policy.source else policy_sha256(policy)
 
 

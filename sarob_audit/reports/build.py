@@ -36,11 +36,8 @@ from sarob_audit.progress import Progress, null_progress
 from sarob_audit.reports import assemble
 from sarob_audit.reports.gates import Gate, check_planned_rows, evaluate
 from sarob_audit.reports.mapdata import build_maps
-from sarob_audit.reports.model import AuditReport, Note
+from sarob_audit.reports.model import DEFAULT_EPS, AuditReport, Note
 from sarob_audit.serialize import dumps
-
-#: Budgets whose certified fraction every report lists (gates may add more).
-DEFAULT_EPS = (0.01, 0.03, 0.05)
 
 
 @dataclass(frozen=True)

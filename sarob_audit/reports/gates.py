@@ -39,7 +39,7 @@ from dataclasses import dataclass
 from decimal import Decimal
 from enum import Enum
 
-from sarob_audit.attacks.interface import AttackKind
+from sarob_audit.attacks.kinds import AttackKind
 from sarob_audit.errors import UsageError
 from sarob_audit.reports.model import AttackRow, AuditReport, GateResult
 

@@ -32,6 +32,9 @@ from sarob_audit.serialize import to_jsonable
 SCHEMA = "sarob-audit/report"
 SCHEMA_VERSION = 1
 
+#: Budgets whose certified fraction every report lists (gates may add more).
+DEFAULT_EPS = (0.01, 0.03, 0.05)
+
 #: A discrete action (its index) or a continuous one (its vector).
 Action = int | tuple[float, ...]
 
