@@ -8,13 +8,8 @@ import numpy as np
 import typer
 from rich.table import Table
 
-from sarob_audit.certify.certificate import DEFAULT_CELL_BUDGET, Strategy, resolve_strategy
-from sarob_audit.certify.certificate import certify as run_certify
-from sarob_audit.certify.document import certify_document, smallest
-from sarob_audit.certify.maps import action_regions
 from sarob_audit.certify.norms import Norm
-from sarob_audit.certify.states import load_states, visited_states
-from sarob_audit.certify.sweep import sweep
+from sarob_audit.certify.strategy import DEFAULT_CELL_BUDGET, Strategy
 from sarob_audit.cli.common import err, handle_errors, load_model, out, parse_floats
 from sarob_audit.errors import UsageError
 from sarob_audit.progress import cli_progress
@@ -44,6 +39,13 @@ def certify(
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bars."),
 ) -> None:
     """Compute exact robustness certificates (largest safe perturbation) with witnesses."""
+    from sarob_audit.certify.certificate import certify as run_certify
+    from sarob_audit.certify.certificate import resolve_strategy
+    from sarob_audit.certify.document import certify_document
+    from sarob_audit.certify.maps import action_regions
+    from sarob_audit.certify.states import load_states, visited_states
+    from sarob_audit.certify.sweep import sweep
+
     eps_list = parse_floats(eps, "--eps", minimum=0.0)
     if top < 0:
         raise UsageError(f"--top must be 0 or more, got {top}")
@@ -77,6 +79,8 @@ def certify(
 
 
 def _print_summary(policy, certs, doc, top: int) -> None:
+    from sarob_audit.certify.document import smallest
+
     s = doc["summary"]
     tm = doc["threat_model"]
     out.print(f"[bold]model[/]   {doc['model']['path']}  ({policy.env_id})")

@@ -10,9 +10,6 @@ import typer
 from rich.markup import escape
 
 from sarob_audit.cli.common import err, handle_errors, out, parse_floats
-from sarob_audit.core.checkpoint import policy_sha256, save
-from sarob_audit.integrations.sb3 import import_sb3
-from sarob_audit.integrations.wrapper import resolve_grid
 
 
 class ImportFormat(str, Enum):
@@ -58,6 +55,10 @@ def import_model(
     ),
 ) -> None:
     """Import a model trained on AbstractionWrapper observations (never unpickles anything)."""
+    from sarob_audit.core.checkpoint import save
+    from sarob_audit.integrations.sb3 import import_sb3
+    from sarob_audit.integrations.wrapper import resolve_grid
+
     gran = _floats(granularity, "--granularity")
     grid = resolve_grid(
         env,
@@ -72,6 +73,8 @@ def import_model(
 
 
 def _print_summary(policy, model: Path, out_path: Path) -> None:
+    from sarob_audit.core.checkpoint import policy_sha256
+
     info, arch, grid = policy.info, policy.arch, policy.grid
     rows = (
         ("imported", f"{info['algorithm']} (stable-baselines3 {info['sb3_version']}) from {model}"),

@@ -6,7 +6,6 @@ import typer
 from rich.table import Table
 
 from sarob_audit.cli.common import handle_errors, load_model, out
-from sarob_audit.core.card import model_card
 from sarob_audit.serialize import dumps
 
 
@@ -16,6 +15,8 @@ def inspect(
     json: bool = typer.Option(False, "--json", help="Print the model card as JSON on stdout."),
 ) -> None:
     """Show a checkpoint's environment, grid, actions, architecture, provenance and SHA-256."""
+    from sarob_audit.core.card import model_card
+
     card = model_card(load_model(model))
     if json:
         out.print(dumps(card), markup=False, highlight=False)
