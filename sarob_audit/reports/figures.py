@@ -14,14 +14,9 @@ from __future__ import annotations
 import functools
 import io
 import re
+from typing import TYPE_CHECKING
 
 import numpy as np
-from matplotlib import rc_context
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.collections import LineCollection
-from matplotlib.colors import ListedColormap
-from matplotlib.figure import Figure
-from matplotlib.patches import Ellipse, Patch, Rectangle
 
 from sarob_audit.reports.model import (
     AttackRow,
@@ -31,6 +26,13 @@ from sarob_audit.reports.model import (
     MapSlice,
     ModelCard,
 )
+
+if TYPE_CHECKING:
+    from matplotlib.collections import LineCollection
+    from matplotlib.figure import Figure
+
+# matplotlib is imported inside the functions that draw: the helpers below (names, titles) serve
+# the text renderers too, which then load no plotting library.
 
 #: Okabe-Ito colours (black last), safe for the common forms of colour blindness.
 OKABE_ITO = ("#E69F00", "#56B4E9", "#009E73", "#F0E442", "#0072B2", "#D55E00", "#CC79A7", "#000000")
@@ -52,6 +54,8 @@ def _styled(func):
 
     @functools.wraps(func)
     def wrapper(*args, **kwargs):
+        from matplotlib import rc_context
+
         with rc_context(_RC):
             return func(*args, **kwargs)
 
@@ -67,6 +71,9 @@ _CBAR = (0.72, 0.12, 0.025, 0.76)
 def _figure(width: float = 6.4, height: float = 4.2) -> Figure:
     """A figure on the Agg canvas. Axes are placed by hand: a layout engine would double the
     drawing time, and re-rendering a report from ``results.json`` is meant to be quick."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
     fig = Figure(figsize=(width, height))
     FigureCanvasAgg(fig)
     return fig
@@ -125,6 +132,8 @@ def slice_title(s: MapSlice) -> str:
 
 def _region_borders(s: MapSlice) -> LineCollection:
     """Segments between face-adjacent cells of different regions."""
+    from matplotlib.collections import LineCollection
+
     lab = s.regions
     xe, ye = np.asarray(s.x_edges), np.asarray(s.y_edges)
     segs = []
@@ -140,6 +149,9 @@ def _draw_actions(
 ):
     """Colour cells by action; with ``window=(xlim, ylim)`` the edge cells reach out to it,
     because states beyond the grid bounds are clamped into the edge cells."""
+    from matplotlib.colors import ListedColormap
+    from matplotlib.patches import Patch
+
     if discrete:
         n = max(int(s.actions.max()) + 1, len(card.action_labels or ()))
         cmap = ListedColormap(action_colours(n))
@@ -164,6 +176,8 @@ def _draw_actions(
 @_styled
 def action_map(s: MapSlice, card: ModelCard, *, discrete: bool, state=None) -> Figure:
     """The action of every cell of a slice, with same-action region borders and a chosen state."""
+    from matplotlib.patches import Patch
+
     fig = _figure()
     ax = _main_axes(fig)
     handles, im = _draw_actions(ax, s, card, discrete)
@@ -197,11 +211,12 @@ def action_map(s: MapSlice, card: ModelCard, *, discrete: bool, state=None) -> F
 @_styled
 def certificate_heatmap(s: MapSlice, card: ModelCard, norm_label: str) -> Figure:
     """The certificate of every cell centre of a slice; infinite certificates in grey."""
+    from matplotlib import colormaps
+    from matplotlib.patches import Patch
+
     fig = _figure()
     ax = _main_axes(fig)
     values = np.ma.masked_invalid(np.where(np.isinf(s.certificates), np.nan, s.certificates))
-    from matplotlib import colormaps
-
     cmap = colormaps["cividis"].with_extremes(bad=INF_COLOUR)
     im = ax.imshow(values.T, origin="lower", extent=_extent(s), aspect="auto", cmap=cmap, vmin=0.0)
     _colorbar(fig, im, f"certificate of the cell centre ({norm_label})")
@@ -221,6 +236,9 @@ def certificate_heatmap(s: MapSlice, card: ModelCard, norm_label: str) -> Figure
 @_styled
 def ball_figure(b: BallView, s: MapSlice, card: ModelCard, *, discrete: bool) -> Figure:
     """A state, its l_inf and l_2 certificate balls, and the witness of each."""
+    from matplotlib.collections import LineCollection
+    from matplotlib.patches import Ellipse, Rectangle
+
     fig = _figure()
     ax = _main_axes(fig)
     i, j = b.dims
@@ -388,6 +406,8 @@ _ID = re.compile(r'\bid="([^"]+)"')
 
 def figure_svg(fig: Figure, prefix: str) -> str:
     """The figure as an inline ``<svg>`` element; element ids are prefixed to stay unique."""
+    from matplotlib import rc_context
+
     buf = io.StringIO()
     with rc_context(_RC):
         fig.savefig(
