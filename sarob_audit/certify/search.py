@@ -287,42 +287,36 @@ class TableSearch:
     """
 
     def __init__(
-        self, table: ActionTable, spec: ActionSpec, norm: Norm, weights: np.ndarray, block_cells: int = BLOCK_CELLS
+        self, table: ActionTable, spec: ActionSpec, norm: Norm, weights: np.ndarray, block_cells: int | None = None
     ):
         grid = table.grid
         self.table, self.spec, self.norm = table, spec, norm
         self.weights = np.asarray(weights, dtype=np.float64)
         self.shape = np.asarray(grid.shape)
-        side = max(1, int(round(block_cells ** (1 / grid.n))))
+        side = max(1, int(round((block_cells or BLOCK_CELLS) ** (1 / grid.n))))
         self.size = np.minimum(self.shape, side)  # b_i
         self.counts = -(-self.shape // self.size)  # blocks per dimension
-        self.start = np.stack(np.unravel_index(np.arange(int(np.prod(self.counts))), self.counts), axis=1) * self.size
-        self.offsets = np.stack(np.unravel_index(np.arange(int(np.prod(self.size))), self.size), axis=1)
+        self.padded = self.counts * self.size  # indices per dimension, last blocks filled up
+        start = np.stack(np.unravel_index(np.arange(int(np.prod(self.counts))), self.counts), axis=1) * self.size
+        offsets = np.stack(np.unravel_index(np.arange(int(np.prod(self.size))), self.size), axis=1)
+        self.index = [start[:, i, None] + offsets[None, :, i] for i in range(grid.n)]  # n x (blocks, C)
+        strides = np.cumprod([1, *self.shape[:0:-1]])[::-1]
+        clipped = [np.minimum(ix, k - 1) for ix, k in zip(self.index, self.shape)]
+        self.flat = sum(c * s for c, s in zip(clipped, strides))  # (blocks, C); padding repeats a cell
+        self.cells = np.prod(np.minimum(self.size, self.shape - start), axis=1)  # real cells per block
         # Intervals of each dimension with the edge cells unbounded outwards.
         self.lo = [np.concatenate([[-np.inf], e[1:-1]]) for e in grid.edges]
         self.hi = [np.concatenate([e[1:-1], [np.inf]]) for e in grid.edges]
-        self._summarise(table)
+        self.actions = table.actions.reshape(grid.n_cells, *table.actions.shape[grid.n :])
+        self._summarise()
 
-    def _blocked(self, values: np.ndarray) -> np.ndarray:
-        """Per-cell ``values`` (grid shape, trailing dims allowed) as ``(blocks, cells per block, ...)``.
-
-        Short last blocks are padded by repeating their last cell, which changes no block's
-        set of values.
-        """
-        n = len(self.shape)
-        pad = [(0, int(c * b - k)) for c, b, k in zip(self.counts, self.size, self.shape)]
-        padded = np.pad(values, pad + [(0, 0)] * (values.ndim - n), mode="edge")
-        split = padded.reshape(*[v for c, b in zip(self.counts, self.size) for v in (c, b)], *values.shape[n:])
-        order = [*range(0, 2 * n, 2), *range(1, 2 * n, 2), *range(2 * n, split.ndim)]
-        return split.transpose(order).reshape(len(self.start), len(self.offsets), *values.shape[n:])
-
-    def _summarise(self, table: ActionTable) -> None:
-        blocked = self._blocked(table.actions)
+    def _summarise(self) -> None:
+        """Per block the actions present (discrete) or each component's range (continuous)."""
+        blocked = self.actions[self.flat]  # (blocks, C, ...); the repeated cells change nothing
         if self.spec.is_discrete:
-            self.values = np.unique(table.actions)
-            present = np.stack([(blocked == v).any(axis=1) for v in self.values])  # (V, blocks)
-            self.present = present
-            self.others = present.sum(axis=0)[None, :] - present > 0  # another action is present
+            self.values = np.unique(blocked)
+            self.present = np.stack([(blocked == v).any(axis=1) for v in self.values])  # (V, blocks)
+            self.others = self.present.sum(axis=0)[None, :] - self.present > 0  # another one too
         else:
             self.low_action = blocked.min(axis=1)  # (blocks, m)
             self.high_action = blocked.max(axis=1)
@@ -330,12 +324,10 @@ class TableSearch:
     def _block_flags(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Per state and block ``(B, blocks)``: may hold, surely holds, and holds only differing cells."""
         if self.spec.is_discrete:
-            k = np.searchsorted(self.values, actions)
-            k = np.minimum(k, len(self.values) - 1)
-            found = self.values[k] == actions
-            some = np.where(found[:, None], self.others[k], True)
-            only = np.where(found[:, None], ~self.present[k], True)
-            return some, some, only
+            k = np.minimum(np.searchsorted(self.values, actions), len(self.values) - 1)
+            found = (self.values[k] == actions)[:, None]  # an action absent from the table differs everywhere
+            some = np.where(found, self.others[k], True)
+            return some, some, np.where(found, ~self.present[k], True)
         tau = self.spec.tau
         a = actions[:, None, :]  # (B, 1, m)
         above, below = self.high_action[None] - a, a - self.low_action[None]  # (B, blocks, m)
@@ -362,19 +354,17 @@ class TableSearch:
     def nearest(self, states: np.ndarray, actions: np.ndarray) -> TableOutcome:
         """The nearest differing cell of each of ``states`` (``(B, n)``) with actions ``actions``."""
         b = len(states)
-        dists = self.distances(states)
-        lows, highs = [], []
-        for d, c, size in zip(dists, self.counts, self.size):
-            padded = np.pad(d, [(0, 0), (0, int(c * size) - d.shape[1])], mode="edge").reshape(b, c, size)
-            lows.append(padded.min(axis=2))  # (B, blocks_i)
-            highs.append(padded.max(axis=2))
-        lower, upper = self._combine(lows), self._combine(highs)  # (B, blocks)
+        # D_i with each dimension filled up to whole blocks by repeating its last cell.
+        dists = [np.pad(d, [(0, 0), (0, int(k - d.shape[1]))], mode="edge") for d, k in zip(self.distances(states), self.padded)]
+        per_block = [d.reshape(b, c, -1) for d, c in zip(dists, self.counts)]  # (B, blocks_i, b_i)
+        lower = self._combine([d.min(axis=2) for d in per_block])  # (B, blocks)
+        upper = self._combine([d.max(axis=2) for d in per_block])
         maybe, some, only = self._block_flags(actions)
         bound = np.minimum(np.where(only, lower, np.inf), np.where(some, upper, np.inf)).min(axis=1)  # (B,)
         best = _Best(b)
         evaluated = np.zeros(b, dtype=np.int64)
-        todo = maybe.copy()
-        rows, per_round = np.arange(b), 4
+        todo = maybe & (lower <= bound[:, None])
+        rows, per_round = np.arange(b), FIRST_ROUND_BLOCKS
         while len(rows):
             cand = todo[rows] & (lower[rows] <= bound[rows, None])  # (R, blocks)
             alive = cand.any(axis=1)
@@ -384,37 +374,33 @@ class TableSearch:
             k = min(per_round, cand.shape[1])
             key = np.where(cand, lower[rows], np.inf)
             pick = np.argpartition(key, k - 1, axis=1)[:, :k] if k < cand.shape[1] else np.indices(key.shape)[1]
-            take = np.take_along_axis(cand, pick, axis=1)  # (R, k)
-            r, j = np.nonzero(take)
-            row, block = rows[r], pick[r, j]  # (P,) pairs, grouped by row
+            r, j = np.nonzero(np.take_along_axis(cand, pick, axis=1))
+            row, block = rows[r], pick[r, j]  # (P,) pairs
             todo[row, block] = False
-            self._read_blocks(row, block, dists, actions, bound, best, evaluated)
+            np.add.at(evaluated, row, self.cells[block])
+            self._read_blocks(row, block, dists, actions, bound, best)
             bound = np.minimum(bound, best.total)
             per_round *= 2
-        radius = self.norm.root(best.total)
-        return TableOutcome(radius, best.cell(self.shape), evaluated)
+        return TableOutcome(self.norm.root(best.total), best.cell(self.shape), evaluated)
 
-    def _read_blocks(self, row, block, dists, actions, bound, best, evaluated) -> None:
+    def _read_blocks(self, row, block, dists, actions, bound, best) -> None:
         """Distances and actions of every cell of the ``(row, block)`` pairs; update ``best``."""
-        n = len(self.shape)
-        idx = self.start[block][:, None, :] + self.offsets[None]  # (P, C, n)
-        valid = (idx < self.shape).all(axis=2)  # (P, C)
-        idx = np.minimum(idx, self.shape - 1)
-        np.add.at(evaluated, row, valid.sum(axis=1))
-        gap = [d[row[:, None], idx[..., i]] for i, d in enumerate(dists)]  # n x (P, C)
-        total = self.norm.power(gap[0])
-        gaps = gap[0]
+        gap = [d.ravel().take(row[:, None] * d.shape[1] + ix[block]) for d, ix in zip(dists, self.index)]  # n x (P, C)
+        total, gaps = self.norm.power(gap[0]), gap[0]
         for g in gap[1:]:
             total = self.norm.combine(total, self.norm.power(g))
             gaps = gaps + g
-        cell_actions = self.table.actions[tuple(idx[..., i] for i in range(n))]  # (P, C, ...)
-        flat_actions = cell_actions.reshape(-1, *cell_actions.shape[2:])
-        reference = np.repeat(actions[row], idx.shape[1], axis=0)
-        differ = self.spec.differs(flat_actions, reference).reshape(valid.shape)
-        keep = valid & differ & (total <= bound[row][:, None])
-        p, c = np.nonzero(keep)
-        flat = np.ravel_multi_index(tuple(idx[p, c].T), tuple(self.shape))
-        best.update(row[p], total[p, c], gaps[p, c], flat)
+        flat = self.flat[block]  # (P, C)
+        near = total <= bound[row][:, None]  # only these can win
+        p, c = np.nonzero(near)
+        flat = flat[p, c]
+        differ = self.spec.differs(self.actions[flat], actions[row[p]])
+        p, c = p[differ], c[differ]
+        best.update(row[p], total[p, c], gaps[p, c], flat[differ])
+
+
+#: Blocks read per state in the first round (doubling in each later round).
+FIRST_ROUND_BLOCKS = 4
 
 
 class _Best:
