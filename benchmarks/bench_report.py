@@ -10,9 +10,11 @@ caches:
   or the re-render (``load_results`` + gates + ``write_report``). Imports are the same for both
   and are left out.
 * **command**: wall time of ``sarob-audit report ...`` against ``sarob-audit report --from ...``,
-  interpreter start and imports included.
+  interpreter start and imports included (the environment's own ``sarob-audit`` script, so no
+  version-manager shim is timed). ``sarob-audit --help`` is timed too: the start-up floor.
 
-It prints both ratios; the re-render's time is the median of ``--repeat`` runs.
+The four measurements are interleaved, one of each per round, so that a change in the machine's
+load falls on all of them alike; each time printed is the median over ``--repeat`` rounds.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ import json
 import statistics
 import subprocess
 import sys
+import sysconfig
 import tempfile
 import time
 from pathlib import Path
@@ -36,6 +39,9 @@ from sarob_audit.reports import (
     ReportConfig, build_report, evaluate, load_results, parse_gates, write_report,
 )
 from sarob_audit.reports.assemble import with_gates
+# The figures import matplotlib when they first draw: load it here, outside the timed work.
+import matplotlib.backends.backend_agg, matplotlib.backends.backend_svg, matplotlib.collections
+import matplotlib.colors, matplotlib.figure, matplotlib.patches
 
 mode, model, out, suite, episodes = sys.argv[1:6]
 gates = parse_gates(["certified@0.01>=0.5"])
@@ -58,11 +64,16 @@ def child(mode: str, model: str, out: Path, suite: str, episodes: int) -> float:
     return json.loads(done.stdout.strip().splitlines()[-1])["seconds"]
 
 
+def sarob_audit() -> list[str]:
+    """The environment's ``sarob-audit`` script, or the same entry point through ``-m``."""
+    script = Path(sysconfig.get_path("scripts")) / "sarob-audit"
+    return [str(script)] if script.is_file() else [sys.executable, "-m", "sarob_audit.cli"]
+
+
 def command(args: list[str]) -> float:
+    """Wall time of one ``sarob-audit ARGS`` process."""
     t0 = time.perf_counter()
-    subprocess.run(
-        ["sarob-audit", "report", *args, "--quiet"], capture_output=True, text=True, check=True
-    )
+    subprocess.run([*sarob_audit(), *args], capture_output=True, text=True, check=True)
     return time.perf_counter() - t0
 
 
@@ -75,30 +86,36 @@ def main() -> None:
         "--suite", default="", help="attack suite (default: the report's default attacks)"
     )
     parser.add_argument("--episodes", type=int, default=20)
-    parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--repeat", type=int, default=3, help="rounds (each runs all four)")
     a = parser.parse_args()
+    times: dict[str, list[float]] = {
+        k: [] for k in ("full", "again", "cli_full", "cli_again", "help")
+    }
     with tempfile.TemporaryDirectory() as tmp:
-        out = Path(tmp) / "report"
-        full = child("full", a.model, out, a.suite, a.episodes)
-        again = statistics.median(
-            child("rerender", a.model, out, a.suite, a.episodes) for _ in range(a.repeat)
-        )
-        cmd = [a.model] if a.model else []
-        cmd += ["--episodes", str(a.episodes), "--out", str(Path(tmp) / "cli")]
-        cmd += ["--suite", a.suite] if a.suite else []
-        cli_full = command(cmd)
-        cli_again = statistics.median(
-            command(["--from", str(Path(tmp) / "cli" / "results.json")]) for _ in range(a.repeat)
-        )
+        for i in range(a.repeat):
+            out, cli_out = Path(tmp) / f"work{i}", Path(tmp) / f"cli{i}"
+            times["full"].append(child("full", a.model, out, a.suite, a.episodes))
+            times["again"].append(child("rerender", a.model, out, a.suite, a.episodes))
+            cmd = ["report", *([a.model] if a.model else []), "--episodes", str(a.episodes)]
+            cmd += ["--suite", a.suite] if a.suite else []
+            times["cli_full"].append(command([*cmd, "--out", str(cli_out), "--quiet"]))
+            again = ["report", "--from", str(cli_out / "results.json"), "--quiet"]
+            times["cli_again"].append(command(again))
+            times["help"].append(command(["--help"]))
+    med = {k: statistics.median(v) for k, v in times.items()}
     print(
         f"model: {a.model or 'bundled default'}, episodes {a.episodes}, "
-        f"suite {a.suite or 'default'}"
+        f"suite {a.suite or 'default'}; median of {a.repeat} interleaved rounds"
     )
-    print(f"work:    full run {full:8.2f} s   re-render {again:6.3f} s   ratio {again / full:6.2%}")
     print(
-        f"command: full run {cli_full:8.2f} s   re-render {cli_again:6.3f} s   "
-        f"ratio {cli_again / cli_full:6.2%}"
+        f"work:    full run {med['full']:8.2f} s   re-render {med['again']:6.3f} s   "
+        f"ratio {med['again'] / med['full']:6.2%}"
     )
+    print(
+        f"command: full run {med['cli_full']:8.2f} s   re-render {med['cli_again']:6.3f} s   "
+        f"ratio {med['cli_again'] / med['cli_full']:6.2%}"
+    )
+    print(f"start-up: sarob-audit --help {med['help']:6.3f} s   ({' '.join(sarob_audit())})")
 
 
 if __name__ == "__main__":
