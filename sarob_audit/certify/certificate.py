@@ -221,7 +221,7 @@ class _Job:
 
 
 #: Global strategy: states searched in the swept table together, per call.
-TABLE_CHUNK = 512
+TABLE_CHUNK = 256
 
 
 def _search_table(job: _Job, s, actions, bar):

@@ -1,21 +1,25 @@
-"""Exact outward search for the nearest cell whose action differs from a state's action.
+"""Exact outward searches for the nearest cell whose action differs from a state's action.
 
 For a state ``s`` and dimension ``i`` let ``D_i[j]`` be the weighted distance from ``s_i`` to the
 ``j``-th cell interval of that dimension (0 for the state's own index, growing outwards, with
-edge intervals unbounded). The distance from ``s`` to cell ``y`` is then ``||(D_i[y_i])_i||_p``,
-so the cells within radius ``rho`` are found from per-dimension prefixes of the ``D_i`` sorted
-in increasing order: a box of index sets, filtered by the norm.
-
-The search grows ``rho`` in rounds. Each round evaluates exactly the cells with
-``rho_prev < dist <= rho`` (the ones not seen before) in one batch. The first round that meets a
-differing cell ends the search: every cell closer than it lies within ``rho`` and has been
-evaluated, so the nearest differing cell found is the exact certificate. If the next round
-would exceed the cell budget, the search stops and ``rho_prev`` is a sound lower bound (every
-cell within it has the state's action), flagged as not exact.
-
+edge intervals unbounded). The distance from ``s`` to cell ``y`` is then ``||(D_i[y_i])_i||_p``.
 Contributions are combined in "power space" (``x`` for l_inf with ``max``, ``x`` for l_1 and
 ``x^2`` for l_2 with ``+``), always in the same dimension order, so a cell's distance is the
-same float in every round and no cell is skipped or seen twice.
+same float whichever search reaches it.
+
+Two searches live here:
+
+* :func:`nearest_differing` (local strategy, one state, cells evaluated on demand) grows a
+  radius ``rho`` in rounds. The cells within ``rho`` are found from per-dimension prefixes of
+  the ``D_i`` sorted in increasing order: a box of index sets, filtered by the norm. Each round
+  evaluates exactly the cells with ``rho_prev < dist <= rho`` (the ones not seen before) in one
+  batch. The first round that meets a differing cell ends the search: every cell closer than
+  it lies within ``rho`` and has been evaluated, so the nearest differing cell found is the
+  exact certificate. If the next round would exceed the cell budget, the search stops and
+  ``rho_prev`` is a sound lower bound (every cell within it has the state's action), flagged
+  as not exact.
+* :class:`TableSearch` (global strategy, many states, a swept action table) bounds whole
+  blocks of cells at once and reads only the blocks that can still hold the answer.
 """
 
 from __future__ import annotations
@@ -129,124 +133,10 @@ def nearest_differing(
     return SearchOutcome(float("inf"), None, True, evaluated)
 
 
-def _box_ranges(dists: list[np.ndarray], thresholds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Per threshold and dimension, the index range ``{j : D_i[j] <= t}`` as ``first, last``.
-
-    ``D_i`` falls to 0 at the state's own index and rises on both sides, so the range is
-    contiguous; both ends come from one ``searchsorted`` per side. Shapes ``(T, n)``.
-    """
-    first, last = [], []
-    for d in dists:
-        c = int(np.argmin(d))
-        left = d[: c + 1][::-1]  # non-decreasing away from the state's index
-        right = d[c + 1 :]
-        first.append(c + 1 - np.searchsorted(left, thresholds, side="right"))
-        last.append(c + np.searchsorted(right, thresholds, side="right"))
-    return np.stack(first, axis=1), np.stack(last, axis=1)
-
-
-def table_search(
-    dists: list[np.ndarray],
-    norm: Norm,
-    differs_block: Callable[[tuple[slice, ...]], np.ndarray],
-    differs_cells: Callable[[np.ndarray], np.ndarray],
-) -> SearchOutcome:
-    """Exact nearest differing cell using a full action table (the global strategy).
-
-    The cells within l_inf distance ``t`` form an index box, a slice of the table, so
-    ``differs_block(box)`` answers "does any cell within ``t`` differ?" at C speed. A galloping
-    search over the per-dimension distance values finds the smallest such ``t``: that is the
-    l_inf certificate, and every differing cell in that box is at distance exactly ``t``. For
-    l_1 and l_2, the nearest differing cell of that box gives an upper bound ``U``; the cells of
-    the l_p ball of radius ``U`` are then enumerated (pruned, dimension by dimension) and looked
-    up, and the nearest differing one is exact. Ties go to the smallest sum of gaps.
-    """
-    thresholds = np.unique(np.concatenate(dists))
-    first, last = _box_ranges(dists, thresholds)
-
-    def box_at(k: int) -> tuple[slice, ...]:
-        return tuple(slice(int(a), int(b) + 1) for a, b in zip(first[k], last[k]))
-
-    # Gallop outwards from the smallest box (probes stay near the answer's size, never half
-    # the grid), then bisect between the last miss and the first hit.
-    top = len(thresholds) - 1
-    lo, step = 0, 1
-    while True:
-        probe = min(lo + step - 1, top)
-        if differs_block(box_at(probe)).any():
-            hi = probe
-            break
-        if probe == top:
-            return SearchOutcome(float("inf"), None, True, int(np.prod([len(d) for d in dists])))
-        lo, step = probe + 1, step * 2
-    while lo < hi:  # smallest threshold whose box holds a differing cell
-        mid = (lo + hi) // 2
-        if differs_block(box_at(mid)).any():
-            hi = mid
-        else:
-            lo = mid + 1
-    t = thresholds[lo]
-    box = box_at(lo)
-    block = differs_block(box)
-    power, cell = _nearest_in_box(dists, norm, box, block)
-    if norm is Norm.INF:
-        return SearchOutcome(float(t), cell, True, int(block.size))
-    # l_1 / l_2: every cell closer than this cell lies in the l_p ball of its distance.
-    reach = float(norm.root(power)) * (1 + 1e-12)
-    index = [np.flatnonzero(d <= reach) for d in dists]  # contiguous ranges: the ball's box
-    if np.prod([float(len(i)) for i in index]) <= DENSE_BOX_CELLS:
-        total, cells = _differing_in_box(dists, norm, index, power, differs_block)
-        looked = int(np.prod([len(i) for i in index]))
-    else:
-        pos, total = _ball([d[i] for d, i in zip(dists, index)], norm, power, cap=np.iinfo(np.int64).max)
-        cells = np.stack([index[i][pos[:, i]] for i in range(len(dists))], axis=1)  # (M, n)
-        hit = differs_cells(cells)
-        total, cells, looked = total[hit], cells[hit], len(hit)
-    best = _pick(total, cells, dists)
-    return SearchOutcome(float(norm.root(total[best])), cells[best], True, int(block.size + looked))
-
-
-#: l_1 / l_2 with a table: a ball whose bounding box has at most this many cells is read as one
-#: table slice (vectorised) instead of being enumerated cell by cell.
-DENSE_BOX_CELLS = 1 << 16
-
-
-def _differing_in_box(dists, norm: Norm, index, power: float, differs_block):
-    """Differing cells of the box ``index`` within power-space distance ``power``, in C order.
-
-    Returns ``(total (M,), cells (M, n))``: the same cells, order and float values as
-    enumerating the ball with :func:`_ball` and keeping the differing ones, because the
-    contributions are combined in the same dimension order.
-    """
-    n = len(dists)
-    box = tuple(slice(int(i[0]), int(i[-1]) + 1) for i in index)
-    total = np.zeros((1,) * n)
-    for k, (d, i) in enumerate(zip(dists, index)):
-        shape = [1] * n
-        shape[k] = len(i)
-        total = norm.combine(total, norm.power(d[i]).reshape(shape))  # broadcasts to the box
-    keep = differs_block(box) & (total <= power)
-    pos = np.nonzero(keep)
-    cells = np.stack([sl.start + p for sl, p in zip(box, pos)], axis=1)  # (M, n)
-    return total[keep], cells
-
-
 def _pick(total: np.ndarray, cells: np.ndarray, dists) -> int:
     """Index of the smallest ``total``; ties go to the smallest sum of per-dimension gaps."""
     gaps = np.sum([d[cells[:, i]] for i, d in enumerate(dists)], axis=0)
     return int(np.lexsort((gaps, total))[0])
-
-
-def _nearest_in_box(dists, norm: Norm, box, block) -> tuple[float, np.ndarray]:
-    """Power-space distance and index of the nearest flagged cell of a table box."""
-    pos = np.nonzero(block)
-    cells = np.stack([sl.start + p for sl, p in zip(box, pos)], axis=1)  # (M, n)
-    total = None
-    for i, d in enumerate(dists):
-        part = norm.power(d[cells[:, i]])
-        total = part if total is None else norm.combine(total, part)
-    best = _pick(total, cells, dists)
-    return float(total[best]), cells[best]
 
 
 @dataclass(frozen=True)
@@ -271,19 +161,30 @@ class TableSearch:
 
     The table is cut into blocks of ``b_i`` consecutive indices per dimension (the last block
     of a dimension may be shorter). For a state with per-dimension distances ``D_i`` (see
-    :func:`axis_distances`) a block's cells lie at distances between
+    :func:`axis_distances`) every cell of a block lies at distance at least
 
-        LB = combine_i power(min_{j in block_i} D_i[j])  and  UB = combine_i power(max_{j in block_i} D_i[j])
+        LB = combine_i power(min_{j in block_i} D_i[j])
 
     computed in the same dimension order as a cell's own distance, so ``LB`` is never above
-    the float distance of any cell of the block. Which blocks hold a cell of another action is
-    read from per-block summaries of the table. An upper bound on the answer comes from the
-    blocks that certainly hold a differing cell; then the blocks that may hold one are read in
-    increasing ``LB`` order, a few per state and round, all states of a round together, and a
-    state is done once every block left has ``LB`` above the best distance found. Blocks with
-    ``LB`` equal to it are still read, so ties are settled over all cells at that distance:
-    the smallest distance, then the smallest sum of per-dimension gaps, then the first cell in
-    C order (the same choice as :func:`nearest_differing`).
+    the float distance of any cell of the block, and the block's cell nearest to the state
+    lies exactly at ``LB``. Per-block summaries of the table say which blocks may hold a cell
+    of another action and which hold nothing else; the smallest ``LB`` of the latter is a first
+    upper bound. Then the blocks that may hold a differing cell are read in increasing ``LB``
+    order, a few per state and round (doubling each round), all states of a round together,
+    and a state is done once every block left has ``LB`` above the best distance found. Blocks
+    with ``LB`` equal to it are still read, so ties are settled over every differing cell at
+    that distance: the smallest distance, then the smallest sum of per-dimension gaps, then
+    the first cell in C order.
+
+    Example:
+        >>> from sarob_audit import AbstractPolicy, Grid
+        >>> from sarob_audit.certify import sweep
+        >>> pol = AbstractPolicy.mlp(Grid([0, 0], [1, 1], 0.125), (8,), 3, seed=1)
+        >>> table = sweep(pol)
+        >>> states = np.array([[0.3, 0.6], [0.9, 0.1]])
+        >>> out = TableSearch(table, pol.action, Norm.L2, np.ones(2)).nearest(states, table.lookup(pol.grid.cell_index(states)))
+        >>> out.radius.shape, out.cell.shape
+        ((2,), (2, 2))
     """
 
     def __init__(
@@ -321,19 +222,18 @@ class TableSearch:
             self.low_action = blocked.min(axis=1)  # (blocks, m)
             self.high_action = blocked.max(axis=1)
 
-    def _block_flags(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Per state and block ``(B, blocks)``: may hold, surely holds, and holds only differing cells."""
+    def _block_flags(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Per state and block ``(B, blocks)``: may hold a differing cell, holds only differing cells."""
         if self.spec.is_discrete:
             k = np.minimum(np.searchsorted(self.values, actions), len(self.values) - 1)
             found = (self.values[k] == actions)[:, None]  # an action absent from the table differs everywhere
-            some = np.where(found, self.others[k], True)
-            return some, some, np.where(found, ~self.present[k], True)
+            return np.where(found, self.others[k], True), np.where(found, ~self.present[k], True)
         tau = self.spec.tau
         a = actions[:, None, :]  # (B, 1, m)
         above, below = self.high_action[None] - a, a - self.low_action[None]  # (B, blocks, m)
         maybe = ((above > tau) | (below > tau)).any(axis=-1)
         only = ((-below > tau) | (-above > tau)).any(axis=-1)  # every cell is farther than tau
-        return maybe, only, only
+        return maybe, only
 
     def distances(self, states: np.ndarray) -> list[np.ndarray]:
         """``D_i`` of each state ``(B, K_i)``, the same floats as :func:`axis_distances`."""
@@ -358,9 +258,9 @@ class TableSearch:
         dists = [np.pad(d, [(0, 0), (0, int(k - d.shape[1]))], mode="edge") for d, k in zip(self.distances(states), self.padded)]
         per_block = [d.reshape(b, c, -1) for d, c in zip(dists, self.counts)]  # (B, blocks_i, b_i)
         lower = self._combine([d.min(axis=2) for d in per_block])  # (B, blocks)
-        upper = self._combine([d.max(axis=2) for d in per_block])
-        maybe, some, only = self._block_flags(actions)
-        bound = np.minimum(np.where(only, lower, np.inf), np.where(some, upper, np.inf)).min(axis=1)  # (B,)
+        maybe, only = self._block_flags(actions)
+        # A block of differing cells only holds a cell at exactly its LB: a first upper bound.
+        bound = np.where(only, lower, np.inf).min(axis=1)  # (B,)
         best = _Best(b)
         evaluated = np.zeros(b, dtype=np.int64)
         todo = maybe & (lower <= bound[:, None])
