@@ -16,11 +16,12 @@ order can never make it optimistic.
 
 Two strategies give the same numbers:
 
-* ``global`` sweeps every cell once (:func:`sarob_audit.certify.sweep.sweep`) and answers each
-  state by an outward search over the action table;
-* ``local`` runs the same outward search but evaluates the network on the cells it reaches,
-  in batches, with a per-state cell budget; when the budget runs out it returns a sound lower
-  bound marked ``exact=False``.
+* ``global`` sweeps every cell once (:func:`sarob_audit.certify.sweep.sweep`) and answers all
+  states together by a branch and bound over blocks of the action table
+  (:class:`sarob_audit.certify.search.TableSearch`);
+* ``local`` runs an outward search from each state's cell and evaluates the network on the
+  cells it reaches, in batches, with a per-state cell budget; when the budget runs out it
+  returns a sound lower bound marked ``exact=False``.
 """
 
 from __future__ import annotations
