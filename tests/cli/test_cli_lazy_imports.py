@@ -17,10 +17,7 @@ from typer.testing import CliRunner
 
 from sarob_audit.cli.app import COMMANDS, app, load_command
 
-#: Libraries no help screen should import.
-HEAVY = ("torch", "gymnasium", "matplotlib", "scipy")
-
-#: Runs the CLI on argv[1:] in-process and prints its exit code and the heavy modules loaded.
+#: Runs the CLI on argv[1:] and prints its exit code, its output and the heavy libraries loaded.
 CHILD = r"""
 import json, sys
 from typer.testing import CliRunner
@@ -34,7 +31,11 @@ print(json.dumps({"exit_code": result.exit_code, "heavy": heavy, "output": resul
 def run_fresh(*args: str) -> dict:
     """Run ``sarob-audit ARGS`` in a new interpreter; its exit code, output and heavy imports."""
     done = subprocess.run(
-        [sys.executable, "-c", CHILD, *args], capture_output=True, text=True, check=True, timeout=120
+        [sys.executable, "-c", CHILD, *args],
+        capture_output=True,
+        text=True,
+        check=True,
+        timeout=120,
     )
     return json.loads(done.stdout.strip().splitlines()[-1])
 
