@@ -221,17 +221,13 @@ class _Job:
         return nearest_differing(dists, self.norm, differs, budget=self.budget, min_batch=64)
 
 
-#: Global strategy: states searched in the swept table together, per call.
-TABLE_CHUNK = 256
-
-
 def _search_table(job: _Job, s, actions, bar):
     """Radius, cells evaluated and nearest differing cell of every state, from the table."""
     search = TableSearch(job.table, job.spec, job.norm, job.weights)
     radius, evaluated = np.empty(len(s)), np.empty(len(s), dtype=np.int64)
     cell = np.empty(s.shape, dtype=np.int64)
-    for start in range(0, len(s), TABLE_CHUNK):
-        part = slice(start, start + TABLE_CHUNK)
+    for start in range(0, len(s), search.batch):
+        part = slice(start, start + search.batch)
         out = search.nearest(s[part], actions[part])
         radius[part], evaluated[part], cell[part] = out.radius, out.evaluated, out.cell
         bar.advance(len(out.radius))

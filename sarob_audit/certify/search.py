@@ -151,9 +151,16 @@ class TableOutcome:
     """Cells whose action was read per state ``(B,)``."""
 
 
-#: Target number of cells per block of :class:`TableSearch` (the block count then stays near
-#: the number of cells per block, balancing the per-block bounds against the cells read).
+#: Target number of cells per block of :class:`TableSearch`: small blocks mean few cells read
+#: per state, but more blocks to bound.
 BLOCK_CELLS = 256
+
+#: At most about this many blocks (larger blocks on larger grids).
+MAX_BLOCKS = 1 << 16
+
+#: Most values of one working array of :class:`TableSearch` (states x blocks, or cells read
+#: in one round): bounds its memory whatever the grid.
+WORK_VALUES = 1 << 20
 
 
 class TableSearch:
@@ -194,16 +201,15 @@ class TableSearch:
         self.table, self.spec, self.norm = table, spec, norm
         self.weights = np.asarray(weights, dtype=np.float64)
         self.shape = np.asarray(grid.shape)
-        side = max(1, int(round((block_cells or BLOCK_CELLS) ** (1 / grid.n))))
+        cells = max(block_cells or BLOCK_CELLS, grid.n_cells / MAX_BLOCKS)
+        side = max(1, int(round(cells ** (1 / grid.n))))
         self.size = np.minimum(self.shape, side)  # b_i
         self.counts = -(-self.shape // self.size)  # blocks per dimension
         self.padded = self.counts * self.size  # indices per dimension, last blocks filled up
-        start = np.stack(np.unravel_index(np.arange(int(np.prod(self.counts))), self.counts), axis=1) * self.size
-        offsets = np.stack(np.unravel_index(np.arange(int(np.prod(self.size))), self.size), axis=1)
-        self.index = [start[:, i, None] + offsets[None, :, i] for i in range(grid.n)]  # n x (blocks, C)
-        strides = np.cumprod([1, *self.shape[:0:-1]])[::-1]
-        clipped = [np.minimum(ix, k - 1) for ix, k in zip(self.index, self.shape)]
-        self.flat = sum(c * s for c, s in zip(clipped, strides))  # (blocks, C); padding repeats a cell
+        self.n_blocks, self.block_cells = int(np.prod(self.counts)), int(np.prod(self.size))
+        self.block_index = list(np.unravel_index(np.arange(self.n_blocks), self.counts))  # n x (blocks,)
+        self.strides = np.cumprod([1, *self.shape[:0:-1]])[::-1]  # C order
+        start = np.stack(self.block_index, axis=1) * self.size
         self.cells = np.prod(np.minimum(self.size, self.shape - start), axis=1)  # real cells per block
         # Intervals of each dimension with the edge cells unbounded outwards.
         self.lo = [np.concatenate([[-np.inf], e[1:-1]]) for e in grid.edges]
@@ -211,16 +217,35 @@ class TableSearch:
         self.actions = table.actions.reshape(grid.n_cells, *table.actions.shape[grid.n :])
         self._summarise()
 
+    def _flat_cells(self, blocks: np.ndarray) -> np.ndarray:
+        """Flat cell numbers of ``blocks`` ``(P, C)``, in C order within each block.
+
+        A short last block is filled up by repeating its last index, so it holds some cells twice.
+        """
+        per_dim = [
+            np.minimum(ix[blocks, None] * b + np.arange(b), k - 1) * stride
+            for ix, b, k, stride in zip(self.block_index, self.size, self.shape, self.strides)
+        ]  # n x (P, b_i)
+        return _outer(per_dim, np.add)
+
     def _summarise(self) -> None:
         """Per block the actions present (discrete) or each component's range (continuous)."""
-        blocked = self.actions[self.flat]  # (blocks, C, ...); the repeated cells change nothing
+        step = max(1, WORK_VALUES // self.block_cells)
+        slabs = [self.actions[self._flat_cells(np.arange(a, min(a + step, self.n_blocks)))] for a in range(0, self.n_blocks, step)]
         if self.spec.is_discrete:
-            self.values = np.unique(blocked)
-            self.present = np.stack([(blocked == v).any(axis=1) for v in self.values])  # (V, blocks)
+            self.values = np.unique(self.actions)
+            self.present = np.concatenate(
+                [np.stack([(s == v).any(axis=1) for v in self.values]) for s in slabs], axis=1
+            )  # (V, blocks)
             self.others = self.present.sum(axis=0)[None, :] - self.present > 0  # another one too
         else:
-            self.low_action = blocked.min(axis=1)  # (blocks, m)
-            self.high_action = blocked.max(axis=1)
+            self.low_action = np.concatenate([s.min(axis=1) for s in slabs])  # (blocks, m)
+            self.high_action = np.concatenate([s.max(axis=1) for s in slabs])
+
+    @property
+    def batch(self) -> int:
+        """States to pass to :meth:`nearest` at a time (bounds the per-block arrays)."""
+        return max(1, WORK_VALUES // self.n_blocks)
 
     def _block_flags(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Per state and block ``(B, blocks)``: may hold a differing cell, holds only differing cells."""
@@ -240,24 +265,13 @@ class TableSearch:
         s = states.T[:, :, None]  # (n, B, 1)
         return [np.maximum(0.0, np.maximum(lo - si, si - hi)) / w for lo, hi, si, w in zip(self.lo, self.hi, s, self.weights)]
 
-    def _combine(self, parts: list[np.ndarray]) -> np.ndarray:
-        """``combine_i power(parts_i)`` over all blocks: ``(B, blocks)`` from ``(B, blocks_i)`` parts."""
-        n = len(parts)
-        total = None
-        for i, p in enumerate(parts):
-            shape = [p.shape[0]] + [1] * n
-            shape[1 + i] = p.shape[1]
-            term = self.norm.power(p).reshape(shape)
-            total = term if total is None else self.norm.combine(total, term)
-        return total.reshape(len(total), -1)
-
     def nearest(self, states: np.ndarray, actions: np.ndarray) -> TableOutcome:
         """The nearest differing cell of each of ``states`` (``(B, n)``) with actions ``actions``."""
         b = len(states)
         # D_i with each dimension filled up to whole blocks by repeating its last cell.
         dists = [np.pad(d, [(0, 0), (0, int(k - d.shape[1]))], mode="edge") for d, k in zip(self.distances(states), self.padded)]
         per_block = [d.reshape(b, c, -1) for d, c in zip(dists, self.counts)]  # (B, blocks_i, b_i)
-        lower = self._combine([d.min(axis=2) for d in per_block])  # (B, blocks)
+        lower = _outer([self.norm.power(d.min(axis=2)) for d in per_block], self.norm.combine)  # (B, blocks)
         maybe, only = self._block_flags(actions)
         # A block of differing cells only holds a cell at exactly its LB: a first upper bound.
         bound = np.where(only, lower, np.inf).min(axis=1)  # (B,)
@@ -271,32 +285,45 @@ class TableSearch:
             rows, cand = rows[alive], cand[alive]
             if not len(rows):
                 break
-            k = min(per_round, cand.shape[1])
+            k = max(1, min(per_round, cand.shape[1], WORK_VALUES // (len(rows) * self.block_cells)))
             key = np.where(cand, lower[rows], np.inf)
             pick = np.argpartition(key, k - 1, axis=1)[:, :k] if k < cand.shape[1] else np.indices(key.shape)[1]
             r, j = np.nonzero(np.take_along_axis(cand, pick, axis=1))
             row, block = rows[r], pick[r, j]  # (P,) pairs
             todo[row, block] = False
             np.add.at(evaluated, row, self.cells[block])
-            self._read_blocks(row, block, dists, actions, bound, best)
+            self._read_blocks(row, block, per_block, actions, bound, best)
             bound = np.minimum(bound, best.total)
             per_round *= 2
         return TableOutcome(self.norm.root(best.total), best.cell(self.shape), evaluated)
 
-    def _read_blocks(self, row, block, dists, actions, bound, best) -> None:
+    def _read_blocks(self, row, block, per_block, actions, bound, best) -> None:
         """Distances and actions of every cell of the ``(row, block)`` pairs; update ``best``."""
-        gap = [d.ravel().take(row[:, None] * d.shape[1] + ix[block]) for d, ix in zip(dists, self.index)]  # n x (P, C)
-        total, gaps = self.norm.power(gap[0]), gap[0]
-        for g in gap[1:]:
-            total = self.norm.combine(total, self.norm.power(g))
-            gaps = gaps + g
-        flat = self.flat[block]  # (P, C)
+        gap = [d[row, ix[block]] for d, ix in zip(per_block, self.block_index)]  # n x (P, b_i)
+        total = _outer([self.norm.power(g) for g in gap], self.norm.combine)  # (P, C)
+        gaps = _outer(gap, np.add)
+        flat = self._flat_cells(block)  # (P, C)
         near = total <= bound[row][:, None]  # only these can win
         p, c = np.nonzero(near)
         flat = flat[p, c]
         differ = self.spec.differs(self.actions[flat], actions[row[p]])
         p, c = p[differ], c[differ]
         best.update(row[p], total[p, c], gaps[p, c], flat[differ])
+
+
+def _outer(parts: list[np.ndarray], combine) -> np.ndarray:
+    """``combine`` of one entry of each part, for every choice: ``(R, prod L_i)`` from ``(R, L_i)``.
+
+    Folded in part order, the last part varying fastest (C order), as a cell's own distance is.
+    """
+    n = len(parts)
+    total = None
+    for i, p in enumerate(parts):
+        shape = [len(p)] + [1] * n
+        shape[1 + i] = p.shape[1]
+        term = p.reshape(shape)
+        total = term if total is None else combine(total, term)
+    return total.reshape(len(total), -1)
 
 
 #: Blocks read per state in the first round (doubling in each later round).

@@ -124,3 +124,14 @@ def test_no_differing_cell_anywhere_is_infinite():
         policy.net[-1].bias.copy_(torch.tensor([1.0, 0.0]))  # action 0 everywhere
     got = certify(policy, [[0.1, 0.2], [3.0, -1.0]], "2", table=sweep(policy))
     assert np.isinf(got.radius).all() and not got.has_witness.any()
+
+
+@pytest.mark.parametrize("norm", NORMS)
+def test_tight_memory_caps_give_the_same_answers(monkeypatch, norm):
+    # Few, large blocks; one state per batch; one block per round; the table summarised in slabs.
+    monkeypatch.setattr(search, "MAX_BLOCKS", 4)
+    monkeypatch.setattr(search, "WORK_VALUES", 64)
+    rng = np.random.default_rng(11)
+    policy = random_policy(3, seed=5, n_actions=3)
+    states = interesting_states(policy, rng, 10)
+    assert_same_as_enumeration(policy, sweep(policy), states, norm, rng.uniform(0.5, 2.0, size=3))
