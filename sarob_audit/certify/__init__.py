@@ -54,15 +54,16 @@ class _CallableModule(types.ModuleType):
 
     @property
     def sweep(self):
-        """The sweep function (the submodule of that name stays in ``sys.modules``)."""
-        from sarob_audit.certify.sweep import sweep
-
-        return sweep
+        """The sweep function, also once the submodule of that name is imported."""
+        value = self.__dict__.get("sweep")
+        if value is None or isinstance(value, types.ModuleType):
+            from sarob_audit.certify.sweep import sweep as value
+        return value
 
     @sweep.setter
-    def sweep(self, module) -> None:
-        # Importing the submodule ``sweep`` binds it here; the package attribute stays the function.
-        pass
+    def sweep(self, value) -> None:
+        # Importing the submodule ``sweep`` binds it here; the getter still gives the function.
+        self.__dict__["sweep"] = value
 
 
 sys.modules[__name__].__class__ = _CallableModule
