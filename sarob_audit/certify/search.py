@@ -189,13 +189,19 @@ class TableSearch:
         >>> pol = AbstractPolicy.mlp(Grid([0, 0], [1, 1], 0.125), (8,), 3, seed=1)
         >>> table = sweep(pol)
         >>> states = np.array([[0.3, 0.6], [0.9, 0.1]])
-        >>> out = TableSearch(table, pol.action, Norm.L2, np.ones(2)).nearest(states, table.lookup(pol.grid.cell_index(states)))
+        >>> search = TableSearch(table, pol.action, Norm.L2, np.ones(2))
+        >>> out = search.nearest(states, table.lookup(pol.grid.cell_index(states)))
         >>> out.radius.shape, out.cell.shape
         ((2,), (2, 2))
     """
 
     def __init__(
-        self, table: ActionTable, spec: ActionSpec, norm: Norm, weights: np.ndarray, block_cells: int | None = None
+        self,
+        table: ActionTable,
+        spec: ActionSpec,
+        norm: Norm,
+        weights: np.ndarray,
+        block_cells: int | None = None,
     ):
         grid = table.grid
         self.table, self.spec, self.norm = table, spec, norm
@@ -231,7 +237,10 @@ class TableSearch:
     def _summarise(self) -> None:
         """Per block the actions present (discrete) or each component's range (continuous)."""
         step = max(1, WORK_VALUES // self.block_cells)
-        slabs = [self.actions[self._flat_cells(np.arange(a, min(a + step, self.n_blocks)))] for a in range(0, self.n_blocks, step)]
+        slabs = [
+            self.actions[self._flat_cells(np.arange(a, min(a + step, self.n_blocks)))]
+            for a in range(0, self.n_blocks, step)
+        ]  # (blocks in the slab, C, ...)
         if self.spec.is_discrete:
             self.values = np.unique(self.actions)
             self.present = np.concatenate(
@@ -251,7 +260,8 @@ class TableSearch:
         """Per state and block ``(B, blocks)``: may hold a differing cell, holds only differing cells."""
         if self.spec.is_discrete:
             k = np.minimum(np.searchsorted(self.values, actions), len(self.values) - 1)
-            found = (self.values[k] == actions)[:, None]  # an action absent from the table differs everywhere
+            # An action absent from the table differs from every cell.
+            found = (self.values[k] == actions)[:, None]
             return np.where(found, self.others[k], True), np.where(found, ~self.present[k], True)
         tau = self.spec.tau
         a = actions[:, None, :]  # (B, 1, m)
@@ -263,15 +273,21 @@ class TableSearch:
     def distances(self, states: np.ndarray) -> list[np.ndarray]:
         """``D_i`` of each state ``(B, K_i)``, the same floats as :func:`axis_distances`."""
         s = states.T[:, :, None]  # (n, B, 1)
-        return [np.maximum(0.0, np.maximum(lo - si, si - hi)) / w for lo, hi, si, w in zip(self.lo, self.hi, s, self.weights)]
+        return [
+            np.maximum(0.0, np.maximum(lo - si, si - hi)) / w
+            for lo, hi, si, w in zip(self.lo, self.hi, s, self.weights)
+        ]
 
     def nearest(self, states: np.ndarray, actions: np.ndarray) -> TableOutcome:
         """The nearest differing cell of each of ``states`` (``(B, n)``) with actions ``actions``."""
         b = len(states)
         # D_i with each dimension filled up to whole blocks by repeating its last cell.
-        dists = [np.pad(d, [(0, 0), (0, int(k - d.shape[1]))], mode="edge") for d, k in zip(self.distances(states), self.padded)]
-        per_block = [d.reshape(b, c, -1) for d, c in zip(dists, self.counts)]  # (B, blocks_i, b_i)
-        lower = _outer([self.norm.power(d.min(axis=2)) for d in per_block], self.norm.combine)  # (B, blocks)
+        per_block = [
+            np.pad(d, [(0, 0), (0, int(k - d.shape[1]))], mode="edge").reshape(b, c, -1)
+            for d, k, c in zip(self.distances(states), self.padded, self.counts)
+        ]  # n x (B, blocks_i, b_i)
+        lower = _outer([self.norm.power(d.min(axis=2)) for d in per_block], self.norm.combine)
+        # lower: (B, blocks)
         maybe, only = self._block_flags(actions)
         # A block of differing cells only holds a cell at exactly its LB: a first upper bound.
         bound = np.where(only, lower, np.inf).min(axis=1)  # (B,)
@@ -285,9 +301,13 @@ class TableSearch:
             rows, cand = rows[alive], cand[alive]
             if not len(rows):
                 break
-            k = max(1, min(per_round, cand.shape[1], WORK_VALUES // (len(rows) * self.block_cells)))
+            fits = WORK_VALUES // (len(rows) * self.block_cells)
+            k = max(1, min(per_round, fits))
             key = np.where(cand, lower[rows], np.inf)
-            pick = np.argpartition(key, k - 1, axis=1)[:, :k] if k < cand.shape[1] else np.indices(key.shape)[1]
+            if k < cand.shape[1]:  # the k smallest LB of each row, in any order
+                pick = np.argpartition(key, k - 1, axis=1)[:, :k]
+            else:
+                pick = np.broadcast_to(np.arange(cand.shape[1]), cand.shape)
             r, j = np.nonzero(np.take_along_axis(cand, pick, axis=1))
             row, block = rows[r], pick[r, j]  # (P,) pairs
             todo[row, block] = False
@@ -339,6 +359,7 @@ class _Best:
         self.flat = np.full(b, -1, dtype=np.int64)
 
     def update(self, row, total, gaps, flat) -> None:
+        """Offer cells (one per entry, several per state allowed) to the states ``row``."""
         if not len(row):
             return
         order = np.lexsort((flat, gaps, total, row))
@@ -346,7 +367,8 @@ class _Best:
         first = np.r_[True, row[1:] != row[:-1]]
         row, total, gaps, flat = row[first], total[first], gaps[first], flat[first]
         t, g, f = self.total[row], self.gaps[row], self.flat[row]
-        better = (total < t) | ((total == t) & ((gaps < g) | ((gaps == g) & ((flat < f) | (f < 0)))))
+        tied = (total == t) & ((gaps < g) | ((gaps == g) & ((flat < f) | (f < 0))))
+        better = (total < t) | tied
         row = row[better]
         self.total[row], self.gaps[row], self.flat[row] = total[better], gaps[better], flat[better]
 

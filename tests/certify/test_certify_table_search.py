@@ -22,7 +22,8 @@ def interesting_states(policy, rng, count):
     """Random states (some outside the bounds), then states on cell edges and one ulp either side."""
     grid = policy.grid
     span = grid.high_array - grid.low_array
-    states = [rng.uniform(grid.low_array - 0.5 * span, grid.high_array + 0.5 * span, size=(count, grid.n))]
+    low, high = grid.low_array - 0.5 * span, grid.high_array + 0.5 * span
+    states = [rng.uniform(low, high, size=(count, grid.n))]
     for i, e in enumerate(grid.edges):
         base = rng.uniform(grid.low_array, grid.high_array, size=(len(e), grid.n))
         for shifted in (np.nextafter(e, -np.inf), e, np.nextafter(e, np.inf)):
@@ -70,7 +71,8 @@ def assert_same_as_enumeration(policy, table, states, norm, w, spec=None):
             continue
         assert got.witness_cell[k].tolist() == cell.tolist(), (k, s)
         lo, hi = policy.grid.cell_region(cell[None])
-        assert np.array_equal(got.witness[k], np.minimum(np.maximum(s, lo[0]), np.nextafter(hi[0], -np.inf)))
+        closest = np.minimum(np.maximum(s, lo[0]), np.nextafter(hi[0], -np.inf))
+        assert np.array_equal(got.witness[k], closest)
     assert got.all_exact
     return got
 
@@ -95,7 +97,8 @@ def test_ties_on_a_symmetric_grid(norm):
     policy = AbstractPolicy.mlp(grid, (8,), 3, seed=3)
     centres = grid.cell_centre(np.random.default_rng(0).integers(0, 8, size=(30, 3)))
     edges = np.random.default_rng(1).integers(0, 9, size=(30, 3)) * 0.125
-    got = assert_same_as_enumeration(policy, sweep(policy), np.concatenate([centres, edges]), norm, np.ones(3))
+    states = np.concatenate([centres, edges])
+    got = assert_same_as_enumeration(policy, sweep(policy), states, norm, np.ones(3))
     assert np.isfinite(got.radius).sum() > 30  # the policy has several actions here
 
 
