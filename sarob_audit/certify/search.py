@@ -253,8 +253,8 @@ class TableSearch:
 
     @property
     def batch(self) -> int:
-        """States to pass to :meth:`nearest` at a time (bounds the per-block arrays)."""
-        return max(1, WORK_VALUES // self.n_blocks)
+        """States to pass to :meth:`nearest` at a time (bounds its per-block and per-cell arrays)."""
+        return max(1, WORK_VALUES // max(self.n_blocks, self.block_cells))
 
     def _block_flags(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Per state and block ``(B, blocks)``: may hold a differing cell, holds only differing cells."""
