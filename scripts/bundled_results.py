@@ -32,6 +32,9 @@ from sarob_audit.serialize import write_atomic
 
 SCRIPT = "scripts/bundled_results.py"
 
+#: The environments of the paper's Table I.
+TABLE1_ENVS = ("MountainCar-v0", "sarob_audit/B1-v0", "Pendulum-v1", "sarob_audit/ACC-v0")
+
 #: The robust model's return may fall short of the nominal one by this share ...
 RETURN_SHARE = 0.10
 #: ... or by this many reward units, whichever is larger (returns near zero).
@@ -123,6 +126,11 @@ def render(pairs: list[tuple[Measured, Measured]], single: list[str], args, seco
         lines += [f"- `{m.name}`: `{m.command}`"]
     if single:
         lines += ["", "Bundled without a twin (not compared): " + ", ".join(f"`{s}`" for s in single)]
+    paired = {nom.env_id for nom, _ in pairs}
+    missing = [env for env in TABLE1_ENVS if env not in paired]
+    if missing:
+        lines += ["", "Table I environments without a bundled pair: "
+                  + ", ".join(f"`{env}`" for env in missing) + "."]
     return "\n".join(lines) + "\n"
 
 

@@ -12,4 +12,8 @@ cd "$(dirname "$0")/.."
 
 # Mountain Car, DQN (the robust model is the product's default model).
 sarob-audit train --env MountainCar-v0 --algo dqn --steps 120000 --seed 0 --out sarob_audit/data/mountaincar-dqn-nominal.pt
-sarob-audit train --env MountainCar-v0 --algo dqn --robust-k 0.9 --target-radius 0.03 --margin 0.1 --ramp 0.25,0.5 --steps 120000 --seed 0 --out sarob_audit/data/mountaincar-dqn-robust.pt
+sarob-audit train --env MountainCar-v0 --algo dqn --robust-k 0.8 --target-radius 0.035 --margin 0.1 --ramp 0.25,0.5 --steps 120000 --seed 0 --out sarob_audit/data/mountaincar-dqn-robust.pt
+
+# ACC, DDPG (continuous acceleration; actions within 0.1 of each other count as the same).
+sarob-audit train --env sarob_audit/ACC-v0 --algo ddpg --action-tau 0.1 --steps 20000 --seed 0 --out sarob_audit/data/acc-ddpg-nominal.pt
+sarob-audit train --env sarob_audit/ACC-v0 --algo ddpg --robust-k 0.3 --target-radius 1.0 --ramp 0.25,0.5 --action-tau 0.1 --steps 20000 --seed 0 --out sarob_audit/data/acc-ddpg-robust.pt

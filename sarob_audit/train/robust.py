@@ -44,7 +44,7 @@ the true nearest differing cell of the table in use.
 >>> import torch
 >>> from sarob_audit.core.policy import ActionSpec
 >>> q = torch.tensor([[1.0, 0.9, 0.0]], requires_grad=True)  # a cell that prefers action 0
->>> float(robust_loss(q, torch.tensor([1]), ActionSpec.discrete(3), margin=0.2, n_states=1))
+>>> float(robust_loss(q, torch.tensor([1]), ActionSpec.discrete(3), margin=0.2, n_states=1).detach())
 0.30000001192092896
 """
 

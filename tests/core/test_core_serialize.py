@@ -28,3 +28,14 @@ def test_library_versions_name_python_and_torch():
     versions = library_versions()
     assert {"python", "torch", "numpy", "sarob-audit"} <= set(versions)
     assert library_versions(("no-such-distribution-xyz",))["no-such-distribution-xyz"] == "not installed"
+
+
+def test_atomic_writes_get_the_usual_file_mode(tmp_path):
+    import os
+
+    mask = os.umask(0o022)
+    try:
+        path = write_atomic(tmp_path / "x.txt", "hello")
+    finally:
+        os.umask(mask)
+    assert path.stat().st_mode & 0o777 == 0o644

@@ -134,13 +134,14 @@ def test_granularity_trains_three_grids_and_writes_their_rows(granularity, tmp_p
     assert granularity.main(argv) == 0
     md = out.read_text(encoding="utf-8")
     assert "$ python scripts/granularity.py --steps 300" in md
-    assert "k = 0.9" in md and "300 environment steps" in md
+    k = granularity.BUNDLED_ROBUST.k  # the default model's recorded objective
+    assert f"k = {k:g}" in md and "300 environment steps" in md
     for g, shape in (
         ("(0.1, 0.01)", "18x14"),
         ("(0.05, 0.005)", "36x28"),
         ("(0.025, 0.0025)", "72x56"),
     ):
-        assert f"| {g} | {shape} | SaRob (k = 0.9) |" in md
+        assert f"| {g} | {shape} | SaRob (k = {k:g}) |" in md
         assert f"| {g} | {shape} | nominal (k = 1) |" in md
     assert "Gaussian σ=0.06" in md and "PGD ε=0.01 (50 steps)" in md
     assert md.count("no consistency violation") == 6
@@ -158,13 +159,15 @@ def test_granularity_models_share_seed_and_budget_and_differ_in_grid(granularity
         log=lambda *_: None,
     )
     assert [r.grid.shape for r in table.runs] == [(18, 14), (9, 7)]
-    assert [r.k for r in table.runs] == [0.9, 0.9]  # the default model's objective
+    k, radius = granularity.BUNDLED_ROBUST.k, granularity.BUNDLED_ROBUST.target_radius
+    assert [r.k for r in table.runs] == [k, k]  # the default model's objective
     assert table.steps == 200 and table.seed == 4
     saved = sorted(p.name for p in tmp_path.glob("*.pt"))
     assert saved == ["mountaincar-dqn-robust-g18x14.pt", "mountaincar-dqn-robust-g9x7.pt"]
     md = granularity.render_markdown(table)
     assert "nominal (k = 1)" not in md
-    assert "(0.15, 1.5) on the (0.2, 0.02) grid" in md  # radius 0.03 in cells of 0.2 and 0.02
+    cells = f"({radius / 0.2:.3g}, {radius / 0.02:.3g}) on the (0.2, 0.02) grid"
+    assert cells in md  # the target radius in cells of 0.2 and 0.02
 
 
 def test_granularity_refuses_a_grid_that_does_not_divide(granularity, tmp_path, capsys):
