@@ -12,6 +12,7 @@ The public API::
 import importlib
 
 from sarob_audit.errors import SarobError
+from sarob_audit.lazy import lazy_exports
 
 #: Public name -> the module that defines it, loaded on first use so that light modules (the
 #: command line's options, re-rendering a report) import without torch.
@@ -43,15 +44,10 @@ __all__ = [
 ]
 
 
+_lazy_getattr, __dir__ = lazy_exports(globals(), _HOMES)
+
+
 def __getattr__(name: str):
     if name == "certify":  # the sub-package, callable as the certify function
         return importlib.import_module("sarob_audit.certify")
-    if name not in _HOMES:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(_HOMES[name]), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(__all__))
+    return _lazy_getattr(name)

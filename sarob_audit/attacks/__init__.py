@@ -13,7 +13,7 @@ consistency check (:mod:`.consistency`), the suite loader (:mod:`.suite`) and th
     doc = attack_document(report)        # the sarob-audit/attack JSON document
 """
 
-import importlib
+from sarob_audit.lazy import lazy_exports
 
 #: Public name -> the module that defines it; loaded on first use, so that the light modules
 #: (:mod:`.kinds`, :mod:`.settings`) import without torch.
@@ -34,16 +34,7 @@ _HOMES = {
 }
 
 
-def __getattr__(name: str):
-    if name not in _HOMES:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(_HOMES[name]), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(__all__))
+__getattr__, __dir__ = lazy_exports(globals(), _HOMES)
 
 
 __all__ = [

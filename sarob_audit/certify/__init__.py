@@ -13,10 +13,11 @@ The names below are loaded on first use, so that importing a light module of thi
 (:mod:`.norms`, :mod:`.strategy`) does not import torch.
 """
 
-import importlib
 import inspect
 import sys
 import types
+
+from sarob_audit.lazy import lazy_exports
 
 __all__ = ["ActionTable", "Certificates", "Norm", "Strategy", "certify", "sweep"]
 
@@ -30,18 +31,13 @@ _HOMES = {
 }
 
 
+_lazy_getattr, __dir__ = lazy_exports(globals(), _HOMES)
+
+
 def __getattr__(name: str):
     if name == "__signature__":
         return inspect.signature(__getattr__("certify"))
-    if name not in _HOMES:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(_HOMES[name]), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(__all__))
+    return _lazy_getattr(name)
 
 
 class _CallableModule(types.ModuleType):

@@ -9,7 +9,7 @@
 * :mod:`.output`: the atomic report folder and the CI job summary.
 """
 
-import importlib
+from sarob_audit.lazy import lazy_exports
 
 #: Public name -> the module that defines it, loaded on first use: re-rendering a report needs
 #: neither the certification code (torch) nor, for text output, matplotlib.
@@ -32,16 +32,7 @@ _HOMES = {
 }
 
 
-def __getattr__(name: str):
-    if name not in _HOMES:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(_HOMES[name]), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(__all__))
+__getattr__, __dir__ = lazy_exports(globals(), _HOMES)
 
 
 __all__ = [
