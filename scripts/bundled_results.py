@@ -65,8 +65,14 @@ def measure(name: str, path: Path, episodes: int, seed: int) -> Measured:
     cert = certify(policy, rollout.states, "inf")
     tau = None if policy.action.is_discrete else policy.action.tau
     return Measured(
-        name, policy.env_id, str(policy.info.get("algo", "?")), "x".join(map(str, policy.grid.shape)), tau,
-        np.asarray(rollout.returns, dtype=float), cert.radius, str(policy.info.get("command", "")),
+        name,
+        policy.env_id,
+        str(policy.info.get("algo", "?")),
+        "x".join(map(str, policy.grid.shape)),
+        tau,
+        np.asarray(rollout.returns, dtype=float),
+        cert.radius,
+        str(policy.info.get("command", "")),
     )
 
 
@@ -111,9 +117,13 @@ def render(pairs: list[tuple[Measured, Measured]], single: list[str], args, seco
             f"{rob.returns.mean():.1f} ± {rob.returns.std():.1f} | {'yes' if kept else 'no'} | "
             f"{fmt(nom.median)} | {fmt(rob.median)} | {fmt(ratio, 3)}x |"
         )
-    lines += ["", "## States and certificates per model", "",
-              "| model | states | min cert. | median cert. | mean cert. | min return |",
-              "| --- | --- | --- | --- | --- | --- |"]
+    lines += [
+        "",
+        "## States and certificates per model",
+        "",
+        "| model | states | min cert. | median cert. | mean cert. | min return |",
+        "| --- | --- | --- | --- | --- | --- |",
+    ]
     for m in (m for pair in pairs for m in pair):
         finite = m.radius[np.isfinite(m.radius)]
         mean = fmt(float(finite.mean())) if finite.size else "inf"
@@ -125,12 +135,19 @@ def render(pairs: list[tuple[Measured, Measured]], single: list[str], args, seco
     for m in (m for pair in pairs for m in pair):
         lines += [f"- `{m.name}`: `{m.command}`"]
     if single:
-        lines += ["", "Bundled without a twin (not compared): " + ", ".join(f"`{s}`" for s in single)]
+        lines += [
+            "",
+            "Bundled without a twin (not compared): " + ", ".join(f"`{s}`" for s in single),
+        ]
     paired = {nom.env_id for nom, _ in pairs}
     missing = [env for env in TABLE1_ENVS if env not in paired]
     if missing:
-        lines += ["", "Table I environments without a bundled pair: "
-                  + ", ".join(f"`{env}`" for env in missing) + "."]
+        lines += [
+            "",
+            "Table I environments without a bundled pair: "
+            + ", ".join(f"`{env}`" for env in missing)
+            + ".",
+        ]
     return "\n".join(lines) + "\n"
 
 
@@ -147,9 +164,15 @@ def main() -> int:
         if name.endswith("-nominal") and name.removesuffix("-nominal") + "-robust" in models:
             twin = name.removesuffix("-nominal") + "-robust"
             print(f"measuring {name} and {twin} ...", file=sys.stderr)
-            pairs.append((measure(name, path, args.episodes, args.seed),
-                          measure(twin, models[twin], args.episodes, args.seed)))
-        elif not name.endswith("-robust") or name.removesuffix("-robust") + "-nominal" not in models:
+            pairs.append(
+                (
+                    measure(name, path, args.episodes, args.seed),
+                    measure(twin, models[twin], args.episodes, args.seed),
+                )
+            )
+        elif (
+            not name.endswith("-robust") or name.removesuffix("-robust") + "-nominal" not in models
+        ):
             single.append(name)
     text = render(pairs, single, args, time.perf_counter() - t0)
     if args.out:

@@ -4,9 +4,9 @@ against robustness?
 For each of three granularities a certificate-guided DQN policy (and, as a reference, a nominal
 one) is trained in-process with :mod:`sarob_audit.train`, all with the same seed and budget and
 the certificate-guided ones with the same robust objective; only the grid differs. Each model
-is then run through the Mountain Car Table I suite (``attacks/table1-mountaincar.toml``: clean
-episodes, Gaussian noise, PGD with 50 steps) on the same seeded episodes, and the median exact
-l_inf certificate over the states it visits is recorded::
+is then run through the Mountain Car Table I suite (``attacks/table1-mountaincar.toml``
+without its Robust Sarsa rows: clean episodes, Gaussian noise, PGD with 50 steps) on the same
+seeded episodes, and the median exact l_inf certificate over the states it visits is recorded::
 
     nice python scripts/granularity.py --episodes 20 --seed 0 --out docs/granularity.md
 
@@ -18,6 +18,7 @@ across grids even though each grid has its own cells.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import shlex
 import sys
@@ -28,7 +29,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from sarob_audit.attacks import AttackReport, Suite, load_suite, run_attacks
+from sarob_audit.attacks import AttackKind, AttackReport, Suite, load_suite, run_attacks
 from sarob_audit.certify.certificate import certify
 from sarob_audit.certify.norms import Norm
 from sarob_audit.certify.sweep import sweep
@@ -154,6 +155,9 @@ def build_table(
     robust = (robust or BUNDLED_ROBUST).validate()
     objectives = [robust] + ([RobustConfig(k=1.0)] if nominal else [])
     suite = load_suite(SUITE)
+    suite = dataclasses.replace(
+        suite, specs=tuple(s for s in suite.specs if s.kind is not AttackKind.RS)
+    )
     grids = [default_grid(ENV_ID, g) for g in granularities]  # refuse a bad one before training
     runs = []
     budget = None
@@ -263,7 +267,9 @@ def _intro(t: GranularityTable) -> list[str]:
         f"steps). Only the grid differs"
         + (", and the nominal models (k = 1) show what the grid alone does." if t.nominal else "."),
         "",
-        f"Each model ran the suite `attacks/{t.suite.path.name}` on the same {t.episodes} seeded "
+        f"Each model ran the Gaussian and PGD rows of the suite `attacks/{t.suite.path.name}` "
+        "(its Robust Sarsa rows are left out: they would train a critic per model) on the same "
+        f"{t.episodes} seeded "
         f"episodes (episode i reset with seed {t.seed} + i). Budgets are a fraction of each grid "
         "dimension's range (the suite's `weights = \"range\"`); gradient attacks use straight-"
         "through (BPDA) gradients through the layer. Wall time of this run: "

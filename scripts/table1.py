@@ -4,7 +4,8 @@ For Mountain Car, B1, Pendulum and ACC, every ``<prefix>-nominal`` / ``<prefix>-
 checkpoints in the models folder (by default the bundled ones) is run through the environment's
 shipped Table I suite (``attacks/table1-*.toml``): the clean episodes, Gaussian noise at the
 paper's three sigmas, and PGD (Mountain Car) or Robust Sarsa (the others) at the paper's three
-budgets. Both models of a pair run on the same seeded episodes. Next to the returns the script
+budgets, then the other of the two gradient attacks at the same budgets (columns the paper does
+not have, marked "-" in its rows). Both models of a pair run on the same seeded episodes. Next to the returns the script
 records the median exact l_inf certificate over the states each model visits, and writes one
 Markdown file that puts our two rows beside the paper's Nominal and SARob rows::
 
@@ -57,7 +58,7 @@ ENVIRONMENTS = (
 
 #: The paper's Table I, Nominal and SARob rows only (mean, std), copied from the paper. The
 #: columns are the clean run and then the suite's budgets in file order; ``budgets`` lets the
-#: script check that the shipped suite still asks for the paper's settings.
+#: script check that the shipped suite still starts with the paper's settings (it may add more).
 # fmt: off
 PAPER = {
     "MountainCar-v0": {
@@ -142,7 +143,7 @@ def check_suite_matches_paper(suite: Suite) -> None:
     """Refuse a suite whose budgets are no longer the paper's (the columns would be mislabelled)."""
     want = PAPER[suite.env_id]["budgets"]
     have = tuple((s.kind.value, s.budget) for s in suite.specs)
-    if have != want:
+    if have[: len(want)] != want:
         raise UsageError(
             f"{suite.path.name} asks for {have} but the paper's Table I has {want}: "
             "restore the suite or update the paper columns in " + SCRIPT
@@ -468,6 +469,11 @@ def _our_cells(run: ModelRun, specs) -> list[str]:
     return cells
 
 
+def _paper_cells(values, specs) -> list[str]:
+    """The paper's row; attacks the suite adds after the paper's columns get "-" (not in it)."""
+    return [_ms(*v) for v in values] + ["-"] * (1 + len(specs) - len(values))
+
+
 def _row(cells: list[str]) -> str:
     return "| " + " | ".join(cells) + " |"
 
@@ -488,8 +494,8 @@ def render_pair(res: PairResult, episodes: int) -> list[str]:
         _row(["---"] * len(header)),
         _row(["Nominal (ours)", *_our_cells(res.nominal, res.specs)]),
         _row(["SaRob (ours)", *_our_cells(res.robust, res.specs)]),
-        _row(["Nominal (paper)", *[_ms(*v) for v in paper["Nominal"]]]),
-        _row(["SARob (paper)", *[_ms(*v) for v in paper["SARob"]]]),
+        _row(["Nominal (paper)", *_paper_cells(paper["Nominal"], res.specs)]),
+        _row(["SARob (paper)", *_paper_cells(paper["SARob"], res.specs)]),
         "",
         _comparison(res),
         "",
@@ -533,8 +539,8 @@ def _comparison(res: PairResult) -> str:
     p_hi, p_eq, p_lo = _tally([m for m, _ in paper["SARob"]], [m for m, _ in paper["Nominal"]])
     return (
         f"Mean return of SaRob (ours) against Nominal (ours): higher in {hi}, equal in {eq}, "
-        f"lower in {lo} of the columns (the paper's SARob against its Nominal: higher in "
-        f"{p_hi}, equal in {p_eq}, lower in {p_lo})."
+        f"lower in {lo} of our {hi + eq + lo} columns (the paper's SARob against its Nominal: "
+        f"higher in {p_hi}, equal in {p_eq}, lower in {p_lo} of its {p_hi + p_eq + p_lo})."
     )
 
 
