@@ -14,3 +14,9 @@ def sb3_zip(tmp_path):
         return write_zip(tmp_path / name, data, torch_bytes(dict(tensors)))
 
     return make
+
+
+@pytest.fixture(autouse=True)
+def sb3_log_dir(tmp_path, monkeypatch):
+    """stable-baselines3 makes a log folder for every ``learn``; keep it in the test's tmp_path."""
+    monkeypatch.setenv("SB3_LOGDIR", str(tmp_path / "sb3-logs"))
