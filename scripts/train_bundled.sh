@@ -17,3 +17,7 @@ sarob-audit train --env MountainCar-v0 --algo dqn --robust-k 0.8 --target-radius
 # ACC, DDPG (continuous acceleration; actions within 0.1 of each other count as the same).
 sarob-audit train --env sarob_audit/ACC-v0 --algo ddpg --action-tau 0.1 --steps 20000 --seed 0 --out sarob_audit/data/acc-ddpg-nominal.pt
 sarob-audit train --env sarob_audit/ACC-v0 --algo ddpg --robust-k 0.3 --target-radius 1.0 --ramp 0.25,0.5 --action-tau 0.1 --steps 20000 --seed 0 --out sarob_audit/data/acc-ddpg-robust.pt
+
+# Pendulum, DDPG (torques within 1.0 of each other, a quarter of the +-2 range, count as the same).
+sarob-audit train --env Pendulum-v1 --algo ddpg --action-tau 1.0 --steps 30000 --seed 0 --out sarob_audit/data/pendulum-ddpg-nominal.pt
+sarob-audit train --env Pendulum-v1 --algo ddpg --robust-k 0.3 --target-radius 0.1 --ramp 0.25,0.5 --action-tau 1.0 --steps 30000 --seed 0 --out sarob_audit/data/pendulum-ddpg-robust.pt
