@@ -25,7 +25,7 @@ _RECORDED = (
     ("cells_per_state", "--cells-per-state"), ("ramp", "--ramp"), ("norm", "--norm"),
     ("weights", "--weights"),
     ("action_tau", "--action-tau"), ("granularity", "--granularity"), ("hidden", "--hidden"),
-    ("lr", "--lr"),
+    ("lr", "--lr"), ("exploring_starts", "--exploring-starts"),
     ("steps", "--steps"), ("seed", "--seed"), ("out_path", "--out"),
     ("eval_episodes", "--eval-episodes"), ("eval_seed", "--eval-seed"),
 )
@@ -90,6 +90,7 @@ def train(
     granularity: str = typer.Option(None, "--granularity", help="Grid cell widths: one number or one per dimension (default: the env's grid)."),
     hidden: str = typer.Option(None, "--hidden", help="Hidden layer widths, e.g. 64,64."),
     lr: float = typer.Option(None, "--lr", help="Learning rate (default: the preset)."),
+    exploring_starts: float = typer.Option(None, "--exploring-starts", help="DDPG/SAC: share of training episodes that start anywhere in the observation box (needs reset(options={'state': ...}))."),
     steps: int = typer.Option(None, "--steps", help="Environment steps (default: the preset)."),
     seed: int = typer.Option(0, "--seed", help="Seeds the network, exploration, replay and environment."),
     eval_episodes: int = typer.Option(20, "--eval-episodes", help="Seeded episodes to evaluate after training (0: skip)."),
@@ -116,6 +117,7 @@ def train(
         hidden=_ints(hidden, "--hidden") if hidden else None,
         learning_rate=lr,
         action_tau=action_tau,
+        exploring_starts=exploring_starts,
         robust=robust,
     )
     config = build_config(request)

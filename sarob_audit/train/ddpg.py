@@ -83,6 +83,10 @@ class DDPGConfig:
     """Gradient steps per round."""
     exploration_noise: float = 0.1
     """Std of the Gaussian action noise, as a share of each action's half-range."""
+    exploring_starts: float = 0.0
+    """Share of training episodes (after the first) that start from a state drawn uniformly
+    in the observation box, through ``reset(options={"state": ...})``, instead of the
+    environment's initial set; evaluation always uses the initial set. 0 turns it off."""
     action_tau: float = 0.0
     """Certificates treat actions within this l_inf distance as the same (stored in the
     checkpoint's action spec); the robust term pushes only cells beyond it."""
@@ -111,6 +115,10 @@ class DDPGConfig:
             raise ConfigError(f"gamma must lie in [0, 1], got {self.gamma}")
         if not 0.0 < self.polyak <= 1.0:
             raise ConfigError(f"polyak must lie in (0, 1], got {self.polyak}")
+        if not 0.0 <= self.exploring_starts <= 1.0:
+            raise ConfigError(
+                f"exploring starts must be a share in [0, 1] of the episodes, got {self.exploring_starts}"
+            )
         self.robust.validate()
         return self
 
@@ -273,6 +281,8 @@ def train(config: DDPGConfig, *, seed: int, progress: Progress | None = None) ->
         progress: optional progress reporter (one bar over the environment steps).
     """
     config = config.validate()
+    if config.exploring_starts:
+        check_exploring_starts(config.env_id)
     progress = progress or null_progress()
     with torch_threads(config.threads), progress.task("training ddpg", total=config.steps) as bar:
         return _train(config, seed, bar)
@@ -322,7 +332,7 @@ def _train(config: DDPGConfig, seed: int, bar) -> TrainResult:
         if terminated or truncated:
             returns.append(episode_return)
             episode_return = 0.0
-            next_obs, _ = env.reset()
+            next_obs = reset_episode(env, config.exploring_starts, rng)
             next_cell = grid.cell_index(next_obs)[0]
             next_feats = grid.features(next_cell[None])[0]
         obs, cell, feats = next_obs, next_cell, next_feats
@@ -388,6 +398,42 @@ def _train(config: DDPGConfig, seed: int, bar) -> TrainResult:
         selected_step=selected,
         validation=tuple(validation),
     )
+
+
+def reset_episode(env, exploring_starts: float, rng: np.random.Generator) -> np.ndarray:
+    """The next training episode's first observation: with probability ``exploring_starts``
+    an exploring start, else the environment's own reset (``rng`` is untouched at 0)."""
+    if exploring_starts and rng.random() < exploring_starts:
+        return exploring_start(env, rng)
+    return env.reset()[0]
+
+
+def check_exploring_starts(env_id: str) -> None:
+    """Raise the :class:`ConfigError` of :func:`exploring_start` before training, not during."""
+    env = make_env(env_id)
+    try:
+        exploring_start(env, np.random.default_rng(0))
+    finally:
+        env.close()
+
+
+def exploring_start(env, rng: np.random.Generator) -> np.ndarray:
+    """Reset ``env`` to a state drawn uniformly in its observation box.
+
+    Raises:
+        ConfigError: If the box is unbounded or the environment ignores the requested state.
+    """
+    low, high = env.observation_space.low, env.observation_space.high
+    if not (np.isfinite(low).all() and np.isfinite(high).all()):
+        raise ConfigError(f"exploring starts need a bounded observation space, got {env.observation_space}")
+    state = rng.uniform(low, high)
+    obs, _ = env.reset(options={"state": state})
+    if not np.allclose(obs, state):
+        raise ConfigError(
+            f"exploring starts need an environment whose reset(options={{'state': ...}}) starts "
+            f"from that state; {env.spec.id if env.spec else env} does not"
+        )
+    return obs
 
 
 def validation_return(policy: AbstractPolicy, config: DDPGConfig) -> float:

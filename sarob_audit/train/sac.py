@@ -56,7 +56,13 @@ from sarob_audit.train.common import (
     recent_mean,
     torch_threads,
 )
-from sarob_audit.train.ddpg import Batch, ReplayBuffer, critic_value
+from sarob_audit.train.ddpg import (
+    Batch,
+    ReplayBuffer,
+    check_exploring_starts,
+    critic_value,
+    reset_episode,
+)
 from sarob_audit.train.robust import CertificateGuide, RobustConfig, combine, eq6_loss, robust_loss
 
 #: The log-std head's output is squashed into this range.
@@ -104,6 +110,9 @@ class SACConfig:
     action_tau: float = 0.0
     """Certificates treat actions within this l_inf distance as the same (stored in the
     checkpoint's action spec); the robust term pushes only cells beyond it."""
+    exploring_starts: float = 0.0
+    """Share of training episodes (after the first) that start anywhere in the observation
+    box, as for DDPG (:func:`sarob_audit.train.ddpg.reset_episode`). 0 turns it off."""
     robust: RobustConfig = field(default_factory=RobustConfig)
     """The certificate-guided term on the actor's mean action; ``robust.k = 1`` is nominal SAC."""
     eval_every: int = 0
@@ -130,6 +139,10 @@ class SACConfig:
             raise ConfigError(f"gamma must lie in [0, 1], got {self.gamma}")
         if not 0.0 < self.polyak <= 1.0:
             raise ConfigError(f"polyak must lie in (0, 1], got {self.polyak}")
+        if not 0.0 <= self.exploring_starts <= 1.0:
+            raise ConfigError(
+                f"exploring starts must be a share in [0, 1] of the episodes, got {self.exploring_starts}"
+            )
         if self.target_entropy is not None and not math.isfinite(self.target_entropy):
             raise ConfigError(f"target_entropy must be a finite number, got {self.target_entropy}")
         self.robust.validate()
@@ -305,6 +318,8 @@ def train(config: SACConfig, *, seed: int, progress: Progress | None = None) -> 
         progress: optional progress reporter (one bar over the environment steps).
     """
     config = config.validate()
+    if config.exploring_starts:
+        check_exploring_starts(config.env_id)
     progress = progress or null_progress()
     with torch_threads(config.threads), progress.task("training sac", total=config.steps) as bar:
         return _train(config, seed, bar)
@@ -357,7 +372,7 @@ def _train(config: SACConfig, seed: int, bar) -> TrainResult:
         if terminated or truncated:
             returns.append(episode_return)
             episode_return = 0.0
-            next_obs, _ = env.reset()
+            next_obs = reset_episode(env, config.exploring_starts, rng)
             next_cell = grid.cell_index(next_obs)[0]
             next_feats = grid.features(next_cell[None])[0]
         obs, cell, feats = next_obs, next_cell, next_feats
