@@ -21,3 +21,7 @@ sarob-audit train --env sarob_audit/ACC-v0 --algo ddpg --robust-k 0.3 --target-r
 # Pendulum, DDPG (torques within 1.0 of each other, a quarter of the +-2 range, count as the same).
 sarob-audit train --env Pendulum-v1 --algo ddpg --action-tau 1.0 --steps 30000 --seed 0 --out sarob_audit/data/pendulum-ddpg-nominal.pt
 sarob-audit train --env Pendulum-v1 --algo ddpg --robust-k 0.3 --target-radius 0.1 --ramp 0.25,0.5 --action-tau 1.0 --steps 30000 --seed 0 --out sarob_audit/data/pendulum-ddpg-robust.pt
+
+# B1, PPO (continuous control u; controls within 0.1 of each other count as the same).
+sarob-audit train --env sarob_audit/B1-v0 --algo ppo --action-tau 0.1 --lr 0.001 --steps 200000 --seed 0 --out sarob_audit/data/b1-ppo-nominal.pt
+sarob-audit train --env sarob_audit/B1-v0 --algo ppo --robust-k 0.5 --target-radius 0.2 --ramp 0.25,0.5 --action-tau 0.1 --lr 0.001 --steps 200000 --seed 0 --out sarob_audit/data/b1-ppo-robust.pt
