@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from sarob_audit.attacks.interface import Attack, AttackContext, Perturbed
+from sarob_audit.envs.rollout import to_env_action
 from sarob_audit.errors import ConfigError
 from sarob_audit.progress import Progress
 
@@ -95,13 +96,6 @@ def env_factory(policy, env: str | Callable[[], Any] | None = None) -> Callable[
             raise ConfigError(f"cannot make environment {env_id!r}: {exc}") from None
 
     return make
-
-
-def to_env_action(policy, action: np.ndarray):
-    """A policy action in the form ``env.step`` expects."""
-    if policy.action.is_discrete:
-        return int(action)
-    return np.asarray(action, dtype=np.float32)
 
 
 def run_episodes(

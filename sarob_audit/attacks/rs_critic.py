@@ -40,7 +40,6 @@ import numpy as np
 import torch
 from torch import nn
 
-from sarob_audit.attacks.episodes import to_env_action
 from sarob_audit.attacks.gradient import few_threads_for
 from sarob_audit.attacks.interface import AttackContext
 from sarob_audit.attacks.qfunction import Layout, QFunction, StateInput
@@ -53,6 +52,7 @@ from sarob_audit.attacks.settings import (
 )
 from sarob_audit.core.checkpoint import policy_sha256, torch_save_atomic
 from sarob_audit.core.policy import AbstractPolicy, build_network, mlp_arch
+from sarob_audit.envs.rollout import to_env_action
 from sarob_audit.errors import ConfigError
 from sarob_audit.models import bundled_dir
 

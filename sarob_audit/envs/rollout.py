@@ -1,7 +1,7 @@
 """Seeded greedy rollouts that record every state a policy acted on.
 
 Certificates are most informative on the states a policy actually visits. :func:`collect_states`
-runs a policy greedily (``policy.act``, no exploration noise) for a number of episodes and
+runs a policy greedily (its own actions, no exploration noise) for a number of episodes and
 returns those states in order, with each episode's return and length.
 
 Episode ``i`` is reset with seed ``seed + i`` and then runs without further randomness from this
@@ -99,7 +99,8 @@ def collect_states(
     env = make_env(env_id)
     try:
         _check_compatible(policy, env, env_id)
-        runs = [_run_episode(policy, env, seed + i, max_steps) for i in range(episodes)]
+        act = _acting(policy)
+        runs = [_run_episode(act, policy, env, seed + i, max_steps) for i in range(episodes)]
     finally:
         env.close()
     n = policy.grid.n
@@ -114,8 +115,29 @@ def collect_states(
     )
 
 
+def _acting(policy: Policy):
+    """``states -> actions`` as attack episodes compute them, so both see the same trajectories.
+
+    An abstraction-layer policy whose grid certification would sweep (the ``auto`` rule) acts by
+    a lookup in its swept action table, as attack episodes do; any other policy by ``act``. (A
+    network evaluated on one row and on a batch may differ in the last bits of a continuous
+    action, and a trajectory can carry that difference on.)
+    """
+    from sarob_audit.core.policy import AbstractPolicy
+
+    if not isinstance(policy, AbstractPolicy):
+        return policy.act
+    from sarob_audit.certify.certificate import Strategy, resolve_strategy
+    from sarob_audit.certify.sweep import sweep
+
+    if resolve_strategy(policy.grid, Strategy.AUTO) is not Strategy.GLOBAL:
+        return policy.act
+    table = sweep(policy)
+    return lambda states: table.lookup(policy.grid.cell_index(policy.grid.check_states(states)))
+
+
 def _run_episode(
-    policy: Policy, env: gymnasium.Env, seed: int, max_steps: int | None
+    act, policy: Policy, env: gymnasium.Env, seed: int, max_steps: int | None
 ) -> tuple[list[np.ndarray], float]:
     """One greedy episode: the observations acted on and the return."""
     obs, _ = env.reset(seed=seed)
@@ -125,13 +147,19 @@ def _run_episode(
     while not done and (max_steps is None or len(seen) < max_steps):
         state = np.asarray(obs, dtype=np.float64)  # (n,)
         seen.append(state)
-        action = policy.act(state[None, :])[0]  # scalar or (m,)
-        if policy.action.is_discrete:
-            action = int(action)
-        obs, reward, terminated, truncated, _ = env.step(action)
+        action = act(state[None, :])[0]  # scalar or (m,)
+        obs, reward, terminated, truncated, _ = env.step(to_env_action(policy, action))
         total += float(reward)
         done = terminated or truncated
     return seen, total
+
+
+def to_env_action(policy: Policy, action: np.ndarray):
+    """A policy action in the form ``env.step`` expects: an int, or float32 like every
+    continuous action space here (so episodes run by any command see the same rewards)."""
+    if policy.action.is_discrete:
+        return int(action)
+    return np.asarray(action, dtype=np.float32)
 
 
 def _check_counts(episodes: int, max_steps: int | None) -> None:
