@@ -175,3 +175,14 @@ def fold_normalizer(net: torch.nn.Sequential, arch: dict) -> torch.nn.Sequential
         state["0.weight"], state["0.bias"] = w.float(), b.float()
     plain.load_state_dict(state)
     return plain.eval()
+
+
+def validation_return(policy, config) -> float:
+    """Mean greedy return over a config's validation episodes (``eval_episodes`` episodes from
+    ``eval_seed``, seeds disjoint from the usual evaluation seeds)."""
+    from sarob_audit.envs.rollout import collect_states
+
+    roll = collect_states(
+        policy, config.env_id, episodes=config.eval_episodes, seed=config.eval_seed
+    )
+    return roll.mean_return

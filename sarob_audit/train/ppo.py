@@ -63,6 +63,7 @@ from sarob_audit.train.common import (
     normalized_mlp,
     recent_mean,
     torch_threads,
+    validation_return,
 )
 from sarob_audit.train.robust import CertificateGuide, RobustConfig, combine, eq6_loss, robust_loss
 
@@ -489,12 +490,6 @@ def _load_actor_state(nets: Networks, state: dict) -> None:
             nets.log_std.copy_(state["log_std"])
 
 
-def validation_return(policy: AbstractPolicy, config: PPOConfig) -> float:
-    """Mean greedy return over the validation episodes (seeds disjoint from evaluation's)."""
-    from sarob_audit.envs.rollout import collect_states
-
-    roll = collect_states(policy, config.env_id, episodes=config.eval_episodes, seed=config.eval_seed)
-    return roll.mean_return
 
 
 def _log_row(step, returns, last, batch_states, guide, rc) -> TrainLog:

@@ -55,6 +55,7 @@ from sarob_audit.train.common import (
     normalized_mlp,
     recent_mean,
     torch_threads,
+    validation_return,
 )
 from sarob_audit.train.ddpg import (
     Batch,
@@ -448,12 +449,6 @@ def _train(config: SACConfig, seed: int, bar) -> TrainResult:
     )
 
 
-def validation_return(policy: AbstractPolicy, config: SACConfig) -> float:
-    """Mean greedy (mean-action) return over the validation episodes."""
-    from sarob_audit.envs.rollout import collect_states
-
-    roll = collect_states(policy, config.env_id, episodes=config.eval_episodes, seed=config.eval_seed)
-    return roll.mean_return
 
 
 def _log_row(step, returns, last, batch_states, guide, rc, alpha) -> TrainLog:
