@@ -186,3 +186,33 @@ def validation_return(policy, config) -> float:
         policy, config.env_id, episodes=config.eval_episodes, seed=config.eval_seed
     )
     return roll.mean_return
+
+
+def log_row(step, returns, last, batch_states, guide, rc, exploration: float) -> TrainLog:
+    """One training log row; resets the per-row counters in ``last``.
+
+    Exact certificates of ``batch_states`` (the last batch; ``None`` before learning starts)
+    give Eq. 6 and the median certificate, so the log shows Eq. 6 beside the surrogate that is
+    trained (``last["surrogate"]``). ``exploration`` is the algorithm's exploration figure.
+    """
+    from sarob_audit.train.robust import eq6_loss
+
+    eq6 = median = below = float("nan")
+    if batch_states is not None:
+        radii = guide.certificates(batch_states)
+        eq6, median = eq6_loss(radii), float(np.median(radii))
+        below = float(np.mean(radii < rc.target_radius))
+    pairs = last["pairs"] / max(1, last["updates"])
+    last["pairs"] = last["updates"] = 0
+    return TrainLog(
+        step=step,
+        episodes=len(returns),
+        recent_return=recent_mean(returns),
+        loss_nominal=last["nominal"],
+        loss_surrogate=last["surrogate"],
+        eq6=eq6,
+        median_certificate=median,
+        below_target=below,
+        robust_pairs=pairs,
+        exploration=exploration,
+    )

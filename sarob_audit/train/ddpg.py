@@ -42,12 +42,12 @@ from sarob_audit.train.common import (
     TrainResult,
     check_positive,
     fold_normalizer,
+    log_row,
     normalized_mlp,
-    recent_mean,
     torch_threads,
     validation_return,
 )
-from sarob_audit.train.robust import CertificateGuide, RobustConfig, combine, eq6_loss, robust_loss
+from sarob_audit.train.robust import CertificateGuide, RobustConfig, combine, robust_loss
 
 
 @dataclass(frozen=True)
@@ -372,7 +372,8 @@ def _train(config: DDPGConfig, seed: int, bar) -> TrainResult:
         # --- log: exact certificates (and Eq. 6) on the last batch --------------------------
         if (step + 1) % config.log_every == 0 or step + 1 == config.steps:
             recent = None if batch_states is None else batch_states[-config.batch_size :]
-            history.append(_log_row(step + 1, returns, last, recent, guide, rc, config))
+            row = log_row(step + 1, returns, last, recent, guide, rc, config.exploration_noise)
+            history.append(row)
 
         # --- select: keep the actor that does best on held-out validation episodes ----------
         if config.eval_every and (step + 1) % config.eval_every == 0:
@@ -435,27 +436,3 @@ def exploring_start(env, rng: np.random.Generator) -> np.ndarray:
             f"from that state; {env.spec.id if env.spec else env} does not"
         )
     return obs
-
-
-
-
-def _log_row(step, returns, last, batch_states, guide, rc, config) -> TrainLog:
-    eq6 = median = below = float("nan")
-    if batch_states is not None:
-        radii = guide.certificates(batch_states)
-        eq6, median = eq6_loss(radii), float(np.median(radii))
-        below = float(np.mean(radii < rc.target_radius))
-    pairs = last["pairs"] / max(1, last["updates"])
-    last["pairs"] = last["updates"] = 0
-    return TrainLog(
-        step=step,
-        episodes=len(returns),
-        recent_return=recent_mean(returns),
-        loss_nominal=last["nominal"],
-        loss_surrogate=last["surrogate"],
-        eq6=eq6,
-        median_certificate=median,
-        below_target=below,
-        robust_pairs=pairs,
-        exploration=config.exploration_noise,
-    )

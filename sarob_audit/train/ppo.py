@@ -60,12 +60,12 @@ from sarob_audit.train.common import (
     TrainResult,
     check_positive,
     fold_normalizer,
+    log_row,
     normalized_mlp,
-    recent_mean,
     torch_threads,
     validation_return,
 )
-from sarob_audit.train.robust import CertificateGuide, RobustConfig, combine, eq6_loss, robust_loss
+from sarob_audit.train.robust import CertificateGuide, RobustConfig, combine, robust_loss
 
 
 @dataclass(frozen=True)
@@ -391,7 +391,8 @@ def _train(config: PPOConfig, seed: int, bar) -> TrainResult:
             # --- log: exact certificates (and Eq. 6) on the last minibatch -------------------
             log_due = step % config.log_every == 0 or step == config.steps
             if log_due and t < length - 1:  # at a rollout's end, log after its update instead
-                history.append(_log_row(step, returns, last, batch_states, guide, rc))
+                row = log_row(step, returns, last, batch_states, guide, rc, last["exploration"])
+                history.append(row)
 
             # --- select: keep the actor that does best on held-out validation episodes -------
             if config.eval_every and step % config.eval_every == 0:
@@ -449,7 +450,8 @@ def _train(config: PPOConfig, seed: int, bar) -> TrainResult:
             float(entropy) if spec.is_discrete else float(nets.log_std.detach().exp().mean())
         )
         if log_due:
-            history.append(_log_row(step, returns, last, batch_states, guide, rc))
+            row = log_row(step, returns, last, batch_states, guide, rc, last["exploration"])
+            history.append(row)
 
     env.close()
     selected = config.steps
@@ -488,27 +490,3 @@ def _load_actor_state(nets: Networks, state: dict) -> None:
     if nets.log_std is not None:
         with torch.no_grad():
             nets.log_std.copy_(state["log_std"])
-
-
-
-
-def _log_row(step, returns, last, batch_states, guide, rc) -> TrainLog:
-    eq6 = median = below = float("nan")
-    if batch_states is not None:
-        radii = guide.certificates(batch_states)
-        eq6, median = eq6_loss(radii), float(np.median(radii))
-        below = float(np.mean(radii < rc.target_radius))
-    pairs = last["pairs"] / max(1, last["updates"])
-    last["pairs"] = last["updates"] = 0
-    return TrainLog(
-        step=step,
-        episodes=len(returns),
-        recent_return=recent_mean(returns),
-        loss_nominal=last["nominal"],
-        loss_surrogate=last["surrogate"],
-        eq6=eq6,
-        median_certificate=median,
-        below_target=below,
-        robust_pairs=pairs,
-        exploration=last["exploration"],
-    )

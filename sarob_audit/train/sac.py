@@ -52,8 +52,8 @@ from sarob_audit.train.common import (
     TrainResult,
     check_positive,
     fold_normalizer,
+    log_row,
     normalized_mlp,
-    recent_mean,
     torch_threads,
     validation_return,
 )
@@ -64,7 +64,7 @@ from sarob_audit.train.ddpg import (
     critic_value,
     reset_episode,
 )
-from sarob_audit.train.robust import CertificateGuide, RobustConfig, combine, eq6_loss, robust_loss
+from sarob_audit.train.robust import CertificateGuide, RobustConfig, combine, robust_loss
 
 #: The log-std head's output is squashed into this range.
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
@@ -420,7 +420,7 @@ def _train(config: SACConfig, seed: int, bar) -> TrainResult:
         if (step + 1) % config.log_every == 0 or step + 1 == config.steps:
             recent = None if batch_states is None else batch_states[-config.batch_size :]
             alpha = float(nets.log_alpha.detach().exp())
-            history.append(_log_row(step + 1, returns, last, recent, guide, rc, alpha))
+            history.append(log_row(step + 1, returns, last, recent, guide, rc, alpha))
 
         # --- select: keep the actor that does best on held-out validation episodes ----------
         if config.eval_every and (step + 1) % config.eval_every == 0:
@@ -446,28 +446,4 @@ def _train(config: SACConfig, seed: int, bar) -> TrainResult:
         seconds=time.perf_counter() - t0,
         selected_step=selected,
         validation=tuple(validation),
-    )
-
-
-
-
-def _log_row(step, returns, last, batch_states, guide, rc, alpha) -> TrainLog:
-    eq6 = median = below = float("nan")
-    if batch_states is not None:
-        radii = guide.certificates(batch_states)
-        eq6, median = eq6_loss(radii), float(np.median(radii))
-        below = float(np.mean(radii < rc.target_radius))
-    pairs = last["pairs"] / max(1, last["updates"])
-    last["pairs"] = last["updates"] = 0
-    return TrainLog(
-        step=step,
-        episodes=len(returns),
-        recent_return=recent_mean(returns),
-        loss_nominal=last["nominal"],
-        loss_surrogate=last["surrogate"],
-        eq6=eq6,
-        median_certificate=median,
-        below_target=below,
-        robust_pairs=pairs,
-        exploration=alpha,
     )
