@@ -220,8 +220,11 @@ class CertificateGuide:
         #   max(0, sign(o) * (c_o - f)),   f = s - (L + k g)   (the offset inside its own cell),
         # with c_o = o g above the state's cell and (o + 1) g below it. It is exact for edge
         # cells too (their unbounded outer side faces away from every state that reaches them).
-        self._sign = np.sign(self.offsets).astype(np.float64)  # (S, n)
-        self._corner = np.where(self.offsets > 0, self.offsets, self.offsets + 1) * g / self.weights
+        # Both are stored dimension-major, (n, S), so that the per-query gather and the norm
+        # over dimensions run on contiguous (A, C) planes instead of a tiny trailing axis.
+        self._sign = np.ascontiguousarray(np.sign(self.offsets).T, dtype=np.float64)  # (n, S)
+        corner = np.where(self.offsets > 0, self.offsets, self.offsets + 1) * g / self.weights
+        self._corner = np.ascontiguousarray(corner.T)  # (n, S)
         self._strides = np.array([int(np.prod(grid.shape[i + 1 :])) for i in range(grid.n)])
         self.uses_table = grid.n_cells <= TABLE_LIMIT
         self.table: ActionTable | None = None
@@ -299,8 +302,14 @@ class CertificateGuide:
         pos, cells_a = pos[active], cells[active]
         # Exact weighted distance from each active state to each listed cell.
         frac = (s[active] - (grid.low_array + cells_a * grid.granularity_array)) / self.weights
-        gap = np.maximum(0.0, self._sign[pos] * (self._corner[pos] - frac[:, None, :]))  # (A, C, n)
-        dist = self.norm.of(gap)  # (A, C)
+        frac = frac.T[:, :, None]  # (n, A, 1)
+        sign, corner = np.take(self._sign, pos, axis=1), np.take(self._corner, pos, axis=1)
+        gap = np.maximum(0.0, sign * (corner - frac))  # (n, A, C)
+        # The norm over dimensions, accumulated plane by plane in dimension order.
+        dist = self.norm.power(gap[0])  # (A, C)
+        for plane in gap[1:]:
+            dist = self.norm.combine(dist, self.norm.power(plane))
+        dist = self.norm.root(dist)
         dist[(pos < 0) | (dist >= radius)] = np.inf
         keep = min(self.config.cells_per_state, dist.shape[1])
         if 0 < keep < dist.shape[1]:
