@@ -96,6 +96,7 @@ def test_table1_both_models_share_seeds_and_render_what_was_measured(table1, mod
         episodes=2,
         seed=5,
         envs=("mountaincar",),
+        rs_training={"train_steps": 10, "data_episodes": 2},  # the suite's RS rows, cheaply
         max_steps=6,
         log=lambda *_: None,
     )
