@@ -26,10 +26,10 @@ from sarob_audit.attacks.interface import AttackContext, AttackKind, ThreatModel
 from sarob_audit.attacks.report import AttackReport, RunResult, is_gradient
 from sarob_audit.attacks.settings import AttackSpec
 from sarob_audit.attacks.uniform import RandomConfig
-from sarob_audit.certify.certificate import Strategy, resolve_strategy
+from sarob_audit.certify.certificate import Strategy, action_table
 from sarob_audit.certify.document import weights_kind
 from sarob_audit.certify.norms import Norm, resolve_weights
-from sarob_audit.certify.sweep import ActionTable, sweep
+from sarob_audit.certify.sweep import ActionTable
 from sarob_audit.core.card import model_card
 from sarob_audit.core.policy import AbstractPolicy
 from sarob_audit.errors import ConfigError, ConsistencyError
@@ -112,21 +112,6 @@ def run_attacks(
             progress=progress,
             strict=strict,
         )
-
-
-def action_table(
-    policy: AbstractPolicy, strategy: Strategy | str, table: ActionTable | None, progress: Progress
-) -> ActionTable | None:
-    """The run's action table: the given one, a fresh sweep (global), or None (local)."""
-    if table is not None:
-        if table.grid != policy.grid or table.action.kind is not policy.action.kind:
-            raise ConfigError(
-                "the action table was swept from another grid or action space than this policy"
-            )
-        return table
-    if resolve_strategy(policy.grid, strategy) is Strategy.LOCAL:
-        return None
-    return sweep(policy, progress=progress)
 
 
 def _run(

@@ -119,6 +119,34 @@ def resolve_strategy(grid, strategy: Strategy | str) -> Strategy:
     return strategy
 
 
+def action_table(
+    policy: AbstractPolicy,
+    strategy: Strategy | str = Strategy.AUTO,
+    table: ActionTable | None = None,
+    progress: Progress | None = None,
+) -> ActionTable | None:
+    """The action table a run certifies and acts with: ``table`` (checked against ``policy``),
+    a fresh sweep (the global strategy) or ``None`` (local).
+
+    Certification, attack episodes and greedy rollouts all take their actions from it, so one
+    run sweeps once and every part of it sees the same actions.
+    """
+    if table is not None:
+        _check_table(table, policy.grid, policy.action)
+        return table
+    if resolve_strategy(policy.grid, strategy) is Strategy.LOCAL:
+        return None
+    check_sweepable(policy.grid, MAX_SWEEP_CELLS)
+    return sweep(policy, progress=progress or null_progress())
+
+
+def _check_table(table: ActionTable, grid, spec) -> None:
+    if table.grid != grid or table.action.kind is not spec.kind or table.action.size != spec.size:
+        raise ConfigError(
+            "the action table was swept from another grid or action space than this policy"
+        )
+
+
 def _few_threads(cell_actions):
     """``cell_actions`` on one torch thread for the local search's small batches."""
 
@@ -183,11 +211,10 @@ def certify(
     swept_here = 0.0
     if strategy is Strategy.GLOBAL:
         if table is None:
-            check_sweepable(grid, MAX_SWEEP_CELLS)
-            table = sweep(policy, progress=progress)
+            table = action_table(policy, strategy, progress=progress)
             swept_here = table.seconds
-        elif table.grid != grid or table.action.kind is not spec.kind or table.action.size != spec.size:
-            raise ConfigError("the action table was swept from another grid or action space than this policy")
+        else:
+            _check_table(table, grid, spec)
         job = _Job(grid, spec, norm, w, strategy, int(cell_budget), table.lookup, table)
     else:
         job = _Job(grid, spec, norm, w, strategy, int(cell_budget), _few_threads(policy.cell_actions), None)

@@ -51,12 +51,20 @@ def _is_numeric_row(line: str) -> bool:
 
 
 def visited_states(
-    policy, episodes: int, seed: int, *, no_env_hint: str = "pass --states FILE to certify given states"
+    policy,
+    episodes: int,
+    seed: int,
+    *,
+    table=None,
+    strategy="auto",
+    no_env_hint: str = "pass --states FILE to certify given states",
 ) -> tuple[np.ndarray, dict]:
     """States the policy acts on in ``episodes`` seeded episodes of its own environment.
 
     Returns the ``(B, n)`` states and the ``states_source`` record of the certify document.
-    ``no_env_hint`` says what to do instead when the model names no environment.
+    ``table`` / ``strategy``: the run's action table, as for
+    :func:`~sarob_audit.envs.rollout.collect_states`. ``no_env_hint`` says what to do instead
+    when the model names no environment.
     """
     from sarob_audit.envs.rollout import collect_states
 
@@ -64,7 +72,9 @@ def visited_states(
         raise ConfigError(f"this model names no environment, so no episodes can be run: {no_env_hint}")
     if episodes < 1:
         raise ConfigError(f"--episodes must be at least 1, got {episodes}")
-    roll = collect_states(policy, policy.env_id, episodes=episodes, seed=seed)
+    roll = collect_states(
+        policy, policy.env_id, episodes=episodes, seed=seed, table=table, strategy=strategy
+    )
     source = {
         "kind": "episodes",
         "env_id": policy.env_id,

@@ -39,12 +39,11 @@ def certify(
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bars."),
 ) -> None:
     """Compute exact robustness certificates (largest safe perturbation) with witnesses."""
+    from sarob_audit.certify.certificate import action_table
     from sarob_audit.certify.certificate import certify as run_certify
-    from sarob_audit.certify.certificate import resolve_strategy
     from sarob_audit.certify.document import certify_document
     from sarob_audit.certify.maps import action_regions
     from sarob_audit.certify.states import load_states, visited_states
-    from sarob_audit.certify.sweep import sweep
 
     eps_list = parse_floats(eps, "--eps", minimum=0.0)
     if top < 0:
@@ -55,11 +54,9 @@ def certify(
     progress = cli_progress(quiet)
     if states is not None:
         batch, source = load_states(states), {"kind": "file", "path": str(states)}
-    else:
-        batch, source = visited_states(policy, episodes, seed)
-    table = None
-    if resolve_strategy(policy.grid, strategy) is Strategy.GLOBAL:
-        table = sweep(policy, progress=progress)
+    table = action_table(policy, strategy, progress=progress)
+    if states is None:
+        batch, source = visited_states(policy, episodes, seed, table=table, strategy=strategy)
     certs = run_certify(
         policy, batch, norm, weights, strategy, table=table, tau=tau, cell_budget=cell_budget, progress=progress
     )

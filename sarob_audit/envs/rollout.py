@@ -78,6 +78,8 @@ def collect_states(
     episodes: int,
     seed: int,
     max_steps: int | None = None,
+    table=None,
+    strategy="auto",
 ) -> Rollout:
     """Run ``policy`` greedily in ``make_env(env_id)`` and record what it saw.
 
@@ -87,6 +89,9 @@ def collect_states(
         episodes: Number of episodes, at least 1.
         seed: Episode ``i`` is reset with ``seed + i``.
         max_steps: Optional cap on actions per episode, on top of the env's own time limit.
+        table: The run's action table if it already has one (see
+            :func:`sarob_audit.certify.certificate.action_table`); reused, not swept again.
+        strategy: Otherwise the certification strategy that decides whether to sweep one.
 
     Returns:
         The :class:`Rollout`; it is the same for the same arguments.
@@ -99,7 +104,7 @@ def collect_states(
     env = make_env(env_id)
     try:
         _check_compatible(policy, env, env_id)
-        act = _acting(policy)
+        act = _acting(policy, table, strategy)
         runs = [_run_episode(act, policy, env, seed + i, max_steps) for i in range(episodes)]
     finally:
         env.close()
@@ -115,11 +120,11 @@ def collect_states(
     )
 
 
-def _acting(policy: Policy):
+def _acting(policy: Policy, table, strategy):
     """``states -> actions`` as attack episodes compute them, so both see the same trajectories.
 
-    An abstraction-layer policy whose grid certification would sweep (the ``auto`` rule) acts by
-    a lookup in its swept action table, as attack episodes do; any other policy by ``act``. (A
+    An abstraction-layer policy acts by a lookup in its action table whenever the run has one
+    (``table``, or a sweep under ``strategy``), as attack episodes do; otherwise by ``act``. (A
     network evaluated on one row and on a batch may differ in the last bits of a continuous
     action, and a trajectory can carry that difference on.)
     """
@@ -127,13 +132,13 @@ def _acting(policy: Policy):
 
     if not isinstance(policy, AbstractPolicy):
         return policy.act
-    from sarob_audit.certify.certificate import Strategy, resolve_strategy
-    from sarob_audit.certify.sweep import sweep
+    from sarob_audit.certify.certificate import action_table
 
-    if resolve_strategy(policy.grid, Strategy.AUTO) is not Strategy.GLOBAL:
+    table = action_table(policy, strategy, table)
+    if table is None:
         return policy.act
-    table = sweep(policy)
-    return lambda states: table.lookup(policy.grid.cell_index(policy.grid.check_states(states)))
+    grid = policy.grid
+    return lambda states: table.lookup(grid.cell_index(grid.check_states(states)))
 
 
 def _run_episode(

@@ -21,15 +21,15 @@ import numpy as np
 from sarob_audit.certify.certificate import (
     DEFAULT_CELL_BUDGET,
     Strategy,
+    action_table,
     certify,
-    resolve_strategy,
 )
 from sarob_audit.certify.document import SCHEMA as CERTIFY_SCHEMA
 from sarob_audit.certify.document import SCHEMA_VERSION as CERTIFY_VERSION
 from sarob_audit.certify.document import certify_document
 from sarob_audit.certify.norms import Norm
 from sarob_audit.certify.states import visited_states
-from sarob_audit.certify.sweep import MAX_SWEEP_CELLS, ActionTable, sweep
+from sarob_audit.certify.sweep import ActionTable
 from sarob_audit.core.policy import AbstractPolicy
 from sarob_audit.errors import ConfigError
 from sarob_audit.progress import Progress, null_progress
@@ -112,6 +112,8 @@ def run_certification(
         policy,
         config.episodes,
         config.seed,
+        table=table,
+        strategy=config.strategy,
         no_env_hint="pass --certify-json with certificates of given states",
     )
     certs = certify(
@@ -202,10 +204,8 @@ def build_report(
     _check_gate_rows(policy, config, attack_doc)
     timing: dict[str, float] = {}
     notes: list[Note] = []
-    strategy = resolve_strategy(policy.grid, config.strategy)
-    table = None
-    if strategy is Strategy.GLOBAL and policy.grid.n_cells <= MAX_SWEEP_CELLS:
-        table = sweep(policy, progress=progress)
+    table = action_table(policy, config.strategy, progress=progress)
+    if table is not None:
         timing["sweep_s"] = table.seconds
 
     if certify_doc is None:

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from sarob_audit.attacks import attack_document, episodes, parse, run_attacks
-from sarob_audit.attacks import run as run_module
+from sarob_audit.certify import certificate
 from sarob_audit.certify.sweep import sweep
 from sarob_audit.errors import ConfigError
 from sarob_audit.serialize import dumps
@@ -54,7 +54,7 @@ def test_capped_episodes_show_in_the_table_notes(mc_policy, monkeypatch):
 
 
 def test_local_strategy_never_sweeps(mc_policy, monkeypatch):
-    monkeypatch.setattr(run_module, "sweep", _no_sweep)
+    monkeypatch.setattr(certificate, "sweep", _no_sweep)  # every sweep goes through it
     specs = parse("pgd", "eps=0.02,steps=3") + parse("cell", "eps=0.02")
     local = run_attacks(mc_policy, specs, episodes=2, seed=0, strategy="local")
     assert local.certificate_strategy == "local" and "sweep" not in local.timing
@@ -69,7 +69,7 @@ def test_local_strategy_never_sweeps(mc_policy, monkeypatch):
 
 def test_a_given_table_is_reused_not_swept_again(mc_policy, monkeypatch):
     table = sweep(mc_policy)
-    monkeypatch.setattr(run_module, "sweep", _no_sweep)
+    monkeypatch.setattr(certificate, "sweep", _no_sweep)  # every sweep goes through it
     report = run_attacks(mc_policy, parse("cell", "eps=0.02"), episodes=2, seed=0, table=table)
     assert report.certificate_strategy == "global" and "sweep" not in report.timing
 

@@ -2,11 +2,9 @@
 
 from __future__ import annotations
 
-from sarob_audit.attacks import run as attack_run
 from sarob_audit.certify import certificate
 from sarob_audit.certify.certificate import Strategy
 from sarob_audit.certify.sweep import sweep
-from sarob_audit.reports import build
 from sarob_audit.reports.build import ReportConfig, build_report
 
 from .conftest import velocity_policy
@@ -19,8 +17,7 @@ def _count_sweeps(monkeypatch) -> list[int]:
         calls.append(1)
         return sweep(policy, **kwargs)
 
-    for module in (build, attack_run, certificate):
-        monkeypatch.setattr(module, "sweep", counting)
+    monkeypatch.setattr(certificate, "sweep", counting)  # every run's sweep goes through it
     return calls
 
 
