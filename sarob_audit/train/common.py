@@ -216,3 +216,60 @@ def log_row(step, returns, last, batch_states, guide, rc, exploration: float) ->
         robust_pairs=pairs,
         exploration=exploration,
     )
+
+
+class ReplayBuffer:
+    """A circular buffer of transitions; states are kept raw and as layer features.
+
+    ``action_size=None`` stores one integer action per transition (discrete actions), a number
+    ``m`` stores ``(m,)`` float32 actions (continuous).
+    """
+
+    def __init__(self, capacity: int, n: int, action_size: int | None = None) -> None:
+        self.capacity, self.size, self.pos = capacity, 0, 0
+        self.states = np.zeros((capacity, n), dtype=np.float64)
+        self.cells = np.zeros((capacity, n), dtype=np.int64)
+        self.feats = np.zeros((capacity, 2 * n), dtype=np.float32)
+        self.next_feats = np.zeros((capacity, 2 * n), dtype=np.float32)
+        if action_size is None:
+            self.actions = np.zeros(capacity, dtype=np.int64)
+        else:
+            self.actions = np.zeros((capacity, action_size), dtype=np.float32)
+        self.rewards = np.zeros(capacity, dtype=np.float32)
+        self.dones = np.zeros(capacity, dtype=np.float32)
+
+    def add(self, state, cell, feats, action, reward, next_feats, terminated) -> None:
+        i = self.pos
+        self.states[i], self.cells[i] = state, cell
+        self.feats[i], self.next_feats[i] = feats, next_feats
+        self.actions[i], self.rewards[i], self.dones[i] = action, reward, float(terminated)
+        self.pos = (i + 1) % self.capacity
+        self.size = min(self.size + 1, self.capacity)
+
+    def sample(self, batch: int, rng: np.random.Generator) -> np.ndarray:
+        return rng.integers(0, self.size, size=batch)
+
+    def batch(self, idx: np.ndarray) -> Batch:
+        return Batch(
+            x=torch.from_numpy(self.feats[idx]),
+            actions=torch.from_numpy(self.actions[idx]),
+            rewards=torch.from_numpy(self.rewards[idx]),
+            dones=torch.from_numpy(self.dones[idx]),
+            next_x=torch.from_numpy(self.next_feats[idx]),
+        )
+
+
+@dataclass(frozen=True)
+class Batch:
+    """Replayed transitions as tensors."""
+
+    x: torch.Tensor
+    """``(B, 2n)`` layer features of the states."""
+    actions: torch.Tensor
+    """``(B,)`` int64 discrete actions or ``(B, m)`` float32 continuous actions taken."""
+    rewards: torch.Tensor
+    """``(B,)`` rewards received."""
+    dones: torch.Tensor
+    """``(B,)`` 1.0 where the episode terminated (not merely truncated)."""
+    next_x: torch.Tensor
+    """``(B, 2n)`` layer features of the next states."""

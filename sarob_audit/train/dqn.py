@@ -38,6 +38,8 @@ from sarob_audit.envs.defaults import default_grid, env_defaults, make_env
 from sarob_audit.errors import ConfigError
 from sarob_audit.progress import Progress, null_progress
 from sarob_audit.train.common import (
+    Batch,
+    ReplayBuffer,
     TrainLog,
     TrainResult,
     check_positive,
@@ -138,56 +140,6 @@ class DQNConfig:
     def with_robust(self, **changes) -> DQNConfig:
         """A copy with some robust settings changed, e.g. ``cfg.with_robust(k=0.5)``."""
         return replace(self, robust=replace(self.robust, **changes))
-
-
-class ReplayBuffer:
-    """A circular buffer of transitions; states are kept raw and as layer features."""
-
-    def __init__(self, capacity: int, n: int) -> None:
-        self.capacity, self.size, self.pos = capacity, 0, 0
-        self.states = np.zeros((capacity, n), dtype=np.float64)
-        self.cells = np.zeros((capacity, n), dtype=np.int64)
-        self.feats = np.zeros((capacity, 2 * n), dtype=np.float32)
-        self.next_feats = np.zeros((capacity, 2 * n), dtype=np.float32)
-        self.actions = np.zeros(capacity, dtype=np.int64)
-        self.rewards = np.zeros(capacity, dtype=np.float32)
-        self.dones = np.zeros(capacity, dtype=np.float32)
-
-    def add(self, state, cell, feats, action, reward, next_feats, terminated) -> None:
-        i = self.pos
-        self.states[i], self.cells[i] = state, cell
-        self.feats[i], self.next_feats[i] = feats, next_feats
-        self.actions[i], self.rewards[i], self.dones[i] = action, reward, float(terminated)
-        self.pos = (i + 1) % self.capacity
-        self.size = min(self.size + 1, self.capacity)
-
-    def sample(self, batch: int, rng: np.random.Generator) -> np.ndarray:
-        return rng.integers(0, self.size, size=batch)
-
-    def batch(self, idx: np.ndarray) -> Batch:
-        return Batch(
-            x=torch.from_numpy(self.feats[idx]),
-            actions=torch.from_numpy(self.actions[idx]),
-            rewards=torch.from_numpy(self.rewards[idx]),
-            dones=torch.from_numpy(self.dones[idx]),
-            next_x=torch.from_numpy(self.next_feats[idx]),
-        )
-
-
-@dataclass(frozen=True)
-class Batch:
-    """Replayed transitions as tensors."""
-
-    x: torch.Tensor
-    """``(B, 2n)`` layer features of the states."""
-    actions: torch.Tensor
-    """``(B,)`` actions taken."""
-    rewards: torch.Tensor
-    """``(B,)`` rewards received."""
-    dones: torch.Tensor
-    """``(B,)`` 1.0 where the episode terminated (not merely truncated)."""
-    next_x: torch.Tensor
-    """``(B, 2n)`` layer features of the next states."""
 
 
 def dqn_loss(

@@ -48,6 +48,8 @@ from sarob_audit.envs.defaults import default_grid, make_env
 from sarob_audit.errors import ConfigError
 from sarob_audit.progress import Progress, null_progress
 from sarob_audit.train.common import (
+    Batch,
+    ReplayBuffer,
     TrainLog,
     TrainResult,
     check_positive,
@@ -58,8 +60,6 @@ from sarob_audit.train.common import (
     validation_return,
 )
 from sarob_audit.train.ddpg import (
-    Batch,
-    ReplayBuffer,
     check_exploring_starts,
     critic_value,
     reset_episode,
