@@ -9,7 +9,7 @@ from __future__ import annotations
 import contextlib
 import math
 from collections.abc import Iterator
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 import torch
@@ -216,6 +216,14 @@ def log_row(step, returns, last, batch_states, guide, rc, exploration: float) ->
         robust_pairs=pairs,
         exploration=exploration,
     )
+
+
+class RobustSettings:
+    """Base of the trainers' configs, which each carry a ``robust`` field."""
+
+    def with_robust(self, **changes):
+        """A copy with some robust settings changed, e.g. ``cfg.with_robust(k=0.5)``."""
+        return replace(self, robust=replace(self.robust, **changes))
 
 
 class ReplayBuffer:

@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import copy
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import gymnasium
 import numpy as np
@@ -40,6 +40,7 @@ from sarob_audit.progress import Progress, null_progress
 from sarob_audit.train.common import (
     Batch,
     ReplayBuffer,
+    RobustSettings,
     TrainLog,
     TrainResult,
     check_positive,
@@ -53,7 +54,7 @@ from sarob_audit.train.robust import CertificateGuide, RobustConfig, combine, ro
 
 
 @dataclass(frozen=True)
-class DDPGConfig:
+class DDPGConfig(RobustSettings):
     """Everything a DDPG run needs besides its seed."""
 
     env_id: str = "Pendulum-v1"
@@ -124,10 +125,6 @@ class DDPGConfig:
             )
         self.robust.validate()
         return self
-
-    def with_robust(self, **changes) -> DDPGConfig:
-        """A copy with some robust settings changed, e.g. ``cfg.with_robust(k=0.5)``."""
-        return replace(self, robust=replace(self.robust, **changes))
 
 
 @dataclass

@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import copy
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from enum import Enum
 
 import gymnasium
@@ -40,6 +40,7 @@ from sarob_audit.progress import Progress, null_progress
 from sarob_audit.train.common import (
     Batch,
     ReplayBuffer,
+    RobustSettings,
     TrainLog,
     TrainResult,
     check_positive,
@@ -61,7 +62,7 @@ class TDLoss(str, Enum):
 
 
 @dataclass(frozen=True)
-class DQNConfig:
+class DQNConfig(RobustSettings):
     """Everything a DQN run needs besides its seed."""
 
     env_id: str = "MountainCar-v0"
@@ -136,10 +137,6 @@ class DQNConfig:
                 raise ConfigError(f"{name} must lie in [0, 1], got {getattr(self, name)}")
         self.robust.validate()
         return self
-
-    def with_robust(self, **changes) -> DQNConfig:
-        """A copy with some robust settings changed, e.g. ``cfg.with_robust(k=0.5)``."""
-        return replace(self, robust=replace(self.robust, **changes))
 
 
 def dqn_loss(

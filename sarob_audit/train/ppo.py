@@ -43,7 +43,7 @@ from __future__ import annotations
 import copy
 import math
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import gymnasium
 import numpy as np
@@ -56,6 +56,7 @@ from sarob_audit.envs.defaults import default_grid, env_defaults, make_env
 from sarob_audit.errors import ConfigError
 from sarob_audit.progress import Progress, null_progress
 from sarob_audit.train.common import (
+    RobustSettings,
     TrainLog,
     TrainResult,
     check_positive,
@@ -69,7 +70,7 @@ from sarob_audit.train.robust import CertificateGuide, RobustConfig, combine, ro
 
 
 @dataclass(frozen=True)
-class PPOConfig:
+class PPOConfig(RobustSettings):
     """Everything a PPO run needs besides its seed."""
 
     env_id: str = "CartPole-v1"
@@ -146,10 +147,6 @@ class PPOConfig:
             raise ConfigError(f"init_log_std must be a finite number, got {self.init_log_std}")
         self.robust.validate()
         return self
-
-    def with_robust(self, **changes) -> PPOConfig:
-        """A copy with some robust settings changed, e.g. ``cfg.with_robust(k=0.5)``."""
-        return replace(self, robust=replace(self.robust, **changes))
 
 
 class Rollout:

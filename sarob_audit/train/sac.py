@@ -36,7 +36,7 @@ from __future__ import annotations
 import copy
 import math
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import gymnasium
 import numpy as np
@@ -50,6 +50,7 @@ from sarob_audit.progress import Progress, null_progress
 from sarob_audit.train.common import (
     Batch,
     ReplayBuffer,
+    RobustSettings,
     TrainLog,
     TrainResult,
     check_positive,
@@ -71,7 +72,7 @@ LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
 
 
 @dataclass(frozen=True)
-class SACConfig:
+class SACConfig(RobustSettings):
     """Everything a SAC run needs besides its seed."""
 
     env_id: str = "Pendulum-v1"
@@ -148,10 +149,6 @@ class SACConfig:
             raise ConfigError(f"target_entropy must be a finite number, got {self.target_entropy}")
         self.robust.validate()
         return self
-
-    def with_robust(self, **changes) -> SACConfig:
-        """A copy with some robust settings changed, e.g. ``cfg.with_robust(k=0.5)``."""
-        return replace(self, robust=replace(self.robust, **changes))
 
 
 @dataclass
