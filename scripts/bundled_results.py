@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sarob_audit.certify.certificate import certify
+from sarob_audit.certify.certificate import action_table, certify
 from sarob_audit.core.checkpoint import load
 from sarob_audit.envs.rollout import collect_states
 from sarob_audit.errors import SarobError
@@ -61,8 +61,9 @@ class Measured:
 
 def measure(name: str, path: Path, episodes: int, seed: int) -> Measured:
     policy = load(path)
-    rollout = collect_states(policy, policy.env_id, episodes=episodes, seed=seed)
-    cert = certify(policy, rollout.states, "inf")
+    table = action_table(policy)  # one sweep for the episodes and the certificates
+    rollout = collect_states(policy, policy.env_id, episodes=episodes, seed=seed, table=table)
+    cert = certify(policy, rollout.states, "inf", table=table)
     tau = None if policy.action.is_discrete else policy.action.tau
     return Measured(
         name,

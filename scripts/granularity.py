@@ -30,7 +30,7 @@ import numpy as np
 import torch
 
 from sarob_audit.attacks import AttackKind, AttackReport, Suite, load_suite, run_attacks
-from sarob_audit.certify.certificate import certify
+from sarob_audit.certify.certificate import action_table, certify
 from sarob_audit.certify.norms import Norm
 from sarob_audit.certify.sweep import sweep
 from sarob_audit.core.checkpoint import load, save
@@ -129,9 +129,12 @@ def visited_certificates(
     policy: AbstractPolicy, episodes: int, seed: int, max_steps: int | None
 ) -> tuple[float, float, int]:
     """Median exact l_inf certificate over the clean episodes' states: state units and range."""
-    roll = collect_states(policy, ENV_ID, episodes=episodes, seed=seed, max_steps=max_steps)
-    state = float(np.median(certify(policy, roll.states, Norm.INF).radius))
-    ranged = float(np.median(certify(policy, roll.states, Norm.INF, "range").radius))
+    table = action_table(policy)  # one sweep for the episodes and both certificates
+    roll = collect_states(
+        policy, ENV_ID, episodes=episodes, seed=seed, max_steps=max_steps, table=table
+    )
+    state = float(np.median(certify(policy, roll.states, Norm.INF, table=table).radius))
+    ranged = float(np.median(certify(policy, roll.states, Norm.INF, "range", table=table).radius))
     return state, ranged, len(roll.states)
 
 

@@ -34,7 +34,7 @@ import torch
 from sarob_audit.attacks import AttackKind, RunResult, Suite, load_suite, run_attacks
 from sarob_audit.attacks.rs_critic import RSTraining
 from sarob_audit.attacks.settings import AttackSpec, SettingError
-from sarob_audit.certify.certificate import certify
+from sarob_audit.certify.certificate import action_table, certify
 from sarob_audit.certify.norms import Norm
 from sarob_audit.core.checkpoint import load, policy_sha256
 from sarob_audit.core.policy import AbstractPolicy
@@ -293,12 +293,15 @@ def visited_certificates(
 ) -> tuple[float, float | None, int]:
     """Median exact certificate over the clean episodes' states: l_inf in state units, and in
     the suite's threat model when that differs (e.g. Mountain Car's fraction-of-range units)."""
-    roll = collect_states(policy, suite.env_id, episodes=episodes, seed=seed, max_steps=max_steps)
-    median = float(np.median(certify(policy, roll.states, Norm.INF).radius))
+    table = action_table(policy)  # one sweep for the episodes and the certificates
+    roll = collect_states(
+        policy, suite.env_id, episodes=episodes, seed=seed, max_steps=max_steps, table=table
+    )
+    median = float(np.median(certify(policy, roll.states, Norm.INF, table=table).radius))
     threat = None
     norm = Norm.parse(suite.norm or Norm.INF)
     if suite.weights is not None or norm is not Norm.INF:
-        threat = float(np.median(certify(policy, roll.states, norm, suite.weights).radius))
+        threat = float(np.median(certify(policy, roll.states, norm, suite.weights, table=table).radius))
     return median, threat, len(roll.states)
 
 
