@@ -36,8 +36,8 @@ agrees with it, the surrogate is zero and every batch certificate is at least ``
 Finding ``N(s)`` is cheap: a cell within ``r`` of ``s`` is within ``r`` in every coordinate, so
 it lies in a fixed box of index offsets around the state's cell (the *stencil*, at most
 ``floor(r w_i / g_i) + 1`` cells either side in dimension ``i``). Its actions come from an
-action table that :class:`CertificateGuide` re-sweeps every ``table_every`` updates (a
-1,000-cell sweep costs well under a millisecond), or, on grids too large to sweep, from one
+action table that :class:`CertificateGuide` re-sweeps every ``table_every`` updates, or, on
+grids too large to sweep, from one
 batched forward pass over the stencil. Distances are exact, so the witness found this way is
 the true nearest differing cell of the table in use.
 
