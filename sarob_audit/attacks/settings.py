@@ -181,10 +181,6 @@ def _show(value: Any) -> str:
     return "auto" if value is None else str(value)
 
 
-def known_keys(config_cls) -> list[str]:
-    return [f.name for f in dataclasses.fields(config_cls)]
-
-
 def describe_settings(config_cls) -> str:
     """``key: help`` lines of a settings dataclass, for --help and the docs."""
     return "; ".join(

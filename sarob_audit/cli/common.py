@@ -74,7 +74,3 @@ def parse_floats(text: str, name: str, *, minimum: float | None = None) -> list[
         if bad:
             raise UsageError(f"{name} values must be finite and at least {minimum:g}, got {bad[0]:g}")
     return values
-
-
-def is_terminal() -> bool:
-    return sys.stdout.isatty()
