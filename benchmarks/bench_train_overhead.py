@@ -10,8 +10,13 @@ episodes are switched off, so the ratio measures the training loop itself. The r
 (k, target radius, margin, ramp) are those the default model recorded in its
 checkpoint, so the benchmark follows the bundled model when it is retrained.
 
+``--hidden`` and ``--batch-size`` change the network and batch of *both* runs (default: the
+preset's 64x64 MLP and batch 128). On such a small network every update costs mostly fixed
+per-operation time, which the robust term adds to whatever the network's size; on larger
+networks the same term is a smaller share of the update.
+
 Run: ``python benchmarks/bench_train_overhead.py [--env MountainCar-v0] [--steps 20000]
-[--repeats 3]``.
+[--repeats 3] [--hidden 256,256] [--batch-size 512]``.
 """
 
 from __future__ import annotations
@@ -39,19 +44,25 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=20_000)
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--hidden", default=None, help="hidden widths, e.g. 256,256 (both runs)")
+    parser.add_argument("--batch-size", type=int, default=None, help="batch size (both runs)")
     args = parser.parse_args()
+    hidden = None if args.hidden is None else tuple(int(w) for w in args.hidden.split(","))
     torch.set_num_threads(1)
     settings = bundled_robust()
 
     def config(robust: RobustConfig):
-        request = TrainRequest(args.env, Algorithm.DQN, steps=args.steps, robust=robust)
+        request = TrainRequest(args.env, Algorithm.DQN, steps=args.steps, hidden=hidden, robust=robust)
+        cfg = build_config(request)
+        if args.batch_size is not None:
+            cfg = replace(cfg, batch_size=args.batch_size)
         # only the final row logs; no validation episodes
-        return replace(build_config(request), log_every=10**12, eval_every=0)
+        return replace(cfg, log_every=10**12, eval_every=0)
 
     nominal, robust = config(replace(settings, k=1.0)), config(settings)
     ratios = []
-    print(f"{args.env}, DQN, {args.steps:,} steps, seed {args.seed}, robust settings of "
-          f"{DEFAULT_MODEL}: {settings}")
+    print(f"{args.env}, DQN, {args.steps:,} steps, seed {args.seed}, hidden {nominal.hidden}, "
+          f"batch {nominal.batch_size}, robust settings of {DEFAULT_MODEL}: {settings}")
     for rep in range(args.repeats):
         order = [("nominal", nominal), ("robust", robust)]
         if rep % 2:

@@ -295,7 +295,9 @@ def _train(config: DDPGConfig, seed: int, bar) -> TrainResult:
             radius = rc.radius_at(step / config.steps)  # 0 until the robust term switches on
             if radius > 0:
                 guide.step()
-                round_pairs = guide.targets(batch_states, buffer.cells[all_idx], radius)
+                round_pairs = guide.blocks(
+                    guide.targets(batch_states, buffer.cells[all_idx], radius), b
+                )
             for j in range(rounds):
                 batch = buffer.batch(all_idx[j * b : (j + 1) * b])
                 loss_c = critic_loss(nets, batch, config)
@@ -304,9 +306,8 @@ def _train(config: DDPGConfig, seed: int, bar) -> TrainResult:
                 critic_opt.step()
                 pair_x = pair_rows = None
                 if radius > 0:
-                    pairs = round_pairs.select(j * b, (j + 1) * b)
-                    pair_x = guide.cell_features(pairs.cells)  # (M, 2n)
-                    pair_rows = torch.from_numpy(pairs.rows)  # (M,)
+                    pairs = round_pairs[j]
+                    pair_x, pair_rows = pairs.x, pairs.rows  # (M, 2n), (M,)
                     last["pairs"] += len(pairs)
                 loss_a, nominal, surrogate = actor_loss(nets, batch, config, pair_x, pair_rows)
                 actor_opt.zero_grad()

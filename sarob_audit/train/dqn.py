@@ -288,14 +288,15 @@ def _train(config: DQNConfig, seed: int, bar) -> TrainResult:
             if radius > 0:
                 # One vectorised neighbour search for the whole round, against one table.
                 guide.step()
-                round_pairs = guide.targets(batch_states, buffer.cells[all_idx], radius)
+                round_pairs = guide.blocks(
+                    guide.targets(batch_states, buffer.cells[all_idx], radius), b
+                )
             for j in range(rounds):
                 batch = buffer.batch(all_idx[j * b : (j + 1) * b])
                 pair_x = pair_a = None
                 if radius > 0:
-                    pairs = round_pairs.select(j * b, (j + 1) * b)
-                    pair_x = guide.cell_features(pairs.cells)  # (M, 2n)
-                    pair_a = torch.from_numpy(pairs.state_actions)  # (M,)
+                    pairs = round_pairs[j]
+                    pair_x, pair_a = pairs.x, pairs.state_actions  # (M, 2n), (M,)
                     last["pairs"] += len(pairs)
                 loss, nominal, surrogate = dqn_loss(
                     q_net, target_net, batch, config, q_policy.action, pair_x, pair_a

@@ -412,7 +412,9 @@ def _train(config: PPOConfig, seed: int, bar) -> TrainResult:
             if radius > 0:
                 # One neighbour search per pass, on the shuffled states, against one table.
                 guide.step()
-                epoch_pairs = guide.targets(buf.states[order], buf.cells[order], radius)
+                epoch_pairs = guide.blocks(
+                    guide.targets(buf.states[order], buf.cells[order], radius), mb
+                )
             for start in range(0, length, mb):
                 idx = order[start : start + mb]
                 batch = Batch(
@@ -424,10 +426,9 @@ def _train(config: PPOConfig, seed: int, bar) -> TrainResult:
                 )
                 pair_x = pair_t = None
                 if radius > 0:
-                    pairs = epoch_pairs.select(start, start + len(idx))
-                    pair_x = guide.cell_features(pairs.cells)  # (M, 2n)
-                    rows_or_actions = pairs.state_actions if spec.is_discrete else pairs.rows
-                    pair_t = torch.from_numpy(rows_or_actions)  # (M,)
+                    pairs = epoch_pairs[start // mb]
+                    pair_x = pairs.x  # (M, 2n)
+                    pair_t = pairs.state_actions if spec.is_discrete else pairs.rows  # (M,)
                     last["pairs"] += len(pairs)
                 loss_a, nominal, surrogate, entropy = actor_loss(nets, batch, config, pair_x, pair_t)
                 actor_opt.zero_grad()

@@ -161,22 +161,25 @@ class RobustTargets:
     def __len__(self) -> int:
         return len(self.rows)
 
-    def select(self, start: int, stop: int) -> RobustTargets:
-        """The pairs of batch rows ``start .. stop - 1``, renumbered from 0."""
-        lo, hi = np.searchsorted(self.rows, [start, stop])  # rows are sorted
-        return RobustTargets(
-            rows=self.rows[lo:hi] - start,
-            cells=self.cells[lo:hi],
-            distance=self.distance[lo:hi],
-            nearest=self.nearest[start:stop],
-            state_actions=self.state_actions[lo:hi],
-            n_states=stop - start,
-        )
-
     @property
     def fraction_below_target(self) -> float:
         """Share of batch states whose certificate is still below the target radius."""
         return float(np.isfinite(self.nearest).mean()) if self.n_states else 0.0
+
+
+@dataclass(frozen=True)
+class PairBlock:
+    """The pairs of one training batch, as tensors (see :meth:`CertificateGuide.blocks`)."""
+
+    x: torch.Tensor
+    """``(M, 2n)`` layer features of the differing cells."""
+    state_actions: torch.Tensor
+    """``(M,)`` or ``(M, m)``: the action of each pair's state."""
+    rows: torch.Tensor
+    """``(M,)`` int64: each pair's row in the batch."""
+
+    def __len__(self) -> int:
+        return self.x.shape[0]
 
 
 class CertificateGuide:
@@ -331,6 +334,23 @@ class CertificateGuide:
     def cell_features(self, cells: np.ndarray) -> torch.Tensor:
         """Layer features ``(M, 2n)`` of cells, as the network sees them."""
         return torch.from_numpy(self.policy.grid.features(cells))
+
+    def blocks(self, pairs: RobustTargets, size: int) -> list[PairBlock]:
+        """``pairs`` as training inputs, one block per ``size`` consecutive batch rows.
+
+        Block ``j`` holds the pairs of batch rows ``j * size .. (j + 1) * size - 1`` (the last
+        block may be shorter), with rows renumbered from 0. A whole round's pairs become
+        tensors in one go, and each update takes views of its slice.
+        """
+        x = self.cell_features(pairs.cells)  # (M, 2n)
+        actions = torch.from_numpy(pairs.state_actions)
+        rows = torch.from_numpy(pairs.rows % size)
+        n_blocks = -(-pairs.n_states // size)
+        bounds = np.searchsorted(pairs.rows, np.arange(n_blocks + 1) * size).tolist()  # sorted rows
+        return [
+            PairBlock(x[lo:hi], actions[lo:hi], rows[lo:hi])
+            for lo, hi in zip(bounds[:-1], bounds[1:])
+        ]
 
     # ----------------------------------------------------------- certificates
     def certificates(self, states: np.ndarray) -> np.ndarray:

@@ -97,16 +97,29 @@ def test_targets_in_higher_dimension_with_edge_cells():
         np.testing.assert_array_equal(flat, np.sort([c for _, c in pairs]))
 
 
-def test_select_renumbers_rows():
+@pytest.mark.parametrize("continuous", [False, True])
+@pytest.mark.parametrize("size", [32, 24])
+def test_blocks_match_each_block_searched_alone(size, continuous):
+    """Block j holds exactly the pairs of rows j*size .. (j+1)*size - 1, renumbered from 0."""
     grid = Grid([-1.2, -0.07], [0.6, 0.07], [0.1, 0.01])
-    guide = CertificateGuide(_noisy_policy(grid, 4), RobustConfig(k=0.5, target_radius=0.03))
+    if continuous:
+        spec = ActionSpec.continuous([-1.0], [1.0], tau=0.05)
+        policy = AbstractPolicy.mlp(grid, (16,), action=spec, seed=3)
+        with torch.no_grad():
+            policy.net[0].weight.mul_(8.0)
+    else:
+        policy = _noisy_policy(grid, 4)
+    guide = CertificateGuide(policy, RobustConfig(k=0.5, target_radius=0.03))
     states = _states(grid, 64, seed=2)
     whole = guide.targets(states)
-    part = whole.select(32, 64)
-    alone = guide.targets(states[32:])
-    np.testing.assert_array_equal(part.rows, alone.rows)
-    np.testing.assert_array_equal(part.cells, alone.cells)
-    assert part.n_states == 32
+    blocks = guide.blocks(whole, size)
+    assert len(blocks) == -(-64 // size)
+    assert sum(len(b) for b in blocks) == len(whole) > 0
+    for j, block in enumerate(blocks):
+        alone = guide.targets(states[j * size : (j + 1) * size])
+        np.testing.assert_array_equal(block.rows.numpy(), alone.rows)
+        np.testing.assert_array_equal(block.state_actions.numpy(), alone.state_actions)
+        torch.testing.assert_close(block.x, guide.cell_features(alone.cells), rtol=0, atol=0)
 
 
 def test_stencil_too_large_is_refused():
