@@ -11,9 +11,10 @@ episodes are switched off, so the ratio measures the training loop itself. The r
 checkpoint, so the benchmark follows the bundled model when it is retrained.
 
 ``--hidden`` and ``--batch-size`` change the network and batch of *both* runs (default: the
-preset's 64x64 MLP and batch 128). On such a small network every update costs mostly fixed
-per-operation time, which the robust term adds to whatever the network's size; on larger
-networks the same term is a smaller share of the update.
+preset's 64x64 MLP and batch 128). The robust term's cost has two parts: a fixed amount of
+work per update (the hinge, its backward, the round's neighbour search), which dominates on
+the small default network, and the pairs' rows in the forward and backward pass, which grow
+with the batch (about 0.75 pairs per batch state on Mountain Car) and dominate on large ones.
 
 Run: ``python benchmarks/bench_train_overhead.py [--env MountainCar-v0] [--steps 20000]
 [--repeats 3] [--hidden 256,256] [--batch-size 512]``.
