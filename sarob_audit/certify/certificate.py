@@ -208,20 +208,16 @@ def certify(
     strategy = Strategy.GLOBAL if table is not None and strategy is Strategy.AUTO else resolve_strategy(grid, strategy)
     progress = progress or null_progress()
     cells = grid.cell_index(s)
-    swept_here = 0.0
+    sweep_s = earlier = 0.0  # the table's sweep; the part of it done before this call
     if strategy is Strategy.GLOBAL:
-        if table is None:
-            table = action_table(policy, strategy, progress=progress)
-            swept_here = table.seconds
-        else:
-            _check_table(table, grid, spec)
+        earlier = table.seconds if table is not None else 0.0
+        table = action_table(policy, strategy, table, progress)
+        sweep_s = table.seconds
         job = _Job(grid, spec, norm, w, strategy, int(cell_budget), table.lookup, table)
     else:
         job = _Job(grid, spec, norm, w, strategy, int(cell_budget), _few_threads(policy.cell_actions), None)
     certs = _certify_states(job, s, cells, progress)
-    sweep_s = table.seconds if table is not None else 0.0
-    # A handed-in table's sweep happened before this call: add it so ``seconds`` is the total.
-    total = time.perf_counter() - t0 + (sweep_s - swept_here)
+    total = time.perf_counter() - t0 + earlier  # a handed-in table's sweep counts too
     return replace(certs, seconds=total, sweep_seconds=sweep_s)
 
 

@@ -1,5 +1,7 @@
 """The public entry points: ``sarob_audit.certify`` / ``sarob_audit.sweep``, option checks, timing."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 import torch
@@ -53,6 +55,10 @@ def test_seconds_include_the_sweep_of_a_handed_in_table():
     assert 0 < own.sweep_seconds <= own.seconds
     local = certify(pol, [[0.5, 0.5]], strategy="local")
     assert local.sweep_seconds == 0 and local.seconds > 0
+    # The local strategy does not use a handed-in table, so its sweep is not counted.
+    slow = dataclasses.replace(table, seconds=1000.0)  # a sweep that took 1000 s
+    unused = certify(pol, [[0.5, 0.5]], strategy="local", table=slow)
+    assert unused.sweep_seconds == 0 and 0 < unused.seconds < 1000.0
 
 
 class _ThreadProbe(torch.nn.Module):
