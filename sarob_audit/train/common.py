@@ -7,6 +7,7 @@ small pieces that would otherwise be repeated verbatim live here.
 from __future__ import annotations
 
 import contextlib
+import copy
 import math
 from collections.abc import Iterator
 from dataclasses import asdict, dataclass, replace
@@ -92,6 +93,12 @@ def torch_threads(n: int) -> Iterator[None]:
         yield
     finally:
         torch.set_num_threads(before)
+
+
+def observe(grid, obs) -> tuple[np.ndarray, np.ndarray]:
+    """The cell ``(n,)`` of one observation and the layer features ``(2n,)`` the network sees."""
+    cell = grid.cell_index(obs)[0]
+    return cell, grid.features(cell[None])[0]
 
 
 def linear_schedule(start: float, end: float, duration: int, t: int) -> float:
@@ -186,6 +193,58 @@ def validation_return(policy, config) -> float:
         policy, config.env_id, episodes=config.eval_episodes, seed=config.eval_seed
     )
     return roll.mean_return
+
+
+class BestWeights:
+    """Validation-based weight selection, as every trainer does it.
+
+    Each :meth:`check` runs the config's validation episodes (:func:`validation_return`) and
+    keeps a copy of the ``parts`` (modules, or parameter tensors) when they score best so far;
+    :meth:`finish` puts that copy back if it still beats the final weights.
+
+    Args:
+        policy: the policy being trained, which the validation episodes run.
+        config: a trainer config (``env_id``, ``eval_episodes``, ``eval_seed``, ``steps``).
+        parts: what to copy and restore, by name; ``None`` entries are skipped.
+    """
+
+    def __init__(self, policy, config, **parts) -> None:
+        self.policy, self.config = policy, config
+        self.parts = {name: part for name, part in parts.items() if part is not None}
+        self.scores: list[tuple[int, float]] = []
+        self._best: tuple[int, float, dict] | None = None  # (step, score, copies)
+
+    def check(self, step: int) -> None:
+        """Validate the current weights after ``step`` environment steps."""
+        score = validation_return(self.policy, self.config)
+        self.scores.append((step, score))
+        if self._best is None or score > self._best[1]:
+            copies = {name: _copy_state(part) for name, part in self.parts.items()}
+            self._best = (step, score, copies)
+
+    def finish(self) -> int:
+        """Restore the best checked weights if they beat the final ones; returns the step whose
+        weights the run keeps (``config.steps`` when the final weights stay)."""
+        if self._best is None or not self._best[1] > validation_return(self.policy, self.config):
+            return self.config.steps
+        step, _, copies = self._best
+        for name, state in copies.items():
+            _load_state(self.parts[name], state)
+        return step
+
+
+def _copy_state(part):
+    if isinstance(part, torch.nn.Module):
+        return copy.deepcopy(part.state_dict())
+    return part.detach().clone()
+
+
+def _load_state(part, state) -> None:
+    if isinstance(part, torch.nn.Module):
+        part.load_state_dict(state)
+    else:
+        with torch.no_grad():
+            part.copy_(state)
 
 
 def log_row(step, returns, last, batch_states, guide, rc, exploration: float) -> TrainLog:

@@ -39,6 +39,7 @@ from sarob_audit.errors import ConfigError
 from sarob_audit.progress import Progress, null_progress
 from sarob_audit.train.common import (
     Batch,
+    BestWeights,
     ReplayBuffer,
     RobustSettings,
     TrainLog,
@@ -47,8 +48,8 @@ from sarob_audit.train.common import (
     fold_normalizer,
     log_row,
     normalized_mlp,
+    observe,
     torch_threads,
-    validation_return,
 )
 from sarob_audit.train.robust import CertificateGuide, RobustConfig, combine, robust_loss
 
@@ -254,14 +255,12 @@ def _train(config: DDPGConfig, seed: int, bar) -> TrainResult:
     env = make_env(config.env_id)
     env.action_space.seed(seed)
     obs, _ = env.reset(seed=seed)
-    cell = grid.cell_index(obs)[0]  # (n,)
-    feats = grid.features(cell[None])[0]  # (2n,)
+    cell, feats = observe(grid, obs)  # (n,), (2n,)
     returns: list[float] = []
     episode_return = 0.0
     history: list[TrainLog] = []
     last = {"nominal": float("nan"), "surrogate": 0.0, "pairs": 0, "updates": 0}
-    validation: list[tuple[int, float]] = []
-    best = None  # (step, validation return, actor weights, critic weights)
+    selection = BestWeights(policy, config, actor=nets.actor, critic=nets.critic)
     batch_states = None
 
     for step in range(config.steps):
@@ -274,8 +273,7 @@ def _train(config: DDPGConfig, seed: int, bar) -> TrainResult:
             action = np.clip(mu + rng.normal(0.0, noise_std), low, high)
         action = action.astype(np.float32)
         next_obs, reward, terminated, truncated, _ = env.step(action)
-        next_cell = grid.cell_index(next_obs)[0]
-        next_feats = grid.features(next_cell[None])[0]
+        next_cell, next_feats = observe(grid, next_obs)
         # Only a true termination stops bootstrapping; a time-limit truncation does not.
         buffer.add(obs, cell, feats, action, reward, next_feats, terminated)
         episode_return += float(reward)
@@ -283,8 +281,7 @@ def _train(config: DDPGConfig, seed: int, bar) -> TrainResult:
             returns.append(episode_return)
             episode_return = 0.0
             next_obs = reset_episode(env, config.exploring_starts, rng)
-            next_cell = grid.cell_index(next_obs)[0]
-            next_feats = grid.features(next_cell[None])[0]
+            next_cell, next_feats = observe(grid, next_obs)
         obs, cell, feats = next_obs, next_cell, next_feats
 
         # --- learn: critic TD loss, then actor loss (+ robust surrogate) ----------------------
@@ -293,11 +290,9 @@ def _train(config: DDPGConfig, seed: int, bar) -> TrainResult:
             all_idx = buffer.sample(b * rounds, rng)  # (G * B,) this round's batches
             batch_states = buffer.states[all_idx]
             radius = rc.radius_at(step / config.steps)  # 0 until the robust term switches on
-            if radius > 0:
-                guide.step()
-                round_pairs = guide.blocks(
-                    guide.targets(batch_states, buffer.cells[all_idx], radius), b
-                )
+            round_pairs = None
+            if radius > 0:  # one neighbour search for the whole round, against one table
+                round_pairs = guide.round_blocks(batch_states, buffer.cells[all_idx], radius, b)
             for j in range(rounds):
                 batch = buffer.batch(all_idx[j * b : (j + 1) * b])
                 loss_c = critic_loss(nets, batch, config)
@@ -305,7 +300,7 @@ def _train(config: DDPGConfig, seed: int, bar) -> TrainResult:
                 loss_c.backward()
                 critic_opt.step()
                 pair_x = pair_rows = None
-                if radius > 0:
+                if round_pairs is not None:
                     pairs = round_pairs[j]
                     pair_x, pair_rows = pairs.x, pairs.rows  # (M, 2n), (M,)
                     last["pairs"] += len(pairs)
@@ -327,19 +322,11 @@ def _train(config: DDPGConfig, seed: int, bar) -> TrainResult:
 
         # --- select: keep the actor that does best on held-out validation episodes ----------
         if config.eval_every and (step + 1) % config.eval_every == 0:
-            score = validation_return(policy, config)
-            validation.append((step + 1, score))
-            if best is None or score > best[1]:
-                best = (step + 1, score, copy.deepcopy(nets.actor.state_dict()),
-                        copy.deepcopy(nets.critic.state_dict()))
+            selection.check(step + 1)
         bar.advance(1)
 
     env.close()
-    selected = config.steps
-    if best is not None and best[1] > validation_return(policy, config):
-        selected = best[0]
-        nets.actor.load_state_dict(best[2])
-        nets.critic.load_state_dict(best[3])
+    selected = selection.finish()
     return TrainResult(
         policy=export_policy(policy, nets.critic, config),
         algo="ddpg",
@@ -348,7 +335,7 @@ def _train(config: DDPGConfig, seed: int, bar) -> TrainResult:
         history=tuple(history),
         seconds=time.perf_counter() - t0,
         selected_step=selected,
-        validation=tuple(validation),
+        validation=tuple(selection.scores),
     )
 
 

@@ -23,7 +23,6 @@ distances.
 
 from __future__ import annotations
 
-import copy
 import time
 from dataclasses import dataclass, field
 from enum import Enum
@@ -39,6 +38,7 @@ from sarob_audit.errors import ConfigError
 from sarob_audit.progress import Progress, null_progress
 from sarob_audit.train.common import (
     Batch,
+    BestWeights,
     ReplayBuffer,
     RobustSettings,
     TrainLog,
@@ -48,8 +48,8 @@ from sarob_audit.train.common import (
     linear_schedule,
     log_row,
     normalized_mlp,
+    observe,
     torch_threads,
-    validation_return,
 )
 from sarob_audit.train.robust import CertificateGuide, RobustConfig, combine, robust_loss
 
@@ -240,14 +240,12 @@ def _train(config: DQNConfig, seed: int, bar) -> TrainResult:
     env = make_env(config.env_id)
     env.action_space.seed(seed)
     obs, _ = env.reset(seed=seed)
-    cell = grid.cell_index(obs)[0]  # (n,)
-    feats = grid.features(cell[None])[0]  # (2n,)
+    cell, feats = observe(grid, obs)  # (n,), (2n,)
     returns: list[float] = []
     episode_return, repeat_left, action = 0.0, 0, 0
     history: list[TrainLog] = []
     last = {"nominal": float("nan"), "surrogate": 0.0, "pairs": 0, "updates": 0}
-    validation: list[tuple[int, float]] = []
-    best = None  # (step, validation return, weights)
+    selection = BestWeights(q_policy, config, q=q_net)
     batch_states = None
 
     for step in range(config.steps):
@@ -266,8 +264,7 @@ def _train(config: DQNConfig, seed: int, bar) -> TrainResult:
             with torch.no_grad():
                 action = int(q_net(torch.from_numpy(feats)[None]).argmax(dim=1)[0])
         next_obs, reward, terminated, truncated, _ = env.step(action)
-        next_cell = grid.cell_index(next_obs)[0]
-        next_feats = grid.features(next_cell[None])[0]
+        next_cell, next_feats = observe(grid, next_obs)
         # Only a true termination stops bootstrapping; a time-limit truncation does not.
         buffer.add(obs, cell, feats, action, reward, next_feats, terminated)
         episode_return += float(reward)
@@ -275,8 +272,7 @@ def _train(config: DQNConfig, seed: int, bar) -> TrainResult:
             returns.append(episode_return)
             episode_return, repeat_left = 0.0, 0
             next_obs, _ = env.reset()
-            next_cell = grid.cell_index(next_obs)[0]
-            next_feats = grid.features(next_cell[None])[0]
+            next_cell, next_feats = observe(grid, next_obs)
         obs, cell, feats = next_obs, next_cell, next_feats
 
         # --- learn: TD loss (+ robust surrogate) on replayed batches ----------------------
@@ -285,16 +281,13 @@ def _train(config: DQNConfig, seed: int, bar) -> TrainResult:
             all_idx = buffer.sample(b * rounds, rng)  # (G * B,) this round's batches
             batch_states = buffer.states[all_idx]  # (G * B, n)
             radius = rc.radius_at(step / config.steps)  # 0 until the robust term switches on
-            if radius > 0:
-                # One vectorised neighbour search for the whole round, against one table.
-                guide.step()
-                round_pairs = guide.blocks(
-                    guide.targets(batch_states, buffer.cells[all_idx], radius), b
-                )
+            round_pairs = None
+            if radius > 0:  # one neighbour search for the whole round, against one table
+                round_pairs = guide.round_blocks(batch_states, buffer.cells[all_idx], radius, b)
             for j in range(rounds):
                 batch = buffer.batch(all_idx[j * b : (j + 1) * b])
                 pair_x = pair_a = None
-                if radius > 0:
+                if round_pairs is not None:
                     pairs = round_pairs[j]
                     pair_x, pair_a = pairs.x, pairs.state_actions  # (M, 2n), (M,)
                     last["pairs"] += len(pairs)
@@ -321,17 +314,11 @@ def _train(config: DQNConfig, seed: int, bar) -> TrainResult:
 
         # --- select: keep the weights that do best on held-out validation episodes ---------
         if config.eval_every and (step + 1) % config.eval_every == 0:
-            score = validation_return(q_policy, config)
-            validation.append((step + 1, score))
-            if best is None or score > best[1]:
-                best = (step + 1, score, copy.deepcopy(q_net.state_dict()))
+            selection.check(step + 1)
         bar.advance(1)
 
     env.close()
-    selected = config.steps
-    if best is not None and best[1] > validation_return(q_policy, config):
-        selected = best[0]
-        q_net.load_state_dict(best[2])
+    selected = selection.finish()
     return TrainResult(
         policy=export_policy(q_policy, config),
         algo="dqn",
@@ -340,5 +327,5 @@ def _train(config: DQNConfig, seed: int, bar) -> TrainResult:
         history=tuple(history),
         seconds=time.perf_counter() - t0,
         selected_step=selected,
-        validation=tuple(validation),
+        validation=tuple(selection.scores),
     )

@@ -40,7 +40,6 @@ a PPO policy with a Robust Sarsa critic (``--rs``) instead.
 
 from __future__ import annotations
 
-import copy
 import math
 import time
 from dataclasses import dataclass, field
@@ -56,6 +55,7 @@ from sarob_audit.envs.defaults import default_grid, env_defaults, make_env
 from sarob_audit.errors import ConfigError
 from sarob_audit.progress import Progress, null_progress
 from sarob_audit.train.common import (
+    BestWeights,
     RobustSettings,
     TrainLog,
     TrainResult,
@@ -63,8 +63,8 @@ from sarob_audit.train.common import (
     fold_normalizer,
     log_row,
     normalized_mlp,
+    observe,
     torch_threads,
-    validation_return,
 )
 from sarob_audit.train.robust import CertificateGuide, RobustConfig, combine, robust_loss
 
@@ -333,15 +333,13 @@ def _train(config: PPOConfig, seed: int, bar) -> TrainResult:
     env = make_env(config.env_id)
     env.action_space.seed(seed)
     obs, _ = env.reset(seed=seed)
-    cell = grid.cell_index(obs)[0]  # (n,)
-    feats = grid.features(cell[None])[0]  # (2n,)
+    cell, feats = observe(grid, obs)  # (n,), (2n,)
     returns: list[float] = []
     episode_return = 0.0
     history: list[TrainLog] = []
     last = {"nominal": float("nan"), "surrogate": 0.0, "pairs": 0, "updates": 0,
             "exploration": float("nan")}
-    validation: list[tuple[int, float]] = []
-    best = None  # (step, validation return, actor weights)
+    selection = BestWeights(policy, config, actor=nets.actor, log_std=nets.log_std)
     batch_states = None
     buf = Rollout(config.num_steps, grid.n, spec)
     step = 0
@@ -380,8 +378,7 @@ def _train(config: PPOConfig, seed: int, bar) -> TrainResult:
                 episode_return = 0.0
                 next_obs, _ = env.reset()
             obs = next_obs
-            cell = grid.cell_index(obs)[0]
-            feats = grid.features(cell[None])[0]
+            cell, feats = observe(grid, obs)
             step += 1
             bar.advance(1)
 
@@ -393,10 +390,7 @@ def _train(config: PPOConfig, seed: int, bar) -> TrainResult:
 
             # --- select: keep the actor that does best on held-out validation episodes -------
             if config.eval_every and step % config.eval_every == 0:
-                score = validation_return(policy, config)
-                validation.append((step, score))
-                if best is None or score > best[1]:
-                    best = (step, score, copy.deepcopy(_actor_state(nets)))
+                selection.check(step)
 
         # --- advantages: GAE over the rollout ------------------------------------------------
         with torch.no_grad():
@@ -409,12 +403,9 @@ def _train(config: PPOConfig, seed: int, bar) -> TrainResult:
         mb = math.ceil(length / config.num_minibatches)
         for _ in range(config.update_epochs):
             order = rng.permutation(length)  # (T,)
-            if radius > 0:
-                # One neighbour search per pass, on the shuffled states, against one table.
-                guide.step()
-                epoch_pairs = guide.blocks(
-                    guide.targets(buf.states[order], buf.cells[order], radius), mb
-                )
+            epoch_pairs = None
+            if radius > 0:  # one neighbour search per pass, on the shuffled states
+                epoch_pairs = guide.round_blocks(buf.states[order], buf.cells[order], radius, mb)
             for start in range(0, length, mb):
                 idx = order[start : start + mb]
                 batch = Batch(
@@ -425,7 +416,7 @@ def _train(config: PPOConfig, seed: int, bar) -> TrainResult:
                     returns=torch.from_numpy(ret[idx]),
                 )
                 pair_x = pair_t = None
-                if radius > 0:
+                if epoch_pairs is not None:
                     pairs = epoch_pairs[start // mb]
                     pair_x = pairs.x  # (M, 2n)
                     pair_t = pairs.state_actions if spec.is_discrete else pairs.rows  # (M,)
@@ -452,10 +443,7 @@ def _train(config: PPOConfig, seed: int, bar) -> TrainResult:
             history.append(row)
 
     env.close()
-    selected = config.steps
-    if best is not None and best[1] > validation_return(policy, config):
-        selected = best[0]
-        _load_actor_state(nets, best[2])
+    selected = selection.finish()
     return TrainResult(
         policy=export_policy(policy, config),
         algo="ppo",
@@ -464,7 +452,7 @@ def _train(config: PPOConfig, seed: int, bar) -> TrainResult:
         history=tuple(history),
         seconds=time.perf_counter() - t0,
         selected_step=selected,
-        validation=tuple(validation),
+        validation=tuple(selection.scores),
     )
 
 
@@ -475,16 +463,3 @@ def _sample(dist, generator: torch.Generator) -> torch.Tensor:
     noise = torch.randn(dist.loc.shape, generator=generator)
     return dist.loc + dist.scale * noise  # (1, m)
 
-
-def _actor_state(nets: Networks) -> dict:
-    state = {"actor": nets.actor.state_dict()}
-    if nets.log_std is not None:
-        state["log_std"] = nets.log_std.detach().clone()
-    return state
-
-
-def _load_actor_state(nets: Networks, state: dict) -> None:
-    nets.actor.load_state_dict(state["actor"])
-    if nets.log_std is not None:
-        with torch.no_grad():
-            nets.log_std.copy_(state["log_std"])

@@ -335,6 +335,18 @@ class CertificateGuide:
         """Layer features ``(M, 2n)`` of cells, as the network sees them."""
         return torch.from_numpy(self.policy.grid.features(cells))
 
+    def round_blocks(
+        self, states: np.ndarray, cells: np.ndarray, radius: float, size: int
+    ) -> list[PairBlock]:
+        """One training round's pairs, in blocks of ``size`` batch rows.
+
+        Counts the round (:meth:`step`, which re-sweeps the table when due), searches the
+        round's ``states`` (their ``cells`` known) within ``radius`` and splits the pairs with
+        :meth:`blocks`, so a trainer makes one call per round and indexes the result per update.
+        """
+        self.step()
+        return self.blocks(self.targets(states, cells, radius), size)
+
     def blocks(self, pairs: RobustTargets, size: int) -> list[PairBlock]:
         """``pairs`` as training inputs, one block per ``size`` consecutive batch rows.
 

@@ -49,6 +49,7 @@ from sarob_audit.errors import ConfigError
 from sarob_audit.progress import Progress, null_progress
 from sarob_audit.train.common import (
     Batch,
+    BestWeights,
     ReplayBuffer,
     RobustSettings,
     TrainLog,
@@ -57,8 +58,8 @@ from sarob_audit.train.common import (
     fold_normalizer,
     log_row,
     normalized_mlp,
+    observe,
     torch_threads,
-    validation_return,
 )
 from sarob_audit.train.ddpg import (
     check_exploring_starts,
@@ -342,14 +343,12 @@ def _train(config: SACConfig, seed: int, bar) -> TrainResult:
     env = make_env(config.env_id)
     env.action_space.seed(seed)
     obs, _ = env.reset(seed=seed)
-    cell = grid.cell_index(obs)[0]  # (n,)
-    feats = grid.features(cell[None])[0]  # (2n,)
+    cell, feats = observe(grid, obs)  # (n,), (2n,)
     returns: list[float] = []
     episode_return = 0.0
     history: list[TrainLog] = []
     last = {"nominal": float("nan"), "surrogate": 0.0, "pairs": 0, "updates": 0}
-    validation: list[tuple[int, float]] = []
-    best = None  # (step, validation return, actor weights, critic weights)
+    selection = BestWeights(policy, config, actor=nets.actor, critic=nets.critic1)
     batch_states = None
 
     for step in range(config.steps):
@@ -362,8 +361,7 @@ def _train(config: SACConfig, seed: int, bar) -> TrainResult:
             action = action[0].numpy()
         action = action.astype(np.float32)
         next_obs, reward, terminated, truncated, _ = env.step(action)
-        next_cell = grid.cell_index(next_obs)[0]
-        next_feats = grid.features(next_cell[None])[0]
+        next_cell, next_feats = observe(grid, next_obs)
         # Only a true termination stops bootstrapping; a time-limit truncation does not.
         buffer.add(obs, cell, feats, action, reward, next_feats, terminated)
         episode_return += float(reward)
@@ -371,8 +369,7 @@ def _train(config: SACConfig, seed: int, bar) -> TrainResult:
             returns.append(episode_return)
             episode_return = 0.0
             next_obs = reset_episode(env, config.exploring_starts, rng)
-            next_cell = grid.cell_index(next_obs)[0]
-            next_feats = grid.features(next_cell[None])[0]
+            next_cell, next_feats = observe(grid, next_obs)
         obs, cell, feats = next_obs, next_cell, next_feats
 
         # --- learn: critics, then actor (+ robust surrogate), then the temperature ----------
@@ -381,11 +378,9 @@ def _train(config: SACConfig, seed: int, bar) -> TrainResult:
             all_idx = buffer.sample(b * rounds, rng)  # (G * B,) this round's batches
             batch_states = buffer.states[all_idx]
             radius = rc.radius_at(step / config.steps)  # 0 until the robust term switches on
-            if radius > 0:
-                guide.step()
-                round_pairs = guide.blocks(
-                    guide.targets(batch_states, buffer.cells[all_idx], radius), b
-                )
+            round_pairs = None
+            if radius > 0:  # one neighbour search for the whole round, against one table
+                round_pairs = guide.round_blocks(batch_states, buffer.cells[all_idx], radius, b)
             for j in range(rounds):
                 batch = buffer.batch(all_idx[j * b : (j + 1) * b])
                 loss_c = critic_loss(nets, batch, config, sampler)
@@ -393,7 +388,7 @@ def _train(config: SACConfig, seed: int, bar) -> TrainResult:
                 loss_c.backward()
                 critic_opt.step()
                 pair_x = pair_rows = None
-                if radius > 0:
+                if round_pairs is not None:
                     pairs = round_pairs[j]
                     pair_x, pair_rows = pairs.x, pairs.rows  # (M, 2n), (M,)
                     last["pairs"] += len(pairs)
@@ -422,19 +417,11 @@ def _train(config: SACConfig, seed: int, bar) -> TrainResult:
 
         # --- select: keep the actor that does best on held-out validation episodes ----------
         if config.eval_every and (step + 1) % config.eval_every == 0:
-            score = validation_return(policy, config)
-            validation.append((step + 1, score))
-            if best is None or score > best[1]:
-                best = (step + 1, score, copy.deepcopy(nets.actor.state_dict()),
-                        copy.deepcopy(nets.critic1.state_dict()))
+            selection.check(step + 1)
         bar.advance(1)
 
     env.close()
-    selected = config.steps
-    if best is not None and best[1] > validation_return(policy, config):
-        selected = best[0]
-        nets.actor.load_state_dict(best[2])
-        nets.critic1.load_state_dict(best[3])
+    selected = selection.finish()
     return TrainResult(
         policy=export_policy(nets, policy, config),
         algo="sac",
@@ -443,5 +430,5 @@ def _train(config: SACConfig, seed: int, bar) -> TrainResult:
         history=tuple(history),
         seconds=time.perf_counter() - t0,
         selected_step=selected,
-        validation=tuple(validation),
+        validation=tuple(selection.scores),
     )
