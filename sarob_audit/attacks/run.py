@@ -98,7 +98,7 @@ def run_attacks(
         t_start = time.perf_counter()
         swept = table is None
         table = action_table(policy, strategy, table, progress)
-        timing = {"sweep": time.perf_counter() - t_start} if swept and table is not None else {}
+        timing = {"sweep": table.seconds} if swept and table is not None else {}
         return _run(
             policy,
             specs,
