@@ -14,16 +14,23 @@ checkpoint, so the benchmark follows the bundled model when it is retrained.
 preset's 64x64 MLP and batch 128). The robust term's cost has two parts: a fixed amount of
 work per update (the hinge, its backward, the round's neighbour search), which dominates on
 the small default network, and the pairs' rows in the forward and backward pass, which grow
-with the batch (about 0.75 pairs per batch state on Mountain Car) and dominate on large ones.
+with the batch (the benchmark prints how many pairs per batch state the robust run carried)
+and dominate on large ones.
+
+``--breakdown`` then runs one more nominal / robust pair with timers around the DQN loss's
+forward pass (and, inside it, the surrogate), every backward pass and the once-per-round pair
+search (table re-sweeps included), and prints where the robust run's extra time goes.
 
 Run: ``python benchmarks/bench_train_overhead.py [--env MountainCar-v0] [--steps 20000]
-[--repeats 3] [--hidden 256,256] [--batch-size 512]``.
+[--repeats 3] [--hidden 256,256] [--batch-size 512] [--breakdown]``.
 """
 
 from __future__ import annotations
 
 import argparse
+import collections
 import statistics
+import time
 from dataclasses import replace
 
 import torch
@@ -39,6 +46,48 @@ def bundled_robust() -> RobustConfig:
     return RobustConfig.from_record(load(bundled_models()[DEFAULT_MODEL]).info["robust"])
 
 
+def breakdown(nominal, robust, seed: int) -> None:
+    """One nominal and one robust run with timers around the pieces the robust term touches."""
+    from sarob_audit.train import dqn
+    from sarob_audit.train.robust import CertificateGuide
+
+    pieces = [
+        (dqn, "dqn_loss", "loss forward pass"),
+        (dqn, "robust_loss", "  of which the surrogate"),
+        (torch.Tensor, "backward", "backward passes"),
+        (CertificateGuide, "round_blocks", "pair search per round"),
+    ]
+    spent: collections.Counter = collections.Counter()
+    originals = [(owner, name, getattr(owner, name)) for owner, name, _ in pieces]
+
+    def timed(original, key):
+        def wrapper(*args, **kwargs):
+            t0 = time.perf_counter()
+            try:
+                return original(*args, **kwargs)
+            finally:
+                spent[key] += time.perf_counter() - t0
+
+        return wrapper
+
+    rows = {}
+    try:
+        for (owner, name, key), (_, _, original) in zip(pieces, originals):
+            setattr(owner, name, timed(original, key))
+        for label, cfg in (("nominal", nominal), ("robust", robust)):
+            spent.clear()
+            seconds = run(cfg, seed=seed).seconds
+            rows[label] = {"whole run": seconds, **spent}
+    finally:
+        for owner, name, original in originals:
+            setattr(owner, name, original)
+    print("breakdown (seconds; one run each, timers on):")
+    print(f"  {'piece':26s} {'nominal':>8s} {'robust':>8s} {'extra':>8s}")
+    for key in ["whole run", *(key for _, _, key in pieces)]:
+        a, b = rows["nominal"].get(key, 0.0), rows["robust"].get(key, 0.0)
+        print(f"  {key:26s} {a:8.2f} {b:8.2f} {b - a:8.2f}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--env", default="MountainCar-v0")
@@ -47,6 +96,7 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--hidden", default=None, help="hidden widths, e.g. 256,256 (both runs)")
     parser.add_argument("--batch-size", type=int, default=None, help="batch size (both runs)")
+    parser.add_argument("--breakdown", action="store_true", help="time the robust term's pieces")
     args = parser.parse_args()
     hidden = None if args.hidden is None else tuple(int(w) for w in args.hidden.split(","))
     torch.set_num_threads(1)
@@ -68,13 +118,19 @@ def main() -> None:
         order = [("nominal", nominal), ("robust", robust)]
         if rep % 2:
             order.reverse()  # alternate who runs first
-        seconds = {name: run(cfg, seed=args.seed).seconds for name, cfg in order}
+        results = {name: run(cfg, seed=args.seed) for name, cfg in order}
+        seconds = {name: result.seconds for name, result in results.items()}
         ratios.append(seconds["robust"] / seconds["nominal"])
+        # The robust run's one log row: mean pairs per update over all updates (0 before the ramp).
+        pairs = results["robust"].history[-1].robust_pairs / robust.batch_size
         print(
             f"  repetition {rep + 1}: nominal {seconds['nominal']:.2f} s, "
-            f"robust {seconds['robust']:.2f} s, ratio {ratios[-1]:.3f}"
+            f"robust {seconds['robust']:.2f} s, ratio {ratios[-1]:.3f}, "
+            f"{pairs:.2f} pairs per batch state"
         )
     print(f"median robust/nominal wall-time ratio: {statistics.median(ratios):.3f} (target <= 1.10)")
+    if args.breakdown:
+        breakdown(nominal, robust, args.seed)
 
 
 if __name__ == "__main__":
