@@ -232,6 +232,7 @@ class CertificateGuide:
         self.uses_table = grid.n_cells <= TABLE_LIMIT
         self.table: ActionTable | None = None
         self._lists: np.ndarray | None = None  # (N, C) stencil positions, -1 padded
+        self._counts: np.ndarray | None = None  # (N,) entries per list
         self._updates = 0
 
     @property
@@ -260,7 +261,7 @@ class CertificateGuide:
             src = tuple(slice(max(0, -o), grid.shape[i] - max(0, o)) for i, o in enumerate(offset))
             dst = tuple(slice(s.start + o, s.stop + o) for s, o in zip(src, offset))
             differs[(*src, k)] = self._differs(table[dst], table[src])
-        self._lists = _pack(differs.reshape(grid.n_cells, self.stencil_size))
+        self._lists, self._counts = _pack(differs.reshape(grid.n_cells, self.stencil_size))
 
     def step(self) -> None:
         """Count one training round; re-sweep the table every ``table_every`` rounds."""
@@ -292,7 +293,8 @@ class CertificateGuide:
         if self.uses_table:
             if self._lists is None:
                 self.refresh()
-            pos = self._lists[here]  # (B, C), -1 where there is no entry
+            active = np.flatnonzero(self._counts[here])  # (A,) states with a listed cell
+            pos = self._lists[here[active]]  # (A, C), -1 where there is no entry
             own = self.table.flat[here]  # (B,) or (B, m)
         else:
             flat, inside = self._neighbours(cells)
@@ -300,20 +302,27 @@ class CertificateGuide:
             neigh = neigh.reshape(flat.shape + neigh.shape[1:])  # (B, S[, m])
             own = neigh[:, self.stencil_size // 2]
             pos = np.where(inside & self._differs(neigh, own[:, None]), np.arange(flat.shape[1]), -1)
-        # Only states with some differing stencil cell need distances (usually a minority).
-        active = np.flatnonzero(pos.max(axis=1) >= 0)  # (A,)
-        pos, cells_a = pos[active], cells[active]
-        # Exact weighted distance from each active state to each listed cell.
+            # Only states with some differing stencil cell need distances (usually a minority).
+            active = np.flatnonzero(pos.max(axis=1) >= 0)  # (A,)
+            pos = pos[active]
+        cells_a = cells[active]
+        # Exact weighted distance from each active state to each of its listed cells. The lists
+        # are padded to a common width; only the E listed entries are measured.
+        entry = np.flatnonzero(pos >= 0)  # (E,) flat ids of the listed entries
+        arow, col = np.divmod(entry, pos.shape[1])
+        listed = pos.reshape(-1)[entry]  # (E,) stencil positions
         frac = (s[active] - (grid.low_array + cells_a * grid.granularity_array)) / self.weights
-        frac = frac.T[:, :, None]  # (n, A, 1)
-        sign, corner = np.take(self._sign, pos, axis=1), np.take(self._corner, pos, axis=1)
-        gap = np.maximum(0.0, sign * (corner - frac))  # (n, A, C)
+        frac = frac.T[:, arow]  # (n, E)
+        sign, corner = np.take(self._sign, listed, axis=1), np.take(self._corner, listed, axis=1)
+        gap = np.maximum(0.0, sign * (corner - frac))  # (n, E)
         # The norm over dimensions, accumulated plane by plane in dimension order.
-        dist = self.norm.power(gap[0])  # (A, C)
+        near = self.norm.power(gap[0])  # (E,)
         for plane in gap[1:]:
-            dist = self.norm.combine(dist, self.norm.power(plane))
-        dist = self.norm.root(dist)
-        dist[(pos < 0) | (dist >= radius)] = np.inf
+            near = self.norm.combine(near, self.norm.power(plane))
+        near = self.norm.root(near)
+        within = near < radius
+        dist = np.full(pos.shape, np.inf)  # (A, C), inf where nothing lies within the radius
+        dist[arow[within], col[within]] = near[within]
         keep = min(self.config.cells_per_state, dist.shape[1])
         if 0 < keep < dist.shape[1]:
             order = np.argpartition(dist, keep - 1, axis=1)[:, :keep]  # (A, keep)
@@ -373,15 +382,16 @@ class CertificateGuide:
         return certs.radius
 
 
-def _pack(mask: np.ndarray) -> np.ndarray:
-    """Row-wise positions of the true entries of ``mask`` ``(N, S)``, left-aligned, -1 padded."""
+def _pack(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Row-wise positions of the true entries of ``mask`` ``(N, S)``, left-aligned, -1 padded,
+    and the number of entries per row."""
     count = mask.sum(axis=1)
     width = max(1, int(count.max()) if len(count) else 1)
     out = np.full((mask.shape[0], width), -1, dtype=np.int64)
     rows, cols = np.nonzero(mask)
     slot = np.arange(len(rows)) - np.repeat(np.cumsum(count) - count, count)
     out[rows, slot] = cols
-    return out
+    return out, count
 
 
 def robust_loss(
