@@ -6,7 +6,7 @@
 # Each nominal / certificate-guided pair shares its environment, grid, seed and step budget;
 # only the robust options differ. Every checkpoint records the exact command below in its
 # provenance (see `sarob-audit inspect NAME`), and a test checks that they still match.
-# Measured results: docs/results.md.
+# Measured results: docs/results.md (and docs/seeds.md for seeds 1-4, scripts/seed_study.py).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
