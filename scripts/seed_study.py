@@ -25,12 +25,11 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
-from bundled_results import Measured, fmt, generated_by, measure, return_kept
+from bundled_results import Measured, emit, fmt, generated_by, measure, return_kept
 
 from sarob_audit.core.checkpoint import load
 from sarob_audit.errors import SarobError, UsageError
 from sarob_audit.models import bundled_models
-from sarob_audit.serialize import write_atomic
 
 SCRIPT = "scripts/seed_study.py"
 
@@ -133,11 +132,7 @@ def main(argv: list[str] | None = None) -> int:
     except SarobError as err:
         print(f"error: {err}", file=sys.stderr)
         return err.exit_code
-    if args.out:
-        write_atomic(args.out, text)
-        print(f"wrote {args.out}", file=sys.stderr)
-    else:
-        sys.stdout.write(text)
+    emit(text, args.out)
     return 0
 
 
