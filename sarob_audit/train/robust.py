@@ -36,9 +36,8 @@ agrees with it, the surrogate is zero and every batch certificate is at least ``
 Finding ``N(s)`` is cheap: a cell within ``r`` of ``s`` is within ``r`` in every coordinate, so
 it lies in a fixed box of index offsets around the state's cell (the *stencil*, at most
 ``floor(r w_i / g_i) + 1`` cells either side in dimension ``i``). Its actions come from an
-action table that :class:`CertificateGuide` re-sweeps every ``table_every`` updates, or, on
-grids too large to sweep, from one
-batched forward pass over the stencil. Distances are exact, so the witness found this way is
+action table that :class:`CertificateGuide` re-sweeps every ``table_every`` training rounds,
+or, on grids too large to sweep, from one batched forward pass over the stencil. Distances are exact, so the witness found this way is
 the true nearest differing cell of the table in use.
 
 >>> import torch
@@ -224,7 +223,7 @@ class CertificateGuide:
         # with c_o = o g above the state's cell and (o + 1) g below it. It is exact for edge
         # cells too (their unbounded outer side faces away from every state that reaches them).
         # Both are stored dimension-major, (n, S), so that the per-query gather and the norm
-        # over dimensions run on contiguous (A, C) planes instead of a tiny trailing axis.
+        # over dimensions run on contiguous planes instead of a tiny trailing axis.
         self._sign = np.ascontiguousarray(np.sign(self.offsets).T, dtype=np.float64)  # (n, S)
         corner = np.where(self.offsets > 0, self.offsets, self.offsets + 1) * g / self.weights
         self._corner = np.ascontiguousarray(corner.T)  # (n, S)
@@ -302,7 +301,7 @@ class CertificateGuide:
             neigh = neigh.reshape(flat.shape + neigh.shape[1:])  # (B, S[, m])
             own = neigh[:, self.stencil_size // 2]
             pos = np.where(inside & self._differs(neigh, own[:, None]), np.arange(flat.shape[1]), -1)
-            # Only states with some differing stencil cell need distances (usually a minority).
+            # Only states with some differing stencil cell need distances.
             active = np.flatnonzero(pos.max(axis=1) >= 0)  # (A,)
             pos = pos[active]
         cells_a = cells[active]
@@ -315,11 +314,7 @@ class CertificateGuide:
         frac = frac.T[:, arow]  # (n, E)
         sign, corner = np.take(self._sign, listed, axis=1), np.take(self._corner, listed, axis=1)
         gap = np.maximum(0.0, sign * (corner - frac))  # (n, E)
-        # The norm over dimensions, accumulated plane by plane in dimension order.
-        near = self.norm.power(gap[0])  # (E,)
-        for plane in gap[1:]:
-            near = self.norm.combine(near, self.norm.power(plane))
-        near = self.norm.root(near)
+        near = self.norm.of(gap, axis=0)  # (E,)
         within = near < radius
         dist = np.full(pos.shape, np.inf)  # (A, C), inf where nothing lies within the radius
         dist[arow[within], col[within]] = near[within]

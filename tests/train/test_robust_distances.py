@@ -1,7 +1,8 @@
 """The guide's pair distances equal ``Norm.of`` on the per-dimension gaps, bit for bit.
 
-The guide accumulates the norm dimension by dimension; training reproducibility (the bundled
-checkpoints) relies on that giving exactly the values of a norm over the trailing axis.
+The guide lays the gaps out dimension-first and takes the norm over the leading axis; training
+reproducibility (the bundled checkpoints) relies on that giving exactly the values of a norm
+over the trailing axis.
 """
 
 import numpy as np
