@@ -16,6 +16,7 @@ import numpy as np
 import torch
 
 from sarob_audit.core.policy import AbstractPolicy
+from sarob_audit.envs.defaults import make_env
 from sarob_audit.errors import ConfigError
 
 
@@ -340,3 +341,50 @@ class Batch:
     """``(B,)`` 1.0 where the episode terminated (not merely truncated)."""
     next_x: torch.Tensor
     """``(B, 2n)`` layer features of the next states."""
+
+
+# --- exploring starts (DDPG, SAC) -------------------------------------------------------------
+def check_exploring_share(share: float) -> None:
+    """Raise :class:`ConfigError` unless ``share`` (of the training episodes) lies in [0, 1]."""
+    if not 0.0 <= share <= 1.0:
+        raise ConfigError(
+            f"exploring starts must be a share in [0, 1] of the episodes, got {share}"
+        )
+
+
+def reset_episode(env, exploring_starts: float, rng: np.random.Generator) -> np.ndarray:
+    """The next training episode's first observation: with probability ``exploring_starts``
+    an exploring start, else the environment's own reset (``rng`` is untouched at 0)."""
+    if exploring_starts and rng.random() < exploring_starts:
+        return exploring_start(env, rng)
+    return env.reset()[0]
+
+
+def check_exploring_starts(env_id: str) -> None:
+    """Raise the :class:`ConfigError` of :func:`exploring_start` before training, not during."""
+    env = make_env(env_id)
+    try:
+        exploring_start(env, np.random.default_rng(0))
+    finally:
+        env.close()
+
+
+def exploring_start(env, rng: np.random.Generator) -> np.ndarray:
+    """Reset ``env`` to a state drawn uniformly in its observation box.
+
+    Raises:
+        ConfigError: If the box is unbounded or the environment ignores the requested state.
+    """
+    low, high = env.observation_space.low, env.observation_space.high
+    if not (np.isfinite(low).all() and np.isfinite(high).all()):
+        raise ConfigError(
+            f"exploring starts need a bounded observation space, got {env.observation_space}"
+        )
+    state = rng.uniform(low, high)
+    obs, _ = env.reset(options={"state": state})
+    if not np.allclose(obs, state):
+        raise ConfigError(
+            f"exploring starts need an environment whose reset(options={{'state': ...}}) starts "
+            f"from that state; {env.spec.id if env.spec else env} does not"
+        )
+    return obs

@@ -44,11 +44,14 @@ from sarob_audit.train.common import (
     RobustSettings,
     TrainLog,
     TrainResult,
+    check_exploring_share,
+    check_exploring_starts,
     check_positive,
     fold_normalizer,
     log_row,
     normalized_mlp,
     observe,
+    reset_episode,
     torch_threads,
 )
 from sarob_audit.train.robust import CertificateGuide, RobustConfig, combine, robust_loss
@@ -120,10 +123,7 @@ class DDPGConfig(RobustSettings):
             raise ConfigError(f"gamma must lie in [0, 1], got {self.gamma}")
         if not 0.0 < self.polyak <= 1.0:
             raise ConfigError(f"polyak must lie in (0, 1], got {self.polyak}")
-        if not 0.0 <= self.exploring_starts <= 1.0:
-            raise ConfigError(
-                f"exploring starts must be a share in [0, 1] of the episodes, got {self.exploring_starts}"
-            )
+        check_exploring_share(self.exploring_starts)
         self.robust.validate()
         return self
 
@@ -337,39 +337,3 @@ def _train(config: DDPGConfig, seed: int, bar) -> TrainResult:
         selected_step=selected,
         validation=tuple(selection.scores),
     )
-
-
-def reset_episode(env, exploring_starts: float, rng: np.random.Generator) -> np.ndarray:
-    """The next training episode's first observation: with probability ``exploring_starts``
-    an exploring start, else the environment's own reset (``rng`` is untouched at 0)."""
-    if exploring_starts and rng.random() < exploring_starts:
-        return exploring_start(env, rng)
-    return env.reset()[0]
-
-
-def check_exploring_starts(env_id: str) -> None:
-    """Raise the :class:`ConfigError` of :func:`exploring_start` before training, not during."""
-    env = make_env(env_id)
-    try:
-        exploring_start(env, np.random.default_rng(0))
-    finally:
-        env.close()
-
-
-def exploring_start(env, rng: np.random.Generator) -> np.ndarray:
-    """Reset ``env`` to a state drawn uniformly in its observation box.
-
-    Raises:
-        ConfigError: If the box is unbounded or the environment ignores the requested state.
-    """
-    low, high = env.observation_space.low, env.observation_space.high
-    if not (np.isfinite(low).all() and np.isfinite(high).all()):
-        raise ConfigError(f"exploring starts need a bounded observation space, got {env.observation_space}")
-    state = rng.uniform(low, high)
-    obs, _ = env.reset(options={"state": state})
-    if not np.allclose(obs, state):
-        raise ConfigError(
-            f"exploring starts need an environment whose reset(options={{'state': ...}}) starts "
-            f"from that state; {env.spec.id if env.spec else env} does not"
-        )
-    return obs

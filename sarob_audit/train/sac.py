@@ -54,18 +54,17 @@ from sarob_audit.train.common import (
     RobustSettings,
     TrainLog,
     TrainResult,
+    check_exploring_share,
+    check_exploring_starts,
     check_positive,
     fold_normalizer,
     log_row,
     normalized_mlp,
     observe,
+    reset_episode,
     torch_threads,
 )
-from sarob_audit.train.ddpg import (
-    check_exploring_starts,
-    critic_value,
-    reset_episode,
-)
+from sarob_audit.train.ddpg import critic_value
 from sarob_audit.train.robust import CertificateGuide, RobustConfig, combine, robust_loss
 
 #: The log-std head's output is squashed into this range.
@@ -115,7 +114,7 @@ class SACConfig(RobustSettings):
     checkpoint's action spec); the robust term pushes only cells beyond it."""
     exploring_starts: float = 0.0
     """Share of training episodes (after the first) that start anywhere in the observation
-    box, as for DDPG (:func:`sarob_audit.train.ddpg.reset_episode`). 0 turns it off."""
+    box, as for DDPG (:func:`sarob_audit.train.common.reset_episode`). 0 turns it off."""
     robust: RobustConfig = field(default_factory=RobustConfig)
     """The certificate-guided term on the actor's mean action; ``robust.k = 1`` is nominal SAC."""
     eval_every: int = 0
@@ -142,10 +141,7 @@ class SACConfig(RobustSettings):
             raise ConfigError(f"gamma must lie in [0, 1], got {self.gamma}")
         if not 0.0 < self.polyak <= 1.0:
             raise ConfigError(f"polyak must lie in (0, 1], got {self.polyak}")
-        if not 0.0 <= self.exploring_starts <= 1.0:
-            raise ConfigError(
-                f"exploring starts must be a share in [0, 1] of the episodes, got {self.exploring_starts}"
-            )
+        check_exploring_share(self.exploring_starts)
         if self.target_entropy is not None and not math.isfinite(self.target_entropy):
             raise ConfigError(f"target_entropy must be a finite number, got {self.target_entropy}")
         self.robust.validate()

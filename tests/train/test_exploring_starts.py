@@ -12,7 +12,8 @@ from sarob_audit.cli.app import app
 from sarob_audit.core.checkpoint import policy_sha256
 from sarob_audit.envs.defaults import make_env
 from sarob_audit.errors import ConfigError
-from sarob_audit.train.ddpg import DDPGConfig, exploring_start, train
+from sarob_audit.train.common import exploring_start
+from sarob_audit.train.ddpg import DDPGConfig, train
 from sarob_audit.train.sac import SACConfig
 from sarob_audit.train.sac import train as train_sac
 
