@@ -77,6 +77,20 @@ def measure(name: str, path: Path, episodes: int, seed: int) -> Measured:
     )
 
 
+def pairs_of(models: dict[str, Path]) -> list[str]:
+    """Prefixes ``P`` with both ``P-nominal`` and ``P-robust`` among ``models``, sorted."""
+    return sorted(
+        name.removesuffix("-nominal")
+        for name in models
+        if name.endswith("-nominal") and name.removesuffix("-nominal") + "-robust" in models
+    )
+
+
+def median_ratio(nominal: Measured, robust: Measured) -> float:
+    """The robust model's median certificate over the nominal one's (inf over a zero median)."""
+    return robust.median / nominal.median if nominal.median > 0 else float("inf")
+
+
 def return_kept(nominal: float, robust: float) -> bool:
     """Whether ``robust`` is within the allowed shortfall of ``nominal`` (higher is better)."""
     return robust >= nominal - max(RETURN_SHARE * abs(nominal), RETURN_UNITS)
@@ -116,7 +130,7 @@ def render(pairs: list[tuple[Measured, Measured]], single: list[str], args, seco
         "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for nom, rob in pairs:
-        ratio = rob.median / nom.median if nom.median > 0 else float("inf")
+        ratio = median_ratio(nom, rob)
         kept = return_kept(nom.returns.mean(), rob.returns.mean())
         tau = "-" if nom.tau is None else f"{nom.tau:g}"
         lines.append(
@@ -167,21 +181,13 @@ def main() -> int:
     args = parser.parse_args()
     t0 = time.perf_counter()
     models = bundled_models()
-    pairs, single = [], []
-    for name, path in models.items():
-        if name.endswith("-nominal") and name.removesuffix("-nominal") + "-robust" in models:
-            twin = name.removesuffix("-nominal") + "-robust"
-            print(f"measuring {name} and {twin} ...", file=sys.stderr)
-            pairs.append(
-                (
-                    measure(name, path, args.episodes, args.seed),
-                    measure(twin, models[twin], args.episodes, args.seed),
-                )
-            )
-        elif (
-            not name.endswith("-robust") or name.removesuffix("-robust") + "-nominal" not in models
-        ):
-            single.append(name)
+    pairs = []
+    for prefix in pairs_of(models):
+        names = (f"{prefix}-nominal", f"{prefix}-robust")
+        print(f"measuring {names[0]} and {names[1]} ...", file=sys.stderr)
+        pairs.append(tuple(measure(name, models[name], args.episodes, args.seed) for name in names))
+    paired = {m.name for pair in pairs for m in pair}
+    single = [name for name in models if name not in paired]
     emit(render(pairs, single, args, time.perf_counter() - t0), args.out)
     return 0
 

@@ -25,22 +25,22 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
-from bundled_results import Measured, emit, fmt, generated_by, measure, return_kept
+from bundled_results import (
+    Measured,
+    emit,
+    fmt,
+    generated_by,
+    measure,
+    median_ratio,
+    pairs_of,
+    return_kept,
+)
 
 from sarob_audit.core.checkpoint import load
 from sarob_audit.errors import SarobError, UsageError
 from sarob_audit.models import bundled_models
 
 SCRIPT = "scripts/seed_study.py"
-
-
-def pairs_of(models: dict[str, Path]) -> list[str]:
-    """Prefixes ``P`` with both ``P-nominal`` and ``P-robust`` bundled, sorted."""
-    return sorted(
-        name.removesuffix("-nominal")
-        for name in models
-        if name.endswith("-nominal") and name.removesuffix("-nominal") + "-robust" in models
-    )
 
 
 def reseeded(command: str, seed: int, out: Path) -> list[str]:
@@ -80,7 +80,7 @@ def render(
     ]
     summary: dict[str, list[tuple[float, bool]]] = {}
     for prefix, seed, nom, rob in rows:
-        ratio = rob.median / nom.median if nom.median > 0 else float("inf")
+        ratio = median_ratio(nom, rob)
         kept = return_kept(nom.returns.mean(), rob.returns.mean())
         summary.setdefault(prefix, []).append((ratio, kept))
         lines.append(
