@@ -75,4 +75,7 @@ def test_cli_records_the_option(tmp_path):
 def test_cli_bad_option_is_one_line(tmp_path, args, message):
     result = CliRunner().invoke(app, ["train", *args, "--out", str(tmp_path / "m.pt"), "-q"])
     assert result.exit_code == 3, result.output
+    assert message in result.output and "Traceback" not in result.output
+    assert len(result.output.strip().splitlines()) == 1, result.output
+    assert not (tmp_path / "m.pt").exists()
     assert message in result.output and len(result.output.strip().splitlines()) == 1
