@@ -1,9 +1,11 @@
-"""Bundled trained checkpoints: each loads safely and records the exact command in
-scripts/train_bundled.sh that made it, with its seed and step budget."""
+"""Bundled trained checkpoints: each loads safely, records the exact command in
+scripts/train_bundled.sh that made it, with its seed and step budget, and records the
+evaluation that the current code measures."""
 
 import shlex
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from sarob_audit import load
@@ -54,3 +56,22 @@ def test_bundled_model_records_its_command(name):
     assert policy.env_id == words[words.index("--env") + 1]
     assert {"torch", "gymnasium", "numpy", "sarob-audit"} <= set(info["versions"])
     assert models[name].stat().st_size < 1_000_000
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", sorted(script_commands()))
+def test_recorded_evaluation_is_what_the_current_code_measures(name):
+    """The evaluation a checkpoint records (sarob-audit inspect) is today's greedy episodes."""
+    from sarob_audit.certify.certificate import action_table, certify
+    from sarob_audit.envs.rollout import collect_states
+
+    policy = load(bundled_models()[name])
+    recorded = policy.info["evaluation"]
+    table = action_table(policy)
+    roll = collect_states(
+        policy, policy.env_id, episodes=recorded["episodes"], seed=recorded["seed"], table=table
+    )
+    radius = certify(policy, roll.states, recorded["norm"], table=table).radius
+    assert recorded["states"] == len(roll.states)
+    assert recorded["mean_return"] == pytest.approx(roll.mean_return, rel=1e-12)
+    assert recorded["median_certificate"] == pytest.approx(float(np.median(radius)), rel=1e-12)
