@@ -21,14 +21,22 @@ and dominate on large ones.
 forward pass (and, inside it, the surrogate), every backward pass and the once-per-round pair
 search (table re-sweeps included), and prints where the robust run's extra time goes.
 
+``--floor`` asks what the ratio would be if the pair search cost nothing. It records every 25th
+robust update's inputs (batch and pairs) during one more robust run, then times the same
+update two ways on a copy of the trained network, interleaved: nominal (the TD loss on the
+batch) and robust (the pairs' rows in the forward pass, the surrogate, Eq. 5). The extra time
+per update times the run's number of robust updates, over the nominal runs' median wall time,
+gives the ratio the loss and its backward pass alone impose.
+
 Run: ``python benchmarks/bench_train_overhead.py [--env MountainCar-v0] [--steps 20000]
-[--repeats 3] [--hidden 256,256] [--batch-size 512] [--breakdown]``.
+[--repeats 3] [--hidden 256,256] [--batch-size 512] [--breakdown] [--floor]``.
 """
 
 from __future__ import annotations
 
 import argparse
 import collections
+import copy
 import statistics
 import time
 from dataclasses import replace
@@ -88,6 +96,56 @@ def breakdown(nominal, robust, seed: int) -> None:
         print(f"  {key:26s} {a:8.2f} {b:8.2f} {b - a:8.2f}")
 
 
+def floor(nominal, robust, seed: int, nominal_seconds: float, rounds: int = 15) -> None:
+    """The ratio the robust loss and its backward pass impose with the pair search taken as free."""
+    from sarob_audit.train import dqn
+
+    samples, nets, count = [], {}, collections.Counter()
+    original = dqn.dqn_loss
+
+    def recording(q_net, target_net, batch, config, action, pair_x=None, pair_actions=None):
+        if pair_x is not None and config.robust.enabled:
+            count["robust updates"] += 1
+            if count["robust updates"] % 25 == 0:
+                samples.append((batch, pair_x, pair_actions))
+                nets.update(q=q_net, target=target_net, action=action)
+        return original(q_net, target_net, batch, config, action, pair_x, pair_actions)
+
+    dqn.dqn_loss = recording
+    try:
+        run(robust, seed=seed)
+    finally:
+        dqn.dqn_loss = original
+    q_net, target_net = copy.deepcopy(nets["q"]), copy.deepcopy(nets["target"])
+    optimizer = torch.optim.Adam(q_net.parameters(), lr=robust.learning_rate)
+
+    def updates(cfg, with_pairs: bool) -> float:
+        t0 = time.perf_counter()
+        for batch, pair_x, pair_actions in samples:
+            pairs = (pair_x, pair_actions) if with_pairs else (None, None)
+            loss, _, _ = original(q_net, target_net, batch, cfg, nets["action"], *pairs)
+            optimizer.zero_grad()
+            loss.backward()
+            if cfg.max_grad_norm is not None:
+                torch.nn.utils.clip_grad_norm_(q_net.parameters(), cfg.max_grad_norm)
+            optimizer.step()
+        return (time.perf_counter() - t0) / len(samples)
+
+    per_update = {"nominal": [], "robust": []}
+    for _ in range(rounds):  # interleaved, so that machine load affects both alike
+        per_update["nominal"].append(updates(nominal, False))
+        per_update["robust"].append(updates(robust, True))
+    a, b = (statistics.median(per_update[key]) for key in ("nominal", "robust"))
+    pairs = statistics.mean(len(pair_x) for _, pair_x, _ in samples)
+    ratio = 1.0 + count["robust updates"] * (b - a) / nominal_seconds
+    print(f"floor ({len(samples)} recorded robust updates of {count['robust updates']:,}, "
+          f"{pairs:.1f} pairs each on average, median of {rounds} interleaved rounds):")
+    print(f"  per update: nominal {a * 1e6:.0f} us, robust {b * 1e6:.0f} us, "
+          f"extra {(b - a) * 1e6:.0f} us ({b / a:.2f}x)")
+    print(f"  ratio with a free pair search: 1 + {count['robust updates']:,} x {(b - a) * 1e6:.0f} us"
+          f" / {nominal_seconds:.2f} s = {ratio:.3f} (target <= 1.10)")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--env", default="MountainCar-v0")
@@ -97,6 +155,7 @@ def main() -> None:
     parser.add_argument("--hidden", default=None, help="hidden widths, e.g. 256,256 (both runs)")
     parser.add_argument("--batch-size", type=int, default=None, help="batch size (both runs)")
     parser.add_argument("--breakdown", action="store_true", help="time the robust term's pieces")
+    parser.add_argument("--floor", action="store_true", help="the ratio with a free pair search")
     args = parser.parse_args()
     hidden = None if args.hidden is None else tuple(int(w) for w in args.hidden.split(","))
     torch.set_num_threads(1)
@@ -111,7 +170,7 @@ def main() -> None:
         return replace(cfg, log_every=10**12, eval_every=0)
 
     nominal, robust = config(replace(settings, k=1.0)), config(settings)
-    ratios = []
+    ratios, nominal_seconds = [], []
     print(f"{args.env}, DQN, {args.steps:,} steps, seed {args.seed}, hidden {nominal.hidden}, "
           f"batch {nominal.batch_size}, robust settings of {DEFAULT_MODEL}: {settings}")
     for rep in range(args.repeats):
@@ -121,6 +180,7 @@ def main() -> None:
         results = {name: run(cfg, seed=args.seed) for name, cfg in order}
         seconds = {name: result.seconds for name, result in results.items()}
         ratios.append(seconds["robust"] / seconds["nominal"])
+        nominal_seconds.append(seconds["nominal"])
         # The robust run's one log row: mean pairs per update over all updates (0 before the ramp).
         pairs = results["robust"].history[-1].robust_pairs / robust.batch_size
         print(
@@ -131,6 +191,8 @@ def main() -> None:
     print(f"median robust/nominal wall-time ratio: {statistics.median(ratios):.3f} (target <= 1.10)")
     if args.breakdown:
         breakdown(nominal, robust, args.seed)
+    if args.floor:
+        floor(nominal, robust, args.seed, statistics.median(nominal_seconds))
 
 
 if __name__ == "__main__":
