@@ -58,6 +58,14 @@ def test_bundled_model_records_its_command(name):
     assert models[name].stat().st_size < 1_000_000
 
 
+#: How far a continuous-action model's evaluation may move between machines. torch's float32
+#: kernels differ in the last bits between CPUs (AVX2 against AVX-512), and a rollout carries
+#: such differences forward: the Pendulum swing-up amplifies them most (on an AVX2 machine the
+#: nominal model's recorded -139.111 / 0.02973 measured -139.068 / 0.03227). Discrete-action
+#: models act on argmax, which the last bits do not move, and must match to the digit.
+CROSS_MACHINE = {"return": 1e-2, "certificate": 0.15}
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("name", sorted(script_commands()))
 def test_recorded_evaluation_is_what_the_current_code_measures(name):
@@ -72,6 +80,9 @@ def test_recorded_evaluation_is_what_the_current_code_measures(name):
         policy, policy.env_id, episodes=recorded["episodes"], seed=recorded["seed"], table=table
     )
     radius = certify(policy, roll.states, recorded["norm"], table=table).radius
+    exact = policy.action.is_discrete
+    rel_return = 1e-12 if exact else CROSS_MACHINE["return"]
+    rel_cert = 1e-12 if exact else CROSS_MACHINE["certificate"]
     assert recorded["states"] == len(roll.states)
-    assert recorded["mean_return"] == pytest.approx(roll.mean_return, rel=1e-12)
-    assert recorded["median_certificate"] == pytest.approx(float(np.median(radius)), rel=1e-12)
+    assert recorded["mean_return"] == pytest.approx(roll.mean_return, rel=rel_return)
+    assert recorded["median_certificate"] == pytest.approx(float(np.median(radius)), rel=rel_cert)
