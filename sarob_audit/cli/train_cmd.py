@@ -10,13 +10,10 @@ from rich.table import Table
 
 from sarob_audit.certify.norms import Norm
 from sarob_audit.cli.common import err, handle_errors, out, parse_floats
-from sarob_audit.core.checkpoint import save
 from sarob_audit.errors import ConfigError, UsageError
 from sarob_audit.progress import cli_progress
 from sarob_audit.serialize import dumps
-from sarob_audit.train.algorithms import Algorithm, TrainRequest, build_config, run
-from sarob_audit.train.provenance import evaluate, provenance
-from sarob_audit.train.robust import RobustConfig
+from sarob_audit.train.settings import Algorithm, RobustConfig
 
 #: Options in the order the recorded command lists them.
 _RECORDED = (
@@ -99,6 +96,11 @@ def train(
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
 ) -> None:
     """Train a policy with an abstraction layer (nominal, or certificate-guided with --robust-k < 1)."""
+    # The trainers need torch; loaded here so that --help stays quick.
+    from sarob_audit.core.checkpoint import save
+    from sarob_audit.train.algorithms import TrainRequest, build_config, run
+    from sarob_audit.train.provenance import evaluate, provenance
+
     if out_path.exists() and out_path.is_dir():
         raise UsageError(f"--out {out_path} is a directory: give a file name such as model.pt")
     if eval_episodes < 0:

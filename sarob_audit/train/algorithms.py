@@ -12,23 +12,12 @@ starting from a preset tuned for the environment where one exists; :func:`run` t
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
-from enum import Enum
 
 from sarob_audit.errors import ConfigError
 from sarob_audit.progress import Progress
 from sarob_audit.train import ddpg, dqn, ppo, sac
 from sarob_audit.train.common import TrainResult
-from sarob_audit.train.robust import RobustConfig
-
-
-class Algorithm(str, Enum):
-    """Training algorithms."""
-
-    DQN = "dqn"
-    PPO = "ppo"
-    DDPG = "ddpg"
-    SAC = "sac"
-
+from sarob_audit.train.settings import Algorithm, RobustConfig
 
 #: Hyperparameters tuned per environment (fields of the algorithm's config).
 PRESETS: dict[Algorithm, dict[str, dict]] = {

@@ -60,84 +60,13 @@ from sarob_audit.certify.norms import Norm, resolve_weights
 from sarob_audit.certify.sweep import ActionTable, sweep
 from sarob_audit.core.policy import AbstractPolicy, ActionSpec
 from sarob_audit.errors import ConfigError
+from sarob_audit.train.settings import RobustConfig
 
 #: Grids up to this many cells are swept into an action table; larger ones use live stencils.
 TABLE_LIMIT = 200_000
 
 #: Most stencil cells per state before a target radius is refused as too large.
 MAX_STENCIL = 4096
-
-
-@dataclass(frozen=True)
-class RobustConfig:
-    """How strongly and towards what the certificate-guided term pushes."""
-
-    k: float = 1.0
-    """Weight of the nominal loss in ``k * L_nominal + (1 - k) * L_robust``; 1.0 is nominal."""
-    target_radius: float = 0.01
-    """Cells closer than this to a batch state (in the weighted norm) should share its action."""
-    margin: float = 0.1
-    """Discrete: the Q/logit gap by which a neighbour cell should prefer the state's action."""
-    norm: Norm = Norm.INF
-    """The norm certificates, and hence the target radius, are measured in."""
-    weights: tuple[float, ...] | str | None = None
-    """Norm weights as for :func:`sarob_audit.certify.certify`: None, "range" or numbers."""
-    cells_per_state: int = 2
-    """At most this many nearest differing cells per batch state enter the surrogate."""
-    ramp_start: float = 0.0
-    """Share of the training steps before the robust term switches on."""
-    ramp_end: float = 0.0
-    """Share of the steps by which the target radius has grown linearly from 0 to its value
-    (as robust-RL methods ramp their perturbation budget); <= ``ramp_start`` means no ramp."""
-    table_every: int = 10
-    """Calls of :meth:`CertificateGuide.step` (DQN: training rounds) between re-sweeps of the
-    action table that neighbours are read from."""
-
-    @classmethod
-    def from_record(cls, record: dict) -> RobustConfig:
-        """The config a checkpoint's provenance recorded (``policy.info["robust"]``)."""
-        fields = dict(record)
-        fields["norm"] = Norm.parse(fields.get("norm", "inf"))
-        if isinstance(fields.get("weights"), list):
-            fields["weights"] = tuple(fields["weights"])
-        try:
-            return cls(**fields).validate()
-        except TypeError as exc:
-            raise ConfigError(f"not a recorded robust config: {exc}") from None
-
-    @property
-    def enabled(self) -> bool:
-        """Whether the robust term contributes at all (``k < 1``)."""
-        return self.k < 1.0
-
-    def radius_at(self, progress: float) -> float:
-        """The target radius after ``progress`` (0..1) of training; 0 while switched off."""
-        if not self.enabled or progress < self.ramp_start:
-            return 0.0
-        if self.ramp_end <= self.ramp_start:
-            return self.target_radius
-        share = (progress - self.ramp_start) / (self.ramp_end - self.ramp_start)
-        return self.target_radius * min(1.0, share)
-
-    def validate(self) -> RobustConfig:
-        """Return ``self``, or raise :class:`ConfigError` naming the bad value."""
-        if not 0.0 <= self.k <= 1.0:
-            raise ConfigError(f"robust k must lie in [0, 1] (1 is nominal training), got {self.k}")
-        if not (math.isfinite(self.target_radius) and self.target_radius > 0):
-            raise ConfigError(f"target radius must be a positive number, got {self.target_radius}")
-        if not (math.isfinite(self.margin) and self.margin >= 0):
-            raise ConfigError(f"robust margin must be >= 0, got {self.margin}")
-        if self.cells_per_state < 1:
-            raise ConfigError(f"cells per state must be at least 1, got {self.cells_per_state}")
-        if not (0.0 <= self.ramp_start <= 1.0 and 0.0 <= self.ramp_end <= 1.0):
-            raise ConfigError(
-                f"robust ramp must lie in [0, 1] (shares of the steps), got "
-                f"{self.ramp_start} .. {self.ramp_end}"
-            )
-        if self.table_every < 1:
-            raise ConfigError(f"table refresh interval must be at least 1, got {self.table_every}")
-        Norm.parse(self.norm)
-        return self
 
 
 @dataclass(frozen=True)

@@ -49,6 +49,7 @@ def run_fresh(*args: str) -> dict:
         ["certify", "--help"],
         ["inspect", "--help"],
         ["import", "--help"],
+        ["train", "--help"],
     ],
     ids=lambda a: " ".join(a) or "no-args",
 )
