@@ -11,8 +11,10 @@ from __future__ import annotations
 
 import dataclasses
 import enum
+import platform
 
 import numpy as np
+import torch
 
 from sarob_audit.certify.certificate import certify
 from sarob_audit.certify.norms import Norm
@@ -77,6 +79,8 @@ def provenance(
         "robust": _jsonable(config.robust),
         "config": _jsonable(config),
         "versions": library_versions(),
+        # A seeded run repeats to the bit only where float kernels round alike: same CPU kind.
+        "cpu": {"machine": platform.machine(), "torch_capability": torch.backends.cpu.get_cpu_capability()},
         "training_seconds": round(result.seconds, 2),
         "final_metrics": result.final,
         "selected_step": result.selected_step,

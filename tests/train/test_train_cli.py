@@ -4,6 +4,7 @@ with one line."""
 import json
 
 import pytest
+import torch
 from typer.testing import CliRunner
 
 from sarob_audit import load
@@ -35,6 +36,7 @@ def test_train_writes_checkpoint_with_provenance(tmp_path):
     )
     assert (info["seed"], info["algo"], info["steps"], info["robust_k"]) == (7, "dqn", 300, 0.5)
     assert set(info["versions"]) >= {"torch", "gymnasium", "numpy", "sarob-audit"}
+    assert info["cpu"]["torch_capability"] == torch.backends.cpu.get_cpu_capability()
     assert info["final_metrics"]["step"] == 300
     assert info["evaluation"]["episodes"] == 1
     assert info["config"]["robust"]["k"] == 0.5
