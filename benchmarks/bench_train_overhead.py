@@ -6,7 +6,9 @@ both alike, and prints the median of the per-repetition wall-time ratios robust 
 Target: <= 1.10 (aim 1.05).
 
 Each run's logging (which computes exact certificates of the last batch) and its validation
-episodes are switched off, so the ratio measures the training loop itself. The robust settings
+episodes are switched off, so the ratio measures the training loop itself, and one short
+untimed run of each configuration comes first, so that the process's start-up costs land on
+neither. The robust settings
 (k, target radius, margin, ramp) are those the default model recorded in its
 checkpoint, so the benchmark follows the bundled model when it is retrained.
 
@@ -44,9 +46,13 @@ from dataclasses import replace
 import torch
 
 from sarob_audit.core.checkpoint import load
+from sarob_audit.errors import SarobError
 from sarob_audit.models import DEFAULT_MODEL, bundled_models
 from sarob_audit.train.algorithms import Algorithm, TrainRequest, build_config, run
 from sarob_audit.train.robust import RobustConfig
+
+#: Steps of the untimed warm-up run of each configuration.
+WARM_UP_STEPS = 3_000
 
 
 def bundled_robust() -> RobustConfig:
@@ -169,7 +175,15 @@ def main() -> None:
         # only the final row logs; no validation episodes
         return replace(cfg, log_every=10**12, eval_every=0)
 
-    nominal, robust = config(replace(settings, k=1.0)), config(settings)
+    try:
+        nominal, robust = config(replace(settings, k=1.0)), config(settings)
+        # One short untimed run of each first: the first run in a process pays one-off start-up
+        # costs (imports, first calls, allocator growth) that would otherwise land on whichever
+        # configuration happens to run first.
+        for cfg in (nominal, robust):
+            run(replace(cfg, steps=min(args.steps, WARM_UP_STEPS)), seed=args.seed)
+    except SarobError as exc:
+        parser.error(str(exc))
     ratios, nominal_seconds = [], []
     print(f"{args.env}, DQN, {args.steps:,} steps, seed {args.seed}, hidden {nominal.hidden}, "
           f"batch {nominal.batch_size}, robust settings of {DEFAULT_MODEL}: {settings}")
