@@ -8,7 +8,9 @@ from __future__ import annotations
 
 import functools
 import math
+import os
 import sys
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 import typer
@@ -44,8 +46,23 @@ def handle_errors(func):
             raise fail(str(exc).splitlines()[0] if str(exc) else type(exc).__name__, exc.exit_code) from None
         except KeyboardInterrupt:
             raise fail("interrupted", 130) from None
+        except OSError as exc:  # a file that could not be read or written
+            where = f": {exc.filename}" if exc.filename else ""
+            raise fail(f"{exc.strerror or exc}{where}", 1) from None
 
     return wrapper
+
+
+def check_output_file(path: Path, option: str = "--out") -> None:
+    """Refuse an output file that cannot be written, before any work is spent on it."""
+    if path.is_dir():
+        raise UsageError(f"{option} {path} is a directory: give a file name such as model.pt")
+    parent = path.parent
+    if not parent.is_dir():
+        what = "is not a folder" if parent.exists() else "does not exist"
+        raise UsageError(f"{option} {path}: {parent} {what}")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise UsageError(f"{option} {path}: folder {parent} is not writable")
 
 
 def load_model(model: str | None) -> AbstractPolicy:

@@ -9,7 +9,7 @@ from pathlib import Path
 import typer
 from rich.markup import escape
 
-from sarob_audit.cli.common import err, handle_errors, out, parse_floats
+from sarob_audit.cli.common import check_output_file, err, handle_errors, out, parse_floats
 
 
 class ImportFormat(str, Enum):
@@ -59,6 +59,7 @@ def import_model(
     from sarob_audit.integrations.sb3 import import_sb3
     from sarob_audit.integrations.wrapper import resolve_grid
 
+    check_output_file(out_path)
     gran = _floats(granularity, "--granularity")
     grid = resolve_grid(
         env,

@@ -9,7 +9,7 @@ import typer
 from rich.table import Table
 
 from sarob_audit.certify.norms import Norm
-from sarob_audit.cli.common import err, handle_errors, out, parse_floats
+from sarob_audit.cli.common import check_output_file, err, handle_errors, out, parse_floats
 from sarob_audit.errors import ConfigError, UsageError
 from sarob_audit.progress import cli_progress
 from sarob_audit.serialize import dumps
@@ -101,8 +101,7 @@ def train(
     from sarob_audit.train.algorithms import TrainRequest, build_config, run
     from sarob_audit.train.provenance import evaluate, provenance
 
-    if out_path.exists() and out_path.is_dir():
-        raise UsageError(f"--out {out_path} is a directory: give a file name such as model.pt")
+    check_output_file(out_path)
     if eval_episodes < 0:
         raise UsageError(f"--eval-episodes must be >= 0, got {eval_episodes}")
     start, end = _ramp(ramp)

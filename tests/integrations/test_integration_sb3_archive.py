@@ -294,6 +294,9 @@ def test_cli_input_errors(sb3_zip, tmp_path):
     assert bad.exit_code == 3 and "does not divide" in bad.output
     bad = run("import", "onnx", path, "--env", MC, "--out", tmp_path / "m.pt")
     assert bad.exit_code == 2
+    (tmp_path / "afile").write_text("")
+    bad = run("import", "sb3", path, "--env", MC, "--out", tmp_path / "afile" / "m.pt")
+    assert bad.exit_code == 2 and "afile is not a folder" in bad.output
 
 
 def test_archive_reader_keeps_pickles_as_text(sb3_zip):

@@ -90,3 +90,33 @@ def test_out_directory_is_refused(tmp_path):
     result = run("train", "--env", "MountainCar-v0", "--out", tmp_path, "-q")
     assert result.exit_code == 2
     assert "is a directory" in result.output
+
+
+@pytest.mark.parametrize("where", ["missing", "a file"])
+def test_out_folder_is_checked_before_training(tmp_path, monkeypatch, where):
+    import sarob_audit.train.algorithms as algorithms
+
+    def never(*args, **kwargs):
+        raise AssertionError("training started although --out cannot be written")
+
+    monkeypatch.setattr(algorithms, "run", never)
+    folder = tmp_path / "folder"
+    if where == "a file":
+        folder.write_text("")
+    result = run("train", "--env", "MountainCar-v0", "--out", folder / "m.pt", "-q")
+    assert result.exit_code == 2
+    message = "is not a folder" if where == "a file" else "does not exist"
+    assert result.output.strip().splitlines() == [f"error: --out {folder / 'm.pt'}: {folder} {message}"]
+
+
+def test_a_failed_write_is_one_line(tmp_path, monkeypatch):
+    import sarob_audit.core.checkpoint as checkpoint
+
+    def full(policy, path):
+        raise OSError(28, "No space left on device", str(path))
+
+    monkeypatch.setattr(checkpoint, "save", full)
+    result = run("train", "--env", "MountainCar-v0", *FAST, "--out", tmp_path / "m.pt", "-q")
+    assert result.exit_code == 1
+    assert result.output.strip().splitlines() == [f"error: No space left on device: {tmp_path / 'm.pt'}"]
+    assert not (tmp_path / "m.pt").exists()
