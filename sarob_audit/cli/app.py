@@ -14,6 +14,8 @@ import sys
 import typer
 from typer.core import TyperCommand, TyperGroup
 
+from sarob_audit.cli.common import fail
+
 #: Command name -> (module in this package, function, one-line help shown by ``--help``).
 #: The line repeats the first line of the function's docstring (a test keeps them equal).
 COMMANDS: dict[str, tuple[str, str, str]] = {
@@ -63,6 +65,11 @@ def build_command(name: str) -> TyperCommand:
     return typer.main.get_command(single)
 
 
+#: The click exception classes of the click that typer runs on (newer typers bundle their own).
+_CLICK_ERRORS = {c.__name__: c for c in typer.BadParameter.__mro__}
+ClickException, UsageError = _CLICK_ERRORS["ClickException"], _CLICK_ERRORS["UsageError"]
+
+
 class LazyGroup(TyperGroup):
     """A group that imports a command's module only when the command is used.
 
@@ -88,6 +95,29 @@ class LazyGroup(TyperGroup):
             super().format_help(ctx, formatter)
         finally:
             self._listing = False
+
+    def main(self, args=None, prog_name=None, complete_var=None, standalone_mode=True, **extra):
+        """Run the command line; a usage error (an unknown option or command, a value outside
+        its choices) prints one red line and the command's help hint, like every other bad input."""
+        if not standalone_mode:
+            return super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
+        try:
+            code = super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
+        except UsageError as exc:
+            if type(exc).__name__ == "NoArgsIsHelpError":  # bare `sarob-audit`: the help, exit 2
+                typer.echo(exc.ctx.get_help(), err=True)
+                sys.exit(exc.exit_code)
+            hint = f" (see '{exc.ctx.command_path} --help')" if exc.ctx else ""
+            message = " ".join(exc.format_message().split()).replace("Value error, ", "")
+            fail(message + hint, exc.exit_code)
+            sys.exit(exc.exit_code)
+        except ClickException as exc:
+            fail(" ".join(exc.format_message().split()), exc.exit_code)
+            sys.exit(exc.exit_code)
+        except typer.Abort:
+            fail("aborted", 1)
+            sys.exit(1)
+        sys.exit(code if isinstance(code, int) else 0)
 
 
 app = typer.Typer(

@@ -102,3 +102,24 @@ def test_an_unknown_command_is_a_usage_error():
     result = CliRunner().invoke(app, ["certfy"])
     assert result.exit_code == 2
     assert "No such command 'certfy'" in result.output
+
+
+@pytest.mark.parametrize(
+    ("args", "line"),
+    [
+        (["certfy"], "error: No such command 'certfy'. (see 'sarob-audit --help')"),
+        (
+            ["train", "--env", "MountainCar-v0", "--algo", "xyz", "--out", "m.pt"],
+            "error: Invalid value for '--algo': 'xyz' is not one of 'dqn', 'ppo', 'ddpg', "
+            "'sac'. (see 'sarob-audit train --help')",
+        ),
+        (["certify", "--bogus"], "error: No such option: --bogus (see 'sarob-audit certify --help')"),
+        (["attack", "--pgd"], "error: Option '--pgd' requires an argument."),
+    ],
+    ids=["command", "choice", "option", "missing value"],
+)
+def test_usage_errors_are_one_line(args, line):
+    """Typer's usage errors read like every other bad input: one red line, exit 2."""
+    got = run_fresh(*args)
+    assert got["exit_code"] == 2
+    assert got["output"].strip().splitlines() == [line]
