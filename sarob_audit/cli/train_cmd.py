@@ -148,7 +148,8 @@ def _print_summary(path: Path, info: dict) -> None:
     final = info["final_metrics"]
     if final:
         table.add_row("recent return", f"{final['recent_return']}")
-        table.add_row("eq. 6 (last batch)", f"{final['eq6']}")
+        table.add_row("eq. 6 (last batch, logged)", f"{final['eq6']}")
+        table.add_row("surrogate (last update, trained)", f"{final['loss_surrogate']}")
     ev = info.get("evaluation")
     if ev:
         table.add_row("eval return", f"{ev['mean_return']:.1f} ± {ev['std_return']:.1f} ({ev['episodes']} episodes)")

@@ -44,7 +44,8 @@ class RobustConfig:
     """Share of the training steps before the robust term switches on."""
     ramp_end: float = 0.0
     """Share of the steps by which the target radius has grown linearly from 0 to its value
-    (as robust-RL methods ramp their perturbation budget); <= ``ramp_start`` means no ramp."""
+    (as robust-RL methods ramp their perturbation budget); ``ramp_start`` (or 0) means no ramp:
+    the full radius from ``ramp_start`` on."""
     table_every: int = 10
     """Calls of :meth:`CertificateGuide.step` (DQN: training rounds) between re-sweeps of the
     action table that neighbours are read from."""
@@ -89,6 +90,11 @@ class RobustConfig:
             raise ConfigError(
                 f"robust ramp must lie in [0, 1] (shares of the steps), got "
                 f"{self.ramp_start} .. {self.ramp_end}"
+            )
+        if self.ramp_end < self.ramp_start and self.ramp_end > 0.0:
+            raise ConfigError(
+                f"robust ramp ends ({self.ramp_end}) before it starts ({self.ramp_start}): give "
+                "START,END with END >= START (END = START switches the full radius on at START)"
             )
         if self.table_every < 1:
             raise ConfigError(f"table refresh interval must be at least 1, got {self.table_every}")

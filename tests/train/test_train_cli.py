@@ -66,6 +66,8 @@ def test_json_prints_the_provenance(tmp_path):
         (["--env", "MountainCar-v0", "--action-tau", "0.1"], 3, "--action-tau applies to continuous"),
         (["--env", "Pendulum-v1", "--algo", "ddpg", "--action-tau", "-1"], 3, "action_tau must be >= 0"),
         (["--env", "MountainCar-v0", "--ramp", "0.5,2"], 3, "robust ramp must lie in [0, 1]"),
+        (["--env", "MountainCar-v0", "--ramp", "0.6,0.2"], 3, "robust ramp ends (0.2) before it starts (0.6)"),
+        (["--env", "MountainCar-v0", "--algo", "xyz"], 2, "'xyz' is not one of 'dqn', 'ppo', 'ddpg', 'sac'"),
     ],
 )
 def test_bad_options_fail_with_one_line(tmp_path, args, code, message):

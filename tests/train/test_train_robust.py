@@ -228,6 +228,10 @@ def test_ramp_grows_the_radius_linearly():
     )
     assert RobustConfig(k=0.5, target_radius=0.04).radius_at(0.0) == 0.04
     assert RobustConfig(k=1.0, target_radius=0.04).radius_at(0.5) == 0.0
+    on_at_half = RobustConfig(k=0.5, target_radius=0.04, ramp_start=0.5, ramp_end=0.5)
+    assert [on_at_half.radius_at(p) for p in (0.49, 0.5, 1.0)] == [0.0, 0.04, 0.04]
+    with pytest.raises(ConfigError, match="ends"):
+        RobustConfig(k=0.5, ramp_start=0.6, ramp_end=0.2).validate()
 
 
 def test_smaller_radius_finds_a_subset():
