@@ -41,6 +41,24 @@ def recorded_command(ctx: typer.Context) -> str:
     return shlex.join(words)
 
 
+def _check_trainable(env_id: str) -> None:
+    """Training needs the environment's default grid; say so, and what to do instead."""
+    import gymnasium
+
+    from sarob_audit.envs.defaults import DEFAULTS, env_defaults
+
+    if env_id in DEFAULTS:
+        return
+    if env_id not in gymnasium.envs.registry:
+        env_defaults(env_id)  # the unknown-id error, with a suggestion
+    known = ", ".join(sorted(DEFAULTS))
+    raise ConfigError(
+        f"sarob-audit train needs an environment with a default grid and {env_id!r} has none "
+        f"(defaults exist for {known}); to use it, train with any library on AbstractionWrapper "
+        "observations (explicit bounds) and bring the model in with `sarob-audit import`"
+    )
+
+
 def _default_algo(env_id: str) -> Algorithm:
     from sarob_audit.envs.defaults import env_defaults
 
@@ -102,6 +120,7 @@ def train(
     from sarob_audit.train.provenance import evaluate, provenance
 
     check_output_file(out_path)
+    _check_trainable(env)
     if eval_episodes < 0:
         raise UsageError(f"--eval-episodes must be >= 0, got {eval_episodes}")
     start, end = _ramp(ramp)

@@ -54,6 +54,7 @@ def test_json_prints_the_provenance(tmp_path):
     "args,code,message",
     [
         (["--env", "NoSuchEnv-v0"], 3, "unknown environment 'NoSuchEnv-v0'"),
+        (["--env", "Acrobot-v1"], 3, "sarob-audit train needs an environment with a default grid"),
         (["--env", "Pendulum-v1", "--algo", "dqn"], 3, "DQN needs discrete actions"),
         (["--env", "MountainCar-v0", "--robust-k", "1.5"], 3, "robust k must lie in [0, 1]"),
         (["--env", "MountainCar-v0", "--granularity", "abc"], 2, "--granularity expects comma-separated numbers"),
