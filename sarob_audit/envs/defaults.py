@@ -40,7 +40,7 @@ from sarob_audit.envs import acc, b1
 from sarob_audit.errors import ConfigError
 
 #: Training algorithms a default may name (the train package maps them to trainers).
-AlgorithmName = Literal["dqn", "ddpg", "sac"]
+AlgorithmName = Literal["dqn", "ppo", "ddpg", "sac"]
 
 
 @dataclass(frozen=True)
@@ -59,8 +59,8 @@ class EnvDefaults:
     """One sentence saying where the bounds came from (the observation space, or observed
     states and how they were summarised)."""
     algorithm: AlgorithmName
-    """Default training algorithm: ``"dqn"`` for discrete actions, ``"ddpg"`` or ``"sac"`` for
-    continuous ones."""
+    """Default training algorithm: ``"dqn"`` for discrete actions, ``"ddpg"``, ``"sac"`` or
+    ``"ppo"`` for continuous ones (the one that solves the task with its preset)."""
     action_labels: tuple[str, ...] | None = None
     """Names of the discrete actions in index order, for reports; ``None`` when continuous."""
     state_labels: tuple[str, ...] | None = None
@@ -129,7 +129,7 @@ _ENTRIES = (
             "the grid of the abstraction-training B1 variant, [-2.5, 2.5]^2, which covers the "
             "observation space [-2, 2]^2 with margin"
         ),
-        algorithm="ddpg",
+        algorithm="ppo",
         state_labels=("x1", "x2"),
     ),
     EnvDefaults(

@@ -48,6 +48,8 @@ PRESETS: dict[Algorithm, dict[str, dict]] = {
             reward_scale=0.1,
             log_every=10_000,
         ),
+        # The settings of the bundled B1 pair: DDPG and SAC stay safe but never reach the goal.
+        "sarob_audit/B1-v0": dict(steps=200_000, learning_rate=1e-3, action_tau=0.1),
     },
 }
 

@@ -43,7 +43,7 @@ def test_defaults_match_the_environment(env_id):
         assert d.algorithm == "dqn"
         assert d.action_labels is not None and len(d.action_labels) == env.action_space.n
     else:
-        assert d.algorithm in ("ddpg", "sac") and d.action_labels is None
+        assert d.algorithm in ("ddpg", "sac", "ppo") and d.action_labels is None
 
 
 @pytest.mark.parametrize("env_id", IDS)

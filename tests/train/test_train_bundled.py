@@ -86,3 +86,16 @@ def test_recorded_evaluation_is_what_the_current_code_measures(name):
     assert recorded["states"] == len(roll.states)
     assert recorded["mean_return"] == pytest.approx(roll.mean_return, rel=rel_return)
     assert recorded["median_certificate"] == pytest.approx(float(np.median(radius)), rel=rel_cert)
+
+
+def test_training_b1_with_defaults_is_the_bundled_nominal_run():
+    """B1's default algorithm and preset are the bundled pair's: `train --env sarob_audit/B1-v0`
+    with nothing else trains what `b1-ppo-nominal` records."""
+    from sarob_audit.cli.train_cmd import _default_algo
+    from sarob_audit.train.algorithms import TrainRequest, build_config
+    from sarob_audit.train.provenance import _jsonable
+
+    env = "sarob_audit/B1-v0"
+    config = build_config(TrainRequest(env, _default_algo(env)))
+    recorded = load(bundled_models()["b1-ppo-nominal"]).info["config"]
+    assert _jsonable(config) == recorded
