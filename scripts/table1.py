@@ -527,7 +527,12 @@ def _means(run: ModelRun, specs) -> list[float | None]:
 
 
 def _tally(robust, nominal) -> tuple[int, int, int]:
-    pairs = [(r, n) for r, n in zip(robust, nominal) if r is not None and n is not None]
+    """Columns where ``robust`` is higher, equal and lower, compared as the table shows them."""
+    pairs = [
+        (float(f"{r:.1f}"), float(f"{n:.1f}"))  # as _ms prints them
+        for r, n in zip(robust, nominal)
+        if r is not None and n is not None
+    ]
     return (
         sum(r > n for r, n in pairs),
         sum(r == n for r, n in pairs),
@@ -630,6 +635,15 @@ WHY_DIFFERENT = """\
   certificate-guided models train on a differentiable surrogate that pushes the same
   certificates up (`sarob_audit/train/robust.py`). The certificate table above measures whether
   it did.
+- **Continuous actions are "the same" within `tau`.** A continuous-action certificate counts two
+  actions as the same when they differ by at most the model's `tau` (Pendulum 1.0, a quarter of
+  the torque range; B1 and ACC 0.1), and the action-change shares above count only larger
+  changes. A certificate promises no more than that: an attack that moves the action by less
+  than `tau` at every step changes no action in this sense and can still lose the episode. That
+  is what the Pendulum rows show: under attack the certificate-guided model's torque almost
+  never moves by more than `tau`, yet its return falls further than the nominal model's, whose
+  actions change more often. The paper does not say how it treats continuous actions, and we
+  do not know why its SARob rows improve where ours do not.
 - **The attacks.** Gradient attacks differentiate through the abstraction layer's floor with a
   straight-through (BPDA) backward pass; without it they would find nothing and the models would
   look more robust than they are. Our Robust Sarsa critics are our own, trained on each victim's

@@ -110,6 +110,16 @@ def test_table1_both_models_share_seeds_and_render_what_was_measured(table1, mod
     assert res.nominal.violations == res.robust.violations == 0
 
 
+def test_table1_tally_compares_means_as_the_table_shows_them(table1):
+    # -6.2 and -6.2 are equal to the reader, whatever their later digits.
+    assert table1._tally([-6.21, -5.0, None], [-6.24, -6.0, -1.0]) == (1, 1, 0)
+    assert table1._tally([-6.26], [-6.24]) == (0, 0, 1)
+
+
+def test_committed_table1_carries_the_scripts_current_prose(table1):
+    assert table1.WHY_DIFFERENT in (REPO / "docs" / "table1.md").read_text(encoding="utf-8")
+
+
 def test_table1_bad_input_is_one_line(table1, models, tmp_path, capsys):
     out = tmp_path / "t.md"
     assert table1.main(["--models", str(models), "--out", str(out), "--env", "lunar"]) == 2
