@@ -32,7 +32,7 @@ import numpy as np
 import torch
 
 from sarob_audit.attacks import AttackKind, RunResult, Suite, load_suite, run_attacks
-from sarob_audit.attacks.rs_critic import RSTraining
+from sarob_audit.attacks.configs import RSTraining
 from sarob_audit.attacks.settings import AttackSpec, SettingError
 from sarob_audit.certify.certificate import action_table, certify
 from sarob_audit.certify.norms import Norm

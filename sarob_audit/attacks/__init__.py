@@ -1,7 +1,8 @@
 """Attacks inside seeded episodes, checked against the exact certificates.
 
 One module per attack (``gaussian``, ``uniform`` (random noise), ``pgd``, ``mad``, ``critic``,
-``rs``, ``rs_mad``, ``cell``) beside a small interface (:mod:`.interface`), the shared
+``rs``, ``rs_mad``, ``cell``), their settings classes (:mod:`.configs`, free of torch so that
+``attack --help`` stays quick), a small interface (:mod:`.interface`), the shared
 gradient search with BPDA (:mod:`.gradient`), the episode runner (:mod:`.episodes`), the
 consistency check (:mod:`.consistency`), the suite loader (:mod:`.suite`) and the result model
 (:mod:`.report`). The entry points::
@@ -16,7 +17,7 @@ consistency check (:mod:`.consistency`), the suite loader (:mod:`.suite`) and th
 from sarob_audit.lazy import lazy_exports
 
 #: Public name -> the module that defines it; loaded on first use, so that the light modules
-#: (:mod:`.kinds`, :mod:`.settings`) import without torch.
+#: (:mod:`.kinds`, :mod:`.settings`, :mod:`.configs`) import without torch.
 _HOMES = {
     "REGISTRY": "sarob_audit.attacks.registry",
     "SCHEMA": "sarob_audit.attacks.report",

@@ -28,47 +28,16 @@ nearest indices per dimension) are searched and the step is marked not exact.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from enum import Enum
 
 import numpy as np
 import torch
 
 from sarob_audit.attacks import rs_critic
+from sarob_audit.attacks.configs import CellConfig, CellObjective
 from sarob_audit.attacks.interface import AttackContext, Perturbed
 from sarob_audit.attacks.qfunction import QFunction, from_extra
-from sarob_audit.attacks.settings import budget as budget_value
-from sarob_audit.attacks.settings import choice, positive_int, setting
 from sarob_audit.core.grid import Grid
 from sarob_audit.errors import ConfigError
-
-DEFAULT_BUDGET = 65_536
-
-
-class CellObjective(str, Enum):
-    """How the cell attack ranks the actions it can reach."""
-
-    AUTO = "auto"
-    Q = "q"
-    CRITIC = "critic"
-    RS = "rs"
-    DISTANCE = "distance"
-
-
-@dataclass(frozen=True, kw_only=True)
-class _CellSettings:
-    eps: float = setting(parse=budget_value, help="radius of the ball")
-    """Radius of the ball, ``||delta / w||_p <= eps``."""
-    by: CellObjective = setting(
-        CellObjective.AUTO, parse=choice(CellObjective), help="q, critic, rs or distance"
-    )
-    """How reachable actions are ranked (``auto``: ``q`` discrete, else ``critic`` or ``rs``)."""
-    budget: int = setting(DEFAULT_BUDGET, parse=positive_int, help="most cells searched per step")
-    """Most cells searched per step; beyond it the step is marked not exact."""
-
-
-@dataclass(frozen=True, kw_only=True)
-class CellConfig(rs_critic.RSTraining, _CellSettings):
-    """Cell attack settings (the RS training settings apply with ``by=rs``)."""
 
 
 @dataclass(frozen=True)

@@ -8,19 +8,13 @@ policy's true action at the perturbed state.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 import torch
 
 from sarob_audit.attacks import gradient
+from sarob_audit.attacks.configs import CriticConfig, GradientConfig
 from sarob_audit.attacks.interface import AttackContext, Perturbed
 from sarob_audit.attacks.qfunction import QFunction, from_extra
-
-
-@dataclass(frozen=True, kw_only=True)
-class CriticConfig(gradient.GradientConfig):
-    """Critic attack settings: ``eps``, ``steps``, ``step_size``, ``restarts``, ``bpda``."""
 
 
 def value_objective(q: QFunction, states: np.ndarray) -> gradient.Objective:
@@ -43,7 +37,7 @@ class ValueAttack:
 
     gradient = True
 
-    def __init__(self, config: gradient.GradientConfig, q: QFunction, ctx: AttackContext) -> None:
+    def __init__(self, config: GradientConfig, q: QFunction, ctx: AttackContext) -> None:
         self.config = config
         self.q = q
         self.policy = ctx.policy

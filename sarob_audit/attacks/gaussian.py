@@ -8,20 +8,10 @@ reported as they are. ``sigma = 0`` leaves every observation unchanged.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
+from sarob_audit.attacks.configs import GaussianConfig
 from sarob_audit.attacks.interface import AttackContext, Perturbed
-from sarob_audit.attacks.settings import non_negative, setting
-
-
-@dataclass(frozen=True, kw_only=True)
-class GaussianConfig:
-    """Gaussian noise settings."""
-
-    sigma: float = setting(parse=non_negative, help="standard deviation, in units of the weights")
-    """Standard deviation of the noise, per dimension, in units of the norm weights."""
 
 
 class GaussianAttack:

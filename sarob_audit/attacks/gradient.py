@@ -29,7 +29,7 @@ import numpy as np
 import torch
 
 from sarob_audit.attacks.ball import Ball
-from sarob_audit.attacks.settings import boolean, budget, optional_budget, positive_int, setting
+from sarob_audit.attacks.configs import GradientConfig
 from sarob_audit.certify.norms import Norm
 from sarob_audit.core.policy import AbstractPolicy
 
@@ -53,29 +53,6 @@ class Objective:
     judge: Callable[[torch.Tensor], torch.Tensor]
     """``outputs (T, B, m) -> (T, B)``, the true score of the policy outputs at ``T`` iterates
     (computed once for all iterates); the highest is kept, first one on ties."""
-
-
-@dataclass(frozen=True, kw_only=True)
-class GradientConfig:
-    """Settings every gradient attack takes."""
-
-    eps: float = setting(parse=budget, help="budget: the largest ||delta / w||_p")
-    """Budget: the largest allowed ``||delta / w||_p``."""
-    steps: int = setting(10, parse=positive_int, help="gradient steps per restart")
-    """Gradient steps per restart."""
-    step_size: float | None = setting(
-        None, parse=optional_budget, help="step length (auto: 2 eps / steps)"
-    )
-    """Step length in normalised units; ``None`` means ``2 * eps / steps``."""
-    restarts: int = setting(1, parse=positive_int, help="random restarts; the best is kept")
-    """Independent random starts; the best iterate over all of them is kept."""
-    bpda: bool = setting(True, parse=boolean, help="straight-through gradient through the floor")
-    """Differentiate through the floor with straight-through BPDA (false shows gradient masking)."""
-
-    @property
-    def alpha(self) -> float:
-        """The step length actually used."""
-        return self.step_size if self.step_size is not None else 2.0 * self.eps / self.steps
 
 
 #: Networks smaller than this many parameters run single-threaded: batches of a few dozen states

@@ -8,24 +8,14 @@ discrete policy the attack is refused: PGD is its discrete counterpart.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 import torch
 
 from sarob_audit.attacks import gradient
+from sarob_audit.attacks.configs import MADConfig
 from sarob_audit.attacks.interface import AttackContext, Perturbed
-from sarob_audit.attacks.settings import budget, setting
 from sarob_audit.core.policy import AbstractPolicy, ActionSpec
 from sarob_audit.errors import ConfigError
-
-
-@dataclass(frozen=True, kw_only=True)
-class MADConfig(gradient.GradientConfig):
-    """MAD settings: the gradient settings plus ``sigma`` (the deviation scale)."""
-
-    sigma: float = setting(1.0, parse=budget, help="scale of the action deviation")
-    """Per-dimension scale ``sigma_bar`` of the action deviation (raw action units)."""
 
 
 def require_continuous(policy: AbstractPolicy, option: str) -> None:

@@ -9,20 +9,14 @@ dimension. Both go through the floor with straight-through BPDA (see
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 import torch
 import torch.nn.functional as F
 
 from sarob_audit.attacks import gradient
+from sarob_audit.attacks.configs import PGDConfig
 from sarob_audit.attacks.interface import AttackContext, Perturbed
 from sarob_audit.core.policy import ActionSpec
-
-
-@dataclass(frozen=True, kw_only=True)
-class PGDConfig(gradient.GradientConfig):
-    """PGD settings: ``eps``, ``steps``, ``step_size``, ``restarts``, ``bpda``."""
 
 
 def action_change_objective(spec: ActionSpec, clean_actions: np.ndarray) -> gradient.Objective:

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from sarob_audit.attacks import cell, critic, gaussian, mad, pgd, rs, rs_mad, uniform
+from sarob_audit.attacks.configs import CONFIGS
 from sarob_audit.attacks.interface import Attack, AttackContext, AttackKind
 from sarob_audit.attacks.settings import AttackSpec, build_specs, parse_option, split_option
 
@@ -47,6 +48,7 @@ REGISTRY: dict[AttackKind, Entry] = {
 }
 
 assert set(REGISTRY) == set(AttackKind), "every attack kind needs a registry entry"
+assert all(REGISTRY[k].config is CONFIGS[k] for k in AttackKind), "one settings class per kind"
 
 
 def parse(kind: AttackKind | str, text: str) -> list[AttackSpec]:

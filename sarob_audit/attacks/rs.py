@@ -8,16 +8,10 @@ candidates by ``Q_RS`` of the policy's true action.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
-from sarob_audit.attacks import gradient, rs_critic
+from sarob_audit.attacks import rs_critic
+from sarob_audit.attacks.configs import RSConfig
 from sarob_audit.attacks.critic import ValueAttack
 from sarob_audit.attacks.interface import AttackContext
-
-
-@dataclass(frozen=True, kw_only=True)
-class RSConfig(rs_critic.RSTraining, gradient.GradientConfig):
-    """RS settings: the gradient attack settings plus the critic's training settings."""
 
 
 def build(config: RSConfig, ctx: AttackContext, label: str = "rs") -> ValueAttack:

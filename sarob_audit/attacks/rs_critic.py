@@ -40,16 +40,10 @@ import numpy as np
 import torch
 from torch import nn
 
+from sarob_audit.attacks.configs import RSTraining
 from sarob_audit.attacks.gradient import few_threads_for
 from sarob_audit.attacks.interface import AttackContext
 from sarob_audit.attacks.qfunction import Layout, QFunction, StateInput
-from sarob_audit.attacks.settings import (
-    non_negative,
-    non_negative_int,
-    positive_int,
-    setting,
-    unit_interval,
-)
 from sarob_audit.core.checkpoint import policy_sha256, torch_save_atomic
 from sarob_audit.core.policy import AbstractPolicy, build_network, mlp_arch
 from sarob_audit.envs.rollout import to_env_action
@@ -63,39 +57,6 @@ POLYAK = 0.005
 #: Episodes of critic data are reset with ``DATA_SEED_BASE + train_seed * 10_000 + i``, away from
 #: the evaluation seeds.
 DATA_SEED_BASE = 1_000_000
-
-
-@dataclass(frozen=True, kw_only=True)
-class RSTraining:
-    """How the Robust Sarsa critic is trained (part of the RS, RS+MAD and cell settings)."""
-
-    train_steps: int = setting(20_000, parse=positive_int, help="TD gradient steps")
-    """TD gradient steps."""
-    train_eps: float = setting(
-        0.02, parse=non_negative, help="smoothness radius on the action input"
-    )
-    """Radius of the smoothness regulariser on the scaled action input."""
-    reg: float = setting(0.1, parse=non_negative, help="weight of the smoothness regulariser")
-    """Weight of the smoothness regulariser."""
-    explore: float = setting(0.2, parse=unit_interval, help="share of random actions in the data")
-    """Probability that a data-collection step takes a random action."""
-    gamma: float = setting(0.99, parse=unit_interval, help="discount factor")
-    """Discount factor of the TD target."""
-    data_episodes: int = setting(64, parse=positive_int, help="victim episodes of training data")
-    """Seeded victim episodes collected as training data."""
-    lr: float = setting(1e-3, parse=non_negative, help="Adam learning rate")
-    """Adam learning rate."""
-    hidden: int = setting(64, parse=positive_int, help="width of the two hidden layers")
-    """Width of the critic's two hidden layers."""
-    train_seed: int = setting(0, parse=non_negative_int, help="seed of data and training")
-    """Seed of the data episodes, exploration and initialisation."""
-
-    def training(self) -> RSTraining:
-        """Just the training settings (the cache key), whatever the subclass."""
-        from dataclasses import fields
-
-        names = {f.name for f in fields(RSTraining)}
-        return RSTraining(**{k: v for k, v in asdict(self).items() if k in names})
 
 
 @dataclass(frozen=True)

@@ -6,25 +6,14 @@ Combines the RS critic's value (see :mod:`sarob_audit.attacks.rs`) with the MAD 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 import torch
 
 from sarob_audit.attacks import gradient, rs_critic
+from sarob_audit.attacks.configs import RSMADConfig
 from sarob_audit.attacks.critic import ValueAttack
 from sarob_audit.attacks.interface import AttackContext
 from sarob_audit.attacks.mad import deviation, require_continuous
-from sarob_audit.attacks.rs import RSConfig
-from sarob_audit.attacks.settings import setting, unit_interval
-
-
-@dataclass(frozen=True, kw_only=True)
-class RSMADConfig(RSConfig):
-    """RS settings plus the MAD weight ``ratio``."""
-
-    ratio: float = setting(0.1, parse=unit_interval, help="weight r of the MAD term")
-    """Weight ``r`` of the MAD term."""
 
 
 class RSMADAttack(ValueAttack):

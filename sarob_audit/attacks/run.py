@@ -19,13 +19,13 @@ import numpy as np
 
 from sarob_audit.attacks import episodes as episode_runner
 from sarob_audit.attacks import registry
+from sarob_audit.attacks.configs import RandomConfig
 from sarob_audit.attacks.consistency import ConsistencyCheck, certificate_radii
 from sarob_audit.attacks.episodes import env_factory, run_episodes
 from sarob_audit.attacks.gradient import few_threads_for
 from sarob_audit.attacks.interface import AttackContext, AttackKind, ThreatModel
 from sarob_audit.attacks.report import AttackReport, RunResult, is_gradient
 from sarob_audit.attacks.settings import AttackSpec
-from sarob_audit.attacks.uniform import RandomConfig
 from sarob_audit.certify.certificate import Strategy, action_table
 from sarob_audit.certify.document import weights_kind
 from sarob_audit.certify.norms import Norm, resolve_weights

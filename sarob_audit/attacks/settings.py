@@ -12,7 +12,7 @@ Each attack's settings are a frozen dataclass whose fields carry a parser in the
 (:func:`setting`); unknown keys, bad values and non-positive budgets raise
 :class:`~sarob_audit.errors.UsageError` naming the option, the key and the fix.
 
->>> from sarob_audit.attacks.gaussian import GaussianConfig
+>>> from sarob_audit.attacks.configs import GaussianConfig
 >>> [s.label for s in parse_option("gaussian", "sigma=0.02|0.04", GaussianConfig)]
 ['gaussian sigma=0.02', 'gaussian sigma=0.04']
 """
@@ -139,7 +139,7 @@ class AttackSpec:
     kind: Any
     """The :class:`~sarob_audit.attacks.interface.AttackKind`."""
     config: Any
-    """Its settings dataclass (e.g. :class:`~sarob_audit.attacks.pgd.PGDConfig`)."""
+    """Its settings dataclass (e.g. :class:`~sarob_audit.attacks.configs.PGDConfig`)."""
     given: tuple[str, ...] = ()
     """The keys the user wrote, in order (the label shows these)."""
 

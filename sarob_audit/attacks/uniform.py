@@ -6,22 +6,10 @@ vertices for l_1), which the literature finds the stronger random attack.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
+from sarob_audit.attacks.configs import RandomConfig
 from sarob_audit.attacks.interface import AttackContext, Perturbed
-from sarob_audit.attacks.settings import boolean, budget, setting
-
-
-@dataclass(frozen=True, kw_only=True)
-class RandomConfig:
-    """Uniform random noise settings."""
-
-    eps: float = setting(parse=budget, help="radius of the ball")
-    """Radius of the ball, ``||delta / w||_p <= eps``."""
-    corners: bool = setting(False, parse=boolean, help="draw extreme points of the ball")
-    """Draw extreme points of the ball instead of uniform points inside it."""
 
 
 class RandomAttack:

@@ -3,33 +3,28 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import typer
 from rich.table import Table
 
-from sarob_audit.attacks import (
-    AttackKind,
-    AttackReport,
-    attack_document,
-    load_suite,
-    parse,
-    run_attacks,
-)
-from sarob_audit.attacks.registry import REGISTRY
-from sarob_audit.attacks.report import BPDA_NOTE
-from sarob_audit.attacks.run import consistency_message
+from sarob_audit.attacks.configs import CONFIGS
+from sarob_audit.attacks.kinds import AttackKind
 from sarob_audit.attacks.settings import describe_settings
-from sarob_audit.certify.certificate import Strategy
 from sarob_audit.certify.norms import Norm
+from sarob_audit.certify.strategy import Strategy
 from sarob_audit.cli.common import err, fail, handle_errors, load_model, out
 from sarob_audit.errors import ConsistencyError, UsageError
 from sarob_audit.progress import cli_progress
 from sarob_audit.serialize import dumps
 
+if TYPE_CHECKING:
+    from sarob_audit.attacks.report import AttackReport
+
 
 def _opt(kind: AttackKind, example: str, what: str):
-    settings = describe_settings(REGISTRY[kind].config)
+    settings = describe_settings(CONFIGS[kind])
     return typer.Option(
         None,
         kind.option,
@@ -107,6 +102,10 @@ def attack(
     Gradient attacks see through the floor with straight-through (BPDA) gradients.
     Rows: the clean run, suite entries, then options in the order listed below.
     """
+    # The attacks need torch; loaded here so that --help stays quick.
+    from sarob_audit.attacks import attack_document, load_suite, parse, run_attacks
+    from sarob_audit.attacks.run import consistency_message
+
     given = {
         AttackKind.GAUSSIAN: gaussian,
         AttackKind.RANDOM: random,
@@ -164,6 +163,8 @@ def _fmt(x: float) -> str:
 
 def render(report: AttackReport) -> None:
     """Header lines and one table: the clean run first, then each attack and budget."""
+    from sarob_audit.attacks.report import BPDA_NOTE
+
     m, t = report.model, report.threat
     out.print(
         f"[bold]model[/]     {m['path'] or '(in memory)'}  ({report.env_id})  sha256 {m['sha256'][:12]}"

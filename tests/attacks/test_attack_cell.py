@@ -125,7 +125,8 @@ def test_continuous_distance_objective_matches_brute_force(pendulum):
 
 
 def test_auto_objective_per_policy_kind(mc_policy, pendulum, pendulum_plain):
-    from sarob_audit.attacks.cell import CellObjective, resolve_objective
+    from sarob_audit.attacks.cell import resolve_objective
+    from sarob_audit.attacks.configs import CellObjective
 
     def auto(policy):
         return resolve_objective(

@@ -50,6 +50,7 @@ def run_fresh(*args: str) -> dict:
         ["inspect", "--help"],
         ["import", "--help"],
         ["train", "--help"],
+        ["attack", "--help"],
     ],
     ids=lambda a: " ".join(a) or "no-args",
 )
