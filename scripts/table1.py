@@ -639,11 +639,10 @@ WHY_DIFFERENT = """\
   actions as the same when they differ by at most the model's `tau` (Pendulum 1.0, a quarter of
   the torque range; B1 and ACC 0.1), and the action-change shares above count only larger
   changes. A certificate promises no more than that: an attack that moves the action by less
-  than `tau` at every step changes no action in this sense and can still lose the episode. That
-  is what the Pendulum rows show: under attack the certificate-guided model's torque almost
-  never moves by more than `tau`, yet its return falls further than the nominal model's, whose
-  actions change more often. The paper does not say how it treats continuous actions, and we
-  do not know why its SARob rows improve where ours do not.
+  than `tau` at every step changes no action in this sense and can still lose the episode.
+  Where a row's action-change share is near zero while its return still falls (compare a
+  system's two tables), that is what happened. The paper does not say how it treats continuous
+  actions, and we do not know why its SARob rows improve where ours do not.
 - **The attacks.** Gradient attacks differentiate through the abstraction layer's floor with a
   straight-through (BPDA) backward pass; without it they would find nothing and the models would
   look more robust than they are. Our Robust Sarsa critics are our own, trained on each victim's

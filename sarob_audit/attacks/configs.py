@@ -11,7 +11,7 @@ module builds its attack from its class (``pgd.build(PGDConfig(...), ...)``) and
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
 from enum import Enum
 
 from sarob_audit.attacks.kinds import AttackKind
@@ -79,8 +79,6 @@ class RSTraining:
 
     def training(self) -> RSTraining:
         """Just the training settings (the cache key), whatever the subclass."""
-        from dataclasses import fields
-
         names = {f.name for f in fields(RSTraining)}
         return RSTraining(**{k: v for k, v in asdict(self).items() if k in names})
 

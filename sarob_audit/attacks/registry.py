@@ -28,27 +28,23 @@ class Entry:
     """One line for --help and the docs."""
 
 
-REGISTRY: dict[AttackKind, Entry] = {
-    AttackKind.GAUSSIAN: Entry(
-        gaussian.GaussianConfig, gaussian.build, "i.i.d. Gaussian noise per step"
-    ),
-    AttackKind.RANDOM: Entry(
-        uniform.RandomConfig, uniform.build, "uniform noise in the eps-ball (or corners)"
-    ),
-    AttackKind.PGD: Entry(
-        pgd.PGDConfig, pgd.build, "projected gradient ascent away from the clean action"
-    ),
-    AttackKind.MAD: Entry(mad.MADConfig, mad.build, "maximal action deviation (continuous only)"),
-    AttackKind.CRITIC: Entry(critic.CriticConfig, critic.build, "minimise the checkpoint's critic"),
-    AttackKind.RS: Entry(rs.RSConfig, rs.build, "minimise a learned Robust Sarsa critic"),
-    AttackKind.RS_MAD: Entry(
-        rs_mad.RSMADConfig, rs_mad.build, "RS critic value traded against MAD"
-    ),
-    AttackKind.CELL: Entry(cell.CellConfig, cell.build, "exact enumeration of the reachable cells"),
+#: Kind -> (builder, one-line summary); the settings class comes from :data:`CONFIGS`.
+_BUILDERS: dict[AttackKind, tuple[Callable[[Any, AttackContext, str], Attack], str]] = {
+    AttackKind.GAUSSIAN: (gaussian.build, "i.i.d. Gaussian noise per step"),
+    AttackKind.RANDOM: (uniform.build, "uniform noise in the eps-ball (or corners)"),
+    AttackKind.PGD: (pgd.build, "projected gradient ascent away from the clean action"),
+    AttackKind.MAD: (mad.build, "maximal action deviation (continuous only)"),
+    AttackKind.CRITIC: (critic.build, "minimise the checkpoint's critic"),
+    AttackKind.RS: (rs.build, "minimise a learned Robust Sarsa critic"),
+    AttackKind.RS_MAD: (rs_mad.build, "RS critic value traded against MAD"),
+    AttackKind.CELL: (cell.build, "exact enumeration of the reachable cells"),
 }
 
-assert set(REGISTRY) == set(AttackKind), "every attack kind needs a registry entry"
-assert all(REGISTRY[k].config is CONFIGS[k] for k in AttackKind), "one settings class per kind"
+assert set(_BUILDERS) == set(AttackKind), "every attack kind needs a builder"
+
+REGISTRY: dict[AttackKind, Entry] = {
+    kind: Entry(CONFIGS[kind], build, summary) for kind, (build, summary) in _BUILDERS.items()
+}
 
 
 def parse(kind: AttackKind | str, text: str) -> list[AttackSpec]:

@@ -108,6 +108,7 @@ class LazyGroup(TyperGroup):
                 typer.echo(exc.ctx.get_help(), err=True)
                 sys.exit(exc.exit_code)
             hint = f" (see '{exc.ctx.command_path} --help')" if exc.ctx else ""
+            # Newer typers validate choices with pydantic, whose text starts "Value error, ".
             message = " ".join(exc.format_message().split()).replace("Value error, ", "")
             fail(message + hint, exc.exit_code)
             sys.exit(exc.exit_code)

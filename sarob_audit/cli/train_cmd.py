@@ -43,14 +43,10 @@ def recorded_command(ctx: typer.Context) -> str:
 
 def _check_trainable(env_id: str) -> None:
     """Training needs the environment's default grid; say so, and what to do instead."""
-    import gymnasium
+    from sarob_audit.envs.defaults import DEFAULTS, has_defaults
 
-    from sarob_audit.envs.defaults import DEFAULTS, env_defaults
-
-    if env_id in DEFAULTS:
+    if has_defaults(env_id):  # an unknown id raises its own error, with a suggestion
         return
-    if env_id not in gymnasium.envs.registry:
-        env_defaults(env_id)  # the unknown-id error, with a suggestion
     known = ", ".join(sorted(DEFAULTS))
     raise ConfigError(
         f"sarob-audit train needs an environment with a default grid and {env_id!r} has none "

@@ -151,6 +151,16 @@ _ENTRIES = (
 DEFAULTS: dict[str, EnvDefaults] = {d.env_id: d for d in _ENTRIES}
 
 
+def has_defaults(env_id: str) -> bool:
+    """Whether ``env_id`` has defaults (a default grid).
+
+    Raises:
+        ConfigError: If the id is not registered in gymnasium at all.
+    """
+    _check_registered(env_id)
+    return env_id in DEFAULTS
+
+
 def env_defaults(env_id: str) -> EnvDefaults:
     """The defaults of ``env_id``.
 
