@@ -69,10 +69,14 @@ def bench_sweep_and_map(hidden, repeats) -> None:
         sweep_ratio.append(t_bare / t_sweep)
         map_ratio.append(t_map / t_sweep)
     print(f"[sweep] grid {grid.describe()}, MLP hidden {hidden}, {repeats} interleaved repeats")
-    print(f"  sweep throughput / bare forward throughput: median {statistics.median(sweep_ratio):.3f} "
-          f"(runs {', '.join(f'{r:.3f}' for r in sweep_ratio)}); target >= 0.85")
-    print(f"  certificate map time / sweep time:          median {statistics.median(map_ratio):.3f} "
-          f"(runs {', '.join(f'{r:.3f}' for r in map_ratio)}); target <= 0.5")
+    print(
+        f"  sweep throughput / bare forward throughput: median {statistics.median(sweep_ratio):.3f} "
+        f"(runs {', '.join(f'{r:.3f}' for r in sweep_ratio)}); target >= 0.85"
+    )
+    print(
+        f"  certificate map time / sweep time:          median {statistics.median(map_ratio):.3f} "
+        f"(runs {', '.join(f'{r:.3f}' for r in map_ratio)}); target <= 0.5"
+    )
     return policy, table
 
 
@@ -87,13 +91,22 @@ def bench_per_state(policy, table, n_states: int, n_literal: int, norm: str = "i
     w = np.ones(grid.n)
     pick = states[:n_literal]
     t_lit, lit = timed(
-        lambda: [literal_certificate(grid, lo, hi, flat, s, a, w, norm) for s, a in zip(pick, certs.actions[:n_literal])]
+        lambda: [
+            literal_certificate(grid, lo, hi, flat, s, a, w, norm)
+            for s, a in zip(pick, certs.actions[:n_literal])
+        ]
     )
-    assert np.allclose(lit, certs.radius[:n_literal], rtol=1e-9), "literal and fast certificates disagree"
+    assert np.allclose(lit, certs.radius[:n_literal], rtol=1e-9), (
+        "literal and fast certificates disagree"
+    )
     per_ours, per_lit = t_ours / n_states, t_lit / n_literal
-    print(f"[per-state, {norm}] {n_states} states on {grid.n_cells:,} cells (literal on the first {n_literal})")
-    print(f"  ours {per_ours * 1e6:.1f} us/state, literal {per_lit * 1e3:.2f} ms/state: "
-          f"speed-up {per_lit / per_ours:.0f}x (target >= 100x); results identical on the subset")
+    print(
+        f"[per-state, {norm}] {n_states} states on {grid.n_cells:,} cells (literal on the first {n_literal})"
+    )
+    print(
+        f"  ours {per_ours * 1e6:.1f} us/state, literal {per_lit * 1e3:.2f} ms/state: "
+        f"speed-up {per_lit / per_ours:.0f}x (target >= 100x); results identical on the subset"
+    )
 
 
 def bench_local(n_states: int) -> None:
@@ -105,23 +118,31 @@ def bench_local(n_states: int) -> None:
         with torch.no_grad():
             policy.net[0].weight.mul_(scale)
         for norm in ("inf", "2", "1"):
-            t, certs = timed(lambda norm=norm, policy=policy: certify(policy, states, norm, strategy="local"))
-            print(f"[local] 11-D grid {grid.n_cells:.2e} cells, MLP 64x64 (first layer x{scale:g}), {norm}: "
-                  f"{n_states / t:.1f} states/s, {int(certs.exact.sum())}/{n_states} exact "
-                  f"(others are lower bounds: cell budget {DEFAULT_CELL_BUDGET:,} per state); "
-                  f"cells evaluated per state: median {np.median(certs.cells_evaluated):.0f}, "
-                  f"max {certs.cells_evaluated.max():,}")
+            t, certs = timed(
+                lambda norm=norm, policy=policy: certify(policy, states, norm, strategy="local")
+            )
+            print(
+                f"[local] 11-D grid {grid.n_cells:.2e} cells, MLP 64x64 (first layer x{scale:g}), {norm}: "
+                f"{n_states / t:.1f} states/s, {int(certs.exact.sum())}/{n_states} exact "
+                f"(others are lower bounds: cell budget {DEFAULT_CELL_BUDGET:,} per state); "
+                f"cells evaluated per state: median {np.median(certs.cells_evaluated):.0f}, "
+                f"max {certs.cells_evaluated.max():,}"
+            )
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--hidden", default="64,64", help="MLP hidden widths")
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--states", type=int, default=10_000)
     parser.add_argument("--literal", type=int, default=50)
     parser.add_argument("--local-states", type=int, default=200)
     parser.add_argument(
-        "--clock", choices=["wall", "cpu"], default="wall",
+        "--clock",
+        choices=["wall", "cpu"],
+        default="wall",
         help="wall time, or process CPU time (steadier on a shared machine)",
     )
     args = parser.parse_args()

@@ -144,12 +144,18 @@ def floor(nominal, robust, seed: int, nominal_seconds: float, rounds: int = 15) 
     a, b = (statistics.median(per_update[key]) for key in ("nominal", "robust"))
     pairs = statistics.mean(len(pair_x) for _, pair_x, _ in samples)
     ratio = 1.0 + count["robust updates"] * (b - a) / nominal_seconds
-    print(f"floor ({len(samples)} recorded robust updates of {count['robust updates']:,}, "
-          f"{pairs:.1f} pairs each on average, median of {rounds} interleaved rounds):")
-    print(f"  per update: nominal {a * 1e6:.0f} us, robust {b * 1e6:.0f} us, "
-          f"extra {(b - a) * 1e6:.0f} us ({b / a:.2f}x)")
-    print(f"  ratio with a free pair search: 1 + {count['robust updates']:,} x {(b - a) * 1e6:.0f} us"
-          f" / {nominal_seconds:.2f} s = {ratio:.3f} (target <= 1.10)")
+    print(
+        f"floor ({len(samples)} recorded robust updates of {count['robust updates']:,}, "
+        f"{pairs:.1f} pairs each on average, median of {rounds} interleaved rounds):"
+    )
+    print(
+        f"  per update: nominal {a * 1e6:.0f} us, robust {b * 1e6:.0f} us, "
+        f"extra {(b - a) * 1e6:.0f} us ({b / a:.2f}x)"
+    )
+    print(
+        f"  ratio with a free pair search: 1 + {count['robust updates']:,} x {(b - a) * 1e6:.0f} us"
+        f" / {nominal_seconds:.2f} s = {ratio:.3f} (target <= 1.10)"
+    )
 
 
 def main() -> None:
@@ -168,7 +174,9 @@ def main() -> None:
     settings = bundled_robust()
 
     def config(robust: RobustConfig):
-        request = TrainRequest(args.env, Algorithm.DQN, steps=args.steps, hidden=hidden, robust=robust)
+        request = TrainRequest(
+            args.env, Algorithm.DQN, steps=args.steps, hidden=hidden, robust=robust
+        )
         cfg = build_config(request)
         if args.batch_size is not None:
             cfg = replace(cfg, batch_size=args.batch_size)
@@ -185,8 +193,10 @@ def main() -> None:
     except SarobError as exc:
         parser.error(str(exc))
     ratios, nominal_seconds = [], []
-    print(f"{args.env}, DQN, {args.steps:,} steps, seed {args.seed}, hidden {nominal.hidden}, "
-          f"batch {nominal.batch_size}, robust settings of {DEFAULT_MODEL}: {settings}")
+    print(
+        f"{args.env}, DQN, {args.steps:,} steps, seed {args.seed}, hidden {nominal.hidden}, "
+        f"batch {nominal.batch_size}, robust settings of {DEFAULT_MODEL}: {settings}"
+    )
     for rep in range(args.repeats):
         order = [("nominal", nominal), ("robust", robust)]
         if rep % 2:
@@ -202,7 +212,9 @@ def main() -> None:
             f"robust {seconds['robust']:.2f} s, ratio {ratios[-1]:.3f}, "
             f"{pairs:.2f} pairs per batch state"
         )
-    print(f"median robust/nominal wall-time ratio: {statistics.median(ratios):.3f} (target <= 1.10)")
+    print(
+        f"median robust/nominal wall-time ratio: {statistics.median(ratios):.3f} (target <= 1.10)"
+    )
     if args.breakdown:
         breakdown(nominal, robust, args.seed)
     if args.floor:

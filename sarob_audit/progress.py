@@ -20,7 +20,9 @@ class Bar(Protocol):
 
 
 class Progress(Protocol):
-    def task(self, description: str, total: int | None) -> contextlib.AbstractContextManager[Bar]: ...
+    def task(
+        self, description: str, total: int | None
+    ) -> contextlib.AbstractContextManager[Bar]: ...
 
 
 class _NullBar:
@@ -65,7 +67,12 @@ class RichProgress:
             TimeElapsedColumn,
         )
 
-        columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
+        columns = (
+            TextColumn("{task.description}"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            TimeElapsedColumn(),
+        )
         with Progress(*columns, console=self._console, transient=True) as prog:
             yield _RichBar(prog, prog.add_task(description, total=total))
 

@@ -301,7 +301,9 @@ def visited_certificates(
     threat = None
     norm = Norm.parse(suite.norm or Norm.INF)
     if suite.weights is not None or norm is not Norm.INF:
-        threat = float(np.median(certify(policy, roll.states, norm, suite.weights, table=table).radius))
+        threat = float(
+            np.median(certify(policy, roll.states, norm, suite.weights, table=table).radius)
+        )
     return median, threat, len(roll.states)
 
 

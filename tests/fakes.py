@@ -33,5 +33,3 @@ def random_policy(n: int, seed: int, n_actions: int = 3, hidden=(16,)) -> Abstra
     low = rng.uniform(-2.0, 0.0, size=n)
     grid = Grid(low, low + k * g, g)
     return AbstractPolicy.mlp(grid, hidden, n_actions, seed=seed)
-
-

@@ -205,7 +205,11 @@ def certify(
     w = resolve_weights(weights, grid.low_array, grid.high_array)
     s = grid.check_states(states)
     spec = policy.action if tau is None else policy.action.with_tau(tau)
-    strategy = Strategy.GLOBAL if table is not None and strategy is Strategy.AUTO else resolve_strategy(grid, strategy)
+    strategy = (
+        Strategy.GLOBAL
+        if table is not None and strategy is Strategy.AUTO
+        else resolve_strategy(grid, strategy)
+    )
     progress = progress or null_progress()
     cells = grid.cell_index(s)
     sweep_s = earlier = 0.0  # the table's sweep; the part of it done before this call
@@ -215,7 +219,9 @@ def certify(
         sweep_s = table.seconds
         job = _Job(grid, spec, norm, w, strategy, int(cell_budget), table.lookup, table)
     else:
-        job = _Job(grid, spec, norm, w, strategy, int(cell_budget), _few_threads(policy.cell_actions), None)
+        job = _Job(
+            grid, spec, norm, w, strategy, int(cell_budget), _few_threads(policy.cell_actions), None
+        )
     certs = _certify_states(job, s, cells, progress)
     total = time.perf_counter() - t0 + earlier  # a handed-in table's sweep counts too
     return replace(certs, seconds=total, sweep_seconds=sweep_s)
@@ -239,7 +245,9 @@ class _Job:
         dists = axis_distances(self.grid, state, self.weights)
 
         def differs(idx):
-            return self.spec.differs(self.cell_actions(idx), np.broadcast_to(action, (len(idx), *action.shape)))
+            return self.spec.differs(
+                self.cell_actions(idx), np.broadcast_to(action, (len(idx), *action.shape))
+            )
 
         return nearest_differing(dists, self.norm, differs, budget=self.budget, min_batch=64)
 

@@ -86,7 +86,9 @@ def _pass(values: np.ndarray, axis: int, kern: np.ndarray, norm: Norm, cap: floa
     return out
 
 
-def distance_transform(mask: np.ndarray, grid, norm: Norm, weights: np.ndarray, needed=None) -> np.ndarray:
+def distance_transform(
+    mask: np.ndarray, grid, norm: Norm, weights: np.ndarray, needed=None
+) -> np.ndarray:
     """For every cell, the distance from its centre to the nearest cell where ``mask`` is true.
 
     With ``needed`` (a boolean array), only the values at those cells are guaranteed; others may
@@ -126,7 +128,9 @@ def certificate_map(table: ActionTable, norm: Norm | str = Norm.INF, weights=Non
     (4, 4)
     """
     if not table.action.is_discrete:
-        raise ConfigError("the certificate map needs discrete actions; certify cell centres instead")
+        raise ConfigError(
+            "the certificate map needs discrete actions; certify cell centres instead"
+        )
     norm = Norm.parse(norm)
     grid = table.grid
     w = resolve_weights(weights, grid.low_array, grid.high_array)

@@ -31,7 +31,14 @@ class Norm(str, Enum):
         if isinstance(value, Norm):
             return value
         text = str(value).strip().lower().removeprefix("l").removeprefix("_")
-        aliases = {"inf": cls.INF, "infinity": cls.INF, "2": cls.L2, "2.0": cls.L2, "1": cls.L1, "1.0": cls.L1}
+        aliases = {
+            "inf": cls.INF,
+            "infinity": cls.INF,
+            "2": cls.L2,
+            "2.0": cls.L2,
+            "1": cls.L1,
+            "1.0": cls.L1,
+        }
         if text not in aliases:
             raise ConfigError(f"unknown norm {value!r}: use inf, 2 or 1")
         return aliases[text]
@@ -96,7 +103,9 @@ def resolve_weights(weights, low: np.ndarray, high: np.ndarray) -> np.ndarray:
     return w
 
 
-def box_distance(states: np.ndarray, lo: np.ndarray, hi: np.ndarray, w: np.ndarray, norm: Norm) -> np.ndarray:
+def box_distance(
+    states: np.ndarray, lo: np.ndarray, hi: np.ndarray, w: np.ndarray, norm: Norm
+) -> np.ndarray:
     """``dist_p(s, [lo, hi))`` for broadcastable ``(..., n)`` arrays (infinite bounds allowed)."""
     gap = np.maximum(0.0, np.maximum(lo - states, states - hi)) / w  # (..., n)
     return norm.of(gap)

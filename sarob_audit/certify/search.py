@@ -128,7 +128,9 @@ def nearest_differing(
         hit = differs(cells) if len(cells) else np.zeros(0, dtype=bool)
         if hit.any():
             best = _pick(total[hit], cells[hit], dists)
-            return SearchOutcome(float(norm.root(total[hit][best])), cells[hit][best], True, evaluated)
+            return SearchOutcome(
+                float(norm.root(total[hit][best])), cells[hit][best], True, evaluated
+            )
         prev_t, prev_box = t, box[t]
     return SearchOutcome(float("inf"), None, True, evaluated)
 
@@ -213,10 +215,14 @@ class TableSearch:
         self.counts = -(-self.shape // self.size)  # blocks per dimension
         self.padded = self.counts * self.size  # indices per dimension, last blocks filled up
         self.n_blocks, self.block_cells = int(np.prod(self.counts)), int(np.prod(self.size))
-        self.block_index = list(np.unravel_index(np.arange(self.n_blocks), self.counts))  # n x (blocks,)
+        self.block_index = list(
+            np.unravel_index(np.arange(self.n_blocks), self.counts)
+        )  # n x (blocks,)
         self.strides = np.cumprod([1, *self.shape[:0:-1]])[::-1]  # C order
         start = np.stack(self.block_index, axis=1) * self.size
-        self.cells = np.prod(np.minimum(self.size, self.shape - start), axis=1)  # real cells per block
+        self.cells = np.prod(
+            np.minimum(self.size, self.shape - start), axis=1
+        )  # real cells per block
         # Intervals of each dimension with the edge cells unbounded outwards.
         self.lo = [np.concatenate([[-np.inf], e[1:-1]]) for e in grid.edges]
         self.hi = [np.concatenate([e[1:-1], [np.inf]]) for e in grid.edges]

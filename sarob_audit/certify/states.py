@@ -28,7 +28,9 @@ def load_states(path: str | Path) -> np.ndarray:
             skip = 0 if _is_numeric_row(first) else 1
             arr = np.loadtxt(path, delimiter=",", skiprows=skip, ndmin=2, dtype=np.float64)
         else:
-            raise StateError(f"states file {path} must end in .npy or .csv, not {suffix or '(none)'}")
+            raise StateError(
+                f"states file {path} must end in .npy or .csv, not {suffix or '(none)'}"
+            )
     except (ValueError, OSError, EOFError) as exc:
         first_line = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         raise StateError(f"cannot read states from {path}: {first_line}") from None
@@ -38,7 +40,9 @@ def load_states(path: str | Path) -> np.ndarray:
     if arr.ndim == 1:
         arr = arr[None, :]
     if arr.ndim != 2 or arr.shape[0] == 0:
-        raise StateError(f"states in {path} must be a non-empty (B, n) table, got shape {arr.shape}")
+        raise StateError(
+            f"states in {path} must be a non-empty (B, n) table, got shape {arr.shape}"
+        )
     return arr
 
 
@@ -69,7 +73,9 @@ def visited_states(
     from sarob_audit.envs.rollout import collect_states
 
     if not policy.env_id:
-        raise ConfigError(f"this model names no environment, so no episodes can be run: {no_env_hint}")
+        raise ConfigError(
+            f"this model names no environment, so no episodes can be run: {no_env_hint}"
+        )
     if episodes < 1:
         raise ConfigError(f"--episodes must be at least 1, got {episodes}")
     roll = collect_states(

@@ -24,16 +24,32 @@ def _fmt(x: float) -> str:
 
 @handle_errors
 def certify(
-    model: str = typer.Argument(None, help="Checkpoint path or bundled model name (default: the bundled default)."),
+    model: str = typer.Argument(
+        None, help="Checkpoint path or bundled model name (default: the bundled default)."
+    ),
     norm: Norm = typer.Option(Norm.INF, "--norm", help="Perturbation norm: inf, 2 or 1."),
-    eps: str = typer.Option(DEFAULT_EPS, "--eps", help="Comma-separated budgets for the certified fraction."),
-    episodes: int = typer.Option(10, "--episodes", help="Seeded episodes whose visited states are certified."),
+    eps: str = typer.Option(
+        DEFAULT_EPS, "--eps", help="Comma-separated budgets for the certified fraction."
+    ),
+    episodes: int = typer.Option(
+        10, "--episodes", help="Seeded episodes whose visited states are certified."
+    ),
     seed: int = typer.Option(0, "--seed", help="Episode i is reset with seed + i."),
-    states: Path = typer.Option(None, "--states", help="Certify the states in this .npy or .csv file instead."),
-    strategy: Strategy = typer.Option(Strategy.AUTO, "--strategy", help="auto, global (sweep) or local (search)."),
-    weights: str = typer.Option(None, "--weights", help="Norm weights: 'range' (U - L) or comma-separated numbers."),
-    tau: float = typer.Option(None, "--tau", help="Continuous actions: same action within this l_inf distance."),
-    cell_budget: int = typer.Option(DEFAULT_CELL_BUDGET, "--cell-budget", help="Local strategy: cells per state."),
+    states: Path = typer.Option(
+        None, "--states", help="Certify the states in this .npy or .csv file instead."
+    ),
+    strategy: Strategy = typer.Option(
+        Strategy.AUTO, "--strategy", help="auto, global (sweep) or local (search)."
+    ),
+    weights: str = typer.Option(
+        None, "--weights", help="Norm weights: 'range' (U - L) or comma-separated numbers."
+    ),
+    tau: float = typer.Option(
+        None, "--tau", help="Continuous actions: same action within this l_inf distance."
+    ),
+    cell_budget: int = typer.Option(
+        DEFAULT_CELL_BUDGET, "--cell-budget", help="Local strategy: cells per state."
+    ),
     top: int = typer.Option(5, "--top", help="How many smallest-certificate states to list."),
     json: bool = typer.Option(False, "--json", help="Print one JSON document on stdout."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bars."),
@@ -58,7 +74,15 @@ def certify(
     if states is None:
         batch, source = visited_states(policy, episodes, seed, table=table, strategy=strategy)
     certs = run_certify(
-        policy, batch, norm, weights, strategy, table=table, tau=tau, cell_budget=cell_budget, progress=progress
+        policy,
+        batch,
+        norm,
+        weights,
+        strategy,
+        table=table,
+        tau=tau,
+        cell_budget=cell_budget,
+        progress=progress,
     )
     regions = action_regions(table) if table is not None and policy.action.is_discrete else None
     doc = certify_document(
@@ -81,10 +105,18 @@ def _print_summary(policy, certs, doc, top: int) -> None:
     s = doc["summary"]
     tm = doc["threat_model"]
     out.print(f"[bold]model[/]   {doc['model']['path']}  ({policy.env_id})")
-    out.print(f"[bold]grid[/]    {policy.grid.describe()}, granularity {list(policy.grid.granularity)}")
-    out.print(f"[bold]norm[/]    {certs.norm.label}, weights {tm['weights_kind']} {np.round(certs.weights, 6).tolist()}")
+    out.print(
+        f"[bold]grid[/]    {policy.grid.describe()}, granularity {list(policy.grid.granularity)}"
+    )
+    out.print(
+        f"[bold]norm[/]    {certs.norm.label}, weights {tm['weights_kind']} {np.round(certs.weights, 6).tolist()}"
+    )
     src = doc["states_source"]
-    where = f"{src['episodes']} episodes of {src['env_id']} (seed {src['seed']})" if src["kind"] == "episodes" else src["path"]
+    where = (
+        f"{src['episodes']} episodes of {src['env_id']} (seed {src['seed']})"
+        if src["kind"] == "episodes"
+        else src["path"]
+    )
     out.print(f"[bold]states[/]  {s['states']} from {where}")
     exact = "exact" if certs.all_exact else f"{s['not_exact']} lower bounds"
     took = f"{certs.seconds:.2f} s"
@@ -101,14 +133,21 @@ def _print_summary(policy, certs, doc, top: int) -> None:
     for row in s["certified"]:
         stats.add_column(f"certified @ {row['eps']:g}", justify="right")
     stats.add_row(
-        _fmt(s["min"]), _fmt(s["median"]), _fmt(s["mean"]), *[f"{r['fraction']:.1%}" for r in s["certified"]]
+        _fmt(s["min"]),
+        _fmt(s["median"]),
+        _fmt(s["mean"]),
+        *[f"{r['fraction']:.1%}" for r in s["certified"]],
     )
     out.print(stats)
     low = Table(title=f"smallest {min(top, len(certs))} certificates")
     for col in ("state", "action", "radius", "witness", "witness action"):
         low.add_column(col)
     for i in smallest(certs, top):
-        low.add_row(np.array2string(certs.states[i], precision=5), str(certs.actions[i]), *_witness_cells(certs, i))
+        low.add_row(
+            np.array2string(certs.states[i], precision=5),
+            str(certs.actions[i]),
+            *_witness_cells(certs, i),
+        )
     out.print(low)
 
 

@@ -43,7 +43,9 @@ def handle_errors(func):
         try:
             return func(*args, **kwargs)
         except SarobError as exc:
-            raise fail(str(exc).splitlines()[0] if str(exc) else type(exc).__name__, exc.exit_code) from None
+            raise fail(
+                str(exc).splitlines()[0] if str(exc) else type(exc).__name__, exc.exit_code
+            ) from None
         except KeyboardInterrupt:
             raise fail("interrupted", 130) from None
         except OSError as exc:  # a file that could not be read or written
@@ -89,5 +91,7 @@ def parse_floats(text: str, name: str, *, minimum: float | None = None) -> list[
     if minimum is not None:
         bad = [v for v in values if not math.isfinite(v) or v < minimum]
         if bad:
-            raise UsageError(f"{name} values must be finite and at least {minimum:g}, got {bad[0]:g}")
+            raise UsageError(
+                f"{name} values must be finite and at least {minimum:g}, got {bad[0]:g}"
+            )
     return values

@@ -11,7 +11,9 @@ from sarob_audit.serialize import dumps
 
 @handle_errors
 def inspect(
-    model: str = typer.Argument(None, help="Checkpoint path or bundled model name (default: the bundled default)."),
+    model: str = typer.Argument(
+        None, help="Checkpoint path or bundled model name (default: the bundled default)."
+    ),
     json: bool = typer.Option(False, "--json", help="Print the model card as JSON on stdout."),
 ) -> None:
     """Show a checkpoint's environment, grid, actions, architecture, provenance and SHA-256."""

@@ -17,14 +17,25 @@ from sarob_audit.train.settings import Algorithm, RobustConfig
 
 #: Options in the order the recorded command lists them.
 _RECORDED = (
-    ("env", "--env"), ("algo", "--algo"), ("robust_k", "--robust-k"),
-    ("target_radius", "--target-radius"), ("margin", "--margin"),
-    ("cells_per_state", "--cells-per-state"), ("ramp", "--ramp"), ("norm", "--norm"),
+    ("env", "--env"),
+    ("algo", "--algo"),
+    ("robust_k", "--robust-k"),
+    ("target_radius", "--target-radius"),
+    ("margin", "--margin"),
+    ("cells_per_state", "--cells-per-state"),
+    ("ramp", "--ramp"),
+    ("norm", "--norm"),
     ("weights", "--weights"),
-    ("action_tau", "--action-tau"), ("granularity", "--granularity"), ("hidden", "--hidden"),
-    ("lr", "--lr"), ("exploring_starts", "--exploring-starts"),
-    ("steps", "--steps"), ("seed", "--seed"), ("out_path", "--out"),
-    ("eval_episodes", "--eval-episodes"), ("eval_seed", "--eval-seed"),
+    ("action_tau", "--action-tau"),
+    ("granularity", "--granularity"),
+    ("hidden", "--hidden"),
+    ("lr", "--lr"),
+    ("exploring_starts", "--exploring-starts"),
+    ("steps", "--steps"),
+    ("seed", "--seed"),
+    ("out_path", "--out"),
+    ("eval_episodes", "--eval-episodes"),
+    ("eval_seed", "--eval-seed"),
 )
 
 _DEFAULTS = RobustConfig()
@@ -88,25 +99,71 @@ def _ramp(text: str | None) -> tuple[float, float]:
 def train(
     ctx: typer.Context,
     env: str = typer.Option(..., "--env", help="Gymnasium id, e.g. MountainCar-v0."),
-    algo: Algorithm = typer.Option(None, "--algo", help="Training algorithm (default: the environment's)."),
+    algo: Algorithm = typer.Option(
+        None, "--algo", help="Training algorithm (default: the environment's)."
+    ),
     out_path: Path = typer.Option(..., "--out", help="Where to write the checkpoint (.pt)."),
-    robust_k: float = typer.Option(1.0, "--robust-k", help="Weight k of the nominal loss; 1 = nominal, < 1 adds the robust term."),
-    target_radius: float = typer.Option(_DEFAULTS.target_radius, "--target-radius", help="Robust term: certificate each batch state should reach."),
-    margin: float = typer.Option(_DEFAULTS.margin, "--margin", help="Robust term (discrete): Q-value gap neighbours should give the state's action."),
-    cells_per_state: int = typer.Option(_DEFAULTS.cells_per_state, "--cells-per-state", help="Robust term: nearest differing cells per state."),
-    ramp: str = typer.Option(None, "--ramp", help="Robust term: START,END shares of the steps over which the target radius grows from 0."),
-    norm: Norm = typer.Option(_DEFAULTS.norm, "--norm", help="Robust term: norm of the target radius."),
-    weights: str = typer.Option(None, "--weights", help="Robust term: norm weights, 'range' or comma-separated numbers."),
-    action_tau: float = typer.Option(None, "--action-tau", help="Continuous actions: certificates count actions within this l_inf distance as the same (default: the preset)."),
-    granularity: str = typer.Option(None, "--granularity", help="Grid cell widths: one number or one per dimension (default: the env's grid)."),
+    robust_k: float = typer.Option(
+        1.0,
+        "--robust-k",
+        help="Weight k of the nominal loss; 1 = nominal, < 1 adds the robust term.",
+    ),
+    target_radius: float = typer.Option(
+        _DEFAULTS.target_radius,
+        "--target-radius",
+        help="Robust term: certificate each batch state should reach.",
+    ),
+    margin: float = typer.Option(
+        _DEFAULTS.margin,
+        "--margin",
+        help="Robust term (discrete): Q-value gap neighbours should give the state's action.",
+    ),
+    cells_per_state: int = typer.Option(
+        _DEFAULTS.cells_per_state,
+        "--cells-per-state",
+        help="Robust term: nearest differing cells per state.",
+    ),
+    ramp: str = typer.Option(
+        None,
+        "--ramp",
+        help="Robust term: START,END shares of the steps over which the target radius grows from 0.",
+    ),
+    norm: Norm = typer.Option(
+        _DEFAULTS.norm, "--norm", help="Robust term: norm of the target radius."
+    ),
+    weights: str = typer.Option(
+        None, "--weights", help="Robust term: norm weights, 'range' or comma-separated numbers."
+    ),
+    action_tau: float = typer.Option(
+        None,
+        "--action-tau",
+        help="Continuous actions: certificates count actions within this l_inf distance as the same (default: the preset).",
+    ),
+    granularity: str = typer.Option(
+        None,
+        "--granularity",
+        help="Grid cell widths: one number or one per dimension (default: the env's grid).",
+    ),
     hidden: str = typer.Option(None, "--hidden", help="Hidden layer widths, e.g. 64,64."),
     lr: float = typer.Option(None, "--lr", help="Learning rate (default: the preset)."),
-    exploring_starts: float = typer.Option(None, "--exploring-starts", help="DDPG/SAC: share of training episodes that start anywhere in the observation box (needs reset(options={'state': ...}))."),
+    exploring_starts: float = typer.Option(
+        None,
+        "--exploring-starts",
+        help="DDPG/SAC: share of training episodes that start anywhere in the observation box (needs reset(options={'state': ...})).",
+    ),
     steps: int = typer.Option(None, "--steps", help="Environment steps (default: the preset)."),
-    seed: int = typer.Option(0, "--seed", help="Seeds the network, exploration, replay and environment."),
-    eval_episodes: int = typer.Option(20, "--eval-episodes", help="Seeded episodes to evaluate after training (0: skip)."),
-    eval_seed: int = typer.Option(0, "--eval-seed", help="Evaluation episode i is reset with this seed + i."),
-    json: bool = typer.Option(False, "--json", help="Print the recorded provenance as JSON on stdout."),
+    seed: int = typer.Option(
+        0, "--seed", help="Seeds the network, exploration, replay and environment."
+    ),
+    eval_episodes: int = typer.Option(
+        20, "--eval-episodes", help="Seeded episodes to evaluate after training (0: skip)."
+    ),
+    eval_seed: int = typer.Option(
+        0, "--eval-seed", help="Evaluation episode i is reset with this seed + i."
+    ),
+    json: bool = typer.Option(
+        False, "--json", help="Print the recorded provenance as JSON on stdout."
+    ),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
 ) -> None:
     """Train a policy with an abstraction layer (nominal, or certificate-guided with --robust-k < 1)."""
@@ -121,9 +178,16 @@ def train(
         raise UsageError(f"--eval-episodes must be >= 0, got {eval_episodes}")
     start, end = _ramp(ramp)
     robust = RobustConfig(
-        k=robust_k, target_radius=target_radius, margin=margin, norm=norm,
-        weights=weights if weights is None or weights == "range" else tuple(parse_floats(weights, "--weights")),
-        cells_per_state=cells_per_state, ramp_start=start, ramp_end=end,
+        k=robust_k,
+        target_radius=target_radius,
+        margin=margin,
+        norm=norm,
+        weights=weights
+        if weights is None or weights == "range"
+        else tuple(parse_floats(weights, "--weights")),
+        cells_per_state=cells_per_state,
+        ramp_start=start,
+        ramp_end=end,
     ).validate()
     request = TrainRequest(
         env_id=env,
@@ -139,7 +203,9 @@ def train(
     config = build_config(request)
     result = run(config, seed=seed, progress=cli_progress(quiet))
     policy = result.policy
-    evaluation = evaluate(policy, env, episodes=eval_episodes, seed=eval_seed) if eval_episodes else None
+    evaluation = (
+        evaluate(policy, env, episodes=eval_episodes, seed=eval_seed) if eval_episodes else None
+    )
     policy.env_id = env
     policy.info = provenance(
         command=recorded_command(ctx), config=config, result=result, evaluation=evaluation
@@ -158,7 +224,9 @@ def _print_summary(path: Path, info: dict) -> None:
     table.add_column("value")
     table.add_row("checkpoint", str(path))
     table.add_row("seed / steps", f"{info['seed']} / {info['steps']:,}")
-    table.add_row("robust k", f"{info['robust_k']:g}" + ("  (nominal)" if info["robust_k"] >= 1 else ""))
+    table.add_row(
+        "robust k", f"{info['robust_k']:g}" + ("  (nominal)" if info["robust_k"] >= 1 else "")
+    )
     table.add_row("training time", f"{info['training_seconds']:.1f} s")
     final = info["final_metrics"]
     if final:
@@ -167,6 +235,9 @@ def _print_summary(path: Path, info: dict) -> None:
         table.add_row("surrogate (last update, trained)", f"{final['loss_surrogate']}")
     ev = info.get("evaluation")
     if ev:
-        table.add_row("eval return", f"{ev['mean_return']:.1f} ± {ev['std_return']:.1f} ({ev['episodes']} episodes)")
+        table.add_row(
+            "eval return",
+            f"{ev['mean_return']:.1f} ± {ev['std_return']:.1f} ({ev['episodes']} episodes)",
+        )
         table.add_row("median l_inf certificate", f"{ev['median_certificate']}")
     out.print(table)

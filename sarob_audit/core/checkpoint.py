@@ -122,7 +122,9 @@ def _read_payload(path: Path) -> dict:
             f"{path} is not a readable checkpoint (truncated or corrupt): {first}"
         ) from None
     except Exception as exc:  # any other failure of the restricted unpickler
-        raise CheckpointError(f"{path} is not a readable checkpoint: {type(exc).__name__}") from None
+        raise CheckpointError(
+            f"{path} is not a readable checkpoint: {type(exc).__name__}"
+        ) from None
     if not isinstance(payload, dict) or payload.get("format") != FORMAT:
         raise CheckpointError(
             f"{path} is not a sarob-audit checkpoint (no '{FORMAT}' format marker)"
@@ -156,10 +158,14 @@ def load_meta(path: str | os.PathLike) -> tuple[dict, dict[str, torch.Tensor]]:
 def _check_extras(extras, path) -> dict:
     """``meta["extras"]``: a mapping from name to ``{"arch": ..., "info": ...}``."""
     if not isinstance(extras, dict):
-        raise CheckpointError(f"{path}: 'extras' must be a JSON object, got {type(extras).__name__}")
+        raise CheckpointError(
+            f"{path}: 'extras' must be a JSON object, got {type(extras).__name__}"
+        )
     for name, spec in extras.items():
         if not isinstance(spec, dict) or "arch" not in spec:
-            raise CheckpointError(f"{path}: extra network {name!r} has no architecture spec ('arch')")
+            raise CheckpointError(
+                f"{path}: extra network {name!r} has no architecture spec ('arch')"
+            )
     return extras
 
 
@@ -182,7 +188,9 @@ def _check_arch_fits(arch: dict, grid: Grid, action: ActionSpec, path) -> None:
         )
 
 
-def _load_module(arch: dict, tensors: dict[str, torch.Tensor], prefix: str, path) -> torch.nn.Module:
+def _load_module(
+    arch: dict, tensors: dict[str, torch.Tensor], prefix: str, path
+) -> torch.nn.Module:
     module = build_network(arch)
     state = {k[len(prefix) :]: v for k, v in tensors.items() if k.startswith(prefix)}
     try:
@@ -208,11 +216,21 @@ def load(path: str | os.PathLike) -> AbstractPolicy:
     _check_arch_fits(arch, grid, action, path)
     net = _load_module(arch, tensors, "net.", path)
     extras = {
-        name: Extra(spec["arch"], _load_module(spec["arch"], tensors, f"extra.{name}.", path), spec.get("info", {}))
+        name: Extra(
+            spec["arch"],
+            _load_module(spec["arch"], tensors, f"extra.{name}.", path),
+            spec.get("info", {}),
+        )
         for name, spec in extra_specs.items()
     }
     policy = AbstractPolicy(
-        grid, net, action, arch=arch, env_id=meta.get("env_id"), info=meta.get("info", {}), extras=extras
+        grid,
+        net,
+        action,
+        arch=arch,
+        env_id=meta.get("env_id"),
+        info=meta.get("info", {}),
+        extras=extras,
     )
     policy.source = CheckpointSource(Path(path), tensor_sha256(tensors))
     return policy.eval()

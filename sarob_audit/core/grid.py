@@ -98,7 +98,9 @@ class Grid:
     @cached_property
     def shape(self) -> tuple[int, ...]:
         """Cells per dimension, ``K_i``."""
-        return tuple(int(round((h - lo) / g)) for lo, h, g in zip(self.low, self.high, self.granularity))
+        return tuple(
+            int(round((h - lo) / g)) for lo, h, g in zip(self.low, self.high, self.granularity)
+        )
 
     @property
     def n_cells(self) -> int:
@@ -202,7 +204,11 @@ class Grid:
 
     # --------------------------------------------------------- serialisation
     def to_dict(self) -> dict:
-        return {"low": list(self.low), "high": list(self.high), "granularity": list(self.granularity)}
+        return {
+            "low": list(self.low),
+            "high": list(self.high),
+            "granularity": list(self.granularity),
+        }
 
     @classmethod
     def from_dict(cls, data: dict) -> Grid:

@@ -28,7 +28,9 @@ class AbstractionLayer(nn.Module):
         super().__init__()
         self.grid = grid
         for i, e in enumerate(grid.edges):
-            self.register_buffer(f"edges_{i}", torch.as_tensor(e, dtype=torch.float64), persistent=False)
+            self.register_buffer(
+                f"edges_{i}", torch.as_tensor(e, dtype=torch.float64), persistent=False
+            )
 
     def _edges(self, i: int) -> torch.Tensor:
         return getattr(self, f"edges_{i}")

@@ -66,7 +66,9 @@ class ActionSpec:
         lo = tuple(float(v) for v in np.atleast_1d(low))
         hi = tuple(float(v) for v in np.atleast_1d(high))
         if len(lo) != len(hi) or not all(a < b for a, b in zip(lo, hi)):
-            raise ConfigError(f"continuous action bounds must satisfy low < high, got {lo} and {hi}")
+            raise ConfigError(
+                f"continuous action bounds must satisfy low < high, got {lo} and {hi}"
+            )
         if not tau >= 0:
             raise ConfigError(f"tau must be >= 0, got {tau}")
         return cls(ActionKind.CONTINUOUS, len(lo), lo, hi, float(tau))
@@ -181,7 +183,11 @@ def build_network(arch: dict) -> nn.Module:
 
 def mlp_arch(sizes, activation: str | Activation = "relu") -> dict:
     """Architecture spec of an MLP with the given layer sizes."""
-    return {"type": "mlp", "sizes": [int(s) for s in sizes], "activation": Activation(activation).value}
+    return {
+        "type": "mlp",
+        "sizes": [int(s) for s in sizes],
+        "activation": Activation(activation).value,
+    }
 
 
 @dataclass
@@ -253,7 +259,13 @@ class AbstractPolicy(nn.Module):
 
     @classmethod
     def from_network(
-        cls, grid: Grid, net: nn.Module, action: ActionSpec, *, arch: dict | None = None, env_id=None
+        cls,
+        grid: Grid,
+        net: nn.Module,
+        action: ActionSpec,
+        *,
+        arch: dict | None = None,
+        env_id=None,
     ) -> AbstractPolicy:
         """Wrap an existing network that takes the layer's ``2n`` values.
 

@@ -42,7 +42,6 @@ ATTACK_SCHEMA = "sarob-audit/attack"
 ATTACK_VERSION = 1
 
 
-
 # ------------------------------------------------------------------------ checks
 def model_sha(policy: AbstractPolicy) -> str:
     from sarob_audit.core.checkpoint import policy_sha256

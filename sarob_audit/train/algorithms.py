@@ -100,7 +100,14 @@ def build_config(request: TrainRequest):
     """The algorithm's config: defaults, then the environment preset, then the request."""
     algo = Algorithm(request.algo)
     fields = {"env_id": request.env_id, **preset(algo, request.env_id)}
-    for name in ("steps", "granularity", "hidden", "learning_rate", "action_tau", "exploring_starts"):
+    for name in (
+        "steps",
+        "granularity",
+        "hidden",
+        "learning_rate",
+        "action_tau",
+        "exploring_starts",
+    ):
         value = getattr(request, name)
         if value is not None:
             fields[name] = value
@@ -108,7 +115,10 @@ def build_config(request: TrainRequest):
         raise ConfigError(
             f"--action-tau applies to continuous actions, but {algo.value} has discrete actions"
         )
-    if "exploring_starts" in fields and "exploring_starts" not in _CONFIGS[algo].__dataclass_fields__:
+    if (
+        "exploring_starts" in fields
+        and "exploring_starts" not in _CONFIGS[algo].__dataclass_fields__
+    ):
         raise ConfigError(f"--exploring-starts applies to ddpg and sac, not to {algo.value}")
     if request.granularity is not None and len(request.granularity) == 1:
         fields["granularity"] = request.granularity[0]  # one width for every dimension

@@ -114,8 +114,17 @@ class DDPGConfig(RobustSettings):
 
     def validate(self) -> DDPGConfig:
         """Return ``self``, or raise :class:`ConfigError` naming the first bad value."""
-        for name in ("steps", "buffer_size", "batch_size", "train_frequency", "gradient_steps",
-                     "log_every", "eval_episodes", "learning_rate", "critic_learning_rate"):
+        for name in (
+            "steps",
+            "buffer_size",
+            "batch_size",
+            "train_frequency",
+            "gradient_steps",
+            "log_every",
+            "eval_episodes",
+            "learning_rate",
+            "critic_learning_rate",
+        ):
             check_positive(name, getattr(self, name))
         for name in ("learning_starts", "eval_every", "exploration_noise", "action_tau"):
             check_positive(name, getattr(self, name), allow_zero=True)
@@ -197,7 +206,10 @@ def make_networks(config: DDPGConfig, seed: int) -> tuple[AbstractPolicy, Networ
     m = action.size
     actor = normalized_mlp(grid, [2 * grid.n, *config.hidden, m], config.activation, seed)
     critic = normalized_mlp(
-        grid, [2 * grid.n + m, *config.hidden, 1], config.activation, seed + 1,
+        grid,
+        [2 * grid.n + m, *config.hidden, 1],
+        config.activation,
+        seed + 1,
         extra=((low + high) / 2, (high - low) / 2),
     )
     policy = AbstractPolicy(grid, actor, action, env_id=config.env_id)
@@ -205,7 +217,9 @@ def make_networks(config: DDPGConfig, seed: int) -> tuple[AbstractPolicy, Networ
     return policy, nets
 
 
-def export_policy(policy: AbstractPolicy, critic: torch.nn.Module, config: DDPGConfig) -> AbstractPolicy:
+def export_policy(
+    policy: AbstractPolicy, critic: torch.nn.Module, config: DDPGConfig
+) -> AbstractPolicy:
     """The trained actor as a plain-MLP policy carrying its critic as ``extras["critic"]``."""
     n, m = policy.grid.n, policy.action.size
     actor_arch = mlp_arch([2 * n, *config.hidden, m], config.activation)
@@ -213,13 +227,17 @@ def export_policy(policy: AbstractPolicy, critic: torch.nn.Module, config: DDPGC
     info = {
         "role": "DDPG critic Q(s, a)",
         "inputs": f"the state's cell features ({2 * n}: the {n} lower bounds, then the {n} "
-                  f"upper bounds), then the action ({m}), concatenated",
+        f"upper bounds), then the action ({m}), concatenated",
         "output": "Q value (1)",
     }
     extra = Extra(critic_arch, fold_normalizer(critic, critic_arch), info)
     return AbstractPolicy(
-        policy.grid, fold_normalizer(policy.net, actor_arch), policy.action,
-        arch=actor_arch, env_id=policy.env_id, extras={"critic": extra},
+        policy.grid,
+        fold_normalizer(policy.net, actor_arch),
+        policy.action,
+        arch=actor_arch,
+        env_id=policy.env_id,
+        extras={"critic": extra},
     ).eval()
 
 

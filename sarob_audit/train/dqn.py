@@ -124,8 +124,17 @@ class DQNConfig(RobustSettings):
 
     def validate(self) -> DQNConfig:
         """Return ``self``, or raise :class:`ConfigError` naming the first bad value."""
-        for name in ("steps", "buffer_size", "batch_size", "train_frequency", "gradient_steps",
-                     "target_update", "log_every", "exploration_repeat", "eval_episodes"):
+        for name in (
+            "steps",
+            "buffer_size",
+            "batch_size",
+            "train_frequency",
+            "gradient_steps",
+            "target_update",
+            "log_every",
+            "exploration_repeat",
+            "eval_episodes",
+        ):
             check_positive(name, getattr(self, name))
         check_positive("learning_starts", self.learning_starts, allow_zero=True)
         check_positive("eval_every", self.eval_every, allow_zero=True)
@@ -251,8 +260,10 @@ def _train(config: DQNConfig, seed: int, bar) -> TrainResult:
     for step in range(config.steps):
         # --- act: epsilon-greedy on the Q values of the current cell ------------------------
         epsilon = linear_schedule(
-            config.epsilon_start, config.epsilon_end,
-            int(config.exploration_fraction * config.steps), step,
+            config.epsilon_start,
+            config.epsilon_end,
+            int(config.exploration_fraction * config.steps),
+            step,
         )
         if repeat_left > 0:  # an exploratory action still running
             repeat_left -= 1

@@ -130,8 +130,17 @@ class PPOConfig(RobustSettings):
 
     def validate(self) -> PPOConfig:
         """Return ``self``, or raise :class:`ConfigError` naming the first bad value."""
-        for name in ("steps", "num_steps", "num_minibatches", "update_epochs", "log_every",
-                     "eval_episodes", "learning_rate", "max_grad_norm", "reward_scale"):
+        for name in (
+            "steps",
+            "num_steps",
+            "num_minibatches",
+            "update_epochs",
+            "log_every",
+            "eval_episodes",
+            "learning_rate",
+            "max_grad_norm",
+            "reward_scale",
+        ):
             check_positive(name, getattr(self, name))
         for name in ("eval_every", "ent_coef", "vf_coef", "clip_coef", "action_tau"):
             check_positive(name, getattr(self, name), allow_zero=True)
@@ -337,8 +346,13 @@ def _train(config: PPOConfig, seed: int, bar) -> TrainResult:
     returns: list[float] = []
     episode_return = 0.0
     history: list[TrainLog] = []
-    last = {"nominal": float("nan"), "surrogate": 0.0, "pairs": 0, "updates": 0,
-            "exploration": float("nan")}
+    last = {
+        "nominal": float("nan"),
+        "surrogate": 0.0,
+        "pairs": 0,
+        "updates": 0,
+        "exploration": float("nan"),
+    }
     selection = BestWeights(policy, config, actor=nets.actor, log_std=nets.log_std)
     batch_states = None
     buf = Rollout(config.num_steps, grid.n, spec)
@@ -421,7 +435,9 @@ def _train(config: PPOConfig, seed: int, bar) -> TrainResult:
                     pair_x = pairs.x  # (M, 2n)
                     pair_t = pairs.state_actions if spec.is_discrete else pairs.rows  # (M,)
                     last["pairs"] += len(pairs)
-                loss_a, nominal, surrogate, entropy = actor_loss(nets, batch, config, pair_x, pair_t)
+                loss_a, nominal, surrogate, entropy = actor_loss(
+                    nets, batch, config, pair_x, pair_t
+                )
                 actor_opt.zero_grad()
                 loss_a.backward()
                 torch.nn.utils.clip_grad_norm_(nets.actor_parameters(), config.max_grad_norm)
@@ -462,4 +478,3 @@ def _sample(dist, generator: torch.Generator) -> torch.Tensor:
         return torch.multinomial(dist.probs, 1, generator=generator).squeeze(1)  # (1,)
     noise = torch.randn(dist.loc.shape, generator=generator)
     return dist.loc + dist.scale * noise  # (1, m)
-

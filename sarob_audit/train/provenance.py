@@ -80,7 +80,10 @@ def provenance(
         "config": _jsonable(config),
         "versions": library_versions(),
         # A seeded run repeats to the bit only where float kernels round alike: same CPU kind.
-        "cpu": {"machine": platform.machine(), "torch_capability": torch.backends.cpu.get_cpu_capability()},
+        "cpu": {
+            "machine": platform.machine(),
+            "torch_capability": torch.backends.cpu.get_cpu_capability(),
+        },
         "training_seconds": round(result.seconds, 2),
         "final_metrics": result.final,
         "selected_step": result.selected_step,

@@ -213,7 +213,9 @@ class CertificateGuide:
             cells: their cell indices ``(B, n)`` if already known.
             radius: a radius below the configured one (during a ramp); default: the configured.
         """
-        radius = self.config.target_radius if radius is None else min(radius, self.config.target_radius)
+        radius = (
+            self.config.target_radius if radius is None else min(radius, self.config.target_radius)
+        )
         grid = self.policy.grid
         s = np.asarray(states, dtype=np.float64)  # (B, n)
         cells = grid.cell_index(s) if cells is None else np.asarray(cells)
@@ -229,7 +231,9 @@ class CertificateGuide:
             neigh = self.policy.cell_actions(grid.unravel(flat.reshape(-1)))
             neigh = neigh.reshape(flat.shape + neigh.shape[1:])  # (B, S[, m])
             own = neigh[:, self.stencil_size // 2]
-            pos = np.where(inside & self._differs(neigh, own[:, None]), np.arange(flat.shape[1]), -1)
+            pos = np.where(
+                inside & self._differs(neigh, own[:, None]), np.arange(flat.shape[1]), -1
+            )
             # Only states with some differing stencil cell need distances.
             active = np.flatnonzero(pos.max(axis=1) >= 0)  # (A,)
             pos = pos[active]

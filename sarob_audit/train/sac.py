@@ -131,9 +131,18 @@ class SACConfig(RobustSettings):
 
     def validate(self) -> SACConfig:
         """Return ``self``, or raise :class:`ConfigError` naming the first bad value."""
-        for name in ("steps", "buffer_size", "batch_size", "train_frequency", "gradient_steps",
-                     "log_every", "eval_episodes", "learning_rate", "critic_learning_rate",
-                     "alpha"):
+        for name in (
+            "steps",
+            "buffer_size",
+            "batch_size",
+            "train_frequency",
+            "gradient_steps",
+            "log_every",
+            "eval_episodes",
+            "learning_rate",
+            "critic_learning_rate",
+            "alpha",
+        ):
             check_positive(name, getattr(self, name))
         for name in ("learning_starts", "eval_every", "action_tau"):
             check_positive(name, getattr(self, name), allow_zero=True)
@@ -260,8 +269,9 @@ def make_networks(config: SACConfig, seed: int) -> tuple[AbstractPolicy, Network
     critic1 = normalized_mlp(grid, sizes, config.activation, seed + 1, extra=extra)
     critic2 = normalized_mlp(grid, sizes, config.activation, seed + 2, extra=extra)
     log_alpha = torch.tensor(math.log(config.alpha), requires_grad=config.autotune)
-    nets = Networks(actor, critic1, critic2, copy.deepcopy(critic1), copy.deepcopy(critic2),
-                    log_alpha, action)
+    nets = Networks(
+        actor, critic1, critic2, copy.deepcopy(critic1), copy.deepcopy(critic2), log_alpha, action
+    )
     policy = AbstractPolicy(grid, MeanHead(actor, m), action, env_id=config.env_id)
     return policy, nets
 
@@ -294,13 +304,17 @@ def export_policy(nets: Networks, policy: AbstractPolicy, config: SACConfig) -> 
     info = {
         "role": "SAC critic Q(s, a) (the first of the twin critics)",
         "inputs": f"the state's cell features ({2 * n}: the {n} lower bounds, then the {n} "
-                  f"upper bounds), then the action ({m}), concatenated",
+        f"upper bounds), then the action ({m}), concatenated",
         "output": "Q value (1), a soft value: it includes SAC's entropy bonus",
     }
     extra = Extra(critic_arch, fold_normalizer(nets.critic1, critic_arch), info)
     return AbstractPolicy(
-        policy.grid, fold_normalizer(mean_only, actor_arch), policy.action,
-        arch=actor_arch, env_id=policy.env_id, extras={"critic": extra},
+        policy.grid,
+        fold_normalizer(mean_only, actor_arch),
+        policy.action,
+        arch=actor_arch,
+        env_id=policy.env_id,
+        extras={"critic": extra},
     ).eval()
 
 

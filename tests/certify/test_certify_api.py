@@ -24,7 +24,9 @@ def test_top_level_names_are_the_functions():
     assert np.array_equal(table.actions, sweep(pol).actions)
     got = sarob_audit.certify(pol, states, "2", table=table)
     want = certify(pol, states, "2", table=table)
-    assert np.array_equal(got.radius, want.radius) and np.array_equal(got.witness_cell, want.witness_cell)
+    assert np.array_equal(got.radius, want.radius) and np.array_equal(
+        got.witness_cell, want.witness_cell
+    )
     from sarob_audit import certify as entry
 
     assert entry(pol, states).strategy.value == "global"

@@ -81,7 +81,9 @@ def test_global_and_local_equal_brute_force(n, norm):
         want = np.array([brute_force(policy, s, norm, w) for s in states])
         table = sweep(policy)
         for strategy in ("global", "local"):
-            got = certify(policy, states, norm, w, strategy, table=table if strategy == "global" else None)
+            got = certify(
+                policy, states, norm, w, strategy, table=table if strategy == "global" else None
+            )
             assert got.strategy.value == strategy and got.all_exact
             assert_radii_equal(got.radius, want)
 
@@ -141,7 +143,12 @@ def test_sound_and_tight_property(n, seed, norm, strategy):
     if np.isinf(r):
         return
     assert np.isclose(r, want, rtol=1e-9)
-    pts = np.concatenate([_inside_points(state, r, w, nrm, rng, 300), _boundary_points(state, c.witness[0], r, w, grid)])
+    pts = np.concatenate(
+        [
+            _inside_points(state, r, w, nrm, rng, 300),
+            _boundary_points(state, c.witness[0], r, w, grid),
+        ]
+    )
     inside = nrm.of(np.abs(pts - state) / w) < r
     assert inside.any() or r == 0.0  # a state on an edge can have a certificate of 0
     assert np.all(policy.act(pts[inside]) == a)

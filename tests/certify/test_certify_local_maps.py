@@ -13,7 +13,9 @@ from sarob_audit.errors import ConfigError, GridTooLargeError
 
 def test_local_budget_gives_sound_lower_bound_marked_not_exact():
     policy = random_policy(4, seed=3)
-    states = np.random.default_rng(0).uniform(policy.grid.low_array, policy.grid.high_array, (30, 4))
+    states = np.random.default_rng(0).uniform(
+        policy.grid.low_array, policy.grid.high_array, (30, 4)
+    )
     exact = certify(policy, states, "inf", strategy="global")
     capped = certify(policy, states, "inf", strategy="local", cell_budget=3)
     assert not capped.all_exact
@@ -44,7 +46,9 @@ def _plane_policy_11d():
 
 def test_too_large_to_sweep_says_how_large_and_what_to_do():
     policy = _plane_policy_11d()
-    with pytest.raises(GridTooLargeError, match=r"grid has 1\.76e\+13 cells .*use --strategy local"):
+    with pytest.raises(
+        GridTooLargeError, match=r"grid has 1\.76e\+13 cells .*use --strategy local"
+    ):
         certify(policy, np.zeros((1, 11)), strategy="global")
 
 

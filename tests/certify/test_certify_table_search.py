@@ -61,6 +61,7 @@ def assert_same_as_enumeration(policy, table, states, norm, w, spec=None):
     flat = table.flat
     for k, s in enumerate(states):
         own = got.actions[k]
+
         def differs(a, own=own):
             return spec.differs(a, np.broadcast_to(own, a.shape))
 
@@ -86,7 +87,9 @@ def test_block_search_equals_enumeration_on_random_grids(monkeypatch, norm, bloc
         for trial in range(2):
             policy = random_policy(n, seed=100 * n + trial, n_actions=2 + trial)
             w = rng.uniform(0.5, 2.0, size=n)
-            states = interesting_states(policy, rng, 10)  # outside the bounds, on edges, one ulp off
+            states = interesting_states(
+                policy, rng, 10
+            )  # outside the bounds, on edges, one ulp off
             assert_same_as_enumeration(policy, sweep(policy), states, norm, w)
 
 

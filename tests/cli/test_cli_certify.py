@@ -25,21 +25,32 @@ def test_certify_given_states_prints_summary(saved_model, tmp_path):
     np.save(tmp_path / "s.npy", states)
     result = run("certify", saved_model, "--states", tmp_path / "s.npy", "--norm", "2")
     assert result.exit_code == 0, result.output
-    for text in ("18x14 = 252 cells", "certificates", "smallest 3 certificates", "l_2", "global strategy, exact"):
+    for text in (
+        "18x14 = 252 cells",
+        "certificates",
+        "smallest 3 certificates",
+        "l_2",
+        "global strategy, exact",
+    ):
         assert text in result.stdout
 
 
 def test_certify_json_matches_library(saved_model, tmp_path):
     states = np.random.default_rng(0).uniform([-1.2, -0.07], [0.6, 0.07], size=(20, 2))
     np.savetxt(tmp_path / "s.csv", states, delimiter=",", header="pos,vel", comments="")
-    result = run("certify", saved_model, "--states", tmp_path / "s.csv", "--json", "--eps", "0.01,0.05")
+    result = run(
+        "certify", saved_model, "--states", tmp_path / "s.csv", "--json", "--eps", "0.01,0.05"
+    )
     assert result.exit_code == 0, result.output
     doc = json.loads(result.stdout)
     assert doc["schema"] == "sarob-audit/certify" and doc["schema_version"] == 1
     want = certify(load(saved_model), states, "inf")
     got = np.array([float(r) for r in doc["per_state"]["radius"]])
     assert np.array_equal(got, want.radius)
-    assert doc["summary"]["certified"][1] == {"eps": 0.05, "fraction": want.certified_fraction(0.05)}
+    assert doc["summary"]["certified"][1] == {
+        "eps": 0.05,
+        "fraction": want.certified_fraction(0.05),
+    }
     assert doc["model"]["sha256"] == load(saved_model).source.sha256
 
 
@@ -48,7 +59,9 @@ def test_certify_visited_states_of_seeded_episodes(saved_model):
     assert result.exit_code == 0, result.output
     doc = json.loads(result.stdout)
     assert doc["states_source"]["kind"] == "episodes" and doc["states_source"]["seeds"] == [5, 6]
-    assert doc["summary"]["states"] == 400  # a random MountainCar policy runs both episodes to 200 steps
+    assert (
+        doc["summary"]["states"] == 400
+    )  # a random MountainCar policy runs both episodes to 200 steps
     again = json.loads(run("certify", saved_model, "--episodes", 2, "--seed", 5, "--json").stdout)
     assert again["per_state"] == doc["per_state"]
 
@@ -171,7 +184,9 @@ def test_budget_exhausted_witness_is_not_shown_as_exact(saved_model, tmp_path):
 def test_json_timing_includes_the_sweep(saved_model, tmp_path):
     np.save(tmp_path / "s.npy", np.array([[-0.5, 0.0]]))
     for strategy in ("global", "local"):
-        result = run("certify", saved_model, "--states", tmp_path / "s.npy", "--strategy", strategy, "--json")
+        result = run(
+            "certify", saved_model, "--states", tmp_path / "s.npy", "--strategy", strategy, "--json"
+        )
         assert result.exit_code == 0, result.output
         timing = json.loads(result.stdout)["timing"]
         assert set(timing) == {"seconds", "sweep_seconds"}

@@ -114,7 +114,10 @@ def test_an_unknown_command_is_a_usage_error():
             "error: Invalid value for '--algo': 'xyz' is not one of 'dqn', 'ppo', 'ddpg', "
             "'sac'. (see 'sarob-audit train --help')",
         ),
-        (["certify", "--bogus"], "error: No such option: --bogus (see 'sarob-audit certify --help')"),
+        (
+            ["certify", "--bogus"],
+            "error: No such option: --bogus (see 'sarob-audit certify --help')",
+        ),
         (["attack", "--pgd"], "error: Option '--pgd' requires an argument."),
     ],
     ids=["command", "choice", "option", "missing value"],

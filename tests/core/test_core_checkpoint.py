@@ -30,11 +30,19 @@ def test_round_trip_keeps_actions_metadata_and_hash(tmp_path):
 
 def test_extras_round_trip(tmp_path):
     pol = AbstractPolicy.mlp(
-        Grid([0, 0], [1, 1], 0.5), (4,), action=ActionSpec.continuous([-2.0], [2.0], tau=0.1), seed=1
+        Grid([0, 0], [1, 1], 0.5),
+        (4,),
+        action=ActionSpec.continuous([-2.0], [2.0], tau=0.1),
+        seed=1,
     )
     arch = mlp_arch([5, 4, 1])
-    pol = AbstractPolicy(pol.grid, pol.net, pol.action, arch=pol.arch,
-                         extras={"critic": Extra(arch, build_network(arch), {"inputs": "features+action"})})
+    pol = AbstractPolicy(
+        pol.grid,
+        pol.net,
+        pol.action,
+        arch=pol.arch,
+        extras={"critic": Extra(arch, build_network(arch), {"inputs": "features+action"})},
+    )
     back = load(save(pol, tmp_path / "c.pt"))
     assert back.action.tau == 0.1 and "critic" in back.extras
     x = torch.ones(2, 5)
@@ -111,7 +119,9 @@ def test_tensors_that_do_not_fit_the_architecture(tmp_path):
 
 
 def test_saving_a_network_without_spec_is_refused(tmp_path):
-    pol = AbstractPolicy.from_network(Grid([0], [1], 0.5), torch.nn.Linear(2, 2), ActionSpec.discrete(2))
+    pol = AbstractPolicy.from_network(
+        Grid([0], [1], 0.5), torch.nn.Linear(2, 2), ActionSpec.discrete(2)
+    )
     with pytest.raises(CheckpointError, match="no architecture spec"):
         save(pol, tmp_path / "m.pt")
 
@@ -139,16 +149,37 @@ def _set(meta, keys, value):
     [
         (lambda m: [m], "malformed description: expected a JSON object, got list"),
         (lambda m: "text", "malformed description: expected a JSON object, got str"),
-        (lambda m: _set(m, ["extras"], {"critic": {"info": {}}}), "extra network 'critic' has no architecture spec"),
-        (lambda m: _set(m, ["extras"], {"critic": 3}), "extra network 'critic' has no architecture spec"),
+        (
+            lambda m: _set(m, ["extras"], {"critic": {"info": {}}}),
+            "extra network 'critic' has no architecture spec",
+        ),
+        (
+            lambda m: _set(m, ["extras"], {"critic": 3}),
+            "extra network 'critic' has no architecture spec",
+        ),
         (lambda m: _set(m, ["extras"], [1]), "'extras' must be a JSON object, got list"),
-        (lambda m: _set(m, ["arch", "sizes"], [6, 8, 8, 3]), r"takes 6 inputs but the 2-D grid's layer gives 2n = 4"),
-        (lambda m: _set(m, ["arch", "sizes"], [4, 8, 8, 5]), "has 5 outputs but the action space has size 3"),
+        (
+            lambda m: _set(m, ["arch", "sizes"], [6, 8, 8, 3]),
+            r"takes 6 inputs but the 2-D grid's layer gives 2n = 4",
+        ),
+        (
+            lambda m: _set(m, ["arch", "sizes"], [4, 8, 8, 5]),
+            "has 5 outputs but the action space has size 3",
+        ),
         (lambda m: _set(m, ["arch"], {"type": "cnn"}), "unsupported architecture type 'cnn'"),
         (lambda m: {k: v for k, v in m.items() if k != "arch"}, "lacks the field 'arch'"),
-        (lambda m: _set(m, ["grid", "granularity"], [0.0, 0.5]), "invalid grid: granularity of dimension 0 must be positive"),
-        (lambda m: _set(m, ["grid", "granularity"], [0.3, 0.5]), "invalid grid: .*does not divide the bounds"),
-        (lambda m: _set(m, ["grid", "high"], [float("inf"), 1.0]), "invalid grid: .*infinite bounds"),
+        (
+            lambda m: _set(m, ["grid", "granularity"], [0.0, 0.5]),
+            "invalid grid: granularity of dimension 0 must be positive",
+        ),
+        (
+            lambda m: _set(m, ["grid", "granularity"], [0.3, 0.5]),
+            "invalid grid: .*does not divide the bounds",
+        ),
+        (
+            lambda m: _set(m, ["grid", "high"], [float("inf"), 1.0]),
+            "invalid grid: .*infinite bounds",
+        ),
     ],
 )
 def test_malformed_descriptions_get_one_line_errors(tmp_path, edit, message):

@@ -27,7 +27,10 @@ def test_torch_save_atomic_refuses_objects_it_cannot_write_and_keeps_the_old_fil
 def test_library_versions_name_python_and_torch():
     versions = library_versions()
     assert {"python", "torch", "numpy", "sarob-audit"} <= set(versions)
-    assert library_versions(("no-such-distribution-xyz",))["no-such-distribution-xyz"] == "not installed"
+    assert (
+        library_versions(("no-such-distribution-xyz",))["no-such-distribution-xyz"]
+        == "not installed"
+    )
 
 
 def test_atomic_writes_get_the_usual_file_mode(tmp_path):

@@ -17,8 +17,14 @@ from sarob_audit.train.ddpg import DDPGConfig, train
 from sarob_audit.train.sac import SACConfig
 from sarob_audit.train.sac import train as train_sac
 
-SHORT = DDPGConfig(env_id="sarob_audit/B1-v0", steps=200, learning_starts=60, batch_size=32,
-                   log_every=100, action_tau=0.05)
+SHORT = DDPGConfig(
+    env_id="sarob_audit/B1-v0",
+    steps=200,
+    learning_starts=60,
+    batch_size=32,
+    log_every=100,
+    action_tau=0.05,
+)
 
 
 def test_start_is_drawn_in_the_observation_box():
@@ -48,8 +54,9 @@ def test_share_outside_zero_one_is_refused():
 
 
 def test_sac_takes_the_same_option():
-    short = SACConfig(env_id="sarob_audit/B1-v0", steps=200, learning_starts=60, batch_size=32,
-                      log_every=100)
+    short = SACConfig(
+        env_id="sarob_audit/B1-v0", steps=200, learning_starts=60, batch_size=32, log_every=100
+    )
     base = policy_sha256(train_sac(short, seed=1).policy)
     assert policy_sha256(train_sac(replace(short, exploring_starts=1.0), seed=1).policy) != base
     with pytest.raises(ConfigError, match="exploring starts"):
@@ -58,20 +65,48 @@ def test_sac_takes_the_same_option():
 
 def test_cli_records_the_option(tmp_path):
     out = tmp_path / "b1.pt"
-    result = CliRunner().invoke(app, [
-        "train", "--env", "sarob_audit/B1-v0", "--algo", "ddpg", "--exploring-starts", "0.5",
-        "--steps", "200", "--eval-episodes", "1", "--out", str(out), "-q"])
+    result = CliRunner().invoke(
+        app,
+        [
+            "train",
+            "--env",
+            "sarob_audit/B1-v0",
+            "--algo",
+            "ddpg",
+            "--exploring-starts",
+            "0.5",
+            "--steps",
+            "200",
+            "--eval-episodes",
+            "1",
+            "--out",
+            str(out),
+            "-q",
+        ],
+    )
     assert result.exit_code == 0, result.output
     info = load(out).info
     assert "--exploring-starts 0.5 --steps 200" in info["command"]
     assert info["config"]["exploring_starts"] == 0.5
 
 
-@pytest.mark.parametrize("args, message", [
-    (["--env", "MountainCar-v0", "--algo", "dqn", "--exploring-starts", "0.5"], "applies to ddpg and sac"),
-    (["--env", "sarob_audit/B1-v0", "--algo", "ddpg", "--exploring-starts", "2"], "exploring starts must be"),
-    (["--env", "Pendulum-v1", "--algo", "sac", "--exploring-starts", "0.5"], "exploring starts need an environment"),
-])
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (
+            ["--env", "MountainCar-v0", "--algo", "dqn", "--exploring-starts", "0.5"],
+            "applies to ddpg and sac",
+        ),
+        (
+            ["--env", "sarob_audit/B1-v0", "--algo", "ddpg", "--exploring-starts", "2"],
+            "exploring starts must be",
+        ),
+        (
+            ["--env", "Pendulum-v1", "--algo", "sac", "--exploring-starts", "0.5"],
+            "exploring starts need an environment",
+        ),
+    ],
+)
 def test_cli_bad_option_is_one_line(tmp_path, args, message):
     result = CliRunner().invoke(app, ["train", *args, "--out", str(tmp_path / "m.pt"), "-q"])
     assert result.exit_code == 3, result.output

@@ -83,9 +83,13 @@ def _ppo_case(k: float, env_id: str, radius: float, **changes) -> Case:
         dist = nets.distribution(nets.actor(x))
         actions = dist.sample()
         logprobs = nets.log_prob(dist, actions) - 0.05  # ratios of about 1.05, some clipped
-    batch = ppo.Batch(x=x, actions=actions, logprobs=logprobs,
-                      advantages=torch.from_numpy(rng.normal(size=64).astype(np.float32)),
-                      returns=torch.zeros(64))
+    batch = ppo.Batch(
+        x=x,
+        actions=actions,
+        logprobs=logprobs,
+        advantages=torch.from_numpy(rng.normal(size=64).astype(np.float32)),
+        returns=torch.zeros(64),
+    )
     pairs, px = _pairs(policy, config, states)
     pt = pairs.state_actions if policy.action.is_discrete else pairs.rows
     pt = torch.from_numpy(pt)
@@ -154,9 +158,12 @@ def _grads(params, loss) -> torch.Tensor:
     for p in params:
         p.grad = None
     loss.backward()
-    return torch.cat([
-        (p.grad if p.grad is not None else torch.zeros_like(p)).reshape(-1).clone() for p in params
-    ])
+    return torch.cat(
+        [
+            (p.grad if p.grad is not None else torch.zeros_like(p)).reshape(-1).clone()
+            for p in params
+        ]
+    )
 
 
 @pytest.mark.parametrize("name", CASES)
@@ -186,13 +193,25 @@ def test_k_one_leaves_the_nominal_gradient_untouched(name):
 
 
 TINY = {
-    "dqn": (dqn, dqn.DQNConfig(env_id="MountainCar-v0", steps=120, learning_starts=40,
-                               batch_size=16, log_every=120)),
+    "dqn": (
+        dqn,
+        dqn.DQNConfig(
+            env_id="MountainCar-v0", steps=120, learning_starts=40, batch_size=16, log_every=120
+        ),
+    ),
     "ppo": (ppo, ppo.PPOConfig(env_id="CartPole-v1", steps=128, num_steps=64, log_every=128)),
-    "ddpg": (ddpg, ddpg.DDPGConfig(env_id="sarob_audit/B1-v0", steps=100, learning_starts=40,
-                                   batch_size=16, log_every=100)),
-    "sac": (sac, sac.SACConfig(env_id="sarob_audit/B1-v0", steps=100, learning_starts=40,
-                               batch_size=16, log_every=100)),
+    "ddpg": (
+        ddpg,
+        ddpg.DDPGConfig(
+            env_id="sarob_audit/B1-v0", steps=100, learning_starts=40, batch_size=16, log_every=100
+        ),
+    ),
+    "sac": (
+        sac,
+        sac.SACConfig(
+            env_id="sarob_audit/B1-v0", steps=100, learning_starts=40, batch_size=16, log_every=100
+        ),
+    ),
 }
 
 

@@ -22,8 +22,23 @@ def run(*args):
 
 def test_train_writes_checkpoint_with_provenance(tmp_path):
     out = tmp_path / "m.pt"
-    result = run("train", "--env", "MountainCar-v0", "--algo", "dqn", "--robust-k", "0.5",
-                 "--granularity", "0.1,0.01", *FAST, "--seed", "7", "--out", out, "--quiet")
+    result = run(
+        "train",
+        "--env",
+        "MountainCar-v0",
+        "--algo",
+        "dqn",
+        "--robust-k",
+        "0.5",
+        "--granularity",
+        "0.1,0.01",
+        *FAST,
+        "--seed",
+        "7",
+        "--out",
+        out,
+        "--quiet",
+    )
     assert result.exit_code == 0, result.output
     assert "trained dqn on MountainCar-v0" in result.stdout
     policy = load(out)
@@ -43,8 +58,18 @@ def test_train_writes_checkpoint_with_provenance(tmp_path):
 
 
 def test_json_prints_the_provenance(tmp_path):
-    result = run("train", "--env", "MountainCar-v0", *FAST, "--eval-episodes", "0",
-                 "--out", tmp_path / "m.pt", "--json", "-q")
+    result = run(
+        "train",
+        "--env",
+        "MountainCar-v0",
+        *FAST,
+        "--eval-episodes",
+        "0",
+        "--out",
+        tmp_path / "m.pt",
+        "--json",
+        "-q",
+    )
     assert result.exit_code == 0, result.output
     doc = json.loads(result.stdout)
     assert doc["algo"] == "dqn" and "evaluation" not in doc and doc["robust_k"] == 1.0
@@ -57,18 +82,46 @@ def test_json_prints_the_provenance(tmp_path):
         (["--env", "Acrobot-v1"], 3, "sarob-audit train needs an environment with a default grid"),
         (["--env", "Pendulum-v1", "--algo", "dqn"], 3, "DQN needs discrete actions"),
         (["--env", "MountainCar-v0", "--robust-k", "1.5"], 3, "robust k must lie in [0, 1]"),
-        (["--env", "MountainCar-v0", "--granularity", "abc"], 2, "--granularity expects comma-separated numbers"),
+        (
+            ["--env", "MountainCar-v0", "--granularity", "abc"],
+            2,
+            "--granularity expects comma-separated numbers",
+        ),
         (["--env", "MountainCar-v0", "--granularity", "0.07"], 3, "does not divide the bounds"),
-        (["--env", "MountainCar-v0", "--hidden", "64,0.5"], 2, "--hidden expects positive whole numbers"),
+        (
+            ["--env", "MountainCar-v0", "--hidden", "64,0.5"],
+            2,
+            "--hidden expects positive whole numbers",
+        ),
         (["--env", "MountainCar-v0", "--steps", "0"], 3, "steps must be positive"),
-        (["--env", "MountainCar-v0", "--target-radius", "-1", "--robust-k", "0.5"], 3, "target radius must be a positive number"),
+        (
+            ["--env", "MountainCar-v0", "--target-radius", "-1", "--robust-k", "0.5"],
+            3,
+            "target radius must be a positive number",
+        ),
         (["--env", "MountainCar-v0", "--eval-episodes", "-2"], 2, "--eval-episodes must be >= 0"),
         (["--env", "MountainCar-v0", "--ramp", "0.5"], 2, "--ramp expects START,END"),
-        (["--env", "MountainCar-v0", "--action-tau", "0.1"], 3, "--action-tau applies to continuous"),
-        (["--env", "Pendulum-v1", "--algo", "ddpg", "--action-tau", "-1"], 3, "action_tau must be >= 0"),
+        (
+            ["--env", "MountainCar-v0", "--action-tau", "0.1"],
+            3,
+            "--action-tau applies to continuous",
+        ),
+        (
+            ["--env", "Pendulum-v1", "--algo", "ddpg", "--action-tau", "-1"],
+            3,
+            "action_tau must be >= 0",
+        ),
         (["--env", "MountainCar-v0", "--ramp", "0.5,2"], 3, "robust ramp must lie in [0, 1]"),
-        (["--env", "MountainCar-v0", "--ramp", "0.6,0.2"], 3, "robust ramp ends (0.2) before it starts (0.6)"),
-        (["--env", "MountainCar-v0", "--algo", "xyz"], 2, "'xyz' is not one of 'dqn', 'ppo', 'ddpg', 'sac'"),
+        (
+            ["--env", "MountainCar-v0", "--ramp", "0.6,0.2"],
+            3,
+            "robust ramp ends (0.2) before it starts (0.6)",
+        ),
+        (
+            ["--env", "MountainCar-v0", "--algo", "xyz"],
+            2,
+            "'xyz' is not one of 'dqn', 'ppo', 'ddpg', 'sac'",
+        ),
     ],
 )
 def test_bad_options_fail_with_one_line(tmp_path, args, code, message):
@@ -81,8 +134,22 @@ def test_bad_options_fail_with_one_line(tmp_path, args, code, message):
 
 def test_train_ddpg_on_a_continuous_env(tmp_path):
     out = tmp_path / "p.pt"
-    result = run("train", "--env", "sarob_audit/B1-v0", "--algo", "ddpg", "--action-tau", "0.1",
-                 "--steps", "200", "--eval-episodes", "1", "--out", out, "-q")
+    result = run(
+        "train",
+        "--env",
+        "sarob_audit/B1-v0",
+        "--algo",
+        "ddpg",
+        "--action-tau",
+        "0.1",
+        "--steps",
+        "200",
+        "--eval-episodes",
+        "1",
+        "--out",
+        out,
+        "-q",
+    )
     assert result.exit_code == 0, result.output
     policy = load(out)
     assert policy.action.tau == 0.1 and "critic" in policy.extras
@@ -109,7 +176,9 @@ def test_out_folder_is_checked_before_training(tmp_path, monkeypatch, where):
     result = run("train", "--env", "MountainCar-v0", "--out", folder / "m.pt", "-q")
     assert result.exit_code == 2
     message = "is not a folder" if where == "a file" else "does not exist"
-    assert result.output.strip().splitlines() == [f"error: --out {folder / 'm.pt'}: {folder} {message}"]
+    assert result.output.strip().splitlines() == [
+        f"error: --out {folder / 'm.pt'}: {folder} {message}"
+    ]
 
 
 def test_a_failed_write_is_one_line(tmp_path, monkeypatch):
@@ -121,5 +190,7 @@ def test_a_failed_write_is_one_line(tmp_path, monkeypatch):
     monkeypatch.setattr(checkpoint, "save", full)
     result = run("train", "--env", "MountainCar-v0", *FAST, "--out", tmp_path / "m.pt", "-q")
     assert result.exit_code == 1
-    assert result.output.strip().splitlines() == [f"error: No space left on device: {tmp_path / 'm.pt'}"]
+    assert result.output.strip().splitlines() == [
+        f"error: No space left on device: {tmp_path / 'm.pt'}"
+    ]
     assert not (tmp_path / "m.pt").exists()

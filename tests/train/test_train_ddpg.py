@@ -11,8 +11,14 @@ from sarob_audit.errors import ConfigError
 from sarob_audit.train.ddpg import DDPGConfig, ReplayBuffer, actor_loss, make_networks, train
 from sarob_audit.train.robust import CertificateGuide
 
-SHORT = DDPGConfig(env_id="sarob_audit/B1-v0", steps=200, learning_starts=60, batch_size=32,
-                   log_every=100, action_tau=0.05)
+SHORT = DDPGConfig(
+    env_id="sarob_audit/B1-v0",
+    steps=200,
+    learning_starts=60,
+    batch_size=32,
+    log_every=100,
+    action_tau=0.05,
+)
 
 
 def test_short_run_returns_actor_with_critic(tmp_path):
@@ -53,8 +59,15 @@ def _batch_and_pairs(config, seed=0):
     for _ in range(128):
         s, s2 = rng.uniform(-1.5, 1.5, 2), rng.uniform(-1.5, 1.5, 2)
         cell = grid.cell_index(s)[0]
-        buf.add(s, cell, grid.features(cell[None])[0], rng.uniform(-1, 1, 1), -2.0,
-                grid.features(grid.cell_index(s2))[0], False)
+        buf.add(
+            s,
+            cell,
+            grid.features(cell[None])[0],
+            rng.uniform(-1, 1, 1),
+            -2.0,
+            grid.features(grid.cell_index(s2))[0],
+            False,
+        )
     idx = np.arange(64)
     guide = CertificateGuide(policy, config.robust)
     pairs = guide.targets(buf.states[idx], buf.cells[idx])

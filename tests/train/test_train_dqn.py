@@ -58,12 +58,24 @@ def _batch_and_pairs(config, seed=0):
         s = rng.uniform(grid.low_array, grid.high_array)
         s2 = rng.uniform(grid.low_array, grid.high_array)
         cell = grid.cell_index(s)[0]
-        buf.add(s, cell, grid.features(cell[None])[0], int(rng.integers(3)), -1.0,
-                grid.features(grid.cell_index(s2))[0], False)
+        buf.add(
+            s,
+            cell,
+            grid.features(cell[None])[0],
+            int(rng.integers(3)),
+            -1.0,
+            grid.features(grid.cell_index(s2))[0],
+            False,
+        )
     idx = np.arange(64)
     guide = CertificateGuide(policy, config.robust)
     pairs = guide.targets(buf.states[idx], buf.cells[idx])
-    return policy, buf.batch(idx), guide.cell_features(pairs.cells), torch.from_numpy(pairs.state_actions)
+    return (
+        policy,
+        buf.batch(idx),
+        guide.cell_features(pairs.cells),
+        torch.from_numpy(pairs.state_actions),
+    )
 
 
 def _grads(policy, loss):
@@ -94,7 +106,9 @@ def test_robust_term_changes_the_gradient():
     plain, _, _ = dqn_loss(policy.net, target, batch, config, policy.action)
     g_nominal = _grads(policy, 0.5 * plain)
     assert not torch.allclose(g_robust, g_nominal)
-    g_surrogate = _grads(policy, dqn_loss(policy.net, target, batch, config, policy.action, px, pa)[2])
+    g_surrogate = _grads(
+        policy, dqn_loss(policy.net, target, batch, config, policy.action, px, pa)[2]
+    )
     assert torch.allclose(g_robust, g_nominal + 0.5 * g_surrogate, atol=1e-6)
 
 
@@ -103,7 +117,12 @@ def test_folding_the_normaliser_keeps_the_function():
     policy = make_policy(config, 0)
     grid = policy.grid
     net = normalized_mlp(grid, [4, 64, 64, 3], "relu", seed=5)
-    plain = fold_normalizer(net, policy.arch if policy.arch else {"type": "mlp", "sizes": [4, 64, 64, 3], "activation": "relu"})
+    plain = fold_normalizer(
+        net,
+        policy.arch
+        if policy.arch
+        else {"type": "mlp", "sizes": [4, 64, 64, 3], "activation": "relu"},
+    )
     x = torch.from_numpy(grid.features(grid.unravel(np.arange(grid.n_cells))))
     assert torch.allclose(net(x), plain(x), atol=1e-5)
 

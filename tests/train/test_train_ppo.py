@@ -16,8 +16,9 @@ from sarob_audit.errors import ConfigError
 from sarob_audit.train.ppo import PPOConfig, Rollout, export_policy, make_networks, train
 
 DISCRETE = PPOConfig(env_id="CartPole-v1", steps=256, num_steps=128, log_every=128)
-CONTINUOUS = PPOConfig(env_id="sarob_audit/B1-v0", steps=200, num_steps=64, log_every=100,
-                       action_tau=0.05)
+CONTINUOUS = PPOConfig(
+    env_id="sarob_audit/B1-v0", steps=200, num_steps=64, log_every=100, action_tau=0.05
+)
 
 
 def test_discrete_run_saves_loads_and_acts(tmp_path):
@@ -63,12 +64,16 @@ def test_saved_policy_is_the_trained_actor_mean():
 
 
 def test_same_seed_same_weights():
-    assert policy_sha256(train(DISCRETE, seed=3).policy) == policy_sha256(train(DISCRETE, seed=3).policy)
+    assert policy_sha256(train(DISCRETE, seed=3).policy) == policy_sha256(
+        train(DISCRETE, seed=3).policy
+    )
 
 
 def test_robust_settings_are_ignored_at_k_one():
     other = DISCRETE.with_robust(k=1.0, target_radius=0.2, cells_per_state=5)
-    assert policy_sha256(train(other, seed=1).policy) == policy_sha256(train(DISCRETE, seed=1).policy)
+    assert policy_sha256(train(other, seed=1).policy) == policy_sha256(
+        train(DISCRETE, seed=1).policy
+    )
 
 
 def test_robust_run_logs_surrogate_and_eq6():
@@ -107,10 +112,27 @@ def test_bad_options_are_named(changes, message):
 
 def test_train_command_with_algo_ppo(tmp_path):
     out = tmp_path / "p.pt"
-    result = CliRunner().invoke(app, [
-        "train", "--env", "Pendulum-v1", "--algo", "ppo", "--robust-k", "0.5", "--action-tau",
-        "0.1", "--steps", "300", "--eval-episodes", "1", "--out", str(out), "-q",
-    ])
+    result = CliRunner().invoke(
+        app,
+        [
+            "train",
+            "--env",
+            "Pendulum-v1",
+            "--algo",
+            "ppo",
+            "--robust-k",
+            "0.5",
+            "--action-tau",
+            "0.1",
+            "--steps",
+            "300",
+            "--eval-episodes",
+            "1",
+            "--out",
+            str(out),
+            "-q",
+        ],
+    )
     assert result.exit_code == 0, result.output
     assert "Traceback" not in result.output
     policy = load(out)

@@ -125,7 +125,9 @@ def test_blocks_match_each_block_searched_alone(size, continuous):
 def test_stencil_too_large_is_refused():
     grid = Grid([0.0, 0.0], [1.0, 1.0], 0.01)
     with pytest.raises(ConfigError, match="target radius 0.5 spans .* cells around each state"):
-        CertificateGuide(AbstractPolicy.mlp(grid, (4,), 2, seed=0), RobustConfig(k=0.5, target_radius=0.5))
+        CertificateGuide(
+            AbstractPolicy.mlp(grid, (4,), 2, seed=0), RobustConfig(k=0.5, target_radius=0.5)
+        )
 
 
 @pytest.mark.parametrize(
@@ -164,7 +166,9 @@ def test_hinge_is_zero_once_the_margin_is_met():
     z = torch.tensor([[2.0, 0.0, 1.0]], requires_grad=True)
     spec = ActionSpec.discrete(3)
     assert robust_loss(z, torch.tensor([0]), spec, margin=0.5, n_states=1).item() == 0.0
-    assert robust_loss(z, torch.tensor([0]), spec, margin=1.5, n_states=1).item() == pytest.approx(0.5)
+    assert robust_loss(z, torch.tensor([0]), spec, margin=1.5, n_states=1).item() == pytest.approx(
+        0.5
+    )
 
 
 def test_continuous_penalty_is_squared_action_distance():
@@ -179,7 +183,9 @@ def test_continuous_penalty_is_squared_action_distance():
 
 def test_no_pairs_gives_zero_with_a_graph():
     z = torch.zeros(0, 3, requires_grad=True)
-    loss = robust_loss(z, torch.zeros(0, dtype=torch.long), ActionSpec.discrete(3), margin=0.1, n_states=8)
+    loss = robust_loss(
+        z, torch.zeros(0, dtype=torch.long), ActionSpec.discrete(3), margin=0.1, n_states=8
+    )
     assert loss.item() == 0.0 and loss.requires_grad
 
 
@@ -212,7 +218,9 @@ def test_minimising_the_surrogate_raises_certificates():
         if len(pairs) == 0:
             break
         out = policy.cell_outputs(torch.from_numpy(pairs.cells))
-        loss = robust_loss(out, torch.from_numpy(pairs.state_actions), policy.action, margin=0.2, n_states=64)
+        loss = robust_loss(
+            out, torch.from_numpy(pairs.state_actions), policy.action, margin=0.2, n_states=64
+        )
         opt.zero_grad()
         loss.backward()
         opt.step()

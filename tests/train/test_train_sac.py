@@ -15,8 +15,14 @@ from sarob_audit.core.checkpoint import policy_sha256
 from sarob_audit.errors import ConfigError
 from sarob_audit.train.sac import SACConfig, export_policy, make_networks, train
 
-SHORT = SACConfig(env_id="sarob_audit/B1-v0", steps=200, learning_starts=60, batch_size=32,
-                  log_every=100, action_tau=0.05)
+SHORT = SACConfig(
+    env_id="sarob_audit/B1-v0",
+    steps=200,
+    learning_starts=60,
+    batch_size=32,
+    log_every=100,
+    action_tau=0.05,
+)
 
 
 def test_short_run_saves_loads_and_acts_with_its_critic(tmp_path):
@@ -85,10 +91,25 @@ def test_bad_options_are_named(changes, message):
 
 def test_train_command_with_algo_sac(tmp_path):
     out = tmp_path / "s.pt"
-    result = CliRunner().invoke(app, [
-        "train", "--env", "sarob_audit/B1-v0", "--algo", "sac", "--robust-k", "0.5",
-        "--steps", "200", "--eval-episodes", "1", "--out", str(out), "-q",
-    ])
+    result = CliRunner().invoke(
+        app,
+        [
+            "train",
+            "--env",
+            "sarob_audit/B1-v0",
+            "--algo",
+            "sac",
+            "--robust-k",
+            "0.5",
+            "--steps",
+            "200",
+            "--eval-episodes",
+            "1",
+            "--out",
+            str(out),
+            "-q",
+        ],
+    )
     assert result.exit_code == 0, result.output
     assert "Traceback" not in result.output
     policy = load(out)
