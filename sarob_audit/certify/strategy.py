@@ -6,6 +6,7 @@ without loading the network code.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from enum import Enum
 
 from sarob_audit.errors import ConfigError
@@ -27,3 +28,19 @@ class Strategy(str, Enum):
             return cls(str(getattr(value, "value", value)).lower())
         except ValueError:
             raise ConfigError(f"unknown strategy {value!r}: use auto, global or local") from None
+
+
+@dataclass(frozen=True)
+class CertifyOptions:
+    """How certificates are computed: one object from the command line, a suite or a call."""
+
+    strategy: Strategy = Strategy.AUTO
+    """``auto``, ``global`` or ``local``."""
+    cell_budget: int = DEFAULT_CELL_BUDGET
+    """Local strategy: most cells evaluated per state before settling for a lower bound."""
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "strategy", Strategy.parse(self.strategy))
+        if int(self.cell_budget) < 1:
+            raise ConfigError(f"the cell budget must be at least 1, got {self.cell_budget}")
+        object.__setattr__(self, "cell_budget", int(self.cell_budget))

@@ -1,0 +1,12 @@
+"""Where units of work run: the executor interface and its backends.
+
+Algorithms that split into independent units (chunks of a sweep's cells, shards of states to
+certify, seeded attack episodes) never loop over them themselves: they hand a module-level
+function and the list of units to an :class:`Executor`, which returns the results in the order
+of the units. :class:`LocalExecutor` runs them in this process, one after the other; other
+backends run the same units elsewhere and must return the same results.
+"""
+
+from sarob_audit.backends.executor import Backend, Executor, LocalExecutor, executor_for
+
+__all__ = ["Backend", "Executor", "LocalExecutor", "executor_for"]
