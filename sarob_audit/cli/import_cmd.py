@@ -10,6 +10,7 @@ import typer
 from rich.markup import escape
 
 from sarob_audit.cli.common import check_output_file, err, handle_errors, out, parse_floats
+from sarob_audit.errors import UsageError
 
 
 class ImportFormat(str, Enum):
@@ -22,9 +23,17 @@ def _floats(text: str | None, name: str) -> list[float] | None:
     return None if text is None else parse_floats(text, name)
 
 
-def _command_line(fmt, model, env, granularity, low, high, out_path) -> str:
+def _counts(text: str | None) -> list[int] | None:
+    values = _floats(text, "--cells")
+    if values is not None and not all(v.is_integer() and v >= 1 for v in values):
+        raise UsageError(f"--cells expects whole numbers >= 1, got {text!r}")
+    return None if values is None else [int(v) for v in values]
+
+
+def _command_line(fmt, model, env, granularity, cells, low, high, out_path) -> str:
     words = ["sarob-audit", "import", fmt.value, str(model), "--env", env]
-    for flag, value in (("--granularity", granularity), ("--low", low), ("--high", high)):
+    options = (("--granularity", granularity), ("--cells", cells), ("--low", low), ("--high", high))
+    for flag, value in options:
         if value is not None:
             words += [flag, value]
     return shlex.join([*words, "--out", str(out_path)])
@@ -44,6 +53,12 @@ def import_model(
         "--granularity",
         help="Grid cell width: one number or one per dimension (default: the env's).",
     ),
+    cells: str = typer.Option(
+        None,
+        "--cells",
+        help="Cells per dimension instead of --granularity: one count or one per dimension "
+        "(granularity (high - low) / cells).",
+    ),
     low: str = typer.Option(
         None, "--low", help="Grid lower bounds, comma-separated (default: the env's)."
     ),
@@ -60,14 +75,17 @@ def import_model(
     from sarob_audit.integrations.wrapper import resolve_grid
 
     check_output_file(out_path)
+    if granularity is not None and cells is not None:
+        raise UsageError("give --granularity or --cells, not both")
     gran = _floats(granularity, "--granularity")
     grid = resolve_grid(
         env,
         gran[0] if gran is not None and len(gran) == 1 else gran,
         _floats(low, "--low"),
         _floats(high, "--high"),
+        cells=_counts(cells),
     )
-    command = _command_line(fmt, model, env, granularity, low, high, out_path)
+    command = _command_line(fmt, model, env, granularity, cells, low, high, out_path)
     policy = import_sb3(model, env, grid, command=command)
     save(policy, out_path)
     _print_summary(policy, model, out_path)
@@ -89,5 +107,5 @@ def _print_summary(policy, model: Path, out_path: Path) -> None:
         out.print(f"[bold]{label:<10}[/]{escape(text)}", highlight=False)
     if info["activation_source"].startswith("assumed"):
         err.print(f"[yellow]note:[/] activation {escape(info['activation_source'])}")
-    if info["observation_bounds"].startswith("not checked"):
+    if info["observation_bounds"].startswith(("not checked", "contain")):
         err.print(f"[yellow]note:[/] observation bounds {escape(info['observation_bounds'])}")

@@ -11,6 +11,7 @@ from sarob_audit.integrations.sb3 import Sb3Algorithm, Sb3Archive, import_sb3, r
 from sarob_audit.integrations.wrapper import (
     AbstractionWrapper,
     abstract_observation_bounds,
+    grid_from_cells,
     resolve_grid,
 )
 
@@ -19,6 +20,7 @@ __all__ = [
     "Sb3Algorithm",
     "Sb3Archive",
     "abstract_observation_bounds",
+    "grid_from_cells",
     "import_sb3",
     "read_archive",
     "resolve_grid",

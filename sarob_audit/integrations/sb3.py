@@ -37,9 +37,7 @@ from __future__ import annotations
 import hashlib
 import io
 import json
-import pickle
 import re
-import warnings
 import zipfile
 from dataclasses import dataclass
 from enum import Enum
@@ -53,7 +51,14 @@ import torch
 from sarob_audit.core.grid import Grid
 from sarob_audit.core.policy import AbstractPolicy, ActionSpec, Activation, build_network, mlp_arch
 from sarob_audit.errors import CheckpointError, ConfigError
-from sarob_audit.integrations.wrapper import abstract_observation_bounds, resolve_grid
+from sarob_audit.integrations.mlp_state import (
+    check_widths,
+    linear_chain,
+    read_tensor_file,
+    sequential_state,
+)
+from sarob_audit.integrations.observation_box import check_declared_box
+from sarob_audit.integrations.wrapper import resolve_grid
 
 #: Key under which stable-baselines3 stores a base64 cloudpickle payload (never decoded here).
 SERIALIZED = ":serialized:"
@@ -147,7 +152,7 @@ def read_archive(path: str | Path) -> Sb3Archive:
                     f"{path} has no '{entry}' entry: not a stable-baselines3 model archive"
                 )
         data = _read_data(archive, path)
-        tensors = _read_tensors(archive.read("policy.pth"), path)
+        tensors = read_tensor_file(archive.read("policy.pth"), path, "policy.pth")
         version = None
         if "_stable_baselines3_version" in names:
             version = archive.read("_stable_baselines3_version").decode("utf-8", "replace").strip()
@@ -162,34 +167,6 @@ def _read_data(archive: zipfile.ZipFile, path: Path) -> dict:
     if not isinstance(data, dict):
         raise CheckpointError(f"{path}: its 'data' entry is not a JSON object")
     return data
-
-
-def _read_tensors(raw: bytes, path: Path) -> dict[str, torch.Tensor]:
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            state = torch.load(io.BytesIO(raw), map_location="cpu", weights_only=True)
-    except pickle.UnpicklingError as exc:
-        found = re.search(r"Unsupported global: GLOBAL ([\w.]+)", str(exc))
-        if found is None:
-            raise CheckpointError(
-                f"{path}: its policy.pth is not a readable torch file (corrupt, or not written "
-                "by torch.save)"
-            ) from None
-        raise CheckpointError(
-            f"refusing to import {path}: its policy.pth holds pickled Python objects "
-            f"({found.group(1)}), which sarob-audit never unpickles"
-        ) from None
-    except Exception as exc:  # any other failure of the restricted loader
-        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise CheckpointError(
-            f"{path}: its policy.pth is not a readable torch file: {first}"
-        ) from None
-    if not isinstance(state, dict) or not all(
-        isinstance(k, str) and isinstance(v, torch.Tensor) for k, v in state.items()
-    ):
-        raise CheckpointError(f"{path}: its policy.pth is not a state dict of named tensors")
-    return dict(state)
 
 
 # --------------------------------------------------------------------------- what the model is
@@ -259,35 +236,6 @@ def _check_tensor_names(archive: Sb3Archive, algorithm: Sb3Algorithm) -> None:
             )
 
 
-def _linear_chain(
-    tensors: dict, prefix: str, path: Path
-) -> list[tuple[torch.Tensor, torch.Tensor]]:
-    """The ``(weight, bias)`` pairs of an ``nn.Sequential`` of linear layers and activations.
-
-    The linear layers sit at indices 0, 2, 4, ... (a parameter-free activation between each).
-    """
-    found: dict[int, dict[str, torch.Tensor]] = {}
-    for name, tensor in tensors.items():
-        if not name.startswith(prefix):
-            continue
-        index, _, param = name[len(prefix) :].partition(".")
-        if not index.isdigit() or param not in ("weight", "bias"):
-            raise ConfigError(f"{path.name}: unexpected tensor {name!r} in {prefix.rstrip('.')}")
-        found.setdefault(int(index), {})[param] = tensor
-    indices = sorted(found)
-    if indices != list(range(0, 2 * len(indices), 2)):
-        raise ConfigError(
-            f"{path.name}: {prefix.rstrip('.')} has layers at {indices}, not the linear layers "
-            "at 0, 2, 4, ... of an MLP with parameter-free activations"
-        )
-    layers = []
-    for i in indices:
-        if set(found[i]) != {"weight", "bias"} or found[i]["weight"].ndim != 2:
-            raise ConfigError(f"{path.name}: layer {prefix}{i} is not a linear layer with a bias")
-        layers.append((found[i]["weight"], found[i]["bias"]))
-    return layers
-
-
 def _single_linear(tensors: dict, prefix: str, path: Path) -> tuple[torch.Tensor, torch.Tensor]:
     w, b = tensors.get(f"{prefix}weight"), tensors.get(f"{prefix}bias")
     extra = [
@@ -298,18 +246,6 @@ def _single_linear(tensors: dict, prefix: str, path: Path) -> tuple[torch.Tensor
             f"{path.name}: {prefix.rstrip('.')} is not a single linear layer with a bias"
         )
     return w, b
-
-
-def _check_widths(layers, path: Path) -> list[int]:
-    sizes = [int(layers[0][0].shape[1])]
-    for j, (w, b) in enumerate(layers):
-        if w.shape[1] != sizes[-1] or b.shape != (w.shape[0],):
-            raise ConfigError(
-                f"{path.name}: linear layer {j} has weight {tuple(w.shape)} and bias "
-                f"{tuple(b.shape)}, which do not follow from the previous width {sizes[-1]}"
-            )
-        sizes.append(int(w.shape[0]))
-    return sizes
 
 
 # ------------------------------------------------------------------------- settings of the MLP
@@ -334,11 +270,7 @@ class Sb3Network:
 
     def state_dict(self) -> dict[str, torch.Tensor]:
         """The layers as the state dict of :func:`build_network` of :attr:`arch`."""
-        state = {}
-        for j, (w, b) in enumerate(self.layers):
-            state[f"{2 * j}.weight"] = w.detach().to(torch.float32).clone()
-            state[f"{2 * j}.bias"] = b.detach().to(torch.float32).clone()
-        return state
+        return sequential_state(list(self.layers))
 
     @property
     def arch(self) -> dict:
@@ -413,12 +345,12 @@ def extract_network(archive: Sb3Archive, action_space: gymnasium.Space) -> Sb3Ne
     _check_tensor_names(archive, algorithm)
     t, path = archive.tensors, archive.path
     if algorithm is Sb3Algorithm.DQN:
-        layers = _linear_chain(t, "q_net.q_net.", path)
+        layers = linear_chain(t, "q_net.q_net.", path)
         if not layers:
             raise ConfigError(f"{path.name}: the DQN has no q_net.q_net layers")
         continuous, rule = False, "argmax of the Q values"
     else:
-        layers = _linear_chain(t, "mlp_extractor.policy_net.", path)
+        layers = linear_chain(t, "mlp_extractor.policy_net.", path)
         layers.append(_single_linear(t, "action_net.", path))
         continuous = isinstance(action_space, gymnasium.spaces.Box)
         if continuous:
@@ -426,7 +358,7 @@ def extract_network(archive: Sb3Archive, action_space: gymnasium.Space) -> Sb3Ne
             rule = "low + (tanh(mean) + 1) / 2 * (high - low) (gSDE with squash_output)"
         else:
             rule = "argmax of the action logits (sb3: argmax of their softmax)"
-    sizes = _check_widths(layers, path)
+    sizes = check_widths(layers, path)
     _check_kwargs(archive, algorithm, sizes[1:-1])
     _check_outputs(algorithm, sizes[-1], action_space, continuous, "log_std" in t, path)
     activation, source = _activation(archive, algorithm)
@@ -489,7 +421,11 @@ def _parse_array_text(text) -> np.ndarray | None:
 
 
 def _check_observations(archive: Sb3Archive, grid: Grid, width: int) -> str:
-    """Check the network input against the grid; return how the bounds were checked."""
+    """Check the network input against the grid; return how the bounds were checked.
+
+    The declared observation box may be looser than the wrapper's (see
+    :mod:`~sarob_audit.integrations.observation_box`); only a contradiction is refused.
+    """
     n = grid.n
     if width != 2 * n:
         hint = (
@@ -510,21 +446,7 @@ def _check_observations(archive: Sb3Archive, grid: Grid, width: int) -> str:
     low, high = _parse_array_text(space.get("low")), _parse_array_text(space.get("high"))
     if low is None or high is None or low.shape != (2 * n,) or high.shape != (2 * n,):
         return "not checked (the model records no readable observation bounds)"
-    want_low, want_high = abstract_observation_bounds(grid)
-    if not (
-        np.allclose(low, want_low, rtol=1e-6, atol=1e-7)
-        and np.allclose(high, want_high, rtol=1e-6, atol=1e-7)
-    ):
-        raise ConfigError(
-            f"{archive.path.name} was trained on abstract observations in [{_fmt(low)}, "
-            f"{_fmt(high)}] but this grid gives [{_fmt(want_low)}, {_fmt(want_high)}]: pass the "
-            "--granularity (and --low/--high) used in training"
-        )
-    return "match the grid's AbstractionWrapper observation space"
-
-
-def _fmt(values) -> str:
-    return "(" + ", ".join(f"{v:.6g}" for v in np.asarray(values, dtype=np.float64)) + ")"
+    return check_declared_box(low, high, grid, archive.path.name).describe()
 
 
 def _env_spaces(env_id: str) -> tuple[gymnasium.Space, gymnasium.Space]:
@@ -568,7 +490,8 @@ def import_sb3(
         )
     network = extract_network(archive, action_space)
     bounds_check = _check_observations(archive, grid, network.sizes[0])
-    net = build_network(network.arch)
+    # float32 whatever torch's default dtype: the abstraction layer emits float32 features.
+    net = build_network(network.arch).to(torch.float32)
     net.load_state_dict(network.state_dict(), strict=True)
     info = _provenance(archive, network, bounds_check, command)
     policy = AbstractPolicy(

@@ -27,7 +27,7 @@ import gymnasium
 import numpy as np
 
 from sarob_audit.core.grid import Grid
-from sarob_audit.errors import ConfigError
+from sarob_audit.errors import ConfigError, GridError
 
 
 def abstract_observation_bounds(grid: Grid) -> tuple[np.ndarray, np.ndarray]:
@@ -42,31 +42,73 @@ def abstract_observation_bounds(grid: Grid) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(lows, dtype=np.float32), np.asarray(highs, dtype=np.float32)
 
 
+def grid_from_cells(low, high, cells: int | Sequence[int]) -> Grid:
+    """The grid of ``K_i`` cells per dimension over ``[L, U]``: ``g_i = (U_i - L_i) / K_i``.
+
+    A specification often gives cell counts, and ``(U - L) / K`` is not always the decimal one
+    would type (``(0.6 - -1.2) / 18`` is ``0.09999999999999999`` in float64, not ``0.1``):
+    computing ``g`` here gives exactly ``K`` cells, with the edges ``L + j g`` every other part
+    uses. Train and import with the same helper (or the same ``--cells``) so the edges agree.
+
+    >>> grid_from_cells([-1.2, -0.07], [0.6, 0.07], [18, 14]).shape
+    (18, 14)
+
+    Raises:
+        GridError: If a count is not a whole number >= 1, or the bounds are invalid.
+    """
+    lo = np.atleast_1d(np.asarray(low, dtype=np.float64))
+    hi = np.atleast_1d(np.asarray(high, dtype=np.float64))
+    raw = np.atleast_1d(np.asarray(cells, dtype=object))
+    counts = []
+    for i, k in enumerate(raw):
+        if isinstance(k, bool) or not isinstance(k, (int, np.integer, float, np.floating)):
+            raise GridError(f"cells of dimension {i} must be a whole number >= 1, got {k!r}")
+        if not (np.isfinite(k) and float(k) == int(k) and int(k) >= 1):
+            raise GridError(f"cells of dimension {i} must be a whole number >= 1, got {k!r}")
+        counts.append(int(k))
+    if len(counts) == 1:
+        counts *= lo.size
+    if len(counts) != lo.size or hi.size != lo.size:
+        raise GridError(
+            f"cells has {len(counts)} values but the grid has {lo.size} dimensions "
+            f"({hi.size} upper bounds)"
+        )
+    return Grid(lo, hi, (hi - lo) / np.asarray(counts, dtype=np.float64))
+
+
 def resolve_grid(
     env_id: str,
     granularity: float | Sequence[float] | None = None,
     low: Sequence[float] | None = None,
     high: Sequence[float] | None = None,
+    *,
+    cells: int | Sequence[int] | None = None,
 ) -> Grid:
-    """The grid for ``env_id``: its default, with any of the three parts overridden.
+    """The grid for ``env_id``: its default, with any of its parts overridden.
 
-    When all of ``granularity``, ``low`` and ``high`` are given the environment needs no
-    defaults; otherwise the missing parts come from :func:`~sarob_audit.envs.env_defaults`.
+    ``cells`` (counts ``K_i``, see :func:`grid_from_cells`) replaces ``granularity``. When the
+    bounds and one of the two are given the environment needs no defaults; otherwise the
+    missing parts come from :func:`~sarob_audit.envs.env_defaults`.
 
     Raises:
-        ConfigError: If a part is missing and the environment has no defaults.
+        ConfigError: If a part is missing and the environment has no defaults, or both
+            ``granularity`` and ``cells`` are given.
         GridError: If the resulting grid is invalid (bounds, granularity, divisibility).
     """
     from sarob_audit.envs.defaults import env_defaults
 
-    if granularity is not None and low is not None and high is not None:
-        return Grid(low, high, granularity)
-    d = env_defaults(env_id)
-    return Grid(
-        d.low if low is None else low,
-        d.high if high is None else high,
-        d.granularity if granularity is None else granularity,
-    )
+    if granularity is not None and cells is not None:
+        raise ConfigError("give granularity or cells, not both")
+    complete = granularity is not None or cells is not None
+    if complete and low is not None and high is not None:
+        d = None
+    else:
+        d = env_defaults(env_id)
+    low = d.low if low is None else low
+    high = d.high if high is None else high
+    if cells is not None:
+        return grid_from_cells(low, high, cells)
+    return Grid(low, high, d.granularity if granularity is None else granularity)
 
 
 class AbstractionWrapper(gymnasium.ObservationWrapper, gymnasium.utils.RecordConstructorArgs):

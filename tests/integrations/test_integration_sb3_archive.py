@@ -264,7 +264,13 @@ def test_settings_that_do_not_match(sb3_zip):
 def test_grid_must_be_the_one_of_training(sb3_zip, tmp_path):
     path = sb3_zip(base_data("DQN", GRID), dqn_tensors([4, 8, 3]))
     other = default_grid(MC, granularity=[0.1, 0.01])
-    refused(path, "trained on abstract observations in .* pass the --granularity", grid=other)
+    refused(
+        path,
+        r"observation 0 \(the lower bound of grid dimension 0\) is declared at most 0.55, "
+        r"between this grid's largest value there 0.5 and its bound 0.6: the wrapper of training "
+        r"had cells of width 0.05 there, this grid 0.1: pass the grid of training \(--granularity",
+        grid=other,
+    )
     result = run(
         "import", "sb3", path, "--env", MC, "--granularity", "0.1,0.01", "--out", tmp_path / "m.pt"
     )

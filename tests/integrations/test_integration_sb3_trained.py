@@ -116,7 +116,12 @@ def test_ppo_cartpole_custom_grid_and_activation(tmp_path):
         "import", "sb3", tmp_path / "ppo.zip", "--env", "CartPole-v1", "--out", tmp_path / "x.pt"
     )
     assert refused.exit_code == 3 and "--granularity" in refused.output
-    assert "trained on abstract observations in" in refused.output
+    # trained with cells of 0.8 in dimension 0: its lower bounds stop at 1.6, the default grid's
+    # (cells of 0.4) reach 2.0
+    assert "observation 0 (the lower bound of grid dimension 0) is declared in [-2.4, 1.6]" in (
+        refused.output
+    )
+    assert "gives it the value 2" in refused.output
     assert not (tmp_path / "x.pt").exists()
 
     policy, _ = import_zip(

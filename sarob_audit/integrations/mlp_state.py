@@ -1,0 +1,104 @@
+"""Reading MLP weights out of other libraries' torch files, never unpickling anything.
+
+Shared by the stable-baselines3 and the state-dict (CleanRL) imports: a torch file is read with
+``torch.load(weights_only=True)`` and must be a flat dict of named tensors; an MLP is an
+``nn.Sequential`` whose linear layers sit at indices 0, 2, 4, ... with a parameter-free
+activation between each, so its keys are ``<prefix>0.weight``, ``<prefix>0.bias``,
+``<prefix>2.weight``, ...
+"""
+
+from __future__ import annotations
+
+import io
+import pickle
+import re
+import warnings
+from pathlib import Path
+
+import torch
+
+from sarob_audit.errors import CheckpointError, ConfigError
+
+Layers = list[tuple[torch.Tensor, torch.Tensor]]
+
+
+def read_tensor_file(raw: bytes, path: Path, entry: str | None = None) -> dict[str, torch.Tensor]:
+    """The state dict in ``raw`` (the file ``path``, or its zip entry ``entry``).
+
+    Raises:
+        CheckpointError: If it is not a torch file, holds a pickled Python object, or is not a
+            flat dict of named tensors.
+    """
+    what = f"{path}: its {entry}" if entry else str(path)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            state = torch.load(io.BytesIO(raw), map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as exc:
+        found = re.search(r"Unsupported global: GLOBAL ([\w.]+)", str(exc))
+        if found is None:
+            raise CheckpointError(
+                f"{what} is not a readable torch file (corrupt, or not written by torch.save)"
+            ) from None
+        held = f"its {entry} holds" if entry else "it holds"
+        raise CheckpointError(
+            f"refusing to import {path}: {held} pickled Python objects ({found.group(1)}), "
+            "which sarob-audit never unpickles"
+        ) from None
+    except Exception as exc:  # any other failure of the restricted loader
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise CheckpointError(f"{what} is not a readable torch file: {first}") from None
+    if not isinstance(state, dict) or not all(
+        isinstance(k, str) and isinstance(v, torch.Tensor) for k, v in state.items()
+    ):
+        raise CheckpointError(f"{what} is not a state dict of named tensors")
+    return dict(state)
+
+
+def linear_chain(tensors: dict, prefix: str, path: Path) -> Layers:
+    """The ``(weight, bias)`` pairs of an ``nn.Sequential`` of linear layers and activations.
+
+    The linear layers sit at indices 0, 2, 4, ... (a parameter-free activation between each).
+    """
+    found: dict[int, dict[str, torch.Tensor]] = {}
+    for name, tensor in tensors.items():
+        if not name.startswith(prefix):
+            continue
+        index, _, param = name[len(prefix) :].partition(".")
+        if not index.isdigit() or param not in ("weight", "bias"):
+            raise ConfigError(f"{path.name}: unexpected tensor {name!r} in {prefix.rstrip('.')}")
+        found.setdefault(int(index), {})[param] = tensor
+    indices = sorted(found)
+    if indices != list(range(0, 2 * len(indices), 2)):
+        raise ConfigError(
+            f"{path.name}: {prefix.rstrip('.')} has layers at {indices}, not the linear layers "
+            "at 0, 2, 4, ... of an MLP with parameter-free activations"
+        )
+    layers = []
+    for i in indices:
+        if set(found[i]) != {"weight", "bias"} or found[i]["weight"].ndim != 2:
+            raise ConfigError(f"{path.name}: layer {prefix}{i} is not a linear layer with a bias")
+        layers.append((found[i]["weight"], found[i]["bias"]))
+    return layers
+
+
+def check_widths(layers: Layers, path: Path) -> list[int]:
+    """MLP widths ``[in, h_1, ..., out]`` of consecutive linear layers, checked to chain."""
+    sizes = [int(layers[0][0].shape[1])]
+    for j, (w, b) in enumerate(layers):
+        if w.shape[1] != sizes[-1] or b.shape != (w.shape[0],):
+            raise ConfigError(
+                f"{path.name}: linear layer {j} has weight {tuple(w.shape)} and bias "
+                f"{tuple(b.shape)}, which do not follow from the previous width {sizes[-1]}"
+            )
+        sizes.append(int(w.shape[0]))
+    return sizes
+
+
+def sequential_state(layers: Layers) -> dict[str, torch.Tensor]:
+    """The layers as the float32 state dict of ``build_network`` (keys ``0.weight``, ...)."""
+    state = {}
+    for j, (w, b) in enumerate(layers):
+        state[f"{2 * j}.weight"] = w.detach().to(torch.float32).clone()
+        state[f"{2 * j}.bias"] = b.detach().to(torch.float32).clone()
+    return state
