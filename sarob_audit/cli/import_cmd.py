@@ -17,23 +17,24 @@ class ImportFormat(str, Enum):
     """Libraries whose model files can be imported."""
 
     SB3 = "sb3"
+    CLEANRL = "cleanrl"
 
 
 def _floats(text: str | None, name: str) -> list[float] | None:
     return None if text is None else parse_floats(text, name)
 
 
-def _counts(text: str | None) -> list[int] | None:
-    values = _floats(text, "--cells")
+def _counts(text: str | None, name: str = "--cells") -> list[int] | None:
+    values = _floats(text, name)
     if values is not None and not all(v.is_integer() and v >= 1 for v in values):
-        raise UsageError(f"--cells expects whole numbers >= 1, got {text!r}")
+        raise UsageError(f"{name} expects whole numbers >= 1, got {text!r}")
     return None if values is None else [int(v) for v in values]
 
 
-def _command_line(fmt, model, env, granularity, cells, low, high, out_path) -> str:
+def _command_line(fmt, model, env, granularity, cells, low, high, out_path, extra) -> str:
     words = ["sarob-audit", "import", fmt.value, str(model), "--env", env]
-    options = (("--granularity", granularity), ("--cells", cells), ("--low", low), ("--high", high))
-    for flag, value in options:
+    options = {"--granularity": granularity, "--cells": cells, "--low": low, "--high": high}
+    for flag, value in {**options, **extra}.items():
         if value is not None:
             words += [flag, value]
     return shlex.join([*words, "--out", str(out_path)])
@@ -42,10 +43,15 @@ def _command_line(fmt, model, env, granularity, cells, low, high, out_path) -> s
 @handle_errors
 def import_model(
     fmt: ImportFormat = typer.Argument(
-        ..., metavar="FORMAT", help="Source library: sb3 (stable-baselines3)."
+        ...,
+        metavar="FORMAT",
+        help="Source: sb3 (a stable-baselines3 .zip) or cleanrl (a torch state_dict of an MLP).",
     ),
     model: Path = typer.Argument(
-        ..., metavar="MODEL", help="The model file: for sb3, the .zip that model.save() writes."
+        ...,
+        metavar="MODEL",
+        help="The model file: for sb3 the .zip that model.save() writes, for cleanrl the file "
+        "torch.save(model.state_dict()) writes.",
     ),
     env: str = typer.Option(..., "--env", help="Gymnasium id the model was trained on."),
     granularity: str = typer.Option(
@@ -65,6 +71,20 @@ def import_model(
     high: str = typer.Option(
         None, "--high", help="Grid upper bounds, comma-separated (default: the env's)."
     ),
+    prefix: str = typer.Option(
+        None,
+        "--prefix",
+        help="cleanrl: key prefix of the policy network (network, actor, or '' for a bare "
+        "Sequential; default: the only one besides a critic).",
+    ),
+    hidden: str = typer.Option(
+        None, "--hidden", help="cleanrl: hidden widths, checked against the tensors (64,64)."
+    ),
+    activation: str = typer.Option(
+        None,
+        "--activation",
+        help="cleanrl: relu, tanh, elu, gelu or silu (default: that of CleanRL's layout).",
+    ),
     out_path: Path = typer.Option(
         ..., "--out", "-o", help="Where to write the sarob-audit checkpoint (.pt)."
     ),
@@ -72,6 +92,7 @@ def import_model(
     """Import a model trained on AbstractionWrapper observations (never unpickles anything)."""
     from sarob_audit.core.checkpoint import save
     from sarob_audit.integrations.sb3 import import_sb3
+    from sarob_audit.integrations.state_dict import import_state_dict
     from sarob_audit.integrations.wrapper import resolve_grid
 
     check_output_file(out_path)
@@ -85,8 +106,24 @@ def import_model(
         _floats(high, "--high"),
         cells=_counts(cells),
     )
-    command = _command_line(fmt, model, env, granularity, cells, low, high, out_path)
-    policy = import_sb3(model, env, grid, command=command)
+    extra = {"--prefix": prefix, "--hidden": hidden, "--activation": activation}
+    given = [flag for flag, value in extra.items() if value is not None]
+    if fmt is ImportFormat.SB3 and given:
+        raise UsageError(f"{given[0]} is for import cleanrl (an sb3 zip records its network)")
+    command = _command_line(fmt, model, env, granularity, cells, low, high, out_path, extra)
+    if fmt is ImportFormat.SB3:
+        policy = import_sb3(model, env, grid, command=command)
+    else:
+        widths = _counts(hidden, "--hidden")
+        policy = import_state_dict(
+            model,
+            env,
+            grid,
+            prefix=prefix,
+            hidden=widths,
+            activation=activation,
+            command=command,
+        )
     save(policy, out_path)
     _print_summary(policy, model, out_path)
 
@@ -95,11 +132,17 @@ def _print_summary(policy, model: Path, out_path: Path) -> None:
     from sarob_audit.core.checkpoint import policy_sha256
 
     info, arch, grid = policy.info, policy.arch, policy.grid
+    if info["imported_from"] == "stable-baselines3":
+        source = f"{info['algorithm']} (stable-baselines3 {info['sb3_version']}) from {model}"
+        rule = ("sb3 rule", info["action_rule"])
+    else:
+        source = f"state dict ({info['layout']}) from {model}"
+        rule = ("keys", ", ".join(f"{k} -> {v}" for k, v in info["key_mapping"].items()))
     rows = (
-        ("imported", f"{info['algorithm']} (stable-baselines3 {info['sb3_version']}) from {model}"),
+        ("imported", source),
         ("network", f"mlp {arch['sizes']}, {arch['activation']}: {info['activation_source']}"),
         ("actions", policy.action.describe()),
-        ("sb3 rule", info["action_rule"]),
+        rule,
         ("grid", f"{grid.describe()}, granularity {list(grid.granularity)}"),
         ("wrote", f"{out_path} (tensors sha256 {policy_sha256(policy)})"),
     )

@@ -51,8 +51,11 @@ import torch
 from sarob_audit.core.grid import Grid
 from sarob_audit.core.policy import AbstractPolicy, ActionSpec, Activation, build_network, mlp_arch
 from sarob_audit.errors import CheckpointError, ConfigError
-from sarob_audit.integrations.mlp_state import (
+from sarob_audit.integrations.common import (
+    check_input_width,
     check_widths,
+    discrete_action_spec,
+    env_spaces,
     linear_chain,
     read_tensor_file,
     sequential_state,
@@ -427,16 +430,7 @@ def _check_observations(archive: Sb3Archive, grid: Grid, width: int) -> str:
     :mod:`~sarob_audit.integrations.observation_box`); only a contradiction is refused.
     """
     n = grid.n
-    if width != 2 * n:
-        hint = (
-            ": it was trained on raw observations, train it on AbstractionWrapper observations"
-            if width == n
-            else ""
-        )
-        raise ConfigError(
-            f"{archive.path.name}: the network takes {width} inputs but the grid's abstraction "
-            f"layer gives 2n = {2 * n} (n = {n}){hint}"
-        )
+    check_input_width(width, grid, archive.path.name)
     kind = archive.type_name("observation_space")
     if kind is not None and kind != "Box":
         raise ConfigError(
@@ -447,16 +441,6 @@ def _check_observations(archive: Sb3Archive, grid: Grid, width: int) -> str:
     if low is None or high is None or low.shape != (2 * n,) or high.shape != (2 * n,):
         return "not checked (the model records no readable observation bounds)"
     return check_declared_box(low, high, grid, archive.path.name).describe()
-
-
-def _env_spaces(env_id: str) -> tuple[gymnasium.Space, gymnasium.Space]:
-    from sarob_audit.envs.defaults import make_env
-
-    env = make_env(env_id)
-    try:
-        return env.observation_space, env.action_space
-    finally:
-        env.close()
 
 
 def import_sb3(
@@ -482,12 +466,7 @@ def import_sb3(
     """
     archive = read_archive(path)
     grid = grid if grid is not None else resolve_grid(env_id)
-    obs_space, action_space = _env_spaces(env_id)
-    if not isinstance(obs_space, gymnasium.spaces.Box) or obs_space.shape != (grid.n,):
-        raise ConfigError(
-            f"{env_id} observes {obs_space}, which does not match the {grid.n}-D grid: pass "
-            "a grid with one dimension per observation"
-        )
+    _, action_space = env_spaces(env_id, grid)
     network = extract_network(archive, action_space)
     bounds_check = _check_observations(archive, grid, network.sizes[0])
     # float32 whatever torch's default dtype: the abstraction layer emits float32 features.
@@ -508,12 +487,7 @@ def import_sb3(
 def _action_spec(env_id: str, action_space, network: Sb3Network) -> ActionSpec:
     if network.continuous:
         return ActionSpec.continuous(action_space.low, action_space.high)
-    from sarob_audit.envs.defaults import DEFAULTS
-
-    labels = DEFAULTS[env_id].action_labels if env_id in DEFAULTS else None
-    if labels is not None and len(labels) != int(action_space.n):
-        labels = None
-    return ActionSpec.discrete(int(action_space.n), labels)
+    return discrete_action_spec(env_id, int(action_space.n))
 
 
 def _provenance(archive: Sb3Archive, network: Sb3Network, bounds_check: str, command) -> dict:

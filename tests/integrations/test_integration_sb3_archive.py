@@ -6,6 +6,7 @@ These tests need no stable-baselines3: the archives follow the layout ``model.sa
 
 from __future__ import annotations
 
+import hashlib
 import io
 import pickle
 
@@ -91,6 +92,7 @@ def test_dqn_network_is_imported_exactly(sb3_zip):
         "gamma": 0.99,
     }
     assert policy.info["observation_bounds"].startswith("match")
+    assert policy.info["source_sha256"] == hashlib.sha256(path.read_bytes()).hexdigest()
 
 
 def test_ppo_activation_from_readable_copy_of_pickled_kwargs(sb3_zip):

@@ -1,6 +1,6 @@
-"""Reading MLP weights out of other libraries' torch files, never unpickling anything.
+"""What the imports share: reading MLP weights safely, and the environment's spaces.
 
-Shared by the stable-baselines3 and the state-dict (CleanRL) imports: a torch file is read with
+Used by the stable-baselines3 and the state-dict (CleanRL) imports. A torch file is read with
 ``torch.load(weights_only=True)`` and must be a flat dict of named tensors; an MLP is an
 ``nn.Sequential`` whose linear layers sit at indices 0, 2, 4, ... with a parameter-free
 activation between each, so its keys are ``<prefix>0.weight``, ``<prefix>0.bias``,
@@ -15,8 +15,11 @@ import re
 import warnings
 from pathlib import Path
 
+import gymnasium
 import torch
 
+from sarob_audit.core.grid import Grid
+from sarob_audit.core.policy import ActionSpec
 from sarob_audit.errors import CheckpointError, ConfigError
 
 Layers = list[tuple[torch.Tensor, torch.Tensor]]
@@ -102,3 +105,47 @@ def sequential_state(layers: Layers) -> dict[str, torch.Tensor]:
         state[f"{2 * j}.weight"] = w.detach().to(torch.float32).clone()
         state[f"{2 * j}.bias"] = b.detach().to(torch.float32).clone()
     return state
+
+
+def env_spaces(env_id: str, grid: Grid) -> tuple[gymnasium.spaces.Box, gymnasium.Space]:
+    """The observation and action space of ``env_id``, its observations checked against ``grid``.
+
+    Raises:
+        ConfigError: If the environment does not observe a 1-D Box of ``grid.n`` values.
+    """
+    from sarob_audit.envs.defaults import make_env
+
+    env = make_env(env_id)
+    try:
+        obs_space, action_space = env.observation_space, env.action_space
+    finally:
+        env.close()
+    if not isinstance(obs_space, gymnasium.spaces.Box) or obs_space.shape != (grid.n,):
+        raise ConfigError(
+            f"{env_id} observes {obs_space}, which does not match the {grid.n}-D grid: pass "
+            "a grid with one dimension per observation"
+        )
+    return obs_space, action_space
+
+
+def discrete_action_spec(env_id: str, n: int) -> ActionSpec:
+    """``n`` argmax actions, named as the environment's defaults name them (if they do)."""
+    from sarob_audit.envs.defaults import DEFAULTS
+
+    labels = DEFAULTS[env_id].action_labels if env_id in DEFAULTS else None
+    return ActionSpec.discrete(n, labels if labels is not None and len(labels) == n else None)
+
+
+def check_input_width(width: int, grid: Grid, source: str) -> None:
+    """The network must read the layer's ``2n`` values (``n`` means raw observations)."""
+    n = grid.n
+    if width != 2 * n:
+        hint = (
+            ": it was trained on raw observations, train it on AbstractionWrapper observations"
+            if width == n
+            else ""
+        )
+        raise ConfigError(
+            f"{source}: the network takes {width} inputs but the grid's abstraction "
+            f"layer gives 2n = {2 * n} (n = {n}){hint}"
+        )
