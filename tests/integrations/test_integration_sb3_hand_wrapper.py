@@ -21,6 +21,7 @@ from typer.testing import CliRunner
 from sarob_audit import load
 from sarob_audit.cli.app import app
 from sarob_audit.integrations import grid_from_cells
+from sarob_audit.integrations.conformance import compare_observations
 
 sb3 = pytest.importorskip("stable_baselines3", reason="stable-baselines3 is not installed")
 
@@ -103,6 +104,7 @@ def test_hand_wrapper_with_a_looser_box_imports_in_one_command(tmp_path):
             rng.uniform(LOW - 0.05 * span, HIGH + 0.05 * span, (300, 2)),
         ]
     )
+    assert compare_observations(env.observation, policy.grid).edges_disagreeing == 0
     feats = np.stack([env.observation(s) for s in states])
     assert np.array_equal(feats, policy.grid.features(policy.grid.cell_index(states)))
     want, _ = model.predict(feats, deterministic=True)
