@@ -41,6 +41,37 @@ def floor_cell_index(grid: Grid, states) -> np.ndarray:
     return np.clip(k, 0, np.asarray(grid.shape) - 1).astype(np.int64)
 
 
+def _float_order(x: float) -> int:
+    """An int that orders float64 values as the floats themselves (``-0.0`` as ``0.0``)."""
+    bits = int(np.float64(x).view(np.int64))
+    return bits if bits >= 0 else -(bits & 0x7FFF_FFFF_FFFF_FFFF)
+
+
+def _float_at(order: int) -> float:
+    bits = order if order >= 0 else (-order) | -0x8000_0000_0000_0000
+    return float(np.int64(bits).view(np.float64))
+
+
+def floor_thresholds(grid: Grid) -> tuple[np.ndarray, ...]:
+    """Per dimension, the smallest float64 ``t_j`` with ``floor((t_j - L) / g) >= j``.
+
+    The floor rule is monotone in ``s`` (each rounded step is), so its cell ``j`` is exactly
+    ``[t_j, t_{j+1})``: these ``t_j`` (``j = 1 .. K - 1``) are its interior cell boundaries,
+    found by bisection over the floats between ``e_j - g`` and ``e_j + g``.
+    """
+    out = []
+    for e, lo, g in zip(grid.edges, grid.low, grid.granularity):
+        ts = []
+        for j in range(1, len(e) - 1):
+            a, b = _float_order(e[j] - g), _float_order(e[j] + g)  # floor < j at a, >= j at b
+            while b - a > 1:
+                m = (a + b) // 2
+                a, b = (a, m) if np.floor((_float_at(m) - lo) / g) >= j else (m, b)
+            ts.append(_float_at(b))
+        out.append(np.asarray(ts, dtype=np.float64))
+    return tuple(out)
+
+
 def floor_features(grid: Grid, states) -> np.ndarray:
     """The ``(B, 2n)`` observations of a wrapper that uses the floor rule."""
     return grid.features(floor_cell_index(grid, states))
@@ -148,6 +179,14 @@ def main(argv: list[str] | None = None) -> None:
     print(f"grid: {grid.describe()} over {list(grid.low)} .. {list(grid.high)}")
     print(f"floor rule: {report.describe()}")
     print(f"  disagreeing probes by side: {report.by_side}")
+    moved, worst = 0, 0.0
+    for t, e, lo in zip(floor_thresholds(grid), grid.edges, grid.low):
+        moved += int(np.sum(t != e[1:-1]))
+        worst = max(worst, float(np.max(np.abs(t - e[1:-1]) / np.spacing(np.abs(e[1:-1] - lo)))))
+    print(
+        f"  floor-rule cell boundaries off the edges: {moved} of {sum(k - 1 for k in grid.shape)} "
+        f"interior edges, by at most {worst:g} ulps of (s - L)"
+    )
     states = near_edge_states(grid, args.states, np.random.default_rng(0))
     cells = np.mean((floor_cell_index(grid, states) != grid.cell_index(states)).any(axis=1))
     print(f"{args.states} states with every coordinate within an ulp of an interior edge (seed 0):")

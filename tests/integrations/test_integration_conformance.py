@@ -13,6 +13,7 @@ from sarob_audit.integrations.conformance import (
     compare_observations,
     floor_cell_index,
     floor_features,
+    floor_thresholds,
     near_edge_states,
 )
 
@@ -66,3 +67,24 @@ def test_action_disagreement_counts_floor_actions():
     share = action_disagreement(policy, states)
     floor_actions = policy.cell_actions(floor_cell_index(grid, states))
     assert share == np.mean(floor_actions != policy.act(states))
+
+
+def test_floor_thresholds_reproduce_the_floor_rule_on_every_float_probed():
+    grid = CARTPOLE_16
+    thresholds = floor_thresholds(grid)
+    rng = np.random.default_rng(3)
+    cols = []
+    for t in thresholds:  # each threshold, one float below and above, and random states
+        picks = rng.choice(t, 3000)
+        side = rng.integers(-1, 2, 3000)
+        v = np.where(side < 0, np.nextafter(picks, -np.inf), picks)
+        cols.append(np.where(side > 0, np.nextafter(v, np.inf), v))
+    states = np.concatenate([np.stack(cols, axis=1), near_edge_states(grid, 3000, rng)])
+    by_thresholds = np.stack(
+        [np.searchsorted(t, states[:, i], side="right") for i, t in enumerate(thresholds)], axis=1
+    )
+    assert np.array_equal(by_thresholds, floor_cell_index(grid, states))
+    moved = sum(int(np.sum(t != e[1:-1])) for t, e in zip(thresholds, grid.edges))
+    assert (
+        moved == compare_observations(lambda x: floor_features(grid, x)[0], grid).edges_disagreeing
+    )
