@@ -137,7 +137,8 @@ def _print_summary(policy, model: Path, out_path: Path) -> None:
         rule = ("sb3 rule", info["action_rule"])
     else:
         source = f"state dict ({info['layout']}) from {model}"
-        rule = ("keys", ", ".join(f"{k} -> {v}" for k, v in info["key_mapping"].items()))
+        layers = ",".join(str(2 * j) for j in range(len(arch["sizes"]) - 1))
+        rule = ("keys", f"{info['network_prefix']}{{{layers}}}.* -> net.{{{layers}}}.*")
     rows = (
         ("imported", source),
         ("network", f"mlp {arch['sizes']}, {arch['activation']}: {info['activation_source']}"),

@@ -187,6 +187,7 @@ def import_state_dict(
         "source_file": path.name,
         "source_sha256": hashlib.sha256(raw).hexdigest(),
         "layout": KNOWN_PREFIXES.get(network.prefix, ("given by the prefix",))[0],
+        "network_prefix": network.prefix,
         "key_mapping": {
             f"{network.prefix}{2 * j}.{p}": f"net.{2 * j}.{p}"
             for j in range(len(network.layers))

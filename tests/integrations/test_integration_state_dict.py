@@ -85,7 +85,7 @@ def test_cleanrl_dqn_state_dict_in_one_command(tmp_path):
     result = run("import", "cleanrl", path, "--env", MC, "--hidden", "120,84", "--out", out)
     assert result.exit_code == 0, result.output
     assert "state dict (CleanRL dqn.py (QNetwork.network)) from" in result.stdout
-    assert "network.0.weight -> net.0.weight" in result.stdout
+    assert "network.{0,2,4}.* -> net.{0,2,4}.*" in result.stdout
     policy = load(out)
     states = probes(0)
     want = module_actions(q.network, states)
