@@ -128,6 +128,12 @@ def import_model(
     _print_summary(policy, model, out_path)
 
 
+def _layer_order(stem: str) -> tuple[int, str]:
+    """``fc1 < fc2 < fc_mu``, ``0 < 2 < 10``: number first, then name."""
+    digits = "".join(c for c in stem.rsplit(".", 1)[-1] if c.isdigit())
+    return (int(digits) if digits else 1 << 30, stem)
+
+
 def _print_summary(policy, model: Path, out_path: Path) -> None:
     from sarob_audit.core.checkpoint import policy_sha256
 
@@ -138,7 +144,10 @@ def _print_summary(policy, model: Path, out_path: Path) -> None:
     else:
         source = f"state dict ({info['layout']}) from {model}"
         layers = ",".join(str(2 * j) for j in range(len(arch["sizes"]) - 1))
-        rule = ("keys", f"{info['network_prefix']}{{{layers}}}.* -> net.{{{layers}}}.*")
+        sources = sorted({k.rsplit(".", 1)[0] for k in info["key_mapping"]}, key=_layer_order)
+        names = ", ".join(f"{s}.*" for s in sources) if not info["network_prefix"] else None
+        keys = names or f"{info['network_prefix']}{{{layers}}}.*"
+        rule = ("keys", f"{keys} -> net.{{{layers}}}.*")
     rows = (
         ("imported", source),
         ("network", f"mlp {arch['sizes']}, {arch['activation']}: {info['activation_source']}"),

@@ -25,18 +25,17 @@ from sarob_audit.errors import CheckpointError, ConfigError
 Layers = list[tuple[torch.Tensor, torch.Tensor]]
 
 
-def read_tensor_file(raw: bytes, path: Path, entry: str | None = None) -> dict[str, torch.Tensor]:
-    """The state dict in ``raw`` (the file ``path``, or its zip entry ``entry``).
+def read_weights_only(raw: bytes, path: Path, entry: str | None = None):
+    """Whatever ``torch.load(weights_only=True)`` reads from ``raw`` (tensors and containers).
 
     Raises:
-        CheckpointError: If it is not a torch file, holds a pickled Python object, or is not a
-            flat dict of named tensors.
+        CheckpointError: If it is not a torch file or holds a pickled Python object.
     """
     what = f"{path}: its {entry}" if entry else str(path)
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            state = torch.load(io.BytesIO(raw), map_location="cpu", weights_only=True)
+            return torch.load(io.BytesIO(raw), map_location="cpu", weights_only=True)
     except pickle.UnpicklingError as exc:
         found = re.search(r"Unsupported global: GLOBAL ([\w.]+)", str(exc))
         if found is None:
@@ -51,9 +50,25 @@ def read_tensor_file(raw: bytes, path: Path, entry: str | None = None) -> dict[s
     except Exception as exc:  # any other failure of the restricted loader
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise CheckpointError(f"{what} is not a readable torch file: {first}") from None
-    if not isinstance(state, dict) or not all(
-        isinstance(k, str) and isinstance(v, torch.Tensor) for k, v in state.items()
-    ):
+
+
+def is_state_dict(value) -> bool:
+    """Whether ``value`` is a flat dict of named tensors."""
+    return isinstance(value, dict) and all(
+        isinstance(k, str) and isinstance(v, torch.Tensor) for k, v in value.items()
+    )
+
+
+def read_tensor_file(raw: bytes, path: Path, entry: str | None = None) -> dict[str, torch.Tensor]:
+    """The state dict in ``raw`` (the file ``path``, or its zip entry ``entry``).
+
+    Raises:
+        CheckpointError: If it is not a torch file, holds a pickled Python object, or is not a
+            flat dict of named tensors.
+    """
+    state = read_weights_only(raw, path, entry)
+    if not is_state_dict(state):
+        what = f"{path}: its {entry}" if entry else str(path)
         raise CheckpointError(f"{what} is not a state dict of named tensors")
     return dict(state)
 

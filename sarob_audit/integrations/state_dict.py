@@ -14,9 +14,16 @@ They map onto the checkpoint's MLP as ``<prefix>0.* -> net.0.*``, ``<prefix>2.* 
   ``actor.4.*``; Tanh. The ``critic.*`` keys are ignored.
 * A bare ``nn.Sequential`` saves ``0.*``, ``2.*``, ...; its activation must be given.
 
-The action is the ``argmax`` of the network's outputs (the Q values, or the logits of a
-categorical policy), so only Discrete action spaces are imported: CleanRL's continuous PPO acts
-with a clipped Gaussian mean, which sarob-audit's tanh-squashed actions cannot represent exactly.
+On a Discrete action space the action is the ``argmax`` of the outputs (the Q values, or the
+logits of a categorical policy). On a Box action space only CleanRL's deterministic actor is
+imported: ``ddpg_continuous_action.py`` and ``td3_continuous_action.py`` save
+``(actor.state_dict(), qf1.state_dict()[, qf2.state_dict()])``, whose actor has the keys
+``fc1.*, fc2.*, fc_mu.*`` (ReLU between them, mapped to ``net.0.*, net.2.*, net.4.*``) and the
+buffers ``action_scale = (high - low) / 2`` and ``action_bias = (high + low) / 2``. Its action
+``tanh(fc_mu(.)) * action_scale + action_bias`` is sarob-audit's tanh-squashed action
+``low + (tanh(out) + 1) / 2 * (high - low)`` (equal up to float32 rounding); the buffers are
+checked against the environment's bounds. CleanRL's continuous PPO acts with a clipped Gaussian
+mean, which tanh-squashed actions cannot represent exactly, so it is refused.
 """
 
 from __future__ import annotations
@@ -30,18 +37,29 @@ import gymnasium
 import torch
 
 from sarob_audit.core.grid import Grid
-from sarob_audit.core.policy import AbstractPolicy, Activation, build_network, mlp_arch
+from sarob_audit.core.policy import (
+    AbstractPolicy,
+    ActionSpec,
+    Activation,
+    build_network,
+    mlp_arch,
+)
 from sarob_audit.errors import CheckpointError, ConfigError
 from sarob_audit.integrations.common import (
     check_input_width,
     check_widths,
     discrete_action_spec,
     env_spaces,
+    is_state_dict,
     linear_chain,
-    read_tensor_file,
+    read_weights_only,
     sequential_state,
 )
 from sarob_audit.integrations.wrapper import resolve_grid
+
+#: The layout of CleanRL's DDPG/TD3 actor: its linear layers in order, and its two buffers.
+ACTOR_LAYOUT = "CleanRL ddpg/td3_continuous_action.py (Actor)"
+_ACTOR_BUFFERS = ("action_scale", "action_bias")
 
 #: Known network prefixes: who writes them, and the activation those scripts use.
 KNOWN_PREFIXES: dict[str, tuple[str, Activation]] = {
@@ -66,6 +84,20 @@ class StateDictNetwork:
     """``(weight, bias)`` of each linear layer, first to last."""
     ignored: tuple[str, ...]
     """Keys of the file that are not part of the policy network."""
+    sources: tuple[str, ...] = ()
+    """Key stem of each layer (``"fc1"``) when the layers are named, not indexed."""
+    layout: str | None = None
+    """The script whose layout the keys follow, when known."""
+
+    @property
+    def key_mapping(self) -> dict[str, str]:
+        """Each source key and the checkpoint key it becomes."""
+        stems = self.sources or tuple(f"{self.prefix}{2 * j}" for j in range(len(self.layers)))
+        return {
+            f"{stem}.{p}": f"net.{2 * j}.{p}"
+            for j, stem in enumerate(stems)
+            for p in ("weight", "bias")
+        }
 
 
 def _prefixes(tensors: dict[str, torch.Tensor]) -> list[str]:
@@ -110,13 +142,68 @@ def find_network(
     return StateDictNetwork(prefix, tuple(sizes), tuple(layers), ignored)
 
 
-def _activation(prefix: str, activation: str | Activation | None, path: Path):
+def find_actor(tensors: dict[str, torch.Tensor], path: Path) -> StateDictNetwork:
+    """CleanRL's DDPG/TD3 actor: ``fc1, fc2, ..., fc_mu`` in order (the buffers are checked later)."""
+    stems = sorted(
+        {k.rsplit(".", 1)[0] for k in tensors if re.fullmatch(r"fc\d+\.(weight|bias)", k)},
+        key=lambda stem: int(stem[2:]),
+    )
+    stems.append("fc_mu")
+    extra = set(tensors) - {f"{s}.{p}" for s in stems for p in ("weight", "bias")}
+    if extra - set(_ACTOR_BUFFERS) or not all(b in tensors for b in _ACTOR_BUFFERS):
+        raise ConfigError(
+            f"{path.name}: fc_mu without exactly the fc1, fc2, ... layers and the action_scale "
+            f"and action_bias buffers of CleanRL's DDPG/TD3 actor (extra: {sorted(extra)})"
+        )
+    layers = []
+    for stem in stems:
+        w, b = tensors.get(f"{stem}.weight"), tensors.get(f"{stem}.bias")
+        if w is None or b is None or w.ndim != 2:
+            raise ConfigError(f"{path.name}: {stem} is not a linear layer with a bias")
+        layers.append((w, b))
+    sizes = check_widths(layers, path)
+    return StateDictNetwork("", tuple(sizes), tuple(layers), (), tuple(stems), ACTOR_LAYOUT)
+
+
+def _actor_action(tensors, action_space: gymnasium.spaces.Box, path: Path) -> ActionSpec:
+    """The tanh-squashed action of the actor, once its buffers match the environment's bounds."""
+    low = torch.as_tensor(action_space.low, dtype=torch.float64)
+    high = torch.as_tensor(action_space.high, dtype=torch.float64)
+    for name, want in (("action_scale", (high - low) / 2), ("action_bias", (high + low) / 2)):
+        got = tensors[name].detach().to(torch.float64).reshape(-1)
+        if got.shape != want.shape or not torch.allclose(got, want, rtol=1e-6, atol=1e-7):
+            raise ConfigError(
+                f"{path.name}: the actor's {name} is {got.tolist()} but the environment's action "
+                f"bounds {action_space.low.tolist()}..{action_space.high.tolist()} give "
+                f"{want.tolist()}: pass the --env the model was trained on"
+            )
+    return ActionSpec.continuous(action_space.low, action_space.high)
+
+
+def _read_state(raw: bytes, path: Path) -> tuple[dict[str, torch.Tensor], str | None]:
+    """The state dict of the file; for a tuple of them (CleanRL's DDPG/TD3), the first."""
+    state = read_weights_only(raw, path)
+    if is_state_dict(state):
+        return dict(state), None
+    if isinstance(state, (tuple, list)) and state and all(is_state_dict(d) for d in state):
+        return dict(
+            state[0]
+        ), f"the first of {len(state)} state dicts (the actor; critics left out)"
+    raise CheckpointError(
+        f"{path} is not a state dict of named tensors (nor a tuple of them, as CleanRL's DDPG "
+        "and TD3 save)"
+    )
+
+
+def _activation(prefix: str, layout, activation: str | Activation | None, path: Path):
     if activation is not None:
         try:
             return Activation(activation), "given by the caller (--activation)"
         except ValueError:
             names = ", ".join(a.value for a in Activation)
             raise ConfigError(f"unknown activation {activation!r}: use one of {names}") from None
+    if layout == ACTOR_LAYOUT:
+        return Activation.RELU, f"the relu of {ACTOR_LAYOUT}, whose layout the keys follow"
     if prefix in KNOWN_PREFIXES:
         script, act = KNOWN_PREFIXES[prefix]
         return act, f"the {act.value} of {script}, whose layout the keys follow"
@@ -156,28 +243,19 @@ def import_state_dict(
     if not path.is_file():
         raise CheckpointError(f"state dict not found: {path}")
     raw = path.read_bytes()
-    tensors = read_tensor_file(raw, path)
+    tensors, picked = _read_state(raw, path)
     grid = grid if grid is not None else resolve_grid(env_id)
     _, action_space = env_spaces(env_id, grid)
-    if not isinstance(action_space, gymnasium.spaces.Discrete):
-        raise ConfigError(
-            f"{env_id} has a {type(action_space).__name__} action space: the state-dict import "
-            "takes argmax policies on Discrete actions only (a clipped Gaussian mean cannot be "
-            "represented exactly)"
-        )
-    network = find_network(tensors, path, prefix)
+    actor = prefix is None and "fc_mu.weight" in tensors
+    network = find_actor(tensors, path) if actor else find_network(tensors, path, prefix)
+    action = _action_spec(env_id, action_space, network, tensors, path)
     check_input_width(network.sizes[0], grid, path.name)
     if hidden is not None and list(hidden) != list(network.sizes[1:-1]):
         raise ConfigError(
             f"{path.name}: --hidden is {list(hidden)} but the tensors have hidden widths "
             f"{list(network.sizes[1:-1])}"
         )
-    if network.sizes[-1] != action_space.n:
-        raise ConfigError(
-            f"{path.name}: the network has {network.sizes[-1]} outputs but the action space "
-            f"{action_space} needs {action_space.n}: pass the --env the model was trained on"
-        )
-    act, source = _activation(network.prefix, activation, path)
+    act, source = _activation(network.prefix, network.layout, activation, path)
     arch = mlp_arch(network.sizes, act)
     net = build_network(arch).to(torch.float32)  # float32 whatever the default dtype
     net.load_state_dict(sequential_state(list(network.layers)), strict=True)
@@ -186,25 +264,53 @@ def import_state_dict(
         "imported_from": "torch state dict",
         "source_file": path.name,
         "source_sha256": hashlib.sha256(raw).hexdigest(),
-        "layout": KNOWN_PREFIXES.get(network.prefix, ("given by the prefix",))[0],
+        "read": picked or "the file's state dict",
+        "layout": network.layout or KNOWN_PREFIXES.get(network.prefix, ("given by the prefix",))[0],
         "network_prefix": network.prefix,
-        "key_mapping": {
-            f"{network.prefix}{2 * j}.{p}": f"net.{2 * j}.{p}"
-            for j in range(len(network.layers))
-            for p in ("weight", "bias")
-        },
+        "key_mapping": network.key_mapping,
         "ignored_keys": list(network.ignored),
         "activation": act.value,
         "activation_source": source,
-        "action_rule": "argmax of the network outputs",
+        "action_rule": (
+            "argmax of the network outputs"
+            if action.is_discrete
+            else "low + (tanh(out) + 1) / 2 * (high - low) = tanh(fc_mu) * action_scale + "
+            "action_bias"
+        ),
         "observation_bounds": "not checked (a state dict records no observation space)",
     }
     policy = AbstractPolicy(
         grid,
         net.eval(),
-        discrete_action_spec(env_id, int(action_space.n)),
+        action,
         arch=arch,
         env_id=env_id,
         info=info,
     )
     return policy.eval()
+
+
+def _action_spec(env_id, action_space, network: StateDictNetwork, tensors, path) -> ActionSpec:
+    """Argmax actions on Discrete spaces; the actor's tanh-squashed action on a Box."""
+    width = network.sizes[-1]
+    if isinstance(action_space, gymnasium.spaces.Discrete) and network.layout != ACTOR_LAYOUT:
+        if width != action_space.n:
+            raise ConfigError(
+                f"{path.name}: the network has {width} outputs but the action space "
+                f"{action_space} needs {action_space.n}: pass the --env the model was trained on"
+            )
+        return discrete_action_spec(env_id, int(action_space.n))
+    if network.layout == ACTOR_LAYOUT and isinstance(action_space, gymnasium.spaces.Box):
+        if action_space.shape != (width,):
+            raise ConfigError(
+                f"{path.name}: the actor has {width} outputs but the action space "
+                f"{action_space} needs {action_space.shape}: pass the --env the model was "
+                "trained on"
+            )
+        return _actor_action(tensors, action_space, path)
+    raise ConfigError(
+        f"{path.name}: a {network.layout or 'Sequential'} network cannot act in {env_id}'s "
+        f"{type(action_space).__name__} action space: argmax networks need Discrete actions, "
+        "and on a Box only CleanRL's DDPG/TD3 actor (fc1, fc2, fc_mu) is imported (a clipped "
+        "Gaussian mean cannot be represented exactly)"
+    )

@@ -41,6 +41,23 @@ class QNetwork(nn.Module):
         return self.network(x)
 
 
+class Actor(nn.Module):
+    """CleanRL ddpg/td3_continuous_action.py's actor (narrower), with its two buffers."""
+
+    def __init__(self, n_in: int, low, high) -> None:
+        super().__init__()
+        self.fc1 = nn.Linear(n_in, 32)
+        self.fc2 = nn.Linear(32, 32)
+        self.fc_mu = nn.Linear(32, len(low))
+        low, high = np.asarray(low), np.asarray(high)
+        self.register_buffer("action_scale", torch.tensor((high - low) / 2.0, dtype=torch.float32))
+        self.register_buffer("action_bias", torch.tensor((high + low) / 2.0, dtype=torch.float32))
+
+    def forward(self, x):
+        x = torch.relu(self.fc2(torch.relu(self.fc1(x))))
+        return torch.tanh(self.fc_mu(x)) * self.action_scale + self.action_bias
+
+
 class Agent(nn.Module):
     """CleanRL ppo.py's agent: a Tanh critic and a Tanh actor of 64 units."""
 
@@ -136,7 +153,9 @@ def test_state_dict_refusals(tmp_path):
         q, r"--hidden is \[64, 64\] but the tensors have hidden widths \[120, 84\]", hidden=[64, 64]
     )
     refused(
-        q, "Box action space: the state-dict import takes argmax", env="MountainCarContinuous-v0"
+        q,
+        "a Sequential network cannot act in MountainCarContinuous-v0's Box action space",
+        env="MountainCarContinuous-v0",
     )
     refused(q, "has no linear layers under the prefix 'actor.'", prefix="actor")
     refused(q, "unknown activation 'swish'", activation="swish")
@@ -152,6 +171,9 @@ def test_state_dict_refusals(tmp_path):
     refused(evil, r"holds pickled Python objects \(exec\)", error=CheckpointError)
     assert not marker.exists()
     refused(tmp_path / "absent.pt", "state dict not found", error=CheckpointError)
+    listed = tmp_path / "listed.pt"
+    torch.save([1, 2], listed)
+    refused(listed, "not a state dict of named tensors .nor a tuple of them", error=CheckpointError)
 
 
 def test_cleanrl_options_are_refused_for_sb3(tmp_path):
@@ -167,3 +189,44 @@ def test_cleanrl_options_are_refused_for_sb3(tmp_path):
         tmp_path / "x.pt",
     )
     assert result.exit_code == 2 and "--hidden is for import cleanrl" in result.output
+
+
+def test_cleanrl_ddpg_actor_from_the_saved_tuple(tmp_path):
+    grid = default_grid("Pendulum-v1")
+    actor = Actor(2 * grid.n, [-2.0], [2.0])
+    torch.manual_seed(1)
+    with torch.no_grad():
+        for p in (actor.fc1.weight, actor.fc2.weight, actor.fc_mu.weight):
+            p.normal_(0.0, 1.0)
+    qf1 = nn.Sequential(nn.Linear(2 * grid.n + 1, 8), nn.ReLU(), nn.Linear(8, 1))
+    path = tmp_path / "ddpg.cleanrl_model"
+    torch.save((actor.state_dict(), qf1.state_dict()), path)  # as ddpg_continuous_action.py
+    out = tmp_path / "ddpg.pt"
+    result = run("import", "cleanrl", path, "--env", "Pendulum-v1", "--out", out)
+    assert result.exit_code == 0, result.output
+    assert "fc1.*, fc2.*, fc_mu.* -> net.{0,2,4}.*" in result.stdout
+    policy = load(out)
+    states = boundary_states(grid, np.random.default_rng(4), 500)
+    with torch.no_grad():
+        want = actor(torch.as_tensor(grid.features(grid.cell_index(states)))).numpy()
+    assert want.min() < -1.0 and want.max() > 1.0  # the comparison spans the action range
+    np.testing.assert_allclose(policy.act(states), want, rtol=0, atol=1e-6)
+    info = policy.info
+    assert info["read"] == "the first of 2 state dicts (the actor; critics left out)"
+    assert (
+        info["key_mapping"]["fc_mu.weight"] == "net.4.weight"
+        and policy.arch["activation"] == "relu"
+    )
+    assert not policy.action.is_discrete and policy.action.low == (-2.0,)
+
+
+def test_cleanrl_actor_refusals(tmp_path):
+    grid = default_grid("Pendulum-v1")
+    wrong = tmp_path / "wrong.pt"
+    torch.save(Actor(2 * grid.n, [-1.0], [1.0]).state_dict(), wrong)
+    with pytest.raises(
+        ConfigError, match=r"the actor's action_scale is \[1\.0\] but .* give \[2\.0\]"
+    ):
+        import_state_dict(wrong, "Pendulum-v1")
+    with pytest.raises(ConfigError, match="cannot act in MountainCar-v0's Discrete action space"):
+        import_state_dict(saved(Actor(4, [-1.0], [1.0]), tmp_path / "a.pt"), MC)
