@@ -223,14 +223,15 @@ def import_state_dict(
     activation: str | Activation | None = None,
     command: str | None = None,
 ) -> AbstractPolicy:
-    """Turn a torch ``state_dict`` of a discrete-action MLP into an :class:`AbstractPolicy`.
+    """Turn a torch ``state_dict`` of an MLP (or CleanRL's DDPG/TD3 actor) into a policy.
 
     Args:
         path: The ``torch.save`` file of the state dict (for CleanRL, ``*.cleanrl_model``).
         env_id: The gymnasium id it was trained on (gives the action space and default grid).
         grid: The abstraction grid of training; default ``default_grid(env_id)``.
         prefix: Key prefix of the policy network (``"network"``, ``"actor"``, ``""``); found
-            automatically when one network is present besides a critic.
+            automatically when one network is present besides a critic, or when the keys are
+            those of CleanRL's DDPG/TD3 actor (``fc1, fc2, fc_mu``).
         hidden: The hidden widths, checked against the tensors when given.
         activation: The activation between layers; default from a known layout.
         command: The command line to record in the provenance.
