@@ -22,9 +22,10 @@ import torch
 
 from sarob_audit import AbstractPolicy, Grid
 from sarob_audit.certify import certify, sweep
-from sarob_audit.certify.certificate import DEFAULT_CELL_BUDGET
 from sarob_audit.certify.maps import certificate_map
+from sarob_audit.certify.strategy import DEFAULT_CELL_BUDGET, CertifyOptions
 from sarob_audit.certify.sweep import cell_features_range
+from sarob_audit.core.threat import ThreatModel
 
 CLOCK = time.perf_counter
 
@@ -65,7 +66,9 @@ def bench_sweep_and_map(hidden, repeats) -> None:
     for _ in range(repeats):  # interleaved so drift hits both sides alike
         t_bare, _ = timed(lambda: bare_forward(policy, feats, batch))
         t_sweep, table = timed(lambda: sweep(policy))
-        t_map, _ = timed(lambda table=table: certificate_map(table, "inf"))
+        t_map, _ = timed(
+            lambda table=table: certificate_map(table, ThreatModel.build(table.grid, "inf"))
+        )
         sweep_ratio.append(t_bare / t_sweep)
         map_ratio.append(t_map / t_sweep)
     print(f"[sweep] grid {grid.describe()}, MLP hidden {hidden}, {repeats} interleaved repeats")
@@ -84,7 +87,9 @@ def bench_per_state(policy, table, n_states: int, n_literal: int, norm: str = "i
     grid = policy.grid
     rng = np.random.default_rng(0)
     states = rng.uniform(grid.low_array, grid.high_array, size=(n_states, grid.n))
-    t_ours, certs = timed(lambda: certify(policy, states, norm, table=table))
+    t_ours, certs = timed(
+        lambda: certify(policy, states, ThreatModel.build(grid, norm), table=table)
+    )
     idx = grid.unravel(np.arange(grid.n_cells))
     lo, hi = grid.cell_region(idx)
     flat = table.flat
@@ -119,7 +124,9 @@ def bench_local(n_states: int) -> None:
             policy.net[0].weight.mul_(scale)
         for norm in ("inf", "2", "1"):
             t, certs = timed(
-                lambda norm=norm, policy=policy: certify(policy, states, norm, strategy="local")
+                lambda norm=norm, policy=policy: certify(
+                    policy, states, ThreatModel.build(grid, norm), CertifyOptions("local")
+                )
             )
             print(
                 f"[local] 11-D grid {grid.n_cells:.2e} cells, MLP 64x64 (first layer x{scale:g}), {norm}: "

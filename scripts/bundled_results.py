@@ -25,6 +25,7 @@ import numpy as np
 
 from sarob_audit.certify.certificate import action_table, certify
 from sarob_audit.core.checkpoint import load
+from sarob_audit.core.threat import ThreatModel
 from sarob_audit.envs.rollout import collect_states
 from sarob_audit.errors import SarobError
 from sarob_audit.models import DEFAULT_MODEL, bundled_models
@@ -63,7 +64,7 @@ def measure(name: str, path: Path, episodes: int, seed: int) -> Measured:
     policy = load(path)
     table = action_table(policy)  # one sweep for the episodes and the certificates
     rollout = collect_states(policy, policy.env_id, episodes=episodes, seed=seed, table=table)
-    cert = certify(policy, rollout.states, "inf", table=table)
+    cert = certify(policy, rollout.states, ThreatModel.for_policy(policy, "inf"), table=table)
     tau = None if policy.action.is_discrete else policy.action.tau
     return Measured(
         name,

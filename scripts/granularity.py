@@ -36,6 +36,7 @@ from sarob_audit.certify.sweep import sweep
 from sarob_audit.core.checkpoint import load, save
 from sarob_audit.core.grid import Grid
 from sarob_audit.core.policy import AbstractPolicy
+from sarob_audit.core.threat import ThreatModel
 from sarob_audit.envs.defaults import default_grid, make_env
 from sarob_audit.envs.rollout import collect_states
 from sarob_audit.errors import SarobError, UsageError
@@ -133,8 +134,16 @@ def visited_certificates(
     roll = collect_states(
         policy, ENV_ID, episodes=episodes, seed=seed, max_steps=max_steps, table=table
     )
-    state = float(np.median(certify(policy, roll.states, Norm.INF, table=table).radius))
-    ranged = float(np.median(certify(policy, roll.states, Norm.INF, "range", table=table).radius))
+    state = float(
+        np.median(certify(policy, roll.states, ThreatModel.for_policy(policy), table=table).radius)
+    )
+    ranged = float(
+        np.median(
+            certify(
+                policy, roll.states, ThreatModel.for_policy(policy, Norm.INF, "range"), table=table
+            ).radius
+        )
+    )
     return state, ranged, len(roll.states)
 
 

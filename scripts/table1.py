@@ -38,6 +38,7 @@ from sarob_audit.certify.certificate import action_table, certify
 from sarob_audit.certify.norms import Norm
 from sarob_audit.core.checkpoint import load, policy_sha256
 from sarob_audit.core.policy import AbstractPolicy
+from sarob_audit.core.threat import ThreatModel
 from sarob_audit.envs.defaults import make_env
 from sarob_audit.envs.rollout import collect_states
 from sarob_audit.errors import ConsistencyError, SarobError, UsageError
@@ -297,12 +298,21 @@ def visited_certificates(
     roll = collect_states(
         policy, suite.env_id, episodes=episodes, seed=seed, max_steps=max_steps, table=table
     )
-    median = float(np.median(certify(policy, roll.states, Norm.INF, table=table).radius))
+    median = float(
+        np.median(certify(policy, roll.states, ThreatModel.for_policy(policy), table=table).radius)
+    )
     threat = None
     norm = Norm.parse(suite.norm or Norm.INF)
     if suite.weights is not None or norm is not Norm.INF:
         threat = float(
-            np.median(certify(policy, roll.states, norm, suite.weights, table=table).radius)
+            np.median(
+                certify(
+                    policy,
+                    roll.states,
+                    ThreatModel.for_policy(policy, norm, suite.weights),
+                    table=table,
+                ).radius
+            )
         )
     return median, threat, len(roll.states)
 

@@ -17,8 +17,11 @@ import numpy as np
 
 from sarob_audit.attacks.interface import ThreatModel
 from sarob_audit.certify.certificate import Strategy, certify
+from sarob_audit.certify.strategy import CertifyOptions
 from sarob_audit.certify.sweep import ActionTable
 from sarob_audit.core.policy import AbstractPolicy
+from sarob_audit.core.threat import Norm
+from sarob_audit.core.threat import ThreatModel as CoreThreat
 
 #: Violations kept in full per attack (all are counted).
 MAX_KEPT = 10
@@ -79,11 +82,12 @@ class ConsistencyResult:
 def certificate_radii(policy: AbstractPolicy, threat: ThreatModel, table: ActionTable | None):
     """``states (B, n) -> radius (B,)``: exact certificates with the run's threat model."""
     strategy = Strategy.GLOBAL if table is not None else Strategy.LOCAL
+    core = CoreThreat(
+        Norm.parse(threat.norm), tuple(float(v) for v in threat.weights), tau=threat.tau
+    )
 
     def radii(states: np.ndarray) -> np.ndarray:
-        certs = certify(
-            policy, states, threat.norm, threat.weights, strategy, table=table, tau=threat.tau
-        )
+        certs = certify(policy, states, core, CertifyOptions(strategy), table=table)
         return certs.radius
 
     return radii

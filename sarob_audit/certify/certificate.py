@@ -31,9 +31,9 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from sarob_audit.certify.norms import Norm, resolve_weights
+from sarob_audit.certify.norms import Norm
 from sarob_audit.certify.search import TableSearch, axis_distances, nearest_differing
-from sarob_audit.certify.strategy import DEFAULT_CELL_BUDGET, Strategy
+from sarob_audit.certify.strategy import CertifyOptions, Strategy
 from sarob_audit.certify.sweep import (
     MAX_SWEEP_CELLS,
     ActionTable,
@@ -42,6 +42,7 @@ from sarob_audit.certify.sweep import (
     threads_for,
 )
 from sarob_audit.core.policy import AbstractPolicy
+from sarob_audit.core.threat import ThreatModel
 from sarob_audit.errors import ConfigError
 from sarob_audit.progress import Progress, null_progress
 
@@ -53,14 +54,10 @@ AUTO_GLOBAL_LIMIT = 20_000_000
 class Certificates:
     """Certificates of a batch of states, all under one norm and weighting."""
 
-    norm: Norm
-    """The norm radii are measured in."""
-    weights: np.ndarray
-    """Per-dimension weights ``w``: ``||delta|| = ||delta / w||_p``."""
+    threat: ThreatModel
+    """Norm, weights and ``tau`` the radii are measured with (``tau`` is 0 for discrete policies)."""
     strategy: Strategy
     """The strategy that produced them (``global`` or ``local``, never ``auto``)."""
-    tau: float
-    """Continuous actions: tolerance of "same action" (0 for discrete policies)."""
     states: np.ndarray
     """The certified states ``(B, n)``."""
     cells: np.ndarray
@@ -87,6 +84,21 @@ class Certificates:
 
     def __len__(self) -> int:
         return len(self.radius)
+
+    @property
+    def norm(self) -> Norm:
+        """The norm radii are measured in."""
+        return self.threat.norm
+
+    @property
+    def weights(self) -> np.ndarray:
+        """Per-dimension weights ``w`` ``(n,)``: ``||delta|| = ||delta / w||_p``."""
+        return self.threat.w
+
+    @property
+    def tau(self) -> float:
+        """Continuous actions: tolerance of "same action" (0 for discrete policies)."""
+        return self.threat.tau
 
     @property
     def all_exact(self) -> bool:
@@ -167,13 +179,11 @@ def _witness(grid, states: np.ndarray, cells: np.ndarray) -> np.ndarray:
 def certify(
     policy: AbstractPolicy,
     states,
-    norm: Norm | str = Norm.INF,
-    weights=None,
-    strategy: Strategy | str = Strategy.AUTO,
+    threat: ThreatModel | None = None,
+    options: CertifyOptions | None = None,
     *,
     table: ActionTable | None = None,
-    tau: float | None = None,
-    cell_budget: int = DEFAULT_CELL_BUDGET,
+    executor=None,
     progress: Progress | None = None,
 ) -> Certificates:
     """Exact certificates of ``states`` under ``policy``.
@@ -181,50 +191,60 @@ def certify(
     Args:
         policy: the abstract policy.
         states: ``(B, n)`` array of states (clamped edges apply outside the grid).
-        norm: ``"inf"``, ``"2"`` or ``"1"`` (or a :class:`Norm`).
-        weights: ``None`` (1), ``"range"`` (``U - L``) or per-dimension positive numbers.
-        strategy: ``auto``, ``global`` or ``local``.
+        threat: norm, weights and ``tau``; default l_inf, unit weights and the policy's own
+            ``tau`` (:meth:`ThreatModel.for_policy`). For continuous actions ``threat.tau`` is
+            the tolerance of "same action"; discrete policies ignore it.
+        options: strategy (``auto``, ``global`` or ``local``) and the local cell budget.
         table: a precomputed action table to reuse (global strategy).
-        tau: continuous actions only: override the policy's tolerance.
-        cell_budget: local strategy: most cells evaluated per state.
+        executor: where the units of work run (default: this process).
         progress: optional progress reporter.
 
     Example:
         >>> from sarob_audit import Grid, AbstractPolicy
         >>> pol = AbstractPolicy.mlp(Grid([0, 0], [1, 1], 0.25), (8,), 2, seed=1)
-        >>> c = certify(pol, [[0.5, 0.5]], norm="inf")
+        >>> c = certify(pol, [[0.5, 0.5]], ThreatModel.build(pol.grid, "inf"))
         >>> bool(c.radius[0] >= 0) and c.strategy.value
         'global'
     """
     t0 = time.perf_counter()
     grid = policy.grid
-    norm = Norm.parse(norm)
-    if int(cell_budget) < 1:
-        raise ConfigError(f"the cell budget must be at least 1, got {cell_budget}")
-    strategy = Strategy.parse(strategy)
-    w = resolve_weights(weights, grid.low_array, grid.high_array)
+    options = options or CertifyOptions()
+    threat = _policy_threat(policy, threat)
     s = grid.check_states(states)
-    spec = policy.action if tau is None else policy.action.with_tau(tau)
+    spec = policy.action.with_tau(threat.tau)
     strategy = (
         Strategy.GLOBAL
-        if table is not None and strategy is Strategy.AUTO
-        else resolve_strategy(grid, strategy)
+        if table is not None and options.strategy is Strategy.AUTO
+        else resolve_strategy(grid, options.strategy)
     )
     progress = progress or null_progress()
     cells = grid.cell_index(s)
     sweep_s = earlier = 0.0  # the table's sweep; the part of it done before this call
+    budget = options.cell_budget
     if strategy is Strategy.GLOBAL:
         earlier = table.seconds if table is not None else 0.0
         table = action_table(policy, strategy, table, progress)
         sweep_s = table.seconds
-        job = _Job(grid, spec, norm, w, strategy, int(cell_budget), table.lookup, table)
+        job = _Job(grid, spec, threat, strategy, budget, table.lookup, table)
     else:
-        job = _Job(
-            grid, spec, norm, w, strategy, int(cell_budget), _few_threads(policy.cell_actions), None
-        )
+        job = _Job(grid, spec, threat, strategy, budget, _few_threads(policy.cell_actions), None)
     certs = _certify_states(job, s, cells, progress)
     total = time.perf_counter() - t0 + earlier  # a handed-in table's sweep counts too
     return replace(certs, seconds=total, sweep_seconds=sweep_s)
+
+
+def _policy_threat(policy, threat: ThreatModel | None) -> ThreatModel:
+    """``threat`` (default: :meth:`ThreatModel.for_policy`), with ``tau = 0`` for discrete
+    actions, checked against the policy's grid."""
+    if threat is None:
+        return ThreatModel.for_policy(policy)
+    if len(threat.weights) != policy.grid.n:
+        raise ConfigError(
+            f"the threat model has {len(threat.weights)} weights for a {policy.grid.n}-dimensional grid"
+        )
+    if policy.action.is_discrete and threat.tau != 0.0:
+        return replace(threat, tau=0.0)
+    return threat
 
 
 @dataclass(frozen=True)
@@ -233,12 +253,19 @@ class _Job:
 
     grid: object
     spec: object
-    norm: Norm
-    weights: np.ndarray
+    threat: ThreatModel
     strategy: Strategy
     budget: int
     cell_actions: object  # (M, n) cell indices -> actions
     table: ActionTable | None  # the swept table (global strategy)
+
+    @property
+    def norm(self) -> Norm:
+        return self.threat.norm
+
+    @property
+    def weights(self) -> np.ndarray:
+        return self.threat.w
 
     def search(self, state: np.ndarray, action: np.ndarray):
         """The nearest differing cell of one state, evaluating cells (budgeted local search)."""
@@ -296,10 +323,8 @@ def _certify_states(job: _Job, s, cells, progress) -> Certificates:
         witness[found] = _witness(job.grid, s[found], witness_cell[found])
         w_action[found] = job.cell_actions(witness_cell[found])
     return Certificates(
-        norm=norm,
-        weights=job.weights,
+        threat=job.threat,
         strategy=job.strategy,
-        tau=0.0 if spec.is_discrete else spec.tau,
         states=s,
         cells=cells,
         actions=actions,

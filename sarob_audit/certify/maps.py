@@ -29,8 +29,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage
 
-from sarob_audit.certify.norms import Norm, resolve_weights
 from sarob_audit.certify.sweep import ActionTable
+from sarob_audit.core.threat import Norm, ThreatModel
 from sarob_audit.errors import ConfigError
 
 
@@ -118,8 +118,9 @@ def distance_transform(
     return norm.root(np.transpose(values, np.argsort(order)))
 
 
-def certificate_map(table: ActionTable, norm: Norm | str = Norm.INF, weights=None) -> np.ndarray:
-    """Certificate of every cell centre, shaped like the grid (discrete actions).
+def certificate_map(table: ActionTable, threat: ThreatModel | None = None) -> np.ndarray:
+    """Certificate of every cell centre, shaped like the grid (discrete actions), measured with
+    ``threat``'s norm and weights (default l_inf, unit weights).
 
     >>> from sarob_audit import Grid, AbstractPolicy
     >>> from sarob_audit.certify import sweep
@@ -131,9 +132,9 @@ def certificate_map(table: ActionTable, norm: Norm | str = Norm.INF, weights=Non
         raise ConfigError(
             "the certificate map needs discrete actions; certify cell centres instead"
         )
-    norm = Norm.parse(norm)
     grid = table.grid
-    w = resolve_weights(weights, grid.low_array, grid.high_array)
+    threat = threat or ThreatModel.build(grid)
+    norm, w = threat.norm, threat.w
     labels = table.actions
     out = np.full(grid.shape, np.inf)
     present = np.unique(labels)

@@ -60,6 +60,8 @@ def certify(
     from sarob_audit.certify.document import certify_document
     from sarob_audit.certify.maps import action_regions
     from sarob_audit.certify.states import load_states, visited_states
+    from sarob_audit.certify.strategy import CertifyOptions
+    from sarob_audit.core.threat import ThreatModel
 
     eps_list = parse_floats(eps, "--eps", minimum=0.0)
     if top < 0:
@@ -76,12 +78,9 @@ def certify(
     certs = run_certify(
         policy,
         batch,
-        norm,
-        weights,
-        strategy,
+        ThreatModel.for_policy(policy, norm, weights, tau),
+        CertifyOptions(strategy, cell_budget),
         table=table,
-        tau=tau,
-        cell_budget=cell_budget,
         progress=progress,
     )
     regions = action_regions(table) if table is not None and policy.action.is_discrete else None

@@ -1,9 +1,10 @@
-"""The abstraction grid, the abstraction layer, abstract policies and their checkpoints."""
+"""The abstraction grid, the abstraction layer, abstract policies and their checkpoints.
 
-from sarob_audit.core.checkpoint import load, save, tensor_sha256
-from sarob_audit.core.grid import Grid
-from sarob_audit.core.layer import AbstractionLayer
-from sarob_audit.core.policy import AbstractPolicy, ActionKind, ActionSpec, Policy
+The names below are loaded on first use, so that importing a light module of this package
+(:mod:`.threat`) does not import torch.
+"""
+
+from sarob_audit.lazy import lazy_exports
 
 __all__ = [
     "AbstractPolicy",
@@ -16,3 +17,18 @@ __all__ = [
     "save",
     "tensor_sha256",
 ]
+
+#: Public name -> the module that defines it.
+_HOMES = {
+    "AbstractPolicy": "sarob_audit.core.policy",
+    "AbstractionLayer": "sarob_audit.core.layer",
+    "ActionKind": "sarob_audit.core.policy",
+    "ActionSpec": "sarob_audit.core.policy",
+    "Grid": "sarob_audit.core.grid",
+    "Policy": "sarob_audit.core.policy",
+    "load": "sarob_audit.core.checkpoint",
+    "save": "sarob_audit.core.checkpoint",
+    "tensor_sha256": "sarob_audit.core.checkpoint",
+}
+
+__getattr__, __dir__ = lazy_exports(globals(), _HOMES)

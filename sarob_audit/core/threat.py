@@ -168,6 +168,22 @@ class ThreatModel:
         w = choice.resolve(grid.low_array, grid.high_array)
         return cls(Norm.parse(norm), tuple(float(v) for v in w), choice.kind, float(tau))
 
+    @classmethod
+    def for_policy(
+        cls, policy, norm=Norm.INF, weights=None, tau: float | None = None
+    ) -> ThreatModel:
+        """:meth:`build` against ``policy.grid``, with ``tau`` read as a command line reads it.
+
+        Discrete actions always get ``tau = 0``; continuous actions get ``tau``, or the policy's
+        own tolerance when ``tau`` is ``None``.
+        """
+        spec = policy.action
+        if spec.is_discrete:
+            t = 0.0
+        else:
+            t = spec.tau if tau is None else float(tau)
+        return cls.build(policy.grid, norm, weights, t)
+
     @property
     def w(self) -> np.ndarray:
         """The weights as a float64 array ``(n,)``."""

@@ -18,19 +18,16 @@ from pathlib import Path
 
 import numpy as np
 
-from sarob_audit.certify.certificate import (
-    DEFAULT_CELL_BUDGET,
-    Strategy,
-    action_table,
-    certify,
-)
+from sarob_audit.certify.certificate import Strategy, action_table, certify
 from sarob_audit.certify.document import SCHEMA as CERTIFY_SCHEMA
 from sarob_audit.certify.document import SCHEMA_VERSION as CERTIFY_VERSION
 from sarob_audit.certify.document import certify_document
 from sarob_audit.certify.norms import Norm
 from sarob_audit.certify.states import visited_states
+from sarob_audit.certify.strategy import DEFAULT_CELL_BUDGET, CertifyOptions
 from sarob_audit.certify.sweep import ActionTable
 from sarob_audit.core.policy import AbstractPolicy
+from sarob_audit.core.threat import ThreatModel
 from sarob_audit.errors import ConfigError
 from sarob_audit.progress import Progress, null_progress
 from sarob_audit.reports import assemble
@@ -119,12 +116,9 @@ def run_certification(
     certs = certify(
         policy,
         states,
-        config.norm,
-        config.weights,
-        config.strategy,
+        ThreatModel.for_policy(policy, config.norm, config.weights, config.tau),
+        CertifyOptions(config.strategy, config.cell_budget),
         table=table,
-        tau=config.tau,
-        cell_budget=config.cell_budget,
         progress=progress,
     )
     doc = certify_document(

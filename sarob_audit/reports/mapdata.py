@@ -19,6 +19,7 @@ from sarob_audit.certify.maps import action_regions, certificate_map
 from sarob_audit.certify.norms import Norm
 from sarob_audit.certify.sweep import ActionTable
 from sarob_audit.core.policy import AbstractPolicy
+from sarob_audit.core.threat import ThreatModel
 from sarob_audit.errors import ConfigError
 from sarob_audit.reports.assemble import state_labels
 from sarob_audit.reports.model import BallView, FixedDim, Maps, MapSlice, Note, Region
@@ -86,18 +87,23 @@ def _plane_cells(grid, cell: np.ndarray, dims: tuple[int, int]) -> np.ndarray:
     return cells
 
 
+def _threat(norm, weights: np.ndarray, tau: float | None) -> ThreatModel:
+    """The document's threat model (``tau`` is ``None`` for discrete actions)."""
+    return ThreatModel(Norm.parse(norm), tuple(float(v) for v in weights), tau=tau or 0.0)
+
+
 def _slice_certificates(policy, table, grid, cell, dims, norm, weights, tau) -> np.ndarray | None:
     cells = _plane_cells(grid, cell, dims)
     if len(cells) > SLICE_CERTIFY_CELLS:
         return None
-    certs = certify(policy, grid.cell_centre(cells), norm, weights, table=table, tau=tau)
+    certs = certify(policy, grid.cell_centre(cells), _threat(norm, weights, tau), table=table)
     return certs.radius.reshape(grid.shape[dims[0]], grid.shape[dims[1]])
 
 
 def _ball(policy, table, row: dict, dims, weights, tau) -> BallView:
     state = np.array([from_json_number(v) for v in row["state"]])
-    inf = certify(policy, state[None, :], Norm.INF, weights, table=table, tau=tau)
-    l2 = certify(policy, state[None, :], Norm.L2, weights, table=table, tau=tau)
+    inf = certify(policy, state[None, :], _threat(Norm.INF, weights, tau), table=table)
+    l2 = certify(policy, state[None, :], _threat(Norm.L2, weights, tau), table=table)
 
     def witness(c):
         return tuple(float(v) for v in c.witness[0]) if c.has_witness[0] else None
@@ -155,7 +161,7 @@ def build_maps(
 
     discrete = policy.action.is_discrete
     whole = (
-        certificate_map(table, norm, weights)
+        certificate_map(table, _threat(norm, weights, tau))
         if discrete and grid.n_cells <= WHOLE_MAP_CELLS
         else None
     )

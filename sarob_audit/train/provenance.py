@@ -17,8 +17,8 @@ import numpy as np
 import torch
 
 from sarob_audit.certify.certificate import certify
-from sarob_audit.certify.norms import Norm
 from sarob_audit.core.policy import AbstractPolicy
+from sarob_audit.core.threat import Norm, ThreatModel
 from sarob_audit.serialize import library_versions
 from sarob_audit.train.common import TrainResult
 
@@ -45,7 +45,7 @@ def evaluate(policy: AbstractPolicy, env_id: str, *, episodes: int = 20, seed: i
     from sarob_audit.envs.rollout import collect_states
 
     roll = collect_states(policy, env_id, episodes=episodes, seed=seed)
-    certs = certify(policy, roll.states, Norm.INF)
+    certs = certify(policy, roll.states, ThreatModel.for_policy(policy, Norm.INF))
     radius = certs.radius
     return {
         "episodes": episodes,

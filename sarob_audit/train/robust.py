@@ -56,9 +56,10 @@ import numpy as np
 import torch
 
 from sarob_audit.certify.certificate import Strategy, certify
-from sarob_audit.certify.norms import Norm, resolve_weights
+from sarob_audit.certify.strategy import CertifyOptions
 from sarob_audit.certify.sweep import ActionTable, sweep
 from sarob_audit.core.policy import AbstractPolicy, ActionSpec
+from sarob_audit.core.threat import ThreatModel
 from sarob_audit.errors import ConfigError
 from sarob_audit.train.settings import RobustConfig
 
@@ -134,8 +135,8 @@ class CertificateGuide:
         self.policy = policy
         self.config = config.validate()
         grid = policy.grid
-        self.norm = Norm.parse(config.norm)
-        self.weights = resolve_weights(config.weights, grid.low_array, grid.high_array)
+        self.threat = ThreatModel.for_policy(policy, config.norm, config.weights)
+        self.norm, self.weights = self.threat.norm, self.threat.w
         g = grid.granularity_array
         reach = np.floor(config.target_radius * self.weights / g).astype(np.int64) + 1
         reach = np.minimum(reach, np.asarray(grid.shape) - 1)  # (n,)
@@ -306,7 +307,7 @@ class CertificateGuide:
         """Exact ``eps_bar`` of ``states`` under the current network (for logging Eq. 6)."""
         table = sweep(self.policy) if self.uses_table else None
         strategy = Strategy.GLOBAL if table is not None else Strategy.LOCAL
-        certs = certify(self.policy, states, self.norm, self.weights, strategy, table=table)
+        certs = certify(self.policy, states, self.threat, CertifyOptions(strategy), table=table)
         return certs.radius
 
 

@@ -11,6 +11,7 @@ from sarob_audit.attacks.interface import AttackContext, ThreatModel
 from sarob_audit.attacks.pgd import PGDAttack
 from sarob_audit.certify import certify, sweep
 from sarob_audit.certify.norms import Norm
+from sarob_audit.core.threat import ThreatModel as CoreThreat
 
 
 def _states(policy, count=400, seed=0):
@@ -46,7 +47,7 @@ def test_pgd_with_bpda_changes_actions_where_the_certificate_is_below_eps(bumpy)
     eps = 0.05
     ctx = _ctx(bumpy)
     s = _states(bumpy)
-    radius = certify(bumpy, s, "inf", table=ctx.table).radius
+    radius = certify(bumpy, s, CoreThreat.for_policy(bumpy, "inf"), table=ctx.table).radius
     weak = radius < eps / 2  # comfortably inside the budget
     assert weak.sum() > 50
     clean = ctx.actions(s[weak])
@@ -68,7 +69,7 @@ def test_pgd_never_changes_an_action_inside_the_certificate(bumpy):
     eps = 0.05
     ctx = _ctx(bumpy)
     s = _states(bumpy)
-    radius = certify(bumpy, s, "inf", table=ctx.table).radius
+    radius = certify(bumpy, s, CoreThreat.for_policy(bumpy, "inf"), table=ctx.table).radius
     safe = radius > eps
     attack = PGDAttack(parse("pgd", f"eps={eps},steps=20,restarts=2")[0].config, ctx)
     clean = ctx.actions(s[safe])

@@ -11,6 +11,7 @@ from sarob_audit.attacks.interface import AttackContext, ThreatModel
 from sarob_audit.attacks.pgd import PGDAttack
 from sarob_audit.certify import certify, sweep
 from sarob_audit.certify.norms import Norm
+from sarob_audit.core.threat import ThreatModel as CoreThreat
 
 WEIGHTS = np.array([1.0, 0.5])
 
@@ -58,7 +59,9 @@ def test_cell_attack_changes_the_action_exactly_where_the_certificate_allows(bum
     eps = 0.04
     ctx = _ctx(bumpy, norm)
     states = np.random.default_rng(2).uniform(0, 1, size=(300, 2))
-    radius = certify(bumpy, states, norm, WEIGHTS, table=ctx.table).radius
+    radius = certify(
+        bumpy, states, CoreThreat.for_policy(bumpy, norm, WEIGHTS), table=ctx.table
+    ).radius
     clean = ctx.actions(states)
     attack = CellAttack(parse("cell", f"eps={eps}")[0].config, ctx, "cell")
     changed = ctx.actions(attack.perturb(states, clean, None).states) != clean

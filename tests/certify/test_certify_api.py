@@ -9,6 +9,8 @@ import torch
 import sarob_audit
 from sarob_audit import AbstractPolicy, ActionSpec, Grid
 from sarob_audit.certify import Norm, certify, sweep
+from sarob_audit.certify.strategy import CertifyOptions
+from sarob_audit.core.threat import ThreatModel
 from sarob_audit.errors import ConfigError
 
 
@@ -22,8 +24,8 @@ def test_top_level_names_are_the_functions():
     table = sarob_audit.sweep(pol)
     assert sarob_audit.sweep is sweep
     assert np.array_equal(table.actions, sweep(pol).actions)
-    got = sarob_audit.certify(pol, states, "2", table=table)
-    want = certify(pol, states, "2", table=table)
+    got = sarob_audit.certify(pol, states, ThreatModel.for_policy(pol, "2"), table=table)
+    want = certify(pol, states, ThreatModel.for_policy(pol, "2"), table=table)
     assert np.array_equal(got.radius, want.radius) and np.array_equal(
         got.witness_cell, want.witness_cell
     )
@@ -37,12 +39,13 @@ def test_top_level_names_are_the_functions():
 
 def test_cell_budget_must_be_positive():
     with pytest.raises(ConfigError, match="cell budget must be at least 1, got 0"):
-        certify(_policy(), [[0.5, 0.5]], strategy="local", cell_budget=0)
+        certify(_policy(), [[0.5, 0.5]], None, CertifyOptions("local", cell_budget=0))
 
 
 def test_unknown_norm():
     with pytest.raises(ConfigError, match="unknown norm '3': use inf, 2 or 1"):
-        certify(_policy(), [[0.5, 0.5]], norm="3")
+        pol = _policy()
+        certify(pol, [[0.5, 0.5]], ThreatModel.for_policy(pol, norm="3"))
     with pytest.raises(ConfigError, match="unknown norm"):
         Norm.parse("max")
 
@@ -53,13 +56,13 @@ def test_seconds_include_the_sweep_of_a_handed_in_table():
     certs = certify(pol, [[0.5, 0.5]], table=table)
     assert certs.sweep_seconds == table.seconds > 0
     assert certs.seconds >= certs.sweep_seconds
-    own = certify(pol, [[0.5, 0.5]], strategy="global")
+    own = certify(pol, [[0.5, 0.5]], options=CertifyOptions("global"))
     assert 0 < own.sweep_seconds <= own.seconds
-    local = certify(pol, [[0.5, 0.5]], strategy="local")
+    local = certify(pol, [[0.5, 0.5]], options=CertifyOptions("local"))
     assert local.sweep_seconds == 0 and local.seconds > 0
     # The local strategy does not use a handed-in table, so its sweep is not counted.
     slow = dataclasses.replace(table, seconds=1000.0)  # a sweep that took 1000 s
-    unused = certify(pol, [[0.5, 0.5]], strategy="local", table=slow)
+    unused = certify(pol, [[0.5, 0.5]], options=CertifyOptions("local"), table=slow)
     assert unused.sweep_seconds == 0 and 0 < unused.seconds < 1000.0
 
 

@@ -8,6 +8,8 @@ from hypothesis import strategies as st
 from fakes import random_policy, threshold_policy
 from sarob_audit.certify import certify, sweep
 from sarob_audit.certify.norms import Norm
+from sarob_audit.certify.strategy import CertifyOptions
+from sarob_audit.core.threat import ThreatModel
 
 NORMS = ["inf", "2", "1"]
 
@@ -52,13 +54,19 @@ def assert_radii_equal(got, want):
 
 def test_hand_checked_case(hand_policy):
     # action 0 iff x >= 0.75; states and their distances to the other region are by hand
-    c = certify(hand_policy, [[0.3, 0.6], [0.9, 0.1], [0.75, 0.2], [5.0, -3.0]], "inf")
+    c = certify(
+        hand_policy,
+        [[0.3, 0.6], [0.9, 0.1], [0.75, 0.2], [5.0, -3.0]],
+        ThreatModel.for_policy(hand_policy, "inf"),
+    )
     assert c.actions.tolist() == [1, 0, 0, 0]
     assert np.allclose(c.radius, [0.45, 0.15, 0.0, 4.25])
     assert c.witness[0].tolist() == [0.75, 0.6]
     assert c.witness[1].tolist() == [np.nextafter(0.75, -np.inf), 0.1]
     assert c.witness_action.tolist() == [0, 1, 1, 1]
-    weighted = certify(hand_policy, [[0.3, 0.5]], "2", weights=[0.5, 1.0])
+    weighted = certify(
+        hand_policy, [[0.3, 0.5]], ThreatModel.for_policy(hand_policy, "2", weights=[0.5, 1.0])
+    )
     assert np.isclose(weighted.radius[0], 0.9)
 
 
@@ -66,7 +74,7 @@ def test_single_action_everywhere_is_infinite():
     pol = threshold_policy()
     with __import__("torch").no_grad():
         pol.net[0].bias[1] = -5.0  # Q1 below Q0 everywhere
-    c = certify(pol, [[0.1, 0.1]], "2")
+    c = certify(pol, [[0.1, 0.1]], ThreatModel.for_policy(pol, "2"))
     assert np.isinf(c.radius[0]) and not c.has_witness[0]
 
 
@@ -82,7 +90,11 @@ def test_global_and_local_equal_brute_force(n, norm):
         table = sweep(policy)
         for strategy in ("global", "local"):
             got = certify(
-                policy, states, norm, w, strategy, table=table if strategy == "global" else None
+                policy,
+                states,
+                ThreatModel.for_policy(policy, norm, w),
+                CertifyOptions(strategy),
+                table=table if strategy == "global" else None,
             )
             assert got.strategy.value == strategy and got.all_exact
             assert_radii_equal(got.radius, want)
@@ -92,7 +104,7 @@ def test_range_weights_measure_fractions_of_each_dimension():
     policy = random_policy(3, seed=7)
     grid = policy.grid
     states = np.random.default_rng(0).uniform(grid.low_array, grid.high_array, size=(10, 3))
-    frac = certify(policy, states, "inf", weights="range")
+    frac = certify(policy, states, ThreatModel.for_policy(policy, "inf", weights="range"))
     want = [brute_force(policy, s, "inf", grid.high_array - grid.low_array) for s in states]
     assert_radii_equal(frac.radius, np.array(want))
 
@@ -136,7 +148,9 @@ def test_sound_and_tight_property(n, seed, norm, strategy):
     grid = policy.grid
     w = rng.uniform(0.5, 2.0, size=n)
     state = interesting_states(policy, rng, 1)[rng.integers(0, 1 + 3 * 3 * n)]
-    c = certify(policy, state[None], norm, w, strategy)
+    c = certify(
+        policy, state[None], ThreatModel.for_policy(policy, norm, w), CertifyOptions(strategy)
+    )
     nrm, r, a = Norm.parse(norm), c.radius[0], c.actions[0]
     want = brute_force(policy, state, norm, w)
     assert np.isinf(r) == np.isinf(want)

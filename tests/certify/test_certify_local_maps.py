@@ -8,6 +8,8 @@ from fakes import random_policy, threshold_policy
 from sarob_audit import AbstractPolicy, Grid
 from sarob_audit.certify import certify, sweep
 from sarob_audit.certify.maps import action_regions, certificate_map
+from sarob_audit.certify.strategy import CertifyOptions
+from sarob_audit.core.threat import ThreatModel
 from sarob_audit.errors import ConfigError, GridTooLargeError
 
 
@@ -16,8 +18,10 @@ def test_local_budget_gives_sound_lower_bound_marked_not_exact():
     states = np.random.default_rng(0).uniform(
         policy.grid.low_array, policy.grid.high_array, (30, 4)
     )
-    exact = certify(policy, states, "inf", strategy="global")
-    capped = certify(policy, states, "inf", strategy="local", cell_budget=3)
+    exact = certify(policy, states, ThreatModel.for_policy(policy, "inf"), CertifyOptions("global"))
+    capped = certify(
+        policy, states, ThreatModel.for_policy(policy, "inf"), CertifyOptions("local", 3)
+    )
     assert not capped.all_exact
     assert np.all(capped.radius <= exact.radius)
     assert np.all(capped.cells_evaluated <= 3)
@@ -49,7 +53,7 @@ def test_too_large_to_sweep_says_how_large_and_what_to_do():
     with pytest.raises(
         GridTooLargeError, match=r"grid has 1\.76e\+13 cells .*use --strategy local"
     ):
-        certify(policy, np.zeros((1, 11)), strategy="global")
+        certify(policy, np.zeros((1, 11)), options=CertifyOptions("global"))
 
 
 @pytest.mark.parametrize("norm", ["inf", "2", "1"])
@@ -58,7 +62,9 @@ def test_local_is_exact_on_an_11_dimensional_grid_without_a_table(norm):
     rng = np.random.default_rng(2)
     states = rng.uniform(-1, 1, size=(6, 11))
     states[:, 0] = [0.07, 0.1, 0.124, 0.125, 0.15, 0.18]  # within half a cell of the flip
-    c = certify(policy, states, norm)  # auto picks local for a grid this large
+    c = certify(
+        policy, states, ThreatModel.for_policy(policy, norm)
+    )  # auto picks local for a grid this large
     assert c.strategy.value == "local" and c.all_exact
     assert np.allclose(c.radius, np.abs(states[:, 0] - 0.125), rtol=1e-9, atol=0)
     assert np.all(policy.act(c.witness) != c.actions)
@@ -75,14 +81,14 @@ def test_certificate_map_equals_certificates_of_cell_centres(norm, unit_weights)
         rng = np.random.default_rng(seed)
         w = np.ones(grid.n) if unit_weights else rng.uniform(0.5, 2.0, size=grid.n)
         centres = grid.cell_centre(grid.unravel(np.arange(grid.n_cells)))
-        want = certify(policy, centres, norm, w, table=table).radius
-        got = certificate_map(table, norm, w).reshape(-1)
+        want = certify(policy, centres, ThreatModel.for_policy(policy, norm, w), table=table).radius
+        got = certificate_map(table, ThreatModel.build(table.grid, norm, w)).reshape(-1)
         assert np.all((np.isinf(got) & np.isinf(want)) | np.isclose(got, want, rtol=1e-9))
 
 
 def test_certificate_map_by_hand():
     table = sweep(threshold_policy())  # action 0 only in the last column (x >= 0.75)
-    m = certificate_map(table, "inf")
+    m = certificate_map(table, ThreatModel.build(table.grid, "inf"))
     assert np.allclose(m, np.array([0.625, 0.375, 0.125, 0.125])[:, None])  # rows are x
 
 
@@ -96,7 +102,7 @@ def test_certificate_map_stripe_needs_the_shift_equal_to_the_bound(norm):
     actions = np.zeros((4, 4), dtype=np.int8)
     actions[:, 2:] = 1
     table = ActionTable(grid, threshold_policy().action, actions, 0.0)
-    m = certificate_map(table, norm)
+    m = certificate_map(table, ThreatModel.build(table.grid, norm))
     assert np.allclose(m, np.array([1.5, 0.5, 0.5, 1.5])[None, :])
 
 

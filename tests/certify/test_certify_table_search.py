@@ -14,6 +14,8 @@ import sarob_audit.certify.search as search
 from fakes import random_policy
 from sarob_audit import AbstractPolicy, ActionSpec, Grid
 from sarob_audit.certify import certify, sweep
+from sarob_audit.certify.strategy import CertifyOptions
+from sarob_audit.core.threat import ThreatModel
 
 NORMS = ["inf", "2", "1"]
 
@@ -57,7 +59,13 @@ def enumerate_nearest(grid, cell_actions, differs, state, norm: str, w):
 def assert_same_as_enumeration(policy, table, states, norm, w, spec=None):
     spec = spec or policy.action
     tau = None if spec.is_discrete else spec.tau
-    got = certify(policy, states, norm, w, "global", table=table, tau=tau)
+    got = certify(
+        policy,
+        states,
+        ThreatModel.for_policy(policy, norm, w, tau),
+        CertifyOptions("global"),
+        table=table,
+    )
     flat = table.flat
     for k, s in enumerate(states):
         own = got.actions[k]
@@ -128,7 +136,9 @@ def test_no_differing_cell_anywhere_is_infinite():
     with torch.no_grad():
         policy.net[-1].weight.zero_()
         policy.net[-1].bias.copy_(torch.tensor([1.0, 0.0]))  # action 0 everywhere
-    got = certify(policy, [[0.1, 0.2], [3.0, -1.0]], "2", table=sweep(policy))
+    got = certify(
+        policy, [[0.1, 0.2], [3.0, -1.0]], ThreatModel.for_policy(policy, "2"), table=sweep(policy)
+    )
     assert np.isinf(got.radius).all() and not got.has_witness.any()
 
 

@@ -10,6 +10,7 @@ from typer.testing import CliRunner
 from sarob_audit import AbstractPolicy, Grid, load, save
 from sarob_audit.certify import certify
 from sarob_audit.cli.app import app
+from sarob_audit.core.threat import ThreatModel
 
 runner = CliRunner()
 
@@ -44,7 +45,8 @@ def test_certify_json_matches_library(saved_model, tmp_path):
     assert result.exit_code == 0, result.output
     doc = json.loads(result.stdout)
     assert doc["schema"] == "sarob-audit/certify" and doc["schema_version"] == 1
-    want = certify(load(saved_model), states, "inf")
+    policy = load(saved_model)
+    want = certify(policy, states, ThreatModel.for_policy(policy, "inf"))
     got = np.array([float(r) for r in doc["per_state"]["radius"]])
     assert np.array_equal(got, want.radius)
     assert doc["summary"]["certified"][1] == {

@@ -14,6 +14,7 @@ from sarob_audit import AbstractPolicy, ActionSpec, Grid
 from sarob_audit.certify import certify, sweep
 from sarob_audit.certify.document import certify_document
 from sarob_audit.certify.maps import action_regions, certificate_map
+from sarob_audit.core.threat import ThreatModel
 from sarob_audit.errors import ConfigError
 from sarob_audit.reports import figures
 from sarob_audit.reports.build import normalise
@@ -21,7 +22,7 @@ from sarob_audit.reports.mapdata import build_maps, choose_dims
 
 
 def document(policy, states, norm="inf", weights=None):
-    certs = certify(policy, states, norm, weights)
+    certs = certify(policy, states, ThreatModel.for_policy(policy, norm, weights))
     source = {"kind": "file", "path": "states.npy"}
     return normalise(
         certify_document(policy, certs, eps=[0.05], source=source, weights_option=weights)
@@ -44,7 +45,7 @@ def test_three_dims_get_slices_through_the_smallest_certificate_states(cube):
     maps, notes = build_maps(policy, table, doc, slices=3)
     dims, _ = choose_dims(doc, 3, np.array([1.2, 1.0, 0.8]))
     assert 1 <= len(maps.slices) <= 3
-    whole = certificate_map(table, "inf", "range")
+    whole = certificate_map(table, ThreatModel.build(table.grid, "inf", "range"))
     labels = action_regions(table).labels
     rows = {r["index"]: r for r in doc["smallest"]}
     for s in maps.slices:
@@ -103,8 +104,13 @@ def test_ball_radii_are_the_certify_radii(cube):
     maps, _ = build_maps(policy, table, doc)
     b = maps.ball
     state = np.array(b.state)[None, :]
-    assert b.radius_inf == certify(policy, state, "inf", "range").radius[0]
-    assert b.radius_2 == certify(policy, state, "2", "range").radius[0]
+    assert (
+        b.radius_inf
+        == certify(policy, state, ThreatModel.for_policy(policy, "inf", "range")).radius[0]
+    )
+    assert (
+        b.radius_2 == certify(policy, state, ThreatModel.for_policy(policy, "2", "range")).radius[0]
+    )
     assert b.index == next(r["index"] for r in doc["smallest"] if r["witness"] is not None)
     assert b.radius_inf == float(doc["smallest"][0]["radius"])
 
@@ -127,7 +133,9 @@ def test_continuous_policy_certifies_the_cell_centres(hand_policy):
     maps, notes = build_maps(policy, table, doc)
     (s,) = maps.slices
     centres = policy.grid.cell_centre(policy.grid.unravel(np.arange(64)))
-    want = certify(policy, centres, "inf", table=table).radius.reshape(8, 8)
+    want = certify(
+        policy, centres, ThreatModel.for_policy(policy, "inf"), table=table
+    ).radius.reshape(8, 8)
     assert np.array_equal(s.certificates, want)
     assert s.regions is None and maps.region_count == 0
     assert np.array_equal(s.actions, table.actions[..., 0])

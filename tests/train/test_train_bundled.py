@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from sarob_audit import load
+from sarob_audit.core.threat import ThreatModel
 from sarob_audit.models import DEFAULT_MODEL, bundled_models
 
 SCRIPT = Path(__file__).resolve().parents[2] / "scripts" / "train_bundled.sh"
@@ -79,7 +80,9 @@ def test_recorded_evaluation_is_what_the_current_code_measures(name):
     roll = collect_states(
         policy, policy.env_id, episodes=recorded["episodes"], seed=recorded["seed"], table=table
     )
-    radius = certify(policy, roll.states, recorded["norm"], table=table).radius
+    radius = certify(
+        policy, roll.states, ThreatModel.for_policy(policy, recorded["norm"]), table=table
+    ).radius
     exact = policy.action.is_discrete
     rel_return = 1e-12 if exact else CROSS_MACHINE["return"]
     rel_cert = 1e-12 if exact else CROSS_MACHINE["certificate"]

@@ -9,6 +9,7 @@ from fakes import random_policy
 from sarob_audit import AbstractPolicy, ActionSpec, Grid
 from sarob_audit.certify import certify, sweep
 from sarob_audit.certify.norms import Norm, box_distance, resolve_weights
+from sarob_audit.core.threat import ThreatModel
 from sarob_audit.errors import ConfigError
 from sarob_audit.train import robust as robust_mod
 from sarob_audit.train.robust import (
@@ -69,7 +70,7 @@ def test_targets_match_brute_force(norm, weights, radius, use_table, monkeypatch
     states = _states(grid, 300, seed=1)
     got = guide.targets(states)
     brute = _brute_pairs(policy, states, norm, weights, radius)
-    exact = certify(policy, states, norm, weights).radius
+    exact = certify(policy, states, ThreatModel.for_policy(policy, norm, weights)).radius
     assert any(brute), "the fake policy should have pairs to find"
     for i, pairs in enumerate(brute):
         mine = got.rows == i
@@ -209,7 +210,9 @@ def test_minimising_the_surrogate_raises_certificates():
     cfg = RobustConfig(k=0.0, target_radius=radius, margin=0.2, weights="range")
     guide = CertificateGuide(policy, cfg)
     states = _states(grid, 64, seed=5)
-    before = certify(policy, states, weights="range", table=sweep(policy)).radius
+    before = certify(
+        policy, states, ThreatModel.for_policy(policy, weights="range"), table=sweep(policy)
+    ).radius
     assert np.mean(before < radius) > 0.15
     opt = torch.optim.Adam(policy.net.parameters(), lr=1e-2)
     for _ in range(300):
@@ -224,7 +227,9 @@ def test_minimising_the_surrogate_raises_certificates():
         opt.zero_grad()
         loss.backward()
         opt.step()
-    after = certify(policy, states, weights="range", table=sweep(policy)).radius
+    after = certify(
+        policy, states, ThreatModel.for_policy(policy, weights="range"), table=sweep(policy)
+    ).radius
     assert np.mean(after < radius) < 0.5 * np.mean(before < radius)
     assert np.median(after) >= np.median(before)
 
