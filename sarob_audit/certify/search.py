@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sarob_audit.certify.norms import Norm
+from sarob_audit.certify.norms import Norm, axis_gap
 from sarob_audit.certify.sweep import ActionTable
 from sarob_audit.core.grid import Grid
 from sarob_audit.core.policy import ActionSpec
@@ -49,16 +49,16 @@ class SearchOutcome:
     """Number of cells whose action was looked up or computed."""
 
 
-def axis_distances(grid: Grid, state: np.ndarray, weights: np.ndarray) -> list[np.ndarray]:
-    """``D_i[j]``: weighted distance from ``state[i]`` to each cell interval of dimension ``i``."""
-    out = []
-    for i, e in enumerate(grid.edges):
-        lo = e[:-1].copy()
-        hi = e[1:].copy()
-        lo[0], hi[-1] = -np.inf, np.inf  # edge cells are unbounded outwards
-        s = state[i]
-        out.append(np.maximum(0.0, np.maximum(lo - s, s - hi)) / weights[i])
-    return out
+def axis_distances(grid: Grid, states: np.ndarray, weights: np.ndarray) -> list[np.ndarray]:
+    """``D_i[j]``: weighted distance from ``s_i`` to each cell interval of dimension ``i``.
+
+    One state ``(n,)`` gives ``(K_i,)`` per dimension; states ``(B, n)`` give ``(B, K_i)``.
+    Edge intervals are unbounded outwards (:attr:`Grid.intervals`).
+    """
+    s = np.asarray(states)
+    return [
+        axis_gap(s[..., i, None], lo, hi, weights[i]) for i, (lo, hi) in enumerate(grid.intervals)
+    ]
 
 
 def _ball(parts: list[np.ndarray], norm: Norm, rho: float, cap: int):
@@ -223,9 +223,6 @@ class TableSearch:
         self.cells = np.prod(
             np.minimum(self.size, self.shape - start), axis=1
         )  # real cells per block
-        # Intervals of each dimension with the edge cells unbounded outwards.
-        self.lo = [np.concatenate([[-np.inf], e[1:-1]]) for e in grid.edges]
-        self.hi = [np.concatenate([e[1:-1], [np.inf]]) for e in grid.edges]
         self.actions = table.actions.reshape(grid.n_cells, *table.actions.shape[grid.n :])
         self._summarise()
 
@@ -276,21 +273,15 @@ class TableSearch:
         only = ((-below > tau) | (-above > tau)).any(axis=-1)  # every cell is farther than tau
         return maybe, only
 
-    def distances(self, states: np.ndarray) -> list[np.ndarray]:
-        """``D_i`` of each state ``(B, K_i)``, the same floats as :func:`axis_distances`."""
-        s = states.T[:, :, None]  # (n, B, 1)
-        return [
-            np.maximum(0.0, np.maximum(lo - si, si - hi)) / w
-            for lo, hi, si, w in zip(self.lo, self.hi, s, self.weights)
-        ]
-
     def nearest(self, states: np.ndarray, actions: np.ndarray) -> TableOutcome:
         """The nearest differing cell of each of ``states`` (``(B, n)``) with actions ``actions``."""
         b = len(states)
         # D_i with each dimension filled up to whole blocks by repeating its last cell.
         per_block = [
             np.pad(d, [(0, 0), (0, int(k - d.shape[1]))], mode="edge").reshape(b, c, -1)
-            for d, k, c in zip(self.distances(states), self.padded, self.counts)
+            for d, k, c in zip(
+                axis_distances(self.table.grid, states, self.weights), self.padded, self.counts
+            )
         ]  # n x (B, blocks_i, b_i)
         lower = _outer([self.norm.power(d.min(axis=2)) for d in per_block], self.norm.combine)
         # lower: (B, blocks)

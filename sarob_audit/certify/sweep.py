@@ -78,24 +78,9 @@ def threads_for(n_cells: int) -> Iterator[None]:
             torch.set_num_threads(before)
 
 
-def _axis_tables(grid: Grid) -> list[tuple[torch.Tensor, torch.Tensor]]:
-    """Per dimension, the float32 lower and upper bound of every cell index."""
-    return [
-        (torch.as_tensor(e[:-1], dtype=torch.float32), torch.as_tensor(e[1:], dtype=torch.float32))
-        for e in grid.edges
-    ]
-
-
-def cell_features_range(grid: Grid, start: int, stop: int, tables=None) -> torch.Tensor:
-    """Layer output ``(stop - start, 2n)`` for the flat cells ``start .. stop - 1``."""
-    tables = tables or _axis_tables(grid)
-    flat = torch.arange(start, stop, dtype=torch.int64)
-    lows, highs = [None] * grid.n, [None] * grid.n
-    for i in range(grid.n - 1, -1, -1):  # C order: the last dimension varies fastest
-        k = grid.shape[i]
-        flat, idx = torch.div(flat, k, rounding_mode="floor"), flat % k
-        lows[i], highs[i] = tables[i][0][idx], tables[i][1][idx]
-    return torch.stack(lows + highs, dim=1)  # (B, 2n)
+def cell_features_range(grid: Grid, start: int, stop: int) -> torch.Tensor:
+    """Layer output ``(stop - start, 2n)`` for the flat cells ``start .. stop - 1`` (C order)."""
+    return torch.from_numpy(grid.features(grid.unravel(np.arange(start, stop))))
 
 
 def _blocks(grid: Grid, chunk: int):
@@ -143,7 +128,6 @@ def sweep(
         out = np.empty(n, dtype=np.int8 if spec.size <= 127 else np.int32)
     else:
         out = np.empty((n, spec.size), dtype=np.float32)
-    tables = _axis_tables(grid)
     t0 = time.perf_counter()
     block = None
     with threads_for(n), torch.inference_mode(), progress.task("sweeping cells", total=n) as bar:
@@ -155,9 +139,10 @@ def sweep(
                 m = dims - split
                 block[:, split:dims] = tail[:, :m]
                 block[:, dims + split :] = tail[:, m:]
-            for i, k in enumerate(lead):
-                block[:, i] = tables[i][0][k]
-                block[:, dims + i] = tables[i][1][k]
+            if lead:  # the leading columns: this block's fixed leading indices
+                head = torch.from_numpy(grid.features(np.array([lead + (0,) * (dims - split)])))
+                block[:, :split] = head[0, :split]
+                block[:, dims : dims + split] = head[0, dims : dims + split]
             stop = start + len(block)
             out[start:stop] = spec.to_actions(policy.net(block)).numpy()
             bar.advance(stop - start)

@@ -118,6 +118,20 @@ class Grid:
             for lo, g, k in zip(self.low, self.granularity, self.shape)
         )
 
+    @cached_property
+    def intervals(self) -> tuple[tuple[np.ndarray, np.ndarray], ...]:
+        """Per dimension the region ``[lo_j, hi_j)`` of every cell index ``j``, each ``(K_i,)``.
+
+        These are the edges ``e_{i,j}``, ``e_{i,j+1}``, except that the edge cells reach to
+        ``-inf`` and ``+inf`` on their outer side (states outside the bounds are clamped).
+        """
+        out = []
+        for e in self.edges:
+            lo, hi = e[:-1].copy(), e[1:].copy()
+            lo[0], hi[-1] = -np.inf, np.inf
+            out.append((lo, hi))
+        return tuple(out)
+
     @property
     def low_array(self) -> np.ndarray:
         return np.asarray(self.low)
@@ -198,7 +212,12 @@ class Grid:
         return (lo + hi) / 2
 
     def features(self, idx: np.ndarray) -> np.ndarray:
-        """The layer's output for cells: all lower bounds, then all upper bounds, float32 ``(B, 2n)``."""
+        """The layer's output for cells ``(B, n)``: ``(L + k g, L + (k + 1) g)``, all lower
+        bounds then all upper bounds, float32 ``(B, 2n)``.
+
+        This is the one home of the formula: the layer, the sweep and the robust loss all
+        build their network inputs here, so they feed the network the same floats.
+        """
         lo, hi = self.cell_box(idx)
         return np.concatenate([lo, hi], axis=-1).astype(np.float32)
 

@@ -45,13 +45,9 @@ class AbstractionLayer(nn.Module):
         return torch.stack(cols, dim=1)
 
     def cell_features(self, idx: torch.Tensor) -> torch.Tensor:
-        """Layer output of given cells: ``(B, 2n)`` float32, lowers then uppers."""
-        lows, highs = [], []
-        for i in range(self.grid.n):
-            e = self._edges(i)
-            lows.append(e[idx[:, i]])
-            highs.append(e[idx[:, i] + 1])
-        return torch.stack(lows + highs, dim=1).to(torch.float32)
+        """Layer output of given cells: ``(B, 2n)`` float32, lowers then uppers
+        (:meth:`Grid.features`, the one place the formula is written)."""
+        return torch.from_numpy(self.grid.features(idx.detach().cpu().numpy()))
 
     def forward(self, states: torch.Tensor, straight_through: bool = False) -> torch.Tensor:
         feats = self.cell_features(self.cell_index(states))  # (B, 2n)

@@ -91,11 +91,15 @@ class ActionSpec:
         return lo + (torch.tanh(outputs) + 1) / 2 * (hi - lo)
 
     def differs(self, actions: np.ndarray, reference: np.ndarray) -> np.ndarray:
-        """Boolean ``(B,)``: which actions are not the same as ``reference``."""
+        """Which actions are not the same as ``reference`` (broadcast against it).
+
+        Discrete actions ``(...)`` differ when unequal; continuous actions ``(..., m)`` when
+        ``||a - a_ref||_inf > tau`` over the last (action) axis. The result is boolean ``(...)``.
+        """
         if self.is_discrete:
             return np.asarray(actions) != np.asarray(reference)
-        gap = np.abs(np.asarray(actions) - np.asarray(reference))
-        return gap.reshape(gap.shape[0], -1).max(axis=1) > self.tau
+        gap = np.abs(np.asarray(actions) - np.asarray(reference))  # (..., m)
+        return gap.max(axis=-1) > self.tau
 
     def describe(self) -> str:
         if self.is_discrete:

@@ -56,6 +56,7 @@ import numpy as np
 import torch
 
 from sarob_audit.certify.certificate import Strategy, certify
+from sarob_audit.certify.norms import axis_gap
 from sarob_audit.certify.strategy import CertifyOptions
 from sarob_audit.certify.sweep import ActionTable, sweep
 from sarob_audit.core.policy import AbstractPolicy, ActionSpec
@@ -148,15 +149,16 @@ class CertificateGuide:
             )
         axes = np.meshgrid(*[np.arange(-r, r + 1) for r in reach], indexing="ij")
         self.offsets = np.stack([a.reshape(-1) for a in axes], axis=1)  # (S, n)
-        # Per dimension, the gap from a state to the cell o steps away is
-        #   max(0, sign(o) * (c_o - f)),   f = s - (L + k g)   (the offset inside its own cell),
-        # with c_o = o g above the state's cell and (o + 1) g below it. It is exact for edge
-        # cells too (their unbounded outer side faces away from every state that reaches them).
-        # Both are stored dimension-major, (n, S), so that the per-query gather and the norm
-        # over dimensions run on contiguous planes instead of a tiny trailing axis.
-        self._sign = np.ascontiguousarray(np.sign(self.offsets).T, dtype=np.float64)  # (n, S)
-        corner = np.where(self.offsets > 0, self.offsets, self.offsets + 1) * g / self.weights
-        self._corner = np.ascontiguousarray(corner.T)  # (n, S)
+        # Per dimension, measured from the state's own cell in weighted units, the cell o steps
+        # away is the interval [o g / w, (o + 1) g / w), and the gap to it is the box distance's
+        # axis_gap(f, lo_o, hi_o), f = (s - (L + k g)) / w (the offset inside its own cell). Only
+        # the side facing the state matters: lo_o = -inf unless o > 0, hi_o = +inf unless o < 0.
+        # That is exact for edge cells too (their unbounded outer side faces away from every
+        # state that reaches them). Both are stored dimension-major, (n, S), so that the
+        # per-query gather and the norm over dimensions run on contiguous planes.
+        o = self.offsets  # (S, n)
+        self._lo = np.ascontiguousarray(np.where(o > 0, o * g / self.weights, -np.inf).T)
+        self._hi = np.ascontiguousarray(np.where(o < 0, (o + 1) * g / self.weights, np.inf).T)
         self._strides = np.array([int(np.prod(grid.shape[i + 1 :])) for i in range(grid.n)])
         self.uses_table = grid.n_cells <= TABLE_LIMIT
         self.table: ActionTable | None = None
@@ -189,7 +191,7 @@ class CertificateGuide:
             # Cells c with c + offset inside the grid, compared with that neighbour in one go.
             src = tuple(slice(max(0, -o), grid.shape[i] - max(0, o)) for i, o in enumerate(offset))
             dst = tuple(slice(s.start + o, s.stop + o) for s, o in zip(src, offset))
-            differs[(*src, k)] = self._differs(table[dst], table[src])
+            differs[(*src, k)] = self.policy.action.differs(table[dst], table[src])
         self._lists, self._counts = _pack(differs.reshape(grid.n_cells, self.stencil_size))
 
     def step(self) -> None:
@@ -197,11 +199,6 @@ class CertificateGuide:
         if self.table is None or self._updates % self.config.table_every == 0:
             self.refresh()
         self._updates += 1
-
-    def _differs(self, neigh: np.ndarray, own: np.ndarray) -> np.ndarray:
-        if self.policy.action.is_discrete:
-            return neigh != own
-        return np.abs(neigh - own).max(axis=-1) > self.policy.action.tau
 
     # -------------------------------------------------------------- neighbours
     def targets(
@@ -233,7 +230,9 @@ class CertificateGuide:
             neigh = neigh.reshape(flat.shape + neigh.shape[1:])  # (B, S[, m])
             own = neigh[:, self.stencil_size // 2]
             pos = np.where(
-                inside & self._differs(neigh, own[:, None]), np.arange(flat.shape[1]), -1
+                inside & self.policy.action.differs(neigh, own[:, None]),
+                np.arange(flat.shape[1]),
+                -1,
             )
             # Only states with some differing stencil cell need distances.
             active = np.flatnonzero(pos.max(axis=1) >= 0)  # (A,)
@@ -246,8 +245,8 @@ class CertificateGuide:
         listed = pos.reshape(-1)[entry]  # (E,) stencil positions
         frac = (s[active] - (grid.low_array + cells_a * grid.granularity_array)) / self.weights
         frac = frac.T[:, arow]  # (n, E)
-        sign, corner = np.take(self._sign, listed, axis=1), np.take(self._corner, listed, axis=1)
-        gap = np.maximum(0.0, sign * (corner - frac))  # (n, E)
+        lo, hi = np.take(self._lo, listed, axis=1), np.take(self._hi, listed, axis=1)
+        gap = axis_gap(frac, lo, hi)  # (n, E)
         near = self.norm.of(gap, axis=0)  # (E,)
         within = near < radius
         dist = np.full(pos.shape, np.inf)  # (A, C), inf where nothing lies within the radius
