@@ -19,12 +19,23 @@ import types
 
 from sarob_audit.lazy import lazy_exports
 
-__all__ = ["ActionTable", "Certificates", "Norm", "Strategy", "certify", "sweep"]
+__all__ = [
+    "ActionTable",
+    "Certificates",
+    "Certifier",
+    "CertifyOptions",
+    "Norm",
+    "Strategy",
+    "certify",
+    "sweep",
+]
 
 #: Public name -> the module that defines it.
 _HOMES = {
     "ActionTable": "sarob_audit.certify.sweep",
-    "Certificates": "sarob_audit.certify.certificate",
+    "Certificates": "sarob_audit.certify.certifier",
+    "Certifier": "sarob_audit.certify.certifier",
+    "CertifyOptions": "sarob_audit.certify.strategy",
     "Norm": "sarob_audit.certify.norms",
     "Strategy": "sarob_audit.certify.strategy",
     "certify": "sarob_audit.certify.certificate",

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from sarob_audit.backends import Executor, LocalExecutor
 from sarob_audit.core.grid import Grid
 from sarob_audit.core.policy import AbstractPolicy, ActionSpec
 from sarob_audit.errors import GridTooLargeError
@@ -83,21 +84,63 @@ def cell_features_range(grid: Grid, start: int, stop: int) -> torch.Tensor:
     return torch.from_numpy(grid.features(grid.unravel(np.arange(start, stop))))
 
 
-def _blocks(grid: Grid, chunk: int):
+def _blocks(grid: Grid, chunk: int) -> tuple[int, list[tuple[int, ...]]]:
     """Split C-ordered cells into blocks: a fixed prefix of leading indices times all trailing cells.
 
-    Yields ``(start, leading_index_tuple, split)``; the trailing cells (dimensions ``split ..``)
-    number at most ``chunk`` unless a single last dimension is larger.
+    Returns ``(split, leads)``: block ``b`` holds the flat cells ``b * T .. (b + 1) * T - 1``
+    with leading indices ``leads[b]`` (dimensions ``0 .. split - 1``) and every combination of
+    the trailing dimensions ``split ..``, ``T`` cells in all; ``T`` is at most ``chunk`` unless
+    a single last dimension is larger.
     """
     split, trailing = grid.n, 1
     while split > 0 and trailing * grid.shape[split - 1] <= chunk:
         split -= 1
         trailing *= grid.shape[split]
     split = min(split, grid.n - 1)  # always at least the last dimension in the block
-    trailing = int(np.prod(grid.shape[split:]))
     lead_shape = grid.shape[:split]
-    for b, lead in enumerate(np.ndindex(*lead_shape) if lead_shape else [()]):
-        yield b * trailing, lead, split
+    return split, list(np.ndindex(*lead_shape)) if lead_shape else [()]
+
+
+@dataclass(frozen=True)
+class SweepJob:
+    """What every block of a sweep shares (sent once to wherever the blocks run)."""
+
+    policy: AbstractPolicy
+    """The policy whose network is evaluated."""
+    split: int
+    """Dimensions ``0 .. split - 1`` are fixed per block; the others vary inside it."""
+    tail: torch.Tensor
+    """The layer's output ``(T, 2n)`` of one block with its leading columns still to fill."""
+
+
+def _sweep_job(policy: AbstractPolicy, split: int) -> SweepJob:
+    """The trailing-dimension features, built once and reused by every block."""
+    grid, dims = policy.grid, policy.grid.n
+    sub = Grid(grid.low[split:], grid.high[split:], grid.granularity[split:])
+    tail = cell_features_range(sub, 0, sub.n_cells)  # (T, 2 (n - split))
+    block = torch.zeros(len(tail), 2 * dims, dtype=torch.float32)
+    m = dims - split
+    block[:, split:dims] = tail[:, :m]
+    block[:, dims + split :] = tail[:, m:]
+    return SweepJob(policy, split, block)
+
+
+def sweep_block(job: SweepJob, lead: tuple[int, ...]) -> np.ndarray:
+    """Actions ``(T,)`` or ``(T, m)`` of the block with leading indices ``lead``, in C order."""
+    grid, dims, split = job.policy.grid, job.policy.grid.n, job.split
+    block = job.tail
+    if lead:  # the leading columns: this block's fixed leading indices
+        block = block.clone()
+        head = torch.from_numpy(grid.features(np.array([lead + (0,) * (dims - split)])))
+        block[:, :split] = head[0, :split]
+        block[:, dims : dims + split] = head[0, dims : dims + split]
+    with torch.inference_mode():
+        return job.policy.action.to_actions(job.policy.net(block)).numpy()
+
+
+#: Blocks handed to the executor at a time: their results are written into the table before the
+#: next group runs, so memory stays bounded by the group whatever the grid size.
+BLOCKS_PER_MAP = 64
 
 
 def sweep(
@@ -106,46 +149,42 @@ def sweep(
     chunk: int = DEFAULT_CHUNK,
     limit: int = MAX_SWEEP_CELLS,
     progress: Progress | None = None,
+    executor: Executor | None = None,
 ) -> ActionTable:
     """The action of every cell, shaped like the grid.
 
-    The layer's output for a block of cells is built once for the trailing dimensions and
-    reused for every prefix of leading indices; only the leading columns change. The network
-    sees exactly the float32 values the layer emits for those cells.
+    The cells are cut into blocks (:func:`sweep_block`, one forward pass each) that go through
+    ``executor`` and are gathered in C order. The layer's output for a block is built once for
+    the trailing dimensions and reused for every prefix of leading indices; only the leading
+    columns change. The network sees exactly the float32 values the layer emits for those cells.
 
     Args:
         policy: an abstract policy (its network is evaluated on each cell's bounds).
         chunk: cells per forward pass (about); memory is ``O(chunk)``.
         limit: refuse grids with more cells than this (:class:`GridTooLargeError`).
         progress: optional progress reporter (see :mod:`sarob_audit.progress`).
+        executor: where the blocks run (default :class:`~sarob_audit.backends.LocalExecutor`).
     """
     grid = policy.grid
     check_sweepable(grid, limit)
     progress = progress or null_progress()
-    n, dims = grid.n_cells, grid.n
+    executor = executor or LocalExecutor()
+    n = grid.n_cells
     spec = policy.action
     if spec.is_discrete:
         out = np.empty(n, dtype=np.int8 if spec.size <= 127 else np.int32)
     else:
         out = np.empty((n, spec.size), dtype=np.float32)
     t0 = time.perf_counter()
-    block = None
-    with threads_for(n), torch.inference_mode(), progress.task("sweeping cells", total=n) as bar:
-        for start, lead, split in _blocks(grid, chunk):
-            if block is None:  # trailing-dimension features, shared by every block
-                sub = Grid(grid.low[split:], grid.high[split:], grid.granularity[split:])
-                tail = cell_features_range(sub, 0, sub.n_cells)  # (P, 2 (n - split))
-                block = torch.empty(len(tail), 2 * dims, dtype=torch.float32)
-                m = dims - split
-                block[:, split:dims] = tail[:, :m]
-                block[:, dims + split :] = tail[:, m:]
-            if lead:  # the leading columns: this block's fixed leading indices
-                head = torch.from_numpy(grid.features(np.array([lead + (0,) * (dims - split)])))
-                block[:, :split] = head[0, :split]
-                block[:, dims : dims + split] = head[0, dims : dims + split]
-            stop = start + len(block)
-            out[start:stop] = spec.to_actions(policy.net(block)).numpy()
-            bar.advance(stop - start)
+    split, leads = _blocks(grid, chunk)
+    job = _sweep_job(policy, split)
+    size = len(job.tail)
+    with threads_for(n), progress.task("sweeping cells", total=n) as bar:
+        for first in range(0, len(leads), BLOCKS_PER_MAP):
+            group = leads[first : first + BLOCKS_PER_MAP]
+            done = executor.map(sweep_block, group, shared=job, bar=bar, sizes=[size] * len(group))
+            for b, actions in enumerate(done, start=first):
+                out[b * size : (b + 1) * size] = actions
     seconds = time.perf_counter() - t0
     shape = grid.shape if spec.is_discrete else (*grid.shape, spec.size)
     return ActionTable(grid, spec, out.reshape(shape), seconds)

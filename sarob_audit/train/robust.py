@@ -55,6 +55,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from sarob_audit.backends import Executor, LocalExecutor
 from sarob_audit.certify.certificate import Strategy, certify
 from sarob_audit.certify.norms import axis_gap
 from sarob_audit.certify.strategy import CertifyOptions
@@ -130,11 +131,15 @@ class CertificateGuide:
     Args:
         policy: the policy being trained (its network is read, never modified).
         config: the robust settings.
+        executor: where the table's sweep and the logged certificates run (default: here).
     """
 
-    def __init__(self, policy: AbstractPolicy, config: RobustConfig) -> None:
+    def __init__(
+        self, policy: AbstractPolicy, config: RobustConfig, *, executor: Executor | None = None
+    ) -> None:
         self.policy = policy
         self.config = config.validate()
+        self.executor = executor or LocalExecutor()
         grid = policy.grid
         self.threat = ThreatModel.for_policy(policy, config.norm, config.weights)
         self.norm, self.weights = self.threat.norm, self.threat.w
@@ -184,7 +189,7 @@ class CertificateGuide:
         if not self.uses_table:
             return
         grid = self.policy.grid
-        self.table = sweep(self.policy)
+        self.table = sweep(self.policy, executor=self.executor)
         table = self.table.actions  # grid.shape, or grid.shape + (m,)
         differs = np.zeros((*grid.shape, self.stencil_size), dtype=bool)
         for k, offset in enumerate(self.offsets):
@@ -304,9 +309,12 @@ class CertificateGuide:
     # ----------------------------------------------------------- certificates
     def certificates(self, states: np.ndarray) -> np.ndarray:
         """Exact ``eps_bar`` of ``states`` under the current network (for logging Eq. 6)."""
-        table = sweep(self.policy) if self.uses_table else None
+        table = sweep(self.policy, executor=self.executor) if self.uses_table else None
         strategy = Strategy.GLOBAL if table is not None else Strategy.LOCAL
-        certs = certify(self.policy, states, self.threat, CertifyOptions(strategy), table=table)
+        options = CertifyOptions(strategy)
+        certs = certify(
+            self.policy, states, self.threat, options, table=table, executor=self.executor
+        )
         return certs.radius
 
 
