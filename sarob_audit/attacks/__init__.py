@@ -1,8 +1,9 @@
 """Attacks inside seeded episodes, checked against the exact certificates.
 
 One module per attack (``gaussian``, ``uniform`` (random noise), ``pgd``, ``mad``, ``critic``,
-``rs``, ``rs_mad``, ``cell``), their settings classes (:mod:`.configs`, free of torch so that
-``attack --help`` stays quick), a small interface (:mod:`.interface`), the shared
+``rs``, ``rs_mad``, ``cell``), their settings classes (:mod:`.configs`), one declaration per
+attack (:mod:`.catalog`: kind, settings, builder, summary; free of torch so that ``attack --help``
+stays quick), a small interface (:mod:`.interface`), the shared
 gradient search with BPDA (:mod:`.gradient`), the episode runner (:mod:`.episodes`), the
 consistency check (:mod:`.consistency`), the suite loader (:mod:`.suite`) and the result model
 (:mod:`.report`). The entry points::
@@ -19,7 +20,8 @@ from sarob_audit.lazy import lazy_exports
 #: Public name -> the module that defines it; loaded on first use, so that the light modules
 #: (:mod:`.kinds`, :mod:`.settings`, :mod:`.configs`) import without torch.
 _HOMES = {
-    "REGISTRY": "sarob_audit.attacks.registry",
+    "CATALOG": "sarob_audit.attacks.catalog",
+    "REGISTRY": "sarob_audit.attacks.catalog",
     "SCHEMA": "sarob_audit.attacks.report",
     "SCHEMA_VERSION": "sarob_audit.attacks.report",
     "AttackKind": "sarob_audit.attacks.kinds",
@@ -30,7 +32,7 @@ _HOMES = {
     "ThreatModel": "sarob_audit.attacks.interface",
     "attack_document": "sarob_audit.attacks.report",
     "load_suite": "sarob_audit.attacks.suite",
-    "parse": "sarob_audit.attacks.registry",
+    "parse": "sarob_audit.attacks.catalog",
     "run_attacks": "sarob_audit.attacks.run",
 }
 
@@ -39,6 +41,7 @@ __getattr__, __dir__ = lazy_exports(globals(), _HOMES)
 
 
 __all__ = [
+    "CATALOG",
     "REGISTRY",
     "SCHEMA",
     "SCHEMA_VERSION",

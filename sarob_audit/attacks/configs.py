@@ -3,9 +3,9 @@
 The settings classes of all attacks live here rather than in each attack's module, so that the
 ``attack`` command can list every setting in its ``--help`` without loading torch; each attack
 module builds its attack from its class (``pgd.build(PGDConfig(...), ...)``) and re-exports it.
-:data:`CONFIGS` maps every attack kind to its class.
+:data:`~sarob_audit.attacks.catalog.CATALOG` pairs each class with its attack.
 
->>> sorted(CONFIGS[AttackKind.PGD].__dataclass_fields__)
+>>> sorted(PGDConfig.__dataclass_fields__)
 ['bpda', 'eps', 'restarts', 'step_size', 'steps']
 """
 
@@ -14,7 +14,6 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, fields
 from enum import Enum
 
-from sarob_audit.attacks.kinds import AttackKind
 from sarob_audit.attacks.settings import (
     boolean,
     budget,
@@ -160,18 +159,3 @@ class _CellSettings:
 @dataclass(frozen=True, kw_only=True)
 class CellConfig(RSTraining, _CellSettings):
     """Cell attack settings (the RS training settings apply with ``by=rs``)."""
-
-
-#: Every attack kind's settings class.
-CONFIGS: dict[AttackKind, type] = {
-    AttackKind.GAUSSIAN: GaussianConfig,
-    AttackKind.RANDOM: RandomConfig,
-    AttackKind.PGD: PGDConfig,
-    AttackKind.MAD: MADConfig,
-    AttackKind.CRITIC: CriticConfig,
-    AttackKind.RS: RSConfig,
-    AttackKind.RS_MAD: RSMADConfig,
-    AttackKind.CELL: CellConfig,
-}
-
-assert set(CONFIGS) == set(AttackKind), "every attack kind needs a settings class"

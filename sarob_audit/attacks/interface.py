@@ -1,6 +1,6 @@
 """What every attack shares: the kinds, the threat model, and the interface one attack implements.
 
-An attack is built once per run from its settings (:func:`sarob_audit.attacks.registry.build`)
+An attack is built once per run from its settings (:func:`sarob_audit.attacks.catalog.build`)
 and then asked, at every step of every episode, to perturb a batch of observations::
 
     perturbed = attack.perturb(states, clean_actions, rng)   # states (B, n) -> Perturbed

@@ -15,7 +15,7 @@ import numpy as np
 
 from sarob_audit.attacks.consistency import ConsistencyResult
 from sarob_audit.attacks.episodes import EpisodeStats
-from sarob_audit.attacks.interface import AttackKind, ThreatModel
+from sarob_audit.attacks.interface import ThreatModel
 from sarob_audit.attacks.settings import AttackSpec
 
 SCHEMA = "sarob-audit/attack"
@@ -190,13 +190,3 @@ def attack_document(report: AttackReport) -> dict[str, Any]:
         "artifacts": report.artifacts,
         "timing": report.timing,
     }
-
-
-def is_gradient(kind: AttackKind) -> bool:
-    return kind in (
-        AttackKind.PGD,
-        AttackKind.MAD,
-        AttackKind.CRITIC,
-        AttackKind.RS,
-        AttackKind.RS_MAD,
-    )

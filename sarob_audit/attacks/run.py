@@ -17,14 +17,15 @@ from typing import Any
 
 import numpy as np
 
+from sarob_audit.attacks import catalog
 from sarob_audit.attacks import episodes as episode_runner
-from sarob_audit.attacks import registry
+from sarob_audit.attacks.catalog import is_gradient
 from sarob_audit.attacks.configs import RandomConfig
 from sarob_audit.attacks.consistency import ConsistencyCheck, certificate_radii
 from sarob_audit.attacks.episodes import env_factory, run_episodes
 from sarob_audit.attacks.gradient import few_threads_for
 from sarob_audit.attacks.interface import AttackContext, AttackKind, ThreatModel
-from sarob_audit.attacks.report import AttackReport, RunResult, is_gradient
+from sarob_audit.attacks.report import AttackReport, RunResult
 from sarob_audit.attacks.settings import AttackSpec
 from sarob_audit.certify.certificate import Strategy, action_table
 from sarob_audit.certify.document import weights_kind
@@ -119,9 +120,9 @@ def _run(
 ) -> AttackReport:
     """The rows of one run (``timing`` already holds the sweep's seconds when it swept)."""
     ctx = AttackContext(policy, threat, table, env_factory(policy, env), progress)
-    attacks = [(spec, registry.build(spec, ctx)) for spec in specs]  # fail fast on bad settings
+    attacks = [(spec, catalog.build(spec, ctx)) for spec in specs]  # fail fast on bad settings
     baselines_planned = baseline_specs(specs)
-    attacks += [(spec, registry.build(spec, ctx)) for spec in baselines_planned]
+    attacks += [(spec, catalog.build(spec, ctx)) for spec in baselines_planned]
     radii = certificate_radii(policy, threat, table)
     differs = policy.action.with_tau(threat.tau).differs
     seeds = [seed + i for i in range(episodes)]

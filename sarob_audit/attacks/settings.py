@@ -243,7 +243,7 @@ def build_specs(
 
 def parse_option(kind, text: str, config_cls) -> list[AttackSpec]:
     """Specs of one command-line option's text (a sweep gives several)."""
-    from sarob_audit.attacks.interface import AttackKind
+    from sarob_audit.attacks.kinds import AttackKind
 
     kind = AttackKind(kind)
     return build_specs(kind, kind.option, split_option(kind.option, text or ""), config_cls)

@@ -36,7 +36,7 @@ try:
 except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib  # type: ignore[no-redef]
 
-from sarob_audit.attacks import registry
+from sarob_audit.attacks import catalog
 from sarob_audit.attacks.interface import AttackKind
 from sarob_audit.attacks.settings import AttackSpec
 from sarob_audit.certify.norms import Norm
@@ -133,7 +133,7 @@ def _entry_specs(path: Path, i: int, entry: Any) -> list[AttackSpec]:
             f"{where}: unknown attack {kind_text!r}; known: {', '.join(k.value for k in AttackKind)}"
         ) from None
     try:
-        return registry.specs_from_mapping(kind, entry, f"{where} ({kind.value})")
+        return catalog.specs_from_mapping(kind, entry, f"{where} ({kind.value})")
     except SarobError as exc:
         raise ConfigError(str(exc)) from None
 

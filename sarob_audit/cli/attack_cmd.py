@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import functools
+import inspect
+import typing
+from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -9,8 +13,7 @@ import numpy as np
 import typer
 from rich.table import Table
 
-from sarob_audit.attacks.configs import CONFIGS
-from sarob_audit.attacks.kinds import AttackKind
+from sarob_audit.attacks.catalog import CATALOG, AttackDecl
 from sarob_audit.attacks.settings import describe_settings
 from sarob_audit.certify.norms import Norm
 from sarob_audit.certify.strategy import Strategy
@@ -23,44 +26,54 @@ if TYPE_CHECKING:
     from sarob_audit.attacks.report import AttackReport
 
 
-def _opt(kind: AttackKind, example: str, what: str):
-    settings = describe_settings(CONFIGS[kind])
+def _attack_option(decl: AttackDecl):
+    """The repeatable ``--<kind>`` option of one declared attack."""
+    settings = describe_settings(decl.settings)
     return typer.Option(
         None,
-        kind.option,
-        help=f"{what}, e.g. {kind.option} {example}. Settings: {settings}.",
+        decl.kind.option,
+        help=f"{decl.help}, e.g. {decl.kind.option} {decl.example}. Settings: {settings}.",
         show_default=False,
     )
 
 
+def with_attack_options(command: Callable[..., None]) -> Callable[..., None]:
+    """Give ``command`` one ``--<kind>`` option per declared attack, right after MODEL.
+
+    ``command`` takes the attacks' texts as ``**given`` (parameter name -> list of texts);
+    typer reads the options from the signature set here, so a new declaration in
+    :data:`~sarob_audit.attacks.catalog.CATALOG` becomes an option without editing this file.
+    """
+    signature = inspect.signature(command)
+    params = [p for p in signature.parameters.values() if p.kind is not p.VAR_KEYWORD]
+    options = [
+        inspect.Parameter(
+            d.param,
+            inspect.Parameter.POSITIONAL_OR_KEYWORD,
+            default=_attack_option(d),
+            annotation=list[str],
+        )
+        for d in CATALOG
+    ]
+
+    @functools.wraps(command)
+    def wrapper(**kwargs):
+        return command(**kwargs)
+
+    wrapper.__signature__ = signature.replace(parameters=[params[0], *options, *params[1:]])
+    wrapper.__annotations__ = {
+        **typing.get_type_hints(command),
+        **{d.param: list[str] for d in CATALOG},
+    }
+    del wrapper.__wrapped__  # typer must read the signature above, not the function's own
+    return wrapper
+
+
+@with_attack_options
 @handle_errors
 def attack(
     model: str = typer.Argument(
         None, help="Checkpoint path or bundled model name (default: the bundled default)."
-    ),
-    gaussian: list[str] = _opt(
-        AttackKind.GAUSSIAN, "sigma=0.02|0.04", "Gaussian noise; sigma in units of the weights"
-    ),
-    random: list[str] = _opt(
-        AttackKind.RANDOM, "eps=0.05,corners=true", "Uniform noise in the eps-ball"
-    ),
-    pgd: list[str] = _opt(
-        AttackKind.PGD, "eps=0.05,steps=50,restarts=1", "PGD away from the clean action (BPDA)"
-    ),
-    mad: list[str] = _opt(
-        AttackKind.MAD, "eps=0.05,steps=10", "Maximal action deviation, continuous only (BPDA)"
-    ),
-    critic: list[str] = _opt(
-        AttackKind.CRITIC, "eps=0.05", "Minimise the checkpoint's critic (BPDA)"
-    ),
-    rs: list[str] = _opt(
-        AttackKind.RS, "eps=0.05,steps=50", "Minimise a learned Robust Sarsa critic (BPDA; cached)"
-    ),
-    rs_mad: list[str] = _opt(
-        AttackKind.RS_MAD, "eps=0.05,ratio=0.1", "RS value traded against MAD, continuous only"
-    ),
-    cell: list[str] = _opt(
-        AttackKind.CELL, "eps=0.05,by=q", "Exact enumeration of the cells the eps-ball meets"
     ),
     suite: Path = typer.Option(
         None,
@@ -93,6 +106,7 @@ def attack(
         False, "--json", help="Print one sarob-audit/attack JSON document on stdout."
     ),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bars."),
+    **given: list[str],
 ) -> None:
     """Attack a policy in seeded episodes; action changes are checked against certificates.
 
@@ -106,21 +120,11 @@ def attack(
     from sarob_audit.attacks import attack_document, load_suite, parse, run_attacks
     from sarob_audit.attacks.run import consistency_message
 
-    given = {
-        AttackKind.GAUSSIAN: gaussian,
-        AttackKind.RANDOM: random,
-        AttackKind.PGD: pgd,
-        AttackKind.MAD: mad,
-        AttackKind.CRITIC: critic,
-        AttackKind.RS: rs,
-        AttackKind.RS_MAD: rs_mad,
-        AttackKind.CELL: cell,
-    }
     loaded = load_suite(suite) if suite is not None else None
     specs = list(loaded.specs) if loaded else []
-    for kind, texts in given.items():
-        for text in texts or []:
-            specs.extend(parse(kind, text))
+    for decl in CATALOG:
+        for text in given.get(decl.param) or []:
+            specs.extend(parse(decl.kind, text))
     if not specs:
         raise UsageError(
             "no attacks given: add e.g. --pgd eps=0.05 or --suite attacks/table1-mountaincar.toml"
