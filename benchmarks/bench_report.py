@@ -6,7 +6,7 @@ Two measurements, each in fresh Python processes so neither profits from the oth
 caches:
 
 * **work**: a child process imports the tool, then times only the work: the full run
-  (``build_report`` + ``write_report``: certification, maps, attacks, rendering, atomic write)
+  (``run_audit`` + ``write_report``: certification, maps, attacks, rendering, atomic write)
   or the re-render (``load_results`` + gates + ``write_report``). Imports are the same for both
   and are left out.
 * **command**: wall time of ``sarob-audit report ...`` against ``sarob-audit report --from ...``,
@@ -35,9 +35,8 @@ import torch
 torch.set_num_threads(1)
 from pathlib import Path
 from sarob_audit.cli.common import load_model
-from sarob_audit.reports import (
-    ReportConfig, build_report, evaluate, load_results, parse_gates, write_report,
-)
+from sarob_audit.audit import AuditConfig, run_audit
+from sarob_audit.reports import evaluate, load_results, parse_gates, write_report
 from sarob_audit.reports.assemble import with_gates
 # The figures import matplotlib when they first draw: load it here, outside the timed work.
 import matplotlib.backends.backend_agg, matplotlib.backends.backend_svg, matplotlib.collections
@@ -47,9 +46,9 @@ mode, model, out, suite, episodes = sys.argv[1:6]
 gates = parse_gates(["certified@0.01>=0.5"])
 t0 = time.perf_counter()
 if mode == "full":
-    config = ReportConfig(episodes=int(episodes), suite=Path(suite) if suite else None, gates=gates)
+    config = AuditConfig(episodes=int(episodes), suite=Path(suite) if suite else None, gates=gates)
     policy = load_model(model or None)
-    report = build_report(policy, config, checkpoint=model or "default", command="bench")
+    report = run_audit(policy, config, checkpoint=model or "default", command="bench")
     write_report(report, out)
 else:
     report = load_results(out)

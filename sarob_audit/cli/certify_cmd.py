@@ -55,11 +55,11 @@ def certify(
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bars."),
 ) -> None:
     """Compute exact robustness certificates (largest safe perturbation) with witnesses."""
+    from sarob_audit.audit.states import load_states, visited_states
     from sarob_audit.certify.certificate import action_table
     from sarob_audit.certify.certificate import certify as run_certify
     from sarob_audit.certify.document import certify_document
     from sarob_audit.certify.maps import action_regions
-    from sarob_audit.certify.states import load_states, visited_states
 
     eps_list = parse_floats(eps, "--eps", minimum=0.0)
     if top < 0:

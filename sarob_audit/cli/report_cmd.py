@@ -21,7 +21,7 @@ from sarob_audit.reports.jsonfmt import load_results, read_document
 from sarob_audit.reports.model import DEFAULT_EPS, AuditReport
 
 if TYPE_CHECKING:
-    from sarob_audit.reports.build import ReportConfig
+    from sarob_audit.audit.pipeline import AuditConfig
 
 # The options above import neither torch nor matplotlib: --help and --from stay quick. The
 # computing modules (certification, attacks) and the renderers (figures) load inside the command.
@@ -103,8 +103,8 @@ def _rerender(ctx, source: Path, out_dir: Path | None, gates) -> tuple[AuditRepo
     return report, out_dir or folder
 
 
-def _config(ctx, policy, gates, **opts) -> ReportConfig:
-    from sarob_audit.reports.build import ReportConfig
+def _config(ctx, policy, gates, **opts) -> AuditConfig:
+    from sarob_audit.audit.pipeline import AuditConfig
 
     suite = opts["suite"]
     values = {k: opts[k] for k in ("norm", "weights", "episodes", "seed")}
@@ -119,7 +119,7 @@ def _config(ctx, policy, gates, **opts) -> ReportConfig:
                 if key == "weights" and not isinstance(default, str):
                     default = ",".join(str(float(w)) for w in default)
                 values[key] = default
-    return ReportConfig(
+    return AuditConfig(
         norm=Norm.parse(values["norm"]),
         weights=values["weights"],
         eps=tuple(parse_floats(opts["eps"], "--eps")),
@@ -253,9 +253,9 @@ def report(
             slices=slices,
             no_attacks=no_attacks,
         )
-        from sarob_audit.reports.build import build_report
+        from sarob_audit.audit.pipeline import run_audit
 
-        result = build_report(
+        result = run_audit(
             policy,
             config,
             checkpoint=model or DEFAULT_MODEL,

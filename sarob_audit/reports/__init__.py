@@ -1,8 +1,7 @@
 """Robustness reports: one results model, three renderers, CI gates.
 
 * :mod:`.model`: :class:`AuditReport`, the frozen, schema-versioned model of all results;
-* :mod:`.build`: runs certification, the maps and the attacks, and assembles the model from
-  their documents (:mod:`.assemble`, :mod:`.mapdata`, :mod:`.suite`);
+* :mod:`.assemble`: the model of an audit's result (computed by :mod:`sarob_audit.audit`);
 * :mod:`.gates`: ``--fail-under`` thresholds;
 * renderers, pure functions of the model: :func:`render_markdown`, :func:`render_html`,
   :func:`render_json` (figures in :mod:`.figures`, shared content in :mod:`.content`);
@@ -17,9 +16,7 @@ _HOMES = {
     "SCHEMA": "sarob_audit.reports.model",
     "SCHEMA_VERSION": "sarob_audit.reports.model",
     "AuditReport": "sarob_audit.reports.model",
-    "ReportConfig": "sarob_audit.reports.build",
     "append_step_summary": "sarob_audit.reports.output",
-    "build_report": "sarob_audit.reports.build",
     "evaluate": "sarob_audit.reports.gates",
     "load_results": "sarob_audit.reports.jsonfmt",
     "parse_gate": "sarob_audit.reports.gates",
@@ -39,9 +36,7 @@ __all__ = [
     "SCHEMA",
     "SCHEMA_VERSION",
     "AuditReport",
-    "ReportConfig",
     "append_step_summary",
-    "build_report",
     "evaluate",
     "load_results",
     "parse_gate",

@@ -223,7 +223,7 @@ def _budget_key(attack: str) -> str | None:
 
 
 def _attack_row(r: dict) -> AttackRow:
-    from sarob_audit.reports.suite import numeric_settings
+    from sarob_audit.audit.suite import numeric_settings
 
     params = numeric_settings(r.get("settings") or {})
     key = _budget_key(str(r["attack"]))

@@ -3,7 +3,7 @@
 An :class:`AuditReport` is a tree of frozen dataclasses that mirrors the report's sections in
 order: verdict, threat model, model card, certification, maps, attacks, notes. It holds the
 numbers exactly as certify and the attacks produced them (it is assembled from their documents
-by :mod:`sarob_audit.reports.build`), and nothing that a renderer would have to recompute.
+by :mod:`sarob_audit.audit.pipeline`), and nothing that a renderer would have to recompute.
 
 It round-trips through JSON (``results.json``) with a schema name and version:
 :meth:`AuditReport.to_dict` and :meth:`AuditReport.from_dict`. Everything that changes from run

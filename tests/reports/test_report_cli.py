@@ -212,7 +212,7 @@ def test_documents_of_another_model_are_refused(
 def test_attack_gates_are_checked_against_the_suite_before_any_work(
     run_cli, mc_model, quick_suite, tmp_path, monkeypatch, gate, message
 ):
-    from sarob_audit.reports import build
+    from sarob_audit.audit import pipeline as build
 
     def no_work(*args, **kwargs):
         raise AssertionError("the run started")
@@ -227,12 +227,12 @@ def test_attack_gates_are_checked_against_the_suite_before_any_work(
 
 
 def test_a_gate_may_name_a_baseline_row(mc_model, quick_suite):
-    from sarob_audit.reports.build import ReportConfig
+    from sarob_audit.audit.pipeline import AuditConfig
+    from sarob_audit.audit.suite import planned_rows
     from sarob_audit.reports.gates import check_planned_rows, parse_gates
-    from sarob_audit.reports.suite import planned_rows
 
     from .conftest import velocity_policy
 
-    config = ReportConfig(suite=quick_suite)
+    config = AuditConfig(suite=quick_suite)
     rows = planned_rows(velocity_policy(), config)
     check_planned_rows(parse_gates(["return[random eps=0.01]>=-200", "return[clean]>0"]), rows)

@@ -11,13 +11,13 @@ import torch
 from matplotlib.figure import Figure
 
 from sarob_audit import AbstractPolicy, ActionSpec, Grid
+from sarob_audit.audit.maps import build_maps, choose_dims
+from sarob_audit.audit.pipeline import normalise
 from sarob_audit.certify import certify, sweep
 from sarob_audit.certify.document import certify_document
 from sarob_audit.certify.maps import action_regions, certificate_map
 from sarob_audit.errors import ConfigError
 from sarob_audit.reports import figures
-from sarob_audit.reports.build import normalise
-from sarob_audit.reports.mapdata import build_maps, choose_dims
 
 
 def document(policy, states, norm="inf", weights=None):

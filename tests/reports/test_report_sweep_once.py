@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
+from sarob_audit.audit.pipeline import AuditConfig, run_audit
 from sarob_audit.certify import certificate
 from sarob_audit.certify.certificate import Strategy
 from sarob_audit.certify.sweep import sweep
-from sarob_audit.reports.build import ReportConfig, build_report
 
 from .conftest import velocity_policy
 
@@ -22,8 +22,8 @@ def _count_sweeps(monkeypatch) -> list[int]:
 
 
 def _report(quick_suite, strategy):
-    config = ReportConfig(episodes=2, seed=3, eps=(0.01,), suite=quick_suite, strategy=strategy)
-    return build_report(velocity_policy(), config, checkpoint="velocity.pt", command="test")
+    config = AuditConfig(episodes=2, seed=3, eps=(0.01,), suite=quick_suite, strategy=strategy)
+    return run_audit(velocity_policy(), config, checkpoint="velocity.pt", command="test")
 
 
 def test_a_global_report_sweeps_once(quick_suite, monkeypatch):

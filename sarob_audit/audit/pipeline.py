@@ -5,7 +5,7 @@ functions as ``sarob-audit certify`` and ``sarob-audit attack``, turns their res
 same JSON documents (:func:`~sarob_audit.certify.document.certify_document` and the attack
 document), and reads every number it shows from those documents. Documents saved earlier by
 ``certify --json`` and ``attack --json`` can therefore stand in for a run
-(:func:`build_report`'s ``certify_doc`` and ``attack_doc``), and the report shows exactly their
+(:func:`run_audit`'s ``certify_doc`` and ``attack_doc``), and the report shows exactly their
 numbers.
 """
 
@@ -18,6 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
+from sarob_audit.audit.maps import build_maps
+from sarob_audit.audit.states import visited_states
 from sarob_audit.certify.certificate import (
     DEFAULT_CELL_BUDGET,
     Strategy,
@@ -28,20 +30,18 @@ from sarob_audit.certify.document import SCHEMA as CERTIFY_SCHEMA
 from sarob_audit.certify.document import SCHEMA_VERSION as CERTIFY_VERSION
 from sarob_audit.certify.document import certify_document
 from sarob_audit.certify.norms import Norm
-from sarob_audit.certify.states import visited_states
 from sarob_audit.certify.sweep import ActionTable
 from sarob_audit.core.policy import AbstractPolicy
 from sarob_audit.errors import ConfigError
 from sarob_audit.progress import Progress, null_progress
 from sarob_audit.reports import assemble
 from sarob_audit.reports.gates import Gate, check_planned_rows, evaluate
-from sarob_audit.reports.mapdata import build_maps
 from sarob_audit.reports.model import DEFAULT_EPS, AuditReport, Note
 from sarob_audit.serialize import dumps
 
 
 @dataclass(frozen=True)
-class ReportConfig:
+class AuditConfig:
     """What to compute for a report (the command line's options, parsed)."""
 
     norm: Norm = Norm.INF
@@ -67,7 +67,7 @@ class ReportConfig:
     slices: int = 3
     """Grids with more than two dimensions: how many slices (one per chosen state)."""
     suite: Path | None = None
-    """Attack suite file; None runs the default attacks (see :mod:`sarob_audit.reports.suite`)."""
+    """Attack suite file; None runs the default attacks (see :mod:`sarob_audit.audit.suite`)."""
     attacks: bool = True
     """Whether to run the attack suite at all."""
     gates: tuple[Gate, ...] = field(default_factory=tuple)
@@ -105,7 +105,7 @@ def check_document(doc: dict, schema: str, version: int, what: str) -> dict:
 
 
 def run_certification(
-    policy: AbstractPolicy, config: ReportConfig, table: ActionTable | None, progress: Progress
+    policy: AbstractPolicy, config: AuditConfig, table: ActionTable | None, progress: Progress
 ) -> tuple[dict, np.ndarray]:
     """The certify document of the visited states (as ``certify --json`` would print it)."""
     states, source = visited_states(
@@ -139,10 +139,10 @@ def run_certification(
 
 
 def run_attack_suite(
-    policy: AbstractPolicy, config: ReportConfig, table: ActionTable | None, progress: Progress
+    policy: AbstractPolicy, config: AuditConfig, table: ActionTable | None, progress: Progress
 ) -> dict:
     """The attack document of the suite (as ``attack --json`` would print it)."""
-    from sarob_audit.reports.suite import run_suite_document
+    from sarob_audit.audit.suite import run_suite_document
 
     return run_suite_document(policy, config, table, progress)
 
@@ -160,9 +160,9 @@ def _out_of_bounds_note(policy: AbstractPolicy, states: np.ndarray) -> Note | No
     )
 
 
-def _check_gate_rows(policy: AbstractPolicy, config: ReportConfig, attack_doc: dict | None):
+def _check_gate_rows(policy: AbstractPolicy, config: AuditConfig, attack_doc: dict | None):
     """Attack gates must each select one row of the table-to-be, before any work starts."""
-    from sarob_audit.reports.suite import document_rows, planned_rows
+    from sarob_audit.audit.suite import document_rows, planned_rows
 
     if attack_doc is not None:
         check_planned_rows(config.gates, document_rows(attack_doc))
@@ -170,9 +170,9 @@ def _check_gate_rows(policy: AbstractPolicy, config: ReportConfig, attack_doc: d
         check_planned_rows(config.gates, planned_rows(policy, config))
 
 
-def build_report(
+def run_audit(
     policy: AbstractPolicy,
-    config: ReportConfig,
+    config: AuditConfig,
     *,
     checkpoint: str,
     command: str,
