@@ -1,24 +1,9 @@
-"""The abstraction grid, the abstraction layer, abstract policies and their checkpoints.
-
-The names below are loaded on first use, so that importing a light module of this package
-(:mod:`.threat`) does not import torch.
-"""
+"""The abstraction grid, the abstraction layer, abstract policies and their checkpoints."""
 
 from sarob_audit.lazy import lazy_exports
 
-__all__ = [
-    "AbstractPolicy",
-    "AbstractionLayer",
-    "ActionKind",
-    "ActionSpec",
-    "Grid",
-    "Policy",
-    "load",
-    "save",
-    "tensor_sha256",
-]
-
-#: Public name -> the module that defines it.
+#: Public name -> the module that defines it, loaded on first use: the torch-free modules
+#: (:mod:`.threat`, :mod:`.grid`) import without loading the network code.
 _HOMES = {
     "AbstractPolicy": "sarob_audit.core.policy",
     "AbstractionLayer": "sarob_audit.core.layer",
@@ -32,3 +17,15 @@ _HOMES = {
 }
 
 __getattr__, __dir__ = lazy_exports(globals(), _HOMES)
+
+__all__ = [
+    "AbstractPolicy",
+    "AbstractionLayer",
+    "ActionKind",
+    "ActionSpec",
+    "Grid",
+    "Policy",
+    "load",
+    "save",
+    "tensor_sha256",
+]
