@@ -1,5 +1,8 @@
 """The episode runner: seeded episodes in lockstep, one batched attack call per time step.
 
+Episodes go through an executor (:mod:`sarob_audit.backends`) in blocks of consecutive seeds;
+by default one block holds every episode of a run.
+
 Episode ``i`` of a run is reset with ``seed + i``, for the clean run and every attacked run alike,
 so differences between rows are the attack's doing. All episodes advance together: at each time
 step the observations of the episodes still running form one ``(B, n)`` batch, the attack
@@ -25,9 +28,10 @@ from typing import Any
 import numpy as np
 
 from sarob_audit.attacks.interface import Attack, AttackContext, Perturbed
+from sarob_audit.backends import Executor, LocalExecutor
 from sarob_audit.envs.rollout import to_env_action
 from sarob_audit.errors import ConfigError
-from sarob_audit.progress import Progress
+from sarob_audit.progress import Bar, Progress
 
 #: Hard stop for environments without a time limit (episodes cut here are flagged as capped).
 MAX_EPISODE_STEPS = 100_000
@@ -53,6 +57,25 @@ class EpisodeStats:
     """Steps the attack reported exactness for (0 for attacks that do not)."""
     capped: np.ndarray | None = None
     """Episodes cut by :data:`MAX_EPISODE_STEPS` before they ended ``(E,)`` bool (None: none)."""
+
+    @staticmethod
+    def join(parts: list[EpisodeStats]) -> EpisodeStats:
+        """The blocks of one run, in order, as one (sums in block order)."""
+        if len(parts) == 1:
+            return parts[0]
+        norm_sum = 0.0
+        for p in parts:
+            norm_sum += p.norm_sum
+        return EpisodeStats(
+            np.concatenate([p.returns for p in parts]),
+            np.concatenate([p.lengths for p in parts]),
+            np.concatenate([p.changed for p in parts]),
+            norm_sum,
+            max(p.norm_max for p in parts),
+            sum(p.exact_steps for p in parts),
+            sum(p.enumerated_steps for p in parts),
+            np.concatenate([p.capped for p in parts]),
+        )
 
     @property
     def capped_episodes(self) -> int:
@@ -108,16 +131,84 @@ def run_episodes(
     check: Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray], None] | None = None,
     progress: Progress,
     description: str,
+    executor: Executor | None = None,
+    block: int | None = None,
 ) -> EpisodeStats:
-    """Run ``len(seeds)`` episodes in lockstep on ``envs`` (one env per episode).
+    """Run ``len(seeds)`` episodes on ``envs`` (one env per episode), in blocks run in lockstep.
 
     ``attack=None`` is the clean run. ``check(states, perturbed, clean, attacked)`` is called on
     every step batch (the consistency check).
+
+    The episodes go to ``executor`` in blocks of ``block`` consecutive seeds (default: one block
+    of all of them, which is the lockstep run the paper's tables were measured with). A block
+    draws its randomness from its own stream: the whole of ``rng`` when there is one block, else
+    child ``k`` of ``rng`` (``rng.spawn``) for block ``k``, so a block's result depends only on
+    its seeds and its place. Different block sizes batch the attack's random draws differently,
+    so they give different (equally valid) samples.
     """
-    policy, ball, spec = ctx.policy, ctx.threat.ball, ctx.policy.action.with_tau(ctx.threat.tau)
     e = len(seeds)
+    block = e if block is None else int(block)
+    if block < 1:
+        raise ConfigError(f"block must be a positive number of episodes, got {block}")
+    starts = list(range(0, e, block))
+    rngs = [rng] if len(starts) == 1 else rng.spawn(len(starts))
+    units = [
+        EpisodeBlock(tuple(range(a, min(a + block, e))), tuple(seeds[a : a + block]), r)
+        for a, r in zip(starts, rngs)
+    ]
+    executor = executor or LocalExecutor()
+    with progress.task(description, total=e) as bar:
+        here = isinstance(executor, LocalExecutor)  # episodes advance the bar as they end
+        job = EpisodeJob(ctx, envs, attack, check, bar if here else None)
+        parts = executor.map(
+            episode_block,
+            units,
+            shared=job,
+            bar=None if here else bar,
+            sizes=[len(u.seeds) for u in units],
+        )
+    return EpisodeStats.join(parts)
+
+
+@dataclass(frozen=True)
+class EpisodeJob:
+    """What every block of episodes of one run shares."""
+
+    ctx: AttackContext
+    """The policy, the threat model and the action table."""
+    envs: list
+    """One environment per episode of the run (block positions index it)."""
+    attack: Attack | None
+    """The attack (``None`` for the clean run)."""
+    check: Callable | None
+    """The consistency check, called on every attacked step batch."""
+    bar: Bar | None = None
+    """Advanced as episodes end, where the blocks run in this process."""
+
+
+@dataclass(frozen=True)
+class EpisodeBlock:
+    """One unit of work: consecutive episodes of a run and the randomness they draw from."""
+
+    positions: tuple[int, ...]
+    """Episode numbers in the run (which of ``envs`` they use)."""
+    seeds: tuple[int, ...]
+    """Reset seed of each."""
+    rng: np.random.Generator
+    """The block's random stream (the attack's noise, restarts)."""
+
+
+def episode_block(job: EpisodeJob, unit: EpisodeBlock) -> EpisodeStats:
+    """The episodes of one block, in lockstep: one batched attack call per time step."""
+    ctx, attack, check = job.ctx, job.attack, job.check
+    policy, ball, spec = ctx.policy, ctx.threat.ball, ctx.policy.action.with_tau(ctx.threat.tau)
+    envs = [job.envs[p] for p in unit.positions]
+    e = len(envs)
     obs = np.stack(
-        [np.asarray(env.reset(seed=int(sd))[0], dtype=np.float64) for env, sd in zip(envs, seeds)]
+        [
+            np.asarray(env.reset(seed=int(sd))[0], dtype=np.float64)
+            for env, sd in zip(envs, unit.seeds)
+        ]
     )
     returns, lengths, changed = (
         np.zeros(e),
@@ -126,42 +217,36 @@ def run_episodes(
     )
     active = np.ones(e, dtype=bool)
     norm_sum, norm_max, exact_steps, enumerated = 0.0, 0.0, 0, 0
-    with progress.task(description, total=e) as bar:
-        for _ in range(MAX_EPISODE_STEPS):  # read at call time, so a test can lower the cap
-            live = np.flatnonzero(active)
-            if not len(live):
-                break
-            s = obs[live]  # (B, n)
-            clean = ctx.actions(s)
-            if attack is None:
-                pert = Perturbed(s)
-            else:
-                pert = attack.perturb(s, clean, rng)
-            s_adv = np.asarray(pert.states, dtype=np.float64)
-            acted = clean if attack is None else ctx.actions(s_adv)
-            diff = spec.differs(acted, clean)
-            size = ball.size(s_adv - s)
-            if check is not None and attack is not None:
-                check(s, s_adv, clean, acted)
-            changed[live] += diff
-            norm_sum += float(size.sum())
-            norm_max = max(norm_max, float(size.max(initial=0.0)))
-            if pert.exact is not None:
-                exact_steps += int(np.sum(pert.exact))
-                enumerated += len(live)
-            for j, i in enumerate(live):
-                nxt, reward, terminated, truncated, _ = envs[i].step(
-                    to_env_action(policy, acted[j])
-                )
-                returns[i] += float(reward)
-                lengths[i] += 1
-                obs[i] = np.asarray(nxt, dtype=np.float64)
-                if terminated or truncated:
-                    active[i] = False
-                    bar.advance(1)
-        capped = active.copy()  # still running when the cap stopped the loop
-        if capped.any():
-            bar.advance(int(capped.sum()))
+    for _ in range(MAX_EPISODE_STEPS):  # read at call time, so a test can lower the cap
+        live = np.flatnonzero(active)
+        if not len(live):
+            break
+        s = obs[live]  # (B, n)
+        clean = ctx.actions(s)
+        pert = Perturbed(s) if attack is None else attack.perturb(s, clean, unit.rng)
+        s_adv = np.asarray(pert.states, dtype=np.float64)
+        acted = clean if attack is None else ctx.actions(s_adv)
+        size = ball.size(s_adv - s)
+        if check is not None and attack is not None:
+            check(s, s_adv, clean, acted)
+        changed[live] += spec.differs(acted, clean)
+        norm_sum += float(size.sum())
+        norm_max = max(norm_max, float(size.max(initial=0.0)))
+        if pert.exact is not None:
+            exact_steps += int(np.sum(pert.exact))
+            enumerated += len(live)
+        for j, i in enumerate(live):
+            nxt, reward, terminated, truncated, _ = envs[i].step(to_env_action(policy, acted[j]))
+            returns[i] += float(reward)
+            lengths[i] += 1
+            obs[i] = np.asarray(nxt, dtype=np.float64)
+            if terminated or truncated:
+                active[i] = False
+                if job.bar is not None:
+                    job.bar.advance(1)
+    capped = active.copy()  # still running when the cap stopped the loop
+    if capped.any() and job.bar is not None:
+        job.bar.advance(int(capped.sum()))
     return EpisodeStats(
         returns, lengths, changed, norm_sum, norm_max, exact_steps, enumerated, capped
     )

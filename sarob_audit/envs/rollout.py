@@ -6,7 +6,9 @@ returns those states in order, with each episode's return and length.
 
 Episode ``i`` is reset with seed ``seed + i`` and then runs without further randomness from this
 module, so the same ``(policy, env_id, episodes, seed)`` always gives the same
-:class:`Rollout`. Episodes run one after another in a plain loop rather than in a vector env:
+:class:`Rollout`. Blocks of seeded episodes go through an executor
+(:mod:`sarob_audit.backends`); inside a block, episodes run one after another in a plain loop
+rather than in a vector env:
 that keeps the bookkeeping exact (a vector env's autoreset ignores the action sent right after
 an episode ends, which is easy to misattribute).
 
@@ -30,6 +32,7 @@ from dataclasses import dataclass
 import gymnasium
 import numpy as np
 
+from sarob_audit.backends import Executor, LocalExecutor
 from sarob_audit.core.policy import Policy
 from sarob_audit.envs.defaults import make_env
 from sarob_audit.errors import ConfigError
@@ -80,6 +83,8 @@ def collect_states(
     max_steps: int | None = None,
     table=None,
     strategy="auto",
+    executor: Executor | None = None,
+    block: int | None = None,
 ) -> Rollout:
     """Run ``policy`` greedily in ``make_env(env_id)`` and record what it saw.
 
@@ -92,6 +97,10 @@ def collect_states(
         table: The run's action table if it already has one (see
             :func:`sarob_audit.certify.certificate.action_table`); reused, not swept again.
         strategy: Otherwise the certification strategy that decides whether to sweep one.
+        executor: Where blocks of episodes run (default: this process, in order).
+        block: Episodes per block (default: all of them in one block, on one environment).
+            A block's episodes depend only on their seeds, so any block size gives the same
+            :class:`Rollout`.
 
     Returns:
         The :class:`Rollout`; it is the same for the same arguments.
@@ -101,13 +110,19 @@ def collect_states(
             action kind does not match the environment.
     """
     _check_counts(episodes, max_steps)
+    block = episodes if block is None else int(block)
+    if block < 1:
+        raise ConfigError(f"block must be a positive number of episodes, got {block}")
     env = make_env(env_id)
     try:
         _check_compatible(policy, env, env_id)
-        act = _acting(policy, table, strategy)
-        runs = [_run_episode(act, policy, env, seed + i, max_steps) for i in range(episodes)]
     finally:
         env.close()
+    job = RolloutJob(policy, _table_for(policy, table, strategy), env_id, max_steps)
+    seeds = [seed + i for i in range(episodes)]
+    units = [tuple(seeds[a : a + block]) for a in range(0, episodes, block)]
+    executor = executor or LocalExecutor()
+    runs = [run for part in executor.map(rollout_block, units, shared=job) for run in part]
     n = policy.grid.n
     states = [np.asarray(s, dtype=np.float64).reshape(-1, n) for s, _ in runs]
     lengths = np.array([len(s) for s in states], dtype=np.int64)
@@ -116,25 +131,57 @@ def collect_states(
         episode=_frozen(np.repeat(np.arange(episodes, dtype=np.int64), lengths)),
         returns=_frozen(np.array([r for _, r in runs], dtype=np.float64)),
         lengths=_frozen(lengths),
-        seeds=tuple(seed + i for i in range(episodes)),
+        seeds=tuple(seeds),
     )
 
 
-def _acting(policy: Policy, table, strategy):
-    """``states -> actions`` as attack episodes compute them, so both see the same trajectories.
+@dataclass(frozen=True)
+class RolloutJob:
+    """What every block of greedy episodes shares."""
 
-    An abstraction-layer policy acts by a lookup in its action table whenever the run has one
-    (``table``, or a sweep under ``strategy``), as attack episodes do; otherwise by ``act``. (A
-    network evaluated on one row and on a batch may differ in the last bits of a continuous
-    action, and a trajectory can carry that difference on.)
+    policy: Policy
+    """The policy acting."""
+    table: object
+    """Its action table (the run's actions come from it), or ``None`` to act with ``act``."""
+    env_id: str
+    """The environment, made once per block."""
+    max_steps: int | None
+    """Optional cap on actions per episode."""
+
+
+def rollout_block(job: RolloutJob, seeds: tuple[int, ...]) -> list[tuple[list[np.ndarray], float]]:
+    """The episodes reset with ``seeds``, one after another on one fresh environment.
+
+    Each episode's result depends only on its seed (``reset(seed=...)`` restarts the
+    environment's randomness), so blocks may run anywhere in any order.
+    """
+    act = _acting(job.policy, job.table)
+    env = make_env(job.env_id)
+    try:
+        return [_run_episode(act, job.policy, env, sd, job.max_steps) for sd in seeds]
+    finally:
+        env.close()
+
+
+def _table_for(policy: Policy, table, strategy):
+    """The action table episodes act with: ``table``, a sweep under ``strategy``, or ``None``.
+
+    An abstraction-layer policy acts by a lookup in its action table whenever the run has one,
+    as attack episodes do; otherwise by ``act``. (A network evaluated on one row and on a batch
+    may differ in the last bits of a continuous action, and a trajectory can carry that
+    difference on.)
     """
     from sarob_audit.core.policy import AbstractPolicy
 
     if not isinstance(policy, AbstractPolicy):
-        return policy.act
+        return None
     from sarob_audit.certify.certificate import action_table
 
-    table = action_table(policy, strategy, table)
+    return action_table(policy, strategy, table)
+
+
+def _acting(policy: Policy, table):
+    """``states -> actions`` as attack episodes compute them, so both see the same trajectories."""
     if table is None:
         return policy.act
     grid = policy.grid

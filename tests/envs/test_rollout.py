@@ -135,3 +135,41 @@ def test_discrete_policy_on_a_continuous_env_raises_config_error():
 def test_unknown_env_raises_config_error():
     with pytest.raises(ConfigError, match="'Nope-v0'"):
         collect_states(PumpPolicy(), "Nope-v0", episodes=1, seed=0)
+
+
+class _Recording:
+    """An executor that runs units here and records them (a stand-in for a remote backend)."""
+
+    def __init__(self):
+        self.units = []
+
+    def map(self, fn, units, *, shared=None, bar=None, sizes=None):
+        self.units.append(list(units))
+        return [fn(shared, u) for u in reversed(units)][::-1]  # any order, results in order
+
+
+@pytest.mark.parametrize("block", [1, 2, 3])
+def test_blocks_of_episodes_give_the_same_rollout(block):
+    whole = collect_states(PumpPolicy(), "MountainCar-v0", episodes=3, seed=4, max_steps=40)
+    executor = _Recording()
+    parts = collect_states(
+        PumpPolicy(),
+        "MountainCar-v0",
+        episodes=3,
+        seed=4,
+        max_steps=40,
+        executor=executor,
+        block=block,
+    )
+    assert [len(u) for u in executor.units[0]] == [block] * (3 // block) + [3 % block] * (
+        3 % block > 0
+    )
+    np.testing.assert_array_equal(parts.states, whole.states)
+    np.testing.assert_array_equal(parts.returns, whole.returns)
+    np.testing.assert_array_equal(parts.episode, whole.episode)
+    assert parts.seeds == whole.seeds == (4, 5, 6)
+
+
+def test_block_must_be_positive():
+    with pytest.raises(ConfigError, match="block must be a positive number of episodes, got 0"):
+        collect_states(PumpPolicy(), "MountainCar-v0", episodes=2, seed=0, block=0)
