@@ -10,7 +10,7 @@ import contextlib
 import copy
 import math
 from collections.abc import Iterator
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass
 
 import numpy as np
 import torch
@@ -111,14 +111,6 @@ def linear_schedule(start: float, end: float, duration: int, t: int) -> float:
 
 def recent_mean(returns: list[float], last: int = 10) -> float:
     return float(np.mean(returns[-last:])) if returns else float("nan")
-
-
-def check_positive(name: str, value, *, allow_zero: bool = False) -> None:
-    """Raise :class:`ConfigError` unless ``value`` is a positive (or non-negative) number."""
-    ok = value >= 0 if allow_zero else value > 0
-    if isinstance(value, bool) or not ok:
-        bound = ">= 0" if allow_zero else "positive"
-        raise ConfigError(f"{name} must be {bound}, got {value!r}")
 
 
 class InputNormalizer(torch.nn.Module):
@@ -278,14 +270,6 @@ def log_row(step, returns, last, batch_states, guide, rc, exploration: float) ->
     )
 
 
-class RobustSettings:
-    """Base of the trainers' configs, which each carry a ``robust`` field."""
-
-    def with_robust(self, **changes):
-        """A copy with some robust settings changed, e.g. ``cfg.with_robust(k=0.5)``."""
-        return replace(self, robust=replace(self.robust, **changes))
-
-
 class ReplayBuffer:
     """A circular buffer of transitions; states are kept raw and as layer features.
 
@@ -344,14 +328,6 @@ class Batch:
 
 
 # --- exploring starts (DDPG, SAC) -------------------------------------------------------------
-def check_exploring_share(share: float) -> None:
-    """Raise :class:`ConfigError` unless ``share`` (of the training episodes) lies in [0, 1]."""
-    if not 0.0 <= share <= 1.0:
-        raise ConfigError(
-            f"exploring starts must be a share in [0, 1] of the episodes, got {share}"
-        )
-
-
 def reset_episode(env, exploring_starts: float, rng: np.random.Generator) -> np.ndarray:
     """The next training episode's first observation: with probability ``exploring_starts``
     an exploring start, else the environment's own reset (``rng`` is untouched at 0)."""

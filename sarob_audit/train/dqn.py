@@ -24,7 +24,7 @@ distances.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from enum import Enum
 
 import gymnasium
@@ -40,10 +40,8 @@ from sarob_audit.train.common import (
     Batch,
     BestWeights,
     ReplayBuffer,
-    RobustSettings,
     TrainLog,
     TrainResult,
-    check_positive,
     fold_normalizer,
     linear_schedule,
     log_row,
@@ -51,7 +49,8 @@ from sarob_audit.train.common import (
     observe,
     torch_threads,
 )
-from sarob_audit.train.robust import CertificateGuide, RobustConfig, combine, robust_loss
+from sarob_audit.train.config import ReplayConfig
+from sarob_audit.train.robust import CertificateGuide, combine, robust_loss
 
 
 class TDLoss(str, Enum):
@@ -62,33 +61,11 @@ class TDLoss(str, Enum):
 
 
 @dataclass(frozen=True)
-class DQNConfig(RobustSettings):
+class DQNConfig(ReplayConfig):
     """Everything a DQN run needs besides its seed."""
 
-    env_id: str = "MountainCar-v0"
-    """A gymnasium id with discrete actions (its default grid comes from :mod:`sarob_audit.envs`)."""
-    steps: int = 100_000
-    """Environment steps to train for."""
-    granularity: float | tuple[float, ...] | None = None
-    """Grid cell widths; None uses the environment's default grid."""
-    hidden: tuple[int, ...] = (64, 64)
-    """Hidden layer widths of the Q network after the abstraction layer."""
-    activation: str = "relu"
-    """Hidden activation (see :class:`sarob_audit.core.policy.Activation`)."""
-    learning_rate: float = 1e-3
-    """Adam step size."""
     buffer_size: int = 50_000
-    """Replay buffer capacity in transitions."""
-    batch_size: int = 128
-    """Transitions per gradient step."""
-    gamma: float = 0.99
-    """Discount factor."""
-    learning_starts: int = 1_000
-    """Environment steps of pure exploration before the first update."""
     train_frequency: int = 4
-    """Environment steps between rounds of gradient steps."""
-    gradient_steps: int = 1
-    """Gradient steps per round."""
     target_update: int = 500
     """Environment steps between copies of the online network into the target network."""
     epsilon_start: float = 1.0
@@ -104,43 +81,13 @@ class DQNConfig(RobustSettings):
     """Squared TD error (the paper's Eq. 8) or Huber."""
     max_grad_norm: float | None = 10.0
     """Clip the gradient norm to this value; None disables clipping."""
-    robust: RobustConfig = field(default_factory=RobustConfig)
-    """The certificate-guided term; ``robust.k = 1`` is nominal DQN."""
-    eval_every: int = 0
-    """Every this many steps, run greedy validation episodes and remember the best weights;
-    the run returns them if they beat the final weights. 0 keeps the final weights."""
-    eval_episodes: int = 10
-    """Validation episodes per check."""
-    eval_seed: int = 10_000
-    """Validation episode i is reset with this seed + i (far from the usual evaluation seeds)."""
-    log_every: int = 2_000
-    """Environment steps between log rows (each computes exact batch certificates); the last
-    step always logs."""
     normalize_inputs: bool = True
     """Train on features scaled to about [-1, 1] per dimension; the scaling is folded into the
     first layer afterwards, so the saved network is a plain MLP."""
-    threads: int = 1
-    """Torch threads during training (restored afterwards)."""
 
     def validate(self) -> DQNConfig:
         """Return ``self``, or raise :class:`ConfigError` naming the first bad value."""
-        for name in (
-            "steps",
-            "buffer_size",
-            "batch_size",
-            "train_frequency",
-            "gradient_steps",
-            "target_update",
-            "log_every",
-            "exploration_repeat",
-            "eval_episodes",
-        ):
-            check_positive(name, getattr(self, name))
-        check_positive("learning_starts", self.learning_starts, allow_zero=True)
-        check_positive("eval_every", self.eval_every, allow_zero=True)
-        check_positive("learning_rate", self.learning_rate)
-        if not 0.0 <= self.gamma <= 1.0:
-            raise ConfigError(f"gamma must lie in [0, 1], got {self.gamma}")
+        self._check(("target_update", "exploration_repeat"))
         for name in ("epsilon_start", "epsilon_end", "exploration_fraction"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ConfigError(f"{name} must lie in [0, 1], got {getattr(self, name)}")

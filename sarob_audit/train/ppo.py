@@ -42,7 +42,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import gymnasium
 import numpy as np
@@ -56,41 +56,30 @@ from sarob_audit.errors import ConfigError
 from sarob_audit.progress import Progress, null_progress
 from sarob_audit.train.common import (
     BestWeights,
-    RobustSettings,
     TrainLog,
     TrainResult,
-    check_positive,
     fold_normalizer,
     log_row,
     normalized_mlp,
     observe,
     torch_threads,
 )
-from sarob_audit.train.robust import CertificateGuide, RobustConfig, combine, robust_loss
+from sarob_audit.train.config import TrainConfig
+from sarob_audit.train.robust import CertificateGuide, combine, robust_loss
 
 
 @dataclass(frozen=True)
-class PPOConfig(RobustSettings):
+class PPOConfig(TrainConfig):
     """Everything a PPO run needs besides its seed."""
 
     env_id: str = "CartPole-v1"
-    """A gymnasium id with discrete or Box actions."""
-    steps: int = 100_000
-    """Environment steps to train for (the last rollout is shortened to fit)."""
-    granularity: float | tuple[float, ...] | None = None
-    """Grid cell widths; None uses the environment's default grid."""
-    hidden: tuple[int, ...] = (64, 64)
-    """Hidden widths of the actor after the abstraction layer (the value network uses the same)."""
     activation: str = "tanh"
-    """Hidden activation of both networks."""
     learning_rate: float = 2.5e-4
-    """Adam step size of both networks (annealed linearly to 0 with ``anneal_lr``)."""
+    log_every: int = 2_048
     anneal_lr: bool = True
     """Decay the step size linearly to 0 over the run."""
     num_steps: int = 512
     """Environment steps per rollout."""
-    gamma: float = 0.99
-    """Discount factor."""
     gae_lambda: float = 0.95
     """GAE's lambda (1: Monte Carlo returns, 0: one-step TD)."""
     num_minibatches: int = 4
@@ -114,39 +103,15 @@ class PPOConfig(RobustSettings):
     action_tau: float = 0.0
     """Continuous: certificates treat actions within this l_inf distance as the same (stored in
     the checkpoint's action spec); the robust term pushes only cells beyond it."""
-    robust: RobustConfig = field(default_factory=RobustConfig)
-    """The certificate-guided term on the actor; ``robust.k = 1`` is nominal PPO."""
-    eval_every: int = 0
-    """Every this many steps, run greedy validation episodes and remember the best actor; the
-    run returns it if it beats the final one. 0 keeps the final weights."""
-    eval_episodes: int = 10
-    """Validation episodes per check."""
-    eval_seed: int = 10_000
-    """Validation episode i is reset with this seed + i (far from the usual evaluation seeds)."""
-    log_every: int = 2_048
-    """Environment steps between log rows; the last step always logs."""
-    threads: int = 1
-    """Torch threads during training (restored afterwards)."""
 
     def validate(self) -> PPOConfig:
         """Return ``self``, or raise :class:`ConfigError` naming the first bad value."""
-        for name in (
-            "steps",
-            "num_steps",
-            "num_minibatches",
-            "update_epochs",
-            "log_every",
-            "eval_episodes",
-            "learning_rate",
-            "max_grad_norm",
-            "reward_scale",
-        ):
-            check_positive(name, getattr(self, name))
-        for name in ("eval_every", "ent_coef", "vf_coef", "clip_coef", "action_tau"):
-            check_positive(name, getattr(self, name), allow_zero=True)
-        for name in ("gamma", "gae_lambda"):
-            if not 0.0 <= getattr(self, name) <= 1.0:
-                raise ConfigError(f"{name} must lie in [0, 1], got {getattr(self, name)}")
+        self._check(
+            ("num_steps", "num_minibatches", "update_epochs", "max_grad_norm", "reward_scale"),
+            ("ent_coef", "vf_coef", "clip_coef", "action_tau"),
+        )
+        if not 0.0 <= self.gae_lambda <= 1.0:
+            raise ConfigError(f"gae_lambda must lie in [0, 1], got {self.gae_lambda}")
         if self.num_minibatches > self.num_steps:
             raise ConfigError(
                 f"num_minibatches ({self.num_minibatches}) exceeds num_steps ({self.num_steps}): "

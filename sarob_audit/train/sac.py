@@ -36,7 +36,7 @@ from __future__ import annotations
 import copy
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import gymnasium
 import numpy as np
@@ -51,12 +51,9 @@ from sarob_audit.train.common import (
     Batch,
     BestWeights,
     ReplayBuffer,
-    RobustSettings,
     TrainLog,
     TrainResult,
-    check_exploring_share,
     check_exploring_starts,
-    check_positive,
     fold_normalizer,
     log_row,
     normalized_mlp,
@@ -64,93 +61,30 @@ from sarob_audit.train.common import (
     reset_episode,
     torch_threads,
 )
+from sarob_audit.train.config import ActorCriticConfig
 from sarob_audit.train.ddpg import critic_value
-from sarob_audit.train.robust import CertificateGuide, RobustConfig, combine, robust_loss
+from sarob_audit.train.robust import CertificateGuide, combine, robust_loss
 
 #: The log-std head's output is squashed into this range.
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
 
 
 @dataclass(frozen=True)
-class SACConfig(RobustSettings):
+class SACConfig(ActorCriticConfig):
     """Everything a SAC run needs besides its seed."""
 
-    env_id: str = "Pendulum-v1"
-    """A gymnasium id with a Box action space."""
     steps: int = 20_000
-    """Environment steps to train for."""
-    granularity: float | tuple[float, ...] | None = None
-    """Grid cell widths; None uses the environment's default grid."""
-    hidden: tuple[int, ...] = (64, 64)
-    """Hidden widths of the actor after the abstraction layer (the critics use the same)."""
-    activation: str = "relu"
-    """Hidden activation of all networks."""
     learning_rate: float = 3e-4
-    """Adam step size of the actor and of the entropy temperature."""
-    critic_learning_rate: float = 1e-3
-    """Adam step size of the twin critics."""
-    buffer_size: int = 100_000
-    """Replay buffer capacity in transitions."""
-    batch_size: int = 128
-    """Transitions per gradient step."""
-    gamma: float = 0.99
-    """Discount factor."""
-    polyak: float = 0.005
-    """Target critics move this share towards the online critics after each update."""
-    learning_starts: int = 1_000
-    """Environment steps of uniformly random actions before the first update."""
-    train_frequency: int = 1
-    """Environment steps between rounds of gradient steps."""
-    gradient_steps: int = 1
-    """Gradient steps per round."""
     alpha: float = 0.2
     """Initial entropy temperature (fixed when ``autotune`` is off)."""
     autotune: bool = True
     """Tune the temperature so that the policy's entropy tracks ``target_entropy``."""
     target_entropy: float | None = None
     """Entropy the temperature aims for; None is ``-m`` (minus the action dimension)."""
-    action_tau: float = 0.0
-    """Certificates treat actions within this l_inf distance as the same (stored in the
-    checkpoint's action spec); the robust term pushes only cells beyond it."""
-    exploring_starts: float = 0.0
-    """Share of training episodes (after the first) that start anywhere in the observation
-    box, as for DDPG (:func:`sarob_audit.train.common.reset_episode`). 0 turns it off."""
-    robust: RobustConfig = field(default_factory=RobustConfig)
-    """The certificate-guided term on the actor's mean action; ``robust.k = 1`` is nominal SAC."""
-    eval_every: int = 0
-    """Every this many steps, run greedy (mean-action) validation episodes and remember the
-    best actor; the run returns it if it beats the final one. 0 keeps the final weights."""
-    eval_episodes: int = 5
-    """Validation episodes per check."""
-    eval_seed: int = 10_000
-    """Validation episode i is reset with this seed + i (far from the usual evaluation seeds)."""
-    log_every: int = 2_000
-    """Environment steps between log rows; the last step always logs."""
-    threads: int = 1
-    """Torch threads during training (restored afterwards)."""
 
     def validate(self) -> SACConfig:
         """Return ``self``, or raise :class:`ConfigError` naming the first bad value."""
-        for name in (
-            "steps",
-            "buffer_size",
-            "batch_size",
-            "train_frequency",
-            "gradient_steps",
-            "log_every",
-            "eval_episodes",
-            "learning_rate",
-            "critic_learning_rate",
-            "alpha",
-        ):
-            check_positive(name, getattr(self, name))
-        for name in ("learning_starts", "eval_every", "action_tau"):
-            check_positive(name, getattr(self, name), allow_zero=True)
-        if not 0.0 <= self.gamma <= 1.0:
-            raise ConfigError(f"gamma must lie in [0, 1], got {self.gamma}")
-        if not 0.0 < self.polyak <= 1.0:
-            raise ConfigError(f"polyak must lie in (0, 1], got {self.polyak}")
-        check_exploring_share(self.exploring_starts)
+        self._check(("alpha",))
         if self.target_entropy is not None and not math.isfinite(self.target_entropy):
             raise ConfigError(f"target_entropy must be a finite number, got {self.target_entropy}")
         self.robust.validate()
