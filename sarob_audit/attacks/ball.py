@@ -5,7 +5,8 @@ A perturbation ``delta`` of a state is measured as ``||delta / w||_p`` with the 
 certificates use. Attacks work in *normalised* coordinates ``u = delta / w``, where the budget is
 the plain ball ``||u||_p <= eps``, and map back with ``delta = u * w``.
 
-Everything here is batched: ``u`` is ``(B, n)``.
+Everything here is batched: ``u`` is ``(B, *obs_shape)``, with ``obs_shape`` the shape of the
+weights (today's vector states are ``(n,)``). Norms are taken over all of a row's elements.
 
 >>> import numpy as np
 >>> from sarob_audit.certify.norms import Norm
@@ -34,12 +35,23 @@ class Ball:
     norm: Norm
     """The norm perturbations are measured in."""
     weights: np.ndarray
-    """Per-dimension weights ``w`` ``(n,)``: ``||delta|| = ||delta / w||_p``."""
+    """Per-element weights ``w``, shaped like one observation (``(n,)`` for vectors):
+    ``||delta|| = ||delta / w||_p``."""
+
+    @property
+    def obs_shape(self) -> tuple[int, ...]:
+        """The shape of one observation (of the weights)."""
+        return np.shape(self.weights)
+
+    def _rows(self, x):
+        """``x`` ``(..., *obs_shape)`` with each observation flattened: ``(..., d)``."""
+        k = len(self.obs_shape)
+        return x.reshape(*x.shape[: x.ndim - k], -1)
 
     # ------------------------------------------------------------ measuring
     def size(self, delta: np.ndarray) -> np.ndarray:
-        """``||delta / w||_p`` per row of ``(B, n)`` perturbations, ``(B,)`` float64."""
-        return self.norm.of(np.asarray(delta, dtype=np.float64) / self.weights, axis=-1)
+        """``||delta / w||_p`` per row of ``(B, *obs_shape)`` perturbations, ``(B,)`` float64."""
+        return self.norm.of(self._rows(np.asarray(delta, dtype=np.float64) / self.weights), axis=-1)
 
     def contain(self, states: np.ndarray, perturbed: np.ndarray, eps: float) -> np.ndarray:
         """``perturbed`` with every row pulled inside ``||perturbed - states|| <= eps`` as measured.
@@ -54,14 +66,17 @@ class Ball:
             over = size > eps
             if not over.any():
                 return out
-            scale = (eps / size[over] * (1.0 - 1e-9))[:, None]
+            scale = _column(eps / size[over] * (1.0 - 1e-9), out.ndim)
             out[over] = states[over] + (out[over] - states[over]) * scale
-        return np.where((self.size(out - states) > eps)[:, None], states, out)
+        return np.where(_column(self.size(out - states) > eps, out.ndim), states, out)
 
     # ------------------------------------------------------------ sampling (numpy)
     def uniform(self, rng: np.random.Generator, count: int, eps: float) -> np.ndarray:
-        """``(count, n)`` normalised perturbations drawn uniformly from the ball of radius ``eps``."""
-        n = len(self.weights)
+        """``(count, *obs_shape)`` normalised perturbations drawn uniformly from the ball."""
+        return self._shaped(self._uniform(rng, count, eps))
+
+    def _uniform(self, rng: np.random.Generator, count: int, eps: float) -> np.ndarray:
+        n = int(np.prod(self.obs_shape))
         if self.norm is Norm.INF:
             return rng.uniform(-eps, eps, size=(count, n))
         if self.norm is Norm.L2:
@@ -77,8 +92,15 @@ class Ball:
         return x * signs * eps * _INSIDE
 
     def corners(self, rng: np.random.Generator, count: int, eps: float) -> np.ndarray:
-        """``(count, n)`` random extreme points: box corners (l_inf), sphere (l_2), vertices (l_1)."""
-        n = len(self.weights)
+        """``(count, *obs_shape)`` random extreme points: box corners (l_inf), sphere (l_2),
+        vertices (l_1)."""
+        return self._shaped(self._corners(rng, count, eps))
+
+    def _shaped(self, flat: np.ndarray) -> np.ndarray:
+        return flat.reshape(len(flat), *self.obs_shape)
+
+    def _corners(self, rng: np.random.Generator, count: int, eps: float) -> np.ndarray:
+        n = int(np.prod(self.obs_shape))
         if self.norm is Norm.INF:
             return rng.choice([-eps, eps], size=(count, n))
         if self.norm is Norm.L2:
@@ -91,14 +113,16 @@ class Ball:
 
     # ------------------------------------------------------------ steps (torch)
     def project(self, u: torch.Tensor, eps: float) -> torch.Tensor:
-        """Euclidean projection of normalised perturbations ``(B, n)`` onto ``||u||_p <= eps``."""
+        """Euclidean projection of normalised perturbations ``(B, *obs_shape)`` onto
+        ``||u||_p <= eps``."""
         if self.norm is Norm.INF:
             return u.clamp(-eps, eps)
+        flat = u.reshape(len(u), -1)  # (B, d)
         if self.norm is Norm.L2:
-            length = u.norm(dim=1, keepdim=True)  # (B, 1)
+            length = flat.norm(dim=1, keepdim=True)  # (B, 1)
             scale = torch.where(length > eps, eps / length.clamp_min(1e-300) * _INSIDE, 1.0)
-            return u * scale
-        return _project_l1(u, eps)
+            return (flat * scale).reshape(u.shape)
+        return _project_l1(flat, eps).reshape(u.shape)
 
     def ascent(self, u: torch.Tensor, grad: torch.Tensor, step: float) -> torch.Tensor:
         """One steepest-ascent step of length ``step`` in the norm: ``u + step * d``.
@@ -109,12 +133,18 @@ class Ball:
         """
         if self.norm is Norm.INF:
             return u + step * grad.sign()
+        g = grad.reshape(len(grad), -1)  # (B, d)
         if self.norm is Norm.L2:
-            length = grad.norm(dim=1, keepdim=True).clamp_min(1e-300)
-            return u + step * grad / length
-        top = grad.abs().argmax(dim=1, keepdim=True)  # (B, 1)
-        d = torch.zeros_like(grad).scatter_(1, top, grad.gather(1, top).sign())
-        return u + step * d
+            length = g.norm(dim=1, keepdim=True).clamp_min(1e-300)
+            return u + (step * g / length).reshape(u.shape)
+        top = g.abs().argmax(dim=1, keepdim=True)  # (B, 1)
+        d = torch.zeros_like(g).scatter_(1, top, g.gather(1, top).sign())
+        return u + step * d.reshape(u.shape)
+
+
+def _column(x: np.ndarray, ndim: int) -> np.ndarray:
+    """``(B,)`` values shaped ``(B, 1, ...)`` to broadcast against ``ndim``-dimensional rows."""
+    return x.reshape(len(x), *[1] * (ndim - 1))
 
 
 def _project_l1(u: torch.Tensor, eps: float) -> torch.Tensor:

@@ -95,6 +95,14 @@ class Grid:
         """Number of dimensions."""
         return len(self.low)
 
+    @property
+    def obs_shape(self) -> tuple[int, ...]:
+        """The shape of one observation the grid abstracts: ``(n,)`` for vector states.
+
+        States are batched as ``(B, *obs_shape)``; an image grid would have ``(C, H, W)``.
+        """
+        return (self.n,)
+
     @cached_property
     def shape(self) -> tuple[int, ...]:
         """Cells per dimension, ``K_i``."""
@@ -146,20 +154,23 @@ class Grid:
 
     # ------------------------------------------------------------ validation
     def check_states(self, states) -> np.ndarray:
-        """Return ``states`` as a float64 ``(B, n)`` array, or raise :class:`StateError`."""
+        """Return ``states`` as a float64 ``(B, *obs_shape)`` array (one observation becomes a
+        batch of one), or raise :class:`StateError`."""
         arr = np.asarray(states, dtype=np.float64)
-        if arr.ndim == 1:
-            arr = arr[None, :]
-        if arr.ndim != 2 or arr.shape[1] != self.n:
+        obs = self.obs_shape
+        if arr.shape == obs:
+            arr = arr[None]
+        if arr.shape[1:] != obs:
             raise StateError(
                 f"states have shape {tuple(np.shape(states))} but the grid has {self.n} "
-                f"dimensions: expected (B, {self.n})"
+                f"dimensions: expected (B, {', '.join(map(str, obs))})"
             )
         bad = ~np.isfinite(arr)
         if bad.any():
-            row, col = np.argwhere(bad)[0]
+            row, *col = np.argwhere(bad)[0]
+            where = col[0] if len(col) == 1 else tuple(col)
             raise StateError(
-                f"state {row} has a non-finite value {arr[row, col]} in dimension {col}"
+                f"state {row} has a non-finite value {arr[(row, *col)]} in dimension {where}"
             )
         return arr
 

@@ -20,6 +20,7 @@ Action semantics:
 from __future__ import annotations
 
 import copy
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import Enum
 from typing import Any, Protocol, runtime_checkable
@@ -139,7 +140,8 @@ class Policy(Protocol):
     action: ActionSpec
 
     def act(self, states) -> np.ndarray:
-        """Actions of ``(B, n)`` states: ``(B,)`` ints or ``(B, m)`` floats."""
+        """Actions of ``(B, *grid.obs_shape)`` states (``(B, n)`` for vectors): ``(B,)`` ints
+        or ``(B, m)`` floats."""
         ...
 
 
@@ -162,14 +164,9 @@ class Activation(str, Enum):
         }[self]()
 
 
-def build_network(arch: dict) -> nn.Module:
-    """Build a network from its architecture spec (the only code path checkpoints use).
-
-    Supported: ``{"type": "mlp", "sizes": [in, h1, ..., out], "activation": "relu"}``.
-    """
-    kind = arch.get("type") if isinstance(arch, dict) else None
-    if kind != "mlp":
-        raise CheckpointError(f"unsupported architecture type {kind!r} (supported: 'mlp')")
+def _build_mlp(arch: dict) -> nn.Module:
+    """``{"type": "mlp", "sizes": [in, h1, ..., out], "activation": "relu"}``: linear layers
+    with the activation between them, on the layer's flat ``(B, 2n)`` features."""
     try:
         sizes = [int(v) for v in arch["sizes"]]
         act = Activation(arch.get("activation", "relu"))
@@ -183,6 +180,25 @@ def build_network(arch: dict) -> nn.Module:
         if i < len(sizes) - 2:
             layers.append(act.module())
     return nn.Sequential(*layers)
+
+
+#: Architecture type -> builder of a network from its spec. A new kind of network (a CNN for
+#: image observations, say) is one more entry: checkpoints name their type, and
+#: :func:`build_network` is the only code path that turns a spec into a module.
+ARCHITECTURES: dict[str, Callable[[dict], nn.Module]] = {"mlp": _build_mlp}
+
+
+def build_network(arch: dict) -> nn.Module:
+    """Build a network from its architecture spec (the only code path checkpoints use).
+
+    The spec's ``"type"`` picks the builder in :data:`ARCHITECTURES` (today ``"mlp"``: see
+    :func:`mlp_arch`).
+    """
+    kind = arch.get("type") if isinstance(arch, dict) else None
+    if kind not in ARCHITECTURES:
+        supported = ", ".join(repr(k) for k in ARCHITECTURES)
+        raise CheckpointError(f"unsupported architecture type {kind!r} (supported: {supported})")
+    return ARCHITECTURES[kind](arch)
 
 
 def mlp_arch(sizes, activation: str | Activation = "relu") -> dict:
@@ -297,7 +313,7 @@ class AbstractPolicy(nn.Module):
 
     @torch.inference_mode()
     def act(self, states) -> np.ndarray:
-        """Actions of ``(B, n)`` concrete states: ``(B,)`` int64 or ``(B, m)`` float."""
+        """Actions of ``(B, *grid.obs_shape)`` concrete states: ``(B,)`` int64 or ``(B, m)``."""
         s = self.grid.check_states(states)
         return self.cell_actions(self.grid.cell_index(s))
 

@@ -43,7 +43,7 @@ class Rollout:
     """The states, returns and lengths of seeded greedy episodes (arrays are read-only)."""
 
     states: np.ndarray
-    """``(T, n)`` float64: every observation the policy acted on, in order, episode by episode.
+    """``(T, *obs_shape)`` float64 (``(T, n)`` for vectors): every observation the policy acted on, in order, episode by episode.
     The final observation of an episode (after its last action) is not included."""
     episode: np.ndarray
     """``(T,)`` int64: the episode number ``0 .. episodes - 1`` of each row of ``states``."""
@@ -123,8 +123,8 @@ def collect_states(
     units = [tuple(seeds[a : a + block]) for a in range(0, episodes, block)]
     executor = executor or LocalExecutor()
     runs = [run for part in executor.map(rollout_block, units, shared=job) for run in part]
-    n = policy.grid.n
-    states = [np.asarray(s, dtype=np.float64).reshape(-1, n) for s, _ in runs]
+    obs = policy.grid.obs_shape
+    states = [np.asarray(s, dtype=np.float64).reshape(-1, *obs) for s, _ in runs]
     lengths = np.array([len(s) for s in states], dtype=np.int64)
     return Rollout(
         states=_frozen(np.concatenate(states, axis=0)),
@@ -197,9 +197,9 @@ def _run_episode(
     total = 0.0
     done = False
     while not done and (max_steps is None or len(seen) < max_steps):
-        state = np.asarray(obs, dtype=np.float64)  # (n,)
+        state = np.asarray(obs, dtype=np.float64)  # (*obs_shape,)
         seen.append(state)
-        action = act(state[None, :])[0]  # scalar or (m,)
+        action = act(state[None])[0]  # scalar or (m,)
         obs, reward, terminated, truncated, _ = env.step(to_env_action(policy, action))
         total += float(reward)
         done = terminated or truncated
@@ -225,9 +225,11 @@ def _check_counts(episodes: int, max_steps: int | None) -> None:
 
 def _check_compatible(policy: Policy, env: gymnasium.Env, env_id: str) -> None:
     obs_shape = env.observation_space.shape
-    if obs_shape is None or len(obs_shape) != 1 or obs_shape[0] != policy.grid.n:
+    want = policy.grid.obs_shape
+    if obs_shape is None or tuple(obs_shape) != want:
+        expects = f"{want[0]}-D states" if len(want) == 1 else f"observations shaped {want}"
         raise ConfigError(
-            f"the policy expects {policy.grid.n}-D states but {env_id!r} observes shape "
+            f"the policy expects {expects} but {env_id!r} observes shape "
             f"{obs_shape}: use a policy trained on {env_id!r}"
         )
     discrete_env = isinstance(env.action_space, gymnasium.spaces.Discrete)

@@ -198,3 +198,11 @@ def test_extras_without_arch_in_the_command_line(tmp_path):
     result = CliRunner().invoke(app, ["inspect", str(path)])
     assert result.exit_code == 3 and "Traceback" not in result.output
     assert "extra network 'critic' has no architecture spec" in result.stderr
+
+
+def test_every_registered_architecture_builds_through_build_network():
+    from sarob_audit.core.policy import ARCHITECTURES, build_network, mlp_arch
+
+    assert set(ARCHITECTURES) == {"mlp"}
+    net = build_network(mlp_arch([4, 3, 2], "tanh"))
+    assert [type(m).__name__ for m in net] == ["Linear", "Tanh", "Linear"]

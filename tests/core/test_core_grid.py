@@ -90,3 +90,12 @@ def test_bad_states(states, message):
     g = Grid([0.0, 0.0], [1.0, 1.0], 0.25)
     with pytest.raises(StateError, match=message):
         g.cell_index(states)
+
+
+def test_vector_grids_observe_n_vectors_and_batch_a_single_state():
+    grid = Grid([0.0, 0.0, 0.0], [1.0, 1.0, 1.0], 0.5)
+    assert grid.obs_shape == (3,)
+    assert grid.check_states([0.1, 0.2, 0.3]).shape == (1, 3)
+    assert grid.check_states(np.zeros((4, 3))).shape == (4, 3)
+    with pytest.raises(StateError, match=r"expected \(B, 3\)"):
+        grid.check_states(np.zeros((4, 3, 1)))
