@@ -330,16 +330,7 @@ def _train(config: PPOConfig, seed: int, bar) -> TrainResult:
                 opt.param_groups[0]["lr"] = config.learning_rate * (1.0 - step / config.steps)
         # --- act: sample from the current policy for one rollout -----------------------------
         for t in range(length):
-            with torch.no_grad():
-                x = torch.from_numpy(feats)[None]  # (1, 2n)
-                dist = nets.distribution(nets.actor(x))
-                sample = _sample(dist, sampler)  # (1,) or (1, m)
-                logprob = float(nets.log_prob(dist, sample)[0])
-                value = float(nets.value(x)[0, 0])
-            if spec.is_discrete:
-                action = int(sample[0])
-            else:
-                action = spec.to_actions(sample)[0].numpy().astype(np.float32)
+            sample, action, logprob, value = _act(nets, feats, sampler)
             next_obs, reward, terminated, truncated, _ = env.step(action)
             episode_return += float(reward)
             reward = float(reward) * config.reward_scale
@@ -379,40 +370,9 @@ def _train(config: PPOConfig, seed: int, bar) -> TrainResult:
 
         # --- learn: update_epochs passes of shuffled minibatches ----------------------------
         radius = rc.radius_at(step / config.steps)  # 0 until the robust term switches on
-        mb = math.ceil(length / config.num_minibatches)
-        for _ in range(config.update_epochs):
-            order = rng.permutation(length)  # (T,)
-            epoch_pairs = None
-            if radius > 0:  # one neighbour search per pass, on the shuffled states
-                epoch_pairs = guide.round_blocks(buf.states[order], buf.cells[order], radius, mb)
-            for start in range(0, length, mb):
-                idx = order[start : start + mb]
-                batch = Batch(
-                    x=torch.from_numpy(buf.feats[idx]),
-                    actions=torch.from_numpy(buf.actions[idx]),
-                    logprobs=torch.from_numpy(buf.logprobs[idx]),
-                    advantages=torch.from_numpy(adv[idx]),
-                    returns=torch.from_numpy(ret[idx]),
-                )
-                pair_x = pair_t = None
-                if epoch_pairs is not None:
-                    pairs = epoch_pairs[start // mb]
-                    pair_x = pairs.x  # (M, 2n)
-                    pair_t = pairs.state_actions if spec.is_discrete else pairs.rows  # (M,)
-                    last["pairs"] += len(pairs)
-                loss_a, nominal, surrogate, entropy = actor_loss(
-                    nets, batch, config, pair_x, pair_t
-                )
-                actor_opt.zero_grad()
-                loss_a.backward()
-                torch.nn.utils.clip_grad_norm_(nets.actor_parameters(), config.max_grad_norm)
-                actor_opt.step()
-                loss_v = config.vf_coef * value_loss(nets, batch)
-                value_opt.zero_grad()
-                loss_v.backward()
-                torch.nn.utils.clip_grad_norm_(nets.value.parameters(), config.max_grad_norm)
-                value_opt.step()
-                last["updates"] += 1
+        idx, nominal, surrogate, entropy = _learn(
+            nets, (actor_opt, value_opt), buf, adv, ret, length, config, guide, radius, rng, last
+        )
         batch_states = buf.states[idx]
         last["nominal"] = float(nominal.detach())
         last["surrogate"] = float(surrogate.detach()) if surrogate is not None else 0.0
@@ -435,6 +395,72 @@ def _train(config: PPOConfig, seed: int, bar) -> TrainResult:
         selected_step=selected,
         validation=tuple(selection.scores),
     )
+
+
+def _act(nets: Networks, feats: np.ndarray, sampler: torch.Generator):
+    """One draw from the current policy at layer features ``feats`` ``(2n,)``: the raw sample,
+    the action the environment takes, its log-probability and the state's value."""
+    with torch.no_grad():
+        x = torch.from_numpy(feats)[None]  # (1, 2n)
+        dist = nets.distribution(nets.actor(x))
+        sample = _sample(dist, sampler)  # (1,) or (1, m)
+        logprob = float(nets.log_prob(dist, sample)[0])
+        value = float(nets.value(x)[0, 0])
+    if nets.action.is_discrete:
+        action = int(sample[0])
+    else:
+        action = nets.action.to_actions(sample)[0].numpy().astype(np.float32)
+    return sample, action, logprob, value
+
+
+def _learn(nets, opts, buf, adv, ret, length, config, guide, radius, rng, last):
+    """``update_epochs`` passes of shuffled minibatches over one rollout.
+
+    Each pass shuffles the rollout with ``rng`` and, while the robust term is on (``radius >
+    0``), searches the shuffled states' neighbour pairs once (``guide.round_blocks``), one block
+    per minibatch. Counts updates and pairs into ``last``; returns the last minibatch's rows and
+    its nominal loss, surrogate and entropy.
+    """
+    mb = math.ceil(length / config.num_minibatches)
+    for _ in range(config.update_epochs):
+        order = rng.permutation(length)  # (T,)
+        epoch_pairs = None
+        if radius > 0:  # one neighbour search per pass, on the shuffled states
+            epoch_pairs = guide.round_blocks(buf.states[order], buf.cells[order], radius, mb)
+        for start in range(0, length, mb):
+            idx = order[start : start + mb]
+            batch = Batch(
+                x=torch.from_numpy(buf.feats[idx]),
+                actions=torch.from_numpy(buf.actions[idx]),
+                logprobs=torch.from_numpy(buf.logprobs[idx]),
+                advantages=torch.from_numpy(adv[idx]),
+                returns=torch.from_numpy(ret[idx]),
+            )
+            pair_x = pair_t = None
+            if epoch_pairs is not None:
+                pairs = epoch_pairs[start // mb]
+                pair_x = pairs.x  # (M, 2n)
+                pair_t = pairs.state_actions if nets.action.is_discrete else pairs.rows  # (M,)
+                last["pairs"] += len(pairs)
+            nominal, surrogate, entropy = _update(nets, opts, batch, config, pair_x, pair_t)
+            last["updates"] += 1
+    return idx, nominal, surrogate, entropy
+
+
+def _update(nets, opts, batch, config, pair_x, pair_t):
+    """One gradient step of the actor (Eq. 5 with the surrogate) and one of the value network."""
+    actor_opt, value_opt = opts
+    loss_a, nominal, surrogate, entropy = actor_loss(nets, batch, config, pair_x, pair_t)
+    actor_opt.zero_grad()
+    loss_a.backward()
+    torch.nn.utils.clip_grad_norm_(nets.actor_parameters(), config.max_grad_norm)
+    actor_opt.step()
+    loss_v = config.vf_coef * value_loss(nets, batch)
+    value_opt.zero_grad()
+    loss_v.backward()
+    torch.nn.utils.clip_grad_norm_(nets.value.parameters(), config.max_grad_norm)
+    value_opt.step()
+    return nominal, surrogate, entropy
 
 
 def _sample(dist, generator: torch.Generator) -> torch.Tensor:
