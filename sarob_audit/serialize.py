@@ -11,18 +11,24 @@ reads them back.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import enum
 import json
 import math
 import os
 import platform
 import tempfile
+import types
+import typing
 from collections.abc import Iterator
 from dataclasses import asdict, is_dataclass
 from importlib import metadata
 from pathlib import Path
+from typing import Any, Union
 
 import numpy as np
+
+from sarob_audit.errors import ConfigError
 
 
 def to_jsonable(obj):
@@ -60,6 +66,26 @@ def from_json_number(value) -> float:
     if isinstance(value, str):
         return float(value)
     return float(value)
+
+
+def check_schema(doc, schema: str, version: int, what: str, fix: str) -> dict:
+    """``doc`` if it is a JSON object with this ``schema`` and ``version``, else :class:`ConfigError`.
+
+    The one check every document reader uses (certify, attack and report results); ``what``
+    names the document and ``fix`` says how to produce a good one.
+
+    >>> check_schema({"schema": "s", "schema_version": 1}, "s", 1, "certify", "fix")["schema"]
+    's'
+    """
+    if not isinstance(doc, dict):
+        raise ConfigError(f"the {what} document is not a JSON object: {fix}")
+    got = doc.get("schema"), doc.get("schema_version")
+    if got != (schema, version):
+        raise ConfigError(
+            f"the {what} document has schema {got[0]!r} version {got[1]!r}, expected "
+            f"{schema!r} version {version}: {fix}"
+        )
+    return doc
 
 
 def dumps(doc, *, indent: int | None = 2) -> str:
@@ -113,3 +139,110 @@ def library_versions(names: tuple[str, ...] = LIBRARIES) -> dict[str, str]:
         except metadata.PackageNotFoundError:
             out[name] = "not installed"
     return out
+
+
+# ----------------------------------------------------- typed decoding of JSON data
+def _float(value, where: str) -> float:
+    if value is None:
+        return float("nan")
+    if isinstance(value, str) and value in ("inf", "-inf"):
+        return float(value)
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ConfigError(f"results field {where} should be a number, got {value!r}")
+    return float(value)
+
+
+def _array(value, where: str) -> np.ndarray:
+    def conv(v):
+        if isinstance(v, list):
+            return [conv(u) for u in v]
+        return _float(v, where)
+
+    arr = np.asarray(conv(value), dtype=np.float64)
+    if arr.size and np.all(np.isfinite(arr)) and np.all(arr == np.round(arr)) and _all_ints(value):
+        return arr.astype(np.int64)
+    return arr
+
+
+def _all_ints(value) -> bool:
+    if isinstance(value, list):
+        return all(_all_ints(v) for v in value)
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def decode(tp, value, where: str):
+    """Build a value of type ``tp`` (a frozen dataclass tree) from JSON data.
+
+    ``where`` names the value in errors (``results.maps.slices[0]``); a mismatch raises
+    :class:`~sarob_audit.errors.ConfigError` naming the field.
+    """
+    origin = typing.get_origin(tp)
+    if origin in (Union, types.UnionType):
+        args = typing.get_args(tp)
+        if value is None and type(None) in args:
+            return None
+        options = [a for a in args if a is not type(None)]
+        if len(options) == 1:
+            return decode(options[0], value, where)
+        # Action: an int, or a list of floats.
+        want = tuple if isinstance(value, list) else int
+        for a in options:
+            if (typing.get_origin(a) or a) is want:
+                return decode(a, value, where)
+        raise ConfigError(f"results field {where} has an unexpected value {value!r}")
+    if dataclasses.is_dataclass(tp):
+        if not isinstance(value, dict):
+            raise ConfigError(
+                f"results field {where} should be an object, got {type(value).__name__}"
+            )
+        hints = typing.get_type_hints(tp)
+        kwargs = {}
+        for f in dataclasses.fields(tp):
+            if f.name not in value:
+                if (
+                    f.default is not dataclasses.MISSING
+                    or f.default_factory is not dataclasses.MISSING
+                ):
+                    continue
+                raise ConfigError(f"results field {where}.{f.name} is missing")
+            kwargs[f.name] = decode(hints[f.name], value[f.name], f"{where}.{f.name}")
+        return tp(**kwargs)
+    if origin is tuple:
+        if not isinstance(value, list):
+            raise ConfigError(f"results field {where} should be a list, got {value!r}")
+        args = typing.get_args(tp)
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(decode(args[0], v, f"{where}[{i}]") for i, v in enumerate(value))
+        if len(args) != len(value):
+            raise ConfigError(f"results field {where} should have {len(args)} entries")
+        return tuple(decode(a, v, f"{where}[{i}]") for i, (a, v) in enumerate(zip(args, value)))
+    if origin is dict or tp is dict:
+        if not isinstance(value, dict):
+            raise ConfigError(f"results field {where} should be an object")
+        args = typing.get_args(tp)
+        if args and args[1] is float:
+            return {k: _float(v, f"{where}.{k}") for k, v in value.items()}
+        if args and args[1] is str:
+            return {k: str(v) for k, v in value.items()}
+        return dict(value)
+    if tp is np.ndarray:
+        if not isinstance(value, list):
+            raise ConfigError(f"results field {where} should be a list of numbers")
+        return _array(value, where)
+    if tp is float:
+        return _float(value, where)
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"results field {where} should be true or false, got {value!r}")
+        return value
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"results field {where} should be an integer, got {value!r}")
+        return value
+    if tp is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"results field {where} should be text, got {value!r}")
+        return value
+    if tp is Any:
+        return value
+    raise TypeError(f"cannot decode type {tp!r}")  # a programming error, not a user error

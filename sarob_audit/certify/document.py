@@ -1,29 +1,38 @@
-"""The certify result as one schema-versioned JSON document.
+"""The certify result as one typed record, and its schema-versioned JSON document.
 
-``sarob-audit certify --json`` prints it and ``sarob-audit report`` embeds it unchanged, so a
-report's certification numbers are the certify numbers. Infinite radii are written ``"inf"``.
+:class:`CertifyRecord` holds what ``sarob-audit certify`` reports about a batch of certificates:
+the model card, the threat model, where the states came from, the summary, the smallest
+certificates with their witnesses and every state's radius. ``certify --json`` prints
+:meth:`CertifyRecord.to_document`; ``report --certify-json`` reads it back with
+:meth:`CertifyRecord.from_document`, so a report's certification numbers are the certify
+numbers. Infinite radii are written ``"inf"``. The module imports no torch.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
 import numpy as np
 
-from sarob_audit.certify.certificate import Certificates
-from sarob_audit.core.card import model_card
-from sarob_audit.core.policy import AbstractPolicy
+from sarob_audit.core.threat import Norm, ThreatModel, WeightsKind
+from sarob_audit.errors import ConfigError
+from sarob_audit.serialize import check_schema, from_json_number
+
+if TYPE_CHECKING:
+    from sarob_audit.certify.certificate import Certificates
+    from sarob_audit.core.policy import AbstractPolicy
 
 SCHEMA = "sarob-audit/certify"
 SCHEMA_VERSION = 1
 
 OUT_OF_BOUNDS = "clamped into the edge cells; edge-cell regions extend to infinity outwards"
 
+#: The document's one-line reading of ``eps``.
+UNITS = "eps is measured as ||delta / w||_p"
 
-def weights_kind(weights_option) -> str:
-    if weights_option is None:
-        return "unit"
-    if isinstance(weights_option, str) and weights_option.strip().lower() == "range":
-        return "range"
-    return "custom"
+#: A discrete action (its index) or a continuous one (its vector).
+Action = int | tuple[float, ...]
 
 
 def smallest(certs: Certificates, top: int) -> list[int]:
@@ -31,59 +40,334 @@ def smallest(certs: Certificates, top: int) -> list[int]:
     return [int(i) for i in np.argsort(certs.radius, kind="stable")[:top]]
 
 
-def certify_document(
-    policy: AbstractPolicy,
-    certs: Certificates,
-    *,
-    eps: list[float],
-    source: dict,
-    weights_option=None,
-    top: int = 5,
-    regions=None,
-) -> dict:
-    """Everything certify computed, JSON-ready (numbers as computed, no rounding)."""
-    rows = [
-        {
-            "index": i,
-            "state": certs.states[i],
-            "cell": certs.cells[i],
-            "action": certs.actions[i],
-            "radius": certs.radius[i],
-            "exact": certs.exact[i],
-            "witness": certs.witness[i] if certs.has_witness[i] else None,
-            "witness_action": certs.witness_action[i] if certs.has_witness[i] else None,
+def _action(value) -> Action:
+    if isinstance(value, (list, tuple, np.ndarray)):
+        return tuple(from_json_number(v) for v in value)
+    return int(value)
+
+
+def _vector(value) -> tuple[float, ...] | None:
+    return None if value is None else tuple(from_json_number(v) for v in value)
+
+
+def _optional(value) -> float | None:
+    return None if value is None else from_json_number(value)
+
+
+@dataclass(frozen=True)
+class CertifiedAt:
+    """Certified fraction at one budget."""
+
+    eps: float
+    """The budget."""
+    fraction: float
+    """Fraction of the states whose certificate exceeds ``eps``."""
+
+
+@dataclass(frozen=True)
+class CertifiedState:
+    """One state with a small certificate, and the witness that sets it."""
+
+    index: int
+    """Position of the state among the certified states."""
+    state: tuple[float, ...]
+    """The state."""
+    cell: tuple[int, ...]
+    """Its grid cell."""
+    action: Action
+    """Its action."""
+    radius: float
+    """Its certificate ``eps_bar(s)`` (``inf`` when no cell's action differs)."""
+    exact: bool
+    """Whether the radius is exact (False: a sound lower bound)."""
+    witness: tuple[float, ...] | None
+    """The nearest state whose action differs; None when there is none."""
+    witness_action: Action | None
+    """The action at the witness."""
+
+    def to_document(self) -> dict:
+        return {
+            "index": self.index,
+            "state": list(self.state),
+            "cell": list(self.cell),
+            "action": list(self.action) if isinstance(self.action, tuple) else self.action,
+            "radius": self.radius,
+            "exact": self.exact,
+            "witness": None if self.witness is None else list(self.witness),
+            "witness_action": list(self.witness_action)
+            if isinstance(self.witness_action, tuple)
+            else self.witness_action,
         }
-        for i in smallest(certs, top)
-    ]
-    return {
-        "schema": SCHEMA,
-        "schema_version": SCHEMA_VERSION,
-        "model": model_card(policy),
-        "threat_model": {
-            "norm": certs.norm.value,
-            "weights": certs.weights,
-            "weights_kind": weights_kind(weights_option),
-            "units": "eps is measured as ||delta / w||_p",
-            "tau": certs.tau,
-            "out_of_bounds": OUT_OF_BOUNDS,
-        },
-        "states_source": source,
-        "strategy": certs.strategy.value,
-        "exact": certs.all_exact,
-        "summary": {
-            **certs.summary(),
-            "not_exact": int((~certs.exact).sum()),
-            "certified": [{"eps": e, "fraction": certs.certified_fraction(e)} for e in eps],
-        },
-        "smallest": rows,
-        "per_state": {
-            "radius": certs.radius,
-            "action": certs.actions,
-            "exact": certs.exact,
-            "cells_evaluated": certs.cells_evaluated,
-        },
-        "regions": None
-        if regions is None
-        else {"count": regions.count, "largest": regions.largest(10)},
-        "timing": {"seconds": certs.seconds, "sweep_seconds": certs.sweep_seconds},
-    }
+
+    @classmethod
+    def from_document(cls, r: dict) -> CertifiedState:
+        return cls(
+            index=int(r["index"]),
+            state=_vector(r["state"]),
+            cell=tuple(int(v) for v in r["cell"]),
+            action=_action(r["action"]),
+            radius=from_json_number(r["radius"]),
+            exact=bool(r["exact"]),
+            witness=_vector(r.get("witness")),
+            witness_action=None
+            if r.get("witness_action") is None
+            else _action(r["witness_action"]),
+        )
+
+
+@dataclass(frozen=True)
+class StatesSource:
+    """Where certified states came from: seeded episodes or a file."""
+
+    kind: str
+    """``episodes`` or ``file``."""
+    env_id: str | None = None
+    """Episodes: the environment."""
+    episodes: int = 0
+    """Episodes: how many were run."""
+    seed: int = 0
+    """Episodes: episode ``i`` was reset with ``seed + i``."""
+    seeds: tuple[int, ...] = ()
+    """Episodes: the seeds used."""
+    mean_return: float | None = None
+    """Episodes: the policy's mean return in them."""
+    path: str | None = None
+    """File: its path as given."""
+
+    @property
+    def is_episodes(self) -> bool:
+        return self.kind == "episodes"
+
+    def to_document(self) -> dict:
+        if not self.is_episodes:
+            return {"kind": self.kind, "path": self.path}
+        return {
+            "kind": "episodes",
+            "env_id": self.env_id,
+            "episodes": self.episodes,
+            "seed": self.seed,
+            "seeds": list(self.seeds),
+            "mean_return": self.mean_return,
+        }
+
+    @classmethod
+    def from_document(cls, src: dict | None) -> StatesSource:
+        src = src or {}
+        if src.get("kind") != "episodes":
+            return cls(str(src.get("kind", "file")), path=src.get("path"))
+        return cls(
+            "episodes",
+            env_id=src.get("env_id"),
+            episodes=int(src["episodes"]),
+            seed=int(src["seed"]),
+            seeds=tuple(int(s) for s in src["seeds"]),
+            mean_return=_optional(src.get("mean_return")),
+        )
+
+
+@dataclass(frozen=True)
+class RegionSummary:
+    """Same-action regions of the swept grid (discrete actions)."""
+
+    count: int
+    """Number of connected same-action regions."""
+    largest: tuple[tuple[int, int, int], ...]
+    """``(region, action, cells)`` of the largest ones, largest first."""
+
+
+@dataclass(frozen=True)
+class CertifyRecord:
+    """Everything ``certify`` reports about one batch of certificates (numbers as computed)."""
+
+    model: dict
+    """The model card (:func:`sarob_audit.core.card.model_card`), JSON-ready."""
+    threat: ThreatModel
+    """Norm, weights and ``tau`` of the certificates."""
+    states_source: StatesSource
+    """Where the states came from."""
+    strategy: str
+    """``global`` or ``local``."""
+    exact: bool
+    """Whether every certificate is exact."""
+    states: int
+    """Number of certified states."""
+    min: float | None
+    """Smallest certificate (None without states)."""
+    median: float | None
+    """Median certificate."""
+    mean: float | None
+    """Mean certificate (``inf`` if any is infinite)."""
+    not_exact: int
+    """How many certificates are only lower bounds."""
+    certified: tuple[CertifiedAt, ...]
+    """Certified fraction at each requested budget."""
+    smallest: tuple[CertifiedState, ...]
+    """The states with the smallest certificates, smallest first."""
+    radius: np.ndarray
+    """Every state's certificate ``(B,)`` float64."""
+    actions: np.ndarray
+    """Every state's action ``(B,)`` or ``(B, m)``."""
+    exact_per_state: np.ndarray
+    """Whether each certificate is exact ``(B,)``."""
+    cells_evaluated: np.ndarray
+    """Cells each certificate evaluated ``(B,)`` (local strategy; 0 from a table)."""
+    regions: RegionSummary | None = None
+    """Same-action regions, when the table was swept and actions are discrete."""
+    seconds: float | None = None
+    """Wall time of the certificates (volatile)."""
+    sweep_seconds: float | None = None
+    """Wall time of the sweep (volatile)."""
+
+    @property
+    def chosen(self) -> tuple[CertifiedState, ...]:
+        """The smallest-certificate states that have a witness (finite certificates)."""
+        return tuple(r for r in self.smallest if r.witness is not None)
+
+    @classmethod
+    def from_certificates(
+        cls,
+        policy: AbstractPolicy,
+        certs: Certificates,
+        *,
+        eps,
+        source: StatesSource,
+        top: int = 5,
+        regions=None,
+    ) -> CertifyRecord:
+        """The record of ``certs`` with the certified fraction at each budget of ``eps``."""
+        from sarob_audit.core.card import model_card
+
+        summary = certs.summary()
+        rows = tuple(
+            CertifiedState(
+                index=i,
+                state=tuple(float(v) for v in certs.states[i]),
+                cell=tuple(int(v) for v in certs.cells[i]),
+                action=_action(certs.actions[i]),
+                radius=float(certs.radius[i]),
+                exact=bool(certs.exact[i]),
+                witness=tuple(float(v) for v in certs.witness[i]) if certs.has_witness[i] else None,
+                witness_action=_action(certs.witness_action[i]) if certs.has_witness[i] else None,
+            )
+            for i in smallest(certs, top)
+        )
+        return cls(
+            model=model_card(policy),
+            threat=certs.threat,
+            states_source=source,
+            strategy=certs.strategy.value,
+            exact=certs.all_exact,
+            states=int(summary["states"]),
+            min=summary["min"],
+            median=summary["median"],
+            mean=summary["mean"],
+            not_exact=int((~certs.exact).sum()),
+            certified=tuple(CertifiedAt(float(e), certs.certified_fraction(e)) for e in eps),
+            smallest=rows,
+            radius=np.asarray(certs.radius, dtype=np.float64),
+            actions=np.asarray(certs.actions),
+            exact_per_state=np.asarray(certs.exact, dtype=bool),
+            cells_evaluated=np.asarray(certs.cells_evaluated),
+            regions=None
+            if regions is None
+            else RegionSummary(
+                regions.count, tuple(tuple(int(v) for v in r) for r in regions.largest(10))
+            ),
+            seconds=certs.seconds,
+            sweep_seconds=certs.sweep_seconds,
+        )
+
+    def to_document(self) -> dict:
+        """The ``sarob-audit/certify`` document (numbers as computed, no rounding)."""
+        tm = self.threat
+        return {
+            "schema": SCHEMA,
+            "schema_version": SCHEMA_VERSION,
+            "model": self.model,
+            "threat_model": {
+                "norm": tm.norm.value,
+                "weights": list(tm.weights),
+                "weights_kind": tm.weights_kind.value,
+                "units": UNITS,
+                "tau": tm.tau,
+                "out_of_bounds": OUT_OF_BOUNDS,
+            },
+            "states_source": self.states_source.to_document(),
+            "strategy": self.strategy,
+            "exact": self.exact,
+            "summary": {
+                "states": self.states,
+                "min": self.min,
+                "median": self.median,
+                "mean": self.mean,
+                "exact": self.exact,
+                "not_exact": self.not_exact,
+                "certified": [{"eps": c.eps, "fraction": c.fraction} for c in self.certified],
+            },
+            "smallest": [r.to_document() for r in self.smallest],
+            "per_state": {
+                "radius": self.radius,
+                "action": self.actions,
+                "exact": self.exact_per_state,
+                "cells_evaluated": self.cells_evaluated,
+            },
+            "regions": None
+            if self.regions is None
+            else {"count": self.regions.count, "largest": [list(r) for r in self.regions.largest]},
+            "timing": {"seconds": self.seconds, "sweep_seconds": self.sweep_seconds},
+        }
+
+    @classmethod
+    def from_document(cls, doc) -> CertifyRecord:
+        """Read a ``certify --json`` document, or raise :class:`ConfigError`."""
+        doc = check_schema(
+            doc, SCHEMA, SCHEMA_VERSION, "certify", "produce it with sarob-audit certify --json"
+        )
+        try:
+            return cls._decode(doc)
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ConfigError(
+                f"the certify document is incomplete or malformed ({type(exc).__name__}: {exc}): "
+                "produce it with sarob-audit certify --json"
+            ) from None
+
+    @classmethod
+    def _decode(cls, doc: dict) -> CertifyRecord:
+        tm, s, per = doc["threat_model"], doc["summary"], doc["per_state"]
+        threat = ThreatModel(
+            Norm.parse(tm["norm"]),
+            tuple(from_json_number(v) for v in tm["weights"]),
+            WeightsKind(tm.get("weights_kind", "custom")),
+            from_json_number(tm.get("tau", 0.0)),
+        )
+        regions = doc.get("regions")
+        timing = doc.get("timing") or {}
+        return cls(
+            model=doc["model"],
+            threat=threat,
+            states_source=StatesSource.from_document(doc.get("states_source")),
+            strategy=str(doc["strategy"]),
+            exact=bool(doc["exact"]),
+            states=int(s["states"]),
+            min=_optional(s.get("min")),
+            median=_optional(s.get("median")),
+            mean=_optional(s.get("mean")),
+            not_exact=int(s.get("not_exact", 0)),
+            certified=tuple(
+                CertifiedAt(from_json_number(c["eps"]), from_json_number(c["fraction"]))
+                for c in s["certified"]
+            ),
+            smallest=tuple(CertifiedState.from_document(r) for r in doc["smallest"]),
+            radius=np.asarray([from_json_number(v) for v in per["radius"]], dtype=np.float64),
+            actions=np.asarray(per.get("action", [])),
+            exact_per_state=np.asarray(per.get("exact", []), dtype=bool),
+            cells_evaluated=np.asarray(per.get("cells_evaluated", [])),
+            regions=None
+            if regions is None
+            else RegionSummary(
+                int(regions["count"]),
+                tuple(tuple(int(v) for v in r) for r in regions["largest"]),
+            ),
+            seconds=_optional(timing.get("seconds")),
+            sweep_seconds=_optional(timing.get("sweep_seconds")),
+        )

@@ -182,6 +182,16 @@ class ThreatModel:
             return f"{self.norm.label} norm of delta / (U - L): a fraction of each grid range"
         return f"{self.norm.label} norm of delta / w with w = {np.round(self.w, 6).tolist()}"
 
+    @property
+    def eps_meaning(self) -> str:
+        """One sentence saying what a number ``eps`` means (the report's threat model section)."""
+        label = self.norm.label
+        if self.weights_kind is WeightsKind.UNIT:
+            return f"eps is the {label} norm of delta in the state's own units (w = 1)"
+        if self.weights_kind is WeightsKind.RANGE:
+            return f"eps is the {label} norm of delta / (U - L): a fraction of each dimension's grid range"
+        return f"eps is the {label} norm of delta / w with w = {[round(float(w), 6) for w in self.weights]}"
+
     def to_document(self) -> dict:
         """JSON-ready form (the inverse of :meth:`from_document`)."""
         return {

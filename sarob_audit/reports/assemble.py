@@ -1,115 +1,43 @@
-"""Turn certify and attack documents into an :class:`AuditReport` (pure: documents in, report out).
+"""Turn an audit's result into an :class:`AuditReport` (pure: typed results in, report out).
 
-Every number of the certification and attack sections is copied from the documents, never
-recomputed: a report made from saved ``certify --json`` and ``attack --json`` output shows
-exactly their numbers. Timing fields of the documents go to :attr:`AuditReport.volatile`.
+Every number of the certification and attack sections is copied from the
+:class:`~sarob_audit.audit.results.AuditResult`, never recomputed: a report made from saved
+``certify --json`` and ``attack --json`` output (decoded into the same record types) shows
+exactly their numbers. Wall times go to :attr:`AuditReport.volatile`.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import json
+from datetime import datetime, timezone
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import numpy as np
 
-from sarob_audit.certify.norms import NORM_LABELS
+from sarob_audit.attacks.document import AttackRecord, AttackRowRecord
+from sarob_audit.audit.labels import action_labels, state_labels
+from sarob_audit.audit.results import AuditResult, Note
+from sarob_audit.certify.document import OUT_OF_BOUNDS, CertifyRecord
+from sarob_audit.core.threat import Norm
 from sarob_audit.errors import ConfigError
+from sarob_audit.reports.gates import Gate, evaluate
 from sarob_audit.reports.model import (
     AttackRow,
     Attacks,
     AuditReport,
     Certification,
-    CertifiedAt,
-    CertifiedState,
     Check,
     GateResult,
     GridInfo,
-    Maps,
     ModelCard,
-    Note,
-    ThreatModel,
+    ThreatSection,
     Verdict,
 )
-from sarob_audit.serialize import from_json_number, library_versions
-
-if TYPE_CHECKING:
-    from sarob_audit.core.policy import AbstractPolicy
-
-ATTACK_SCHEMA = "sarob-audit/attack"
-ATTACK_VERSION = 1
-
-
-# ------------------------------------------------------------------------ checks
-def model_sha(policy: AbstractPolicy) -> str:
-    from sarob_audit.core.checkpoint import policy_sha256
-
-    return policy.source.sha256 if policy.source else policy_sha256(policy)
-
-
-def check_same_model(doc: dict, policy: AbstractPolicy, what: str) -> None:
-    """Raise :class:`ConfigError` when a document is about another model than ``policy``."""
-    theirs = (doc.get("model") or {}).get("sha256")
-    ours = model_sha(policy)
-    if theirs != ours:
-        raise ConfigError(
-            f"the {what} document is about the model with tensor SHA-256 {str(theirs)[:12]}..., "
-            f"but MODEL has {ours[:12]}...: pass the checkpoint the document was made from"
-        )
-
-
-def check_attack_document(doc: dict) -> dict:
-    """Raise :class:`ConfigError` unless ``doc`` is an attack document this version reads."""
-    if not isinstance(doc, dict) or (doc.get("schema"), doc.get("schema_version")) != (
-        ATTACK_SCHEMA,
-        ATTACK_VERSION,
-    ):
-        got = (
-            (doc.get("schema"), doc.get("schema_version"))
-            if isinstance(doc, dict)
-            else type(doc).__name__
-        )
-        raise ConfigError(
-            f"the attack document has schema {got}, expected {ATTACK_SCHEMA!r} version "
-            f"{ATTACK_VERSION}: produce it with sarob-audit attack --json"
-        )
-    return doc
-
-
-def file_sha256(policy: AbstractPolicy) -> str | None:
-    """SHA-256 of the checkpoint file's bytes, when the policy was loaded from a file."""
-    path = getattr(policy.source, "path", None)
-    if path is None or not Path(path).is_file():
-        return None
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
+from sarob_audit.serialize import library_versions
 
 
 # ------------------------------------------------------------------ model card
-def _defaults(env_id: str | None):
-    from sarob_audit.envs.defaults import DEFAULTS
-
-    return DEFAULTS.get(env_id or "")
-
-
-def state_labels(env_id: str | None, n: int) -> tuple[str, ...] | None:
-    """Names of the state dimensions from the environment's defaults, when they fit ``n``."""
-    d = _defaults(env_id)
-    names = None if d is None else d.state_labels
-    return tuple(names) if names and len(names) == n else None
-
-
-def action_labels(env_id: str | None) -> tuple[str, ...] | None:
-    """Names of the discrete actions from the environment's defaults."""
-    d = _defaults(env_id)
-    return None if d is None or not d.action_labels else tuple(d.action_labels)
-
-
 def describe_arch(arch: dict | None) -> str:
     """``MLP 4-64-64-3, relu`` for an MLP spec; the spec as JSON otherwise."""
     if not arch:
@@ -164,124 +92,67 @@ def model_card(card: dict, *, checkpoint: str, command: str, file_sha: str | Non
 
 
 # ---------------------------------------------------------------- certification
-def _action(value):
-    if isinstance(value, list):
-        return tuple(from_json_number(v) for v in value)
-    return int(value)
-
-
-def _vector(value) -> tuple[float, ...] | None:
-    return None if value is None else tuple(from_json_number(v) for v in value)
-
-
-def _optional(value) -> float | None:
-    return None if value is None else from_json_number(value)
-
-
-def certification(doc: dict) -> Certification:
-    """The certification section: the certify document's numbers, unchanged."""
-    s = doc["summary"]
-    rows = tuple(
-        CertifiedState(
-            index=int(r["index"]),
-            state=_vector(r["state"]),
-            cell=tuple(int(v) for v in r["cell"]),
-            action=_action(r["action"]),
-            radius=from_json_number(r["radius"]),
-            exact=bool(r["exact"]),
-            witness=_vector(r.get("witness")),
-            witness_action=None
-            if r.get("witness_action") is None
-            else _action(r["witness_action"]),
-        )
-        for r in doc["smallest"]
-    )
+def certification(rec: CertifyRecord) -> Certification:
+    """The certification section: the certify record's numbers, unchanged."""
     return Certification(
-        strategy=str(doc["strategy"]),
-        exact=bool(doc["exact"]),
-        not_exact=int(s.get("not_exact", 0)),
-        states=int(s["states"]),
-        min=_optional(s.get("min")),
-        median=_optional(s.get("median")),
-        mean=_optional(s.get("mean")),
-        certified=tuple(
-            CertifiedAt(from_json_number(c["eps"]), from_json_number(c["fraction"]))
-            for c in s["certified"]
-        ),
-        radii=np.asarray(
-            [from_json_number(v) for v in doc["per_state"]["radius"]], dtype=np.float64
-        ),
-        smallest=rows,
+        strategy=rec.strategy,
+        exact=rec.exact,
+        not_exact=rec.not_exact,
+        states=rec.states,
+        min=rec.min,
+        median=rec.median,
+        mean=rec.mean,
+        certified=rec.certified,
+        radii=rec.radius,
+        smallest=rec.smallest,
     )
 
 
 # ---------------------------------------------------------------------- attacks
-def _budget_key(attack: str) -> str | None:
-    if attack == "clean":
-        return None
-    return "sigma" if attack == "gaussian" else "eps"
-
-
-def _attack_row(r: dict) -> AttackRow:
-    from sarob_audit.audit.suite import numeric_settings
-
-    params = numeric_settings(r.get("settings") or {})
-    key = _budget_key(str(r["attack"]))
-    cons = r.get("consistency") or {}
+def _attack_row(r: AttackRowRecord) -> AttackRow:
+    clean = r.attack == "clean"
+    key = None if clean else ("sigma" if r.attack == "gaussian" else "eps")
     return AttackRow(
-        attack=str(r["attack"]),
-        label=str(r["label"]),
-        params=params,
+        attack=r.attack,
+        label=r.label,
+        params=r.numeric_settings,
         budget_name=key,
-        budget=None if key is None else from_json_number(r["budget"]),
-        mean=from_json_number(r["mean"]),
-        std=from_json_number(r["std"]),
-        min=from_json_number(r["min"]),
-        returns=tuple(from_json_number(v) for v in r["returns"]),
-        action_change_rate=_optional(r.get("action_change_rate")),
-        mean_perturbation=_optional(r.get("mean_perturbation")),
-        bpda=bool(r.get("bpda", False)),
-        violations=int(cons.get("violations", 0)),
+        budget=None if clean else r.budget,
+        mean=r.mean,
+        std=r.std,
+        min=r.min,
+        returns=r.returns,
+        action_change_rate=r.action_change_rate,
+        mean_perturbation=r.mean_perturbation,
+        bpda=r.bpda,
+        violations=r.violations,
     )
 
 
-def attacks(doc: dict) -> Attacks:
-    """The attack section: the attack document's numbers, unchanged (clean row first)."""
-    rows = tuple(_attack_row(r) for r in [doc["clean"], *doc["results"], *doc.get("baselines", ())])
-    cons = doc.get("consistency") or {}
-    violations = int(cons.get("violations", sum(r.violations for r in rows)))
-    checked = cons.get("checked_steps")
+def attacks(rec: AttackRecord) -> Attacks:
+    """The attack section: the attack record's numbers, unchanged (clean row first)."""
+    rows = tuple(_attack_row(r) for r in rec.rows)
+    violations, checked = rec.violations, rec.checked_steps
     if violations == 0:
         detail = (
             "no attack changed an action with a perturbation smaller than the state's certificate"
         )
         if checked is not None:
-            detail += f" ({int(checked):,} action changes checked against exact certificates)"
+            detail += f" ({checked:,} action changes checked against exact certificates)"
     else:
         detail = (
             f"{violations} perturbed steps changed an action with a perturbation smaller than the "
             "state's certificate: this is a bug in the certificate or the attack"
         )
     return Attacks(
-        suite=str(doc.get("suite") or "attacks given on the command line"),
+        suite=rec.suite or "attacks given on the command line",
         rows=rows,
         consistency=Check("consistency", violations == 0, f"{violations} violations", detail),
-        warnings=tuple(str(w) for w in doc.get("warnings") or ()),
+        warnings=rec.warnings,
     )
 
 
 # ------------------------------------------------------------------ threat model
-def _units(norm: str, kind: str, weights) -> str:
-    label = NORM_LABELS.get(norm, norm)
-    if kind == "unit":
-        return f"eps is the {label} norm of delta in the state's own units (w = 1)"
-    if kind == "range":
-        return (
-            f"eps is the {label} norm of delta / (U - L): a fraction of each dimension's grid range"
-        )
-    return f"eps is the {label} norm of delta / w with w = {[round(float(w), 6) for w in weights]}"
-
-
 def _seeds_text(seeds) -> str:
     seeds = list(seeds)
     if not seeds:
@@ -291,17 +162,16 @@ def _seeds_text(seeds) -> str:
     return ", ".join(str(s) for s in seeds)
 
 
-def _check_compatible(cert: dict, att: dict) -> None:
-    a, b = cert["threat_model"], att.get("threat_model") or {}
-    if "norm" in b and str(b["norm"]) != str(a["norm"]):
+def check_compatible(cert: CertifyRecord, att: AttackRecord) -> None:
+    """Raise :class:`ConfigError` unless certificates and attacks share norm and weights."""
+    a, b = cert.threat, att.threat
+    if b.norm is not a.norm:
         raise ConfigError(
-            f"the certify document uses norm {a['norm']} but the attack document uses {b['norm']}: "
-            "produce both with the same --norm"
+            f"the certify document uses norm {a.norm.value} but the attack document uses "
+            f"{b.norm.value}: produce both with the same --norm"
         )
-    if "weights" in b and not np.allclose(
-        [from_json_number(v) for v in a["weights"]],
-        [from_json_number(v) for v in b["weights"]],
-        rtol=1e-12,
+    if b.weights and (
+        len(a.weights) != len(b.weights) or not np.allclose(a.w, b.w, rtol=1e-12)
     ):
         raise ConfigError(
             "the certify and attack documents use different norm weights: "
@@ -309,39 +179,26 @@ def _check_compatible(cert: dict, att: dict) -> None:
         )
 
 
-def threat_model(cert: dict, att: dict | None, card: ModelCard, states: int) -> ThreatModel:
-    """The threat model section, from the certify (and attack) document."""
-    tm = cert["threat_model"]
-    src = cert.get("states_source") or {}
-    if src.get("kind") == "episodes":
-        episodes, seed, seeds = (
-            int(src["episodes"]),
-            int(src["seed"]),
-            tuple(int(s) for s in src["seeds"]),
-        )
+def threat_section(cert: CertifyRecord, att: AttackRecord | None) -> ThreatSection:
+    """The threat model section, from the certificates (and the attacks)."""
+    src, states = cert.states_source, cert.states
+    if src.is_episodes:
+        episodes, seed, seeds = src.episodes, src.seed, src.seeds
         where = (
-            f"{states:,} states visited in {episodes} seeded episodes of {src.get('env_id')} "
+            f"{states:,} states visited in {episodes} seeded episodes of {src.env_id} "
             f"(seeds {_seeds_text(seeds)})"
         )
     else:
-        where = f"{states:,} states from the file {src.get('path', 'given on the command line')}"
-    if att is not None:
-        episodes, seed = int(att["episodes"]), int(att["seed"])
-        seeds = tuple(int(s) for s in att.get("seeds", ()))
-    elif src.get("kind") != "episodes":
+        where = f"{states:,} states from the file {src.path or 'given on the command line'}"
         episodes, seed, seeds = 0, 0, ()
-    bpda = [str(label) for label in ((att or {}).get("bpda") or {}).get("attacks", ())]
-    discrete = (cert["model"].get("action") or {}).get("kind") == "discrete"
-    weights = tuple(from_json_number(v) for v in tm["weights"])
-    return ThreatModel(
-        norm=str(tm["norm"]),
-        weights=weights,
-        weights_kind=str(tm.get("weights_kind", "custom")),
-        units=_units(str(tm["norm"]), str(tm.get("weights_kind")), weights),
-        action_kind="discrete" if discrete else "continuous",
-        tau=None if discrete else from_json_number(tm.get("tau", 0.0)),
-        out_of_bounds=str(tm.get("out_of_bounds", "")),
-        bpda_attacks=tuple(bpda),
+    if att is not None:
+        episodes, seed, seeds = att.episodes, att.seed, att.seeds
+    discrete = (cert.model.get("action") or {}).get("kind") == "discrete"
+    return ThreatSection.of(
+        cert.threat,
+        discrete=discrete,
+        out_of_bounds=OUT_OF_BOUNDS,
+        bpda_attacks=att.bpda_attacks if att is not None else (),
         episodes=episodes,
         seed=seed,
         seeds=seeds,
@@ -350,8 +207,26 @@ def threat_model(cert: dict, att: dict | None, card: ModelCard, states: int) -> 
 
 
 # ------------------------------------------------------------------------ notes
+def _pairing_notes(cert: CertifyRecord, att: AttackRecord | None) -> list[Note]:
+    """The attack run's own notes, and a warning when it replayed other episodes."""
+    if att is None:
+        return []
+    notes = [Note("info", n) for n in att.notes]
+    src = cert.states_source
+    if src.is_episodes and (src.episodes, src.seed) != (att.episodes, att.seed):
+        notes.append(
+            Note(
+                "warning",
+                f"The certified states come from {src.episodes} episodes with "
+                f"seed {src.seed}, the attacks ran {att.episodes} "
+                f"episodes with seed {att.seed}.",
+            )
+        )
+    return notes
+
+
 def _notes(
-    cert: Certification, tm: ThreatModel, att: Attacks | None, extra: tuple[Note, ...]
+    cert: Certification, tm: ThreatSection, att: Attacks | None, extra: list[Note]
 ) -> tuple[Note, ...]:
     notes = list(extra)
     if cert.not_exact:
@@ -370,11 +245,11 @@ def _notes(
             "belongs to the next cell.",
         )
     )
-    if tm.norm != "inf":
+    if tm.norm != Norm.INF.value:
         notes.append(
             Note(
                 "info",
-                f"{NORM_LABELS.get(tm.norm, tm.norm)} certificates are rounded down by a few "
+                f"{Norm.parse(tm.norm).label} certificates are rounded down by a few "
                 "ulps so that float summation in another order can never make them optimistic.",
             )
         )
@@ -396,61 +271,44 @@ def _notes(
 
 # ----------------------------------------------------------------------- report
 def assemble(
-    certify_doc: dict,
-    attack_doc: dict | None,
-    maps: Maps | None,
-    *,
-    checkpoint: str,
-    command: str,
-    file_sha256: str | None,
-    notes: tuple[Note, ...] = (),
-    timing: dict | None = None,
+    result: AuditResult, *, checkpoint: str, command: str, gates: tuple[Gate, ...] = ()
 ) -> AuditReport:
-    """The report of normalised certify and attack documents (gates are added afterwards)."""
-    if attack_doc is not None:
-        _check_compatible(certify_doc, attack_doc)
-    card = model_card(
-        certify_doc["model"], checkpoint=checkpoint, command=command, file_sha=file_sha256
-    )
-    cert = certification(certify_doc)
-    tm = threat_model(certify_doc, attack_doc, card, cert.states)
-    att = attacks(attack_doc) if attack_doc is not None else None
-    volatile_timing = dict(timing or {})
-    volatile_timing["certify_document_s"] = (certify_doc.get("timing") or {}).get("seconds")
-    if attack_doc is not None:
-        volatile_timing["attack_document"] = attack_doc.get("timing")
-    from datetime import datetime, timezone
+    """The report of one audit's result, with ``gates`` evaluated against it.
 
-    extra = list(notes)
-    if attack_doc is not None:
-        extra += [Note("info", str(n)) for n in attack_doc.get("notes") or ()]
-        src = certify_doc.get("states_source") or {}
-        if src.get("kind") == "episodes" and (src.get("episodes"), src.get("seed")) != (
-            attack_doc.get("episodes"),
-            attack_doc.get("seed"),
-        ):
-            extra.append(
-                Note(
-                    "warning",
-                    f"The certified states come from {src.get('episodes')} episodes with "
-                    f"seed {src.get('seed')}, the attacks ran {attack_doc.get('episodes')} "
-                    f"episodes with seed {attack_doc.get('seed')}.",
-                )
-            )
-    return AuditReport(
+    Args:
+        result: what the audit computed (or read from saved documents).
+        checkpoint: the checkpoint as the user named it (shown in the model card).
+        command: the command line that produced the report.
+        gates: CI gates to evaluate.
+    """
+    cert_rec, att_rec = result.certification, result.attacks
+    if att_rec is not None:
+        check_compatible(cert_rec, att_rec)
+    card = model_card(
+        cert_rec.model, checkpoint=checkpoint, command=command, file_sha=result.file_sha256
+    )
+    cert = certification(cert_rec)
+    tm = threat_section(cert_rec, att_rec)
+    att = attacks(att_rec) if att_rec is not None else None
+    timing = {**result.timing, "certify_document_s": cert_rec.seconds}
+    if att_rec is not None:
+        timing["attack_document"] = att_rec.timing
+    extra = [*result.notes, *_pairing_notes(cert_rec, att_rec)]
+    report = AuditReport(
         title=Path(checkpoint).stem if checkpoint.endswith(".pt") else checkpoint,
         verdict=Verdict(gates=(), checks=(att.consistency,) if att else ()),
         threat_model=tm,
         model=card,
         certification=cert,
-        maps=maps,
+        maps=result.maps,
         attacks=att,
-        notes=_notes(cert, tm, att, tuple(extra)),
+        notes=_notes(cert, tm, att, extra),
         volatile={
             "generated_at": datetime.now(timezone.utc).isoformat(timespec="seconds"),
-            "timing": volatile_timing,
+            "timing": timing,
         },
     )
+    return with_gates(report, evaluate(report, gates))
 
 
 def with_gates(report: AuditReport, gates: tuple[GateResult, ...]) -> AuditReport:

@@ -1,6 +1,6 @@
 """``results.json``: the report model as one schema-versioned JSON document.
 
-The document is :meth:`AuditReport.to_dict` written as strict JSON (infinite certificates as the
+The document is :meth:`AuditReport.to_document` written as strict JSON (infinite certificates as the
 string ``"inf"``, undefined numbers as ``null``). Its layout is described by the JSON Schema
 shipped beside this module (``results.schema.json``) and in ``docs/reports.md``. Everything that
 differs between two runs of the same inputs sits under the top-level ``volatile`` key.
@@ -19,7 +19,7 @@ from sarob_audit.serialize import dumps
 
 def render_json(report: AuditReport) -> str:
     """The report as ``results.json`` text."""
-    return dumps(report.to_dict(), indent=1) + "\n"
+    return dumps(report.to_document(), indent=1) + "\n"
 
 
 def parse_json(text: str, where: str = "results") -> AuditReport:
@@ -28,7 +28,7 @@ def parse_json(text: str, where: str = "results") -> AuditReport:
         data = json.loads(text)
     except json.JSONDecodeError as exc:
         raise ConfigError(f"{where} is not valid JSON: {exc.msg} at line {exc.lineno}") from None
-    return AuditReport.from_dict(data)
+    return AuditReport.from_document(data)
 
 
 def load_results(path: str | Path) -> AuditReport:

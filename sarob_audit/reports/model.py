@@ -2,16 +2,16 @@
 
 An :class:`AuditReport` is a tree of frozen dataclasses that mirrors the report's sections in
 order: verdict, threat model, model card, certification, maps, attacks, notes. It holds the
-numbers exactly as certify and the attacks produced them (it is assembled from their documents
-by :mod:`sarob_audit.audit.pipeline`), and nothing that a renderer would have to recompute.
+numbers exactly as certify and the attacks produced them (assembled from an
+:class:`~sarob_audit.audit.results.AuditResult` by :mod:`sarob_audit.reports.assemble`), and nothing that a renderer would have to recompute.
 
 It round-trips through JSON (``results.json``) with a schema name and version:
-:meth:`AuditReport.to_dict` and :meth:`AuditReport.from_dict`. Everything that changes from run
+:meth:`AuditReport.to_document` and :meth:`AuditReport.from_document`. Everything that changes from run
 to run although the inputs are the same (wall times, the creation time) lives in one separate
 field, :attr:`AuditReport.volatile`, so two runs of the same model, seed and suite give the same
 document apart from that field.
 
->>> r = AuditReport.from_dict(AuditReport.from_dict(example_dict()).to_dict())
+>>> r = AuditReport.from_document(AuditReport.from_document(example_dict()).to_document())
 >>> r.certification.certified[0].fraction
 0.75
 """
@@ -19,24 +19,24 @@ document apart from that field.
 from __future__ import annotations
 
 import dataclasses
-import types
-import typing
 from dataclasses import dataclass, field
-from typing import Any, Union
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from sarob_audit.errors import ConfigError
-from sarob_audit.serialize import to_jsonable
+# The sections the audit computes are its own types, shown here unchanged (and re-exported).
+from sarob_audit.audit.results import BallView, FixedDim, Maps, MapSlice, Note, Region  # noqa: F401
+from sarob_audit.certify.document import Action, CertifiedAt, CertifiedState  # noqa: F401
+from sarob_audit.serialize import check_schema, decode, to_jsonable
+
+if TYPE_CHECKING:
+    from sarob_audit.core.threat import ThreatModel
 
 SCHEMA = "sarob-audit/report"
 SCHEMA_VERSION = 1
 
 #: Budgets whose certified fraction every report lists (gates may add more).
 DEFAULT_EPS = (0.01, 0.03, 0.05)
-
-#: A discrete action (its index) or a continuous one (its vector).
-Action = int | tuple[float, ...]
 
 
 # --------------------------------------------------------------------------- verdict
@@ -98,8 +98,9 @@ class Verdict:
 
 # ----------------------------------------------------------------------- threat model
 @dataclass(frozen=True)
-class ThreatModel:
-    """What an adversary may do, and how it is measured."""
+class ThreatSection:
+    """The threat model section: the run's :class:`~sarob_audit.core.threat.ThreatModel` in
+    words and numbers, with the episodes and states it was applied to (built by :meth:`of`)."""
 
     norm: str
     """The perturbation norm: ``inf``, ``2`` or ``1``."""
@@ -125,6 +126,35 @@ class ThreatModel:
     """The episode seeds actually used."""
     states_source: str
     """Where the certified states came from, in words."""
+
+    @classmethod
+    def of(
+        cls,
+        threat: ThreatModel,
+        *,
+        discrete: bool,
+        out_of_bounds: str,
+        bpda_attacks: tuple[str, ...],
+        episodes: int,
+        seed: int,
+        seeds: tuple[int, ...],
+        states_source: str,
+    ) -> ThreatSection:
+        """The section of one threat model (``tau`` is shown for continuous actions only)."""
+        return cls(
+            norm=threat.norm.value,
+            weights=threat.weights,
+            weights_kind=threat.weights_kind.value,
+            units=threat.eps_meaning,
+            action_kind="discrete" if discrete else "continuous",
+            tau=None if discrete else threat.tau,
+            out_of_bounds=out_of_bounds,
+            bpda_attacks=bpda_attacks,
+            episodes=episodes,
+            seed=seed,
+            seeds=seeds,
+            states_source=states_source,
+        )
 
 
 # ------------------------------------------------------------------------- model card
@@ -178,38 +208,6 @@ class ModelCard:
 
 # ---------------------------------------------------------------------- certification
 @dataclass(frozen=True)
-class CertifiedAt:
-    """Certified fraction at one budget."""
-
-    eps: float
-    """The budget."""
-    fraction: float
-    """Fraction of visited states whose certificate exceeds ``eps``."""
-
-
-@dataclass(frozen=True)
-class CertifiedState:
-    """One visited state with a small certificate, and the witness that sets it."""
-
-    index: int
-    """Position of the state among the visited states."""
-    state: tuple[float, ...]
-    """The state."""
-    cell: tuple[int, ...]
-    """Its grid cell."""
-    action: Action
-    """Its action."""
-    radius: float
-    """Its certificate ``eps_bar(s)`` (``inf`` when no cell's action differs)."""
-    exact: bool
-    """Whether the radius is exact (False: a sound lower bound)."""
-    witness: tuple[float, ...] | None
-    """The nearest state whose action differs; None when there is none."""
-    witness_action: Action | None
-    """The action at the witness."""
-
-
-@dataclass(frozen=True)
 class Certification:
     """Exact certificates of the visited states (the certify document's numbers)."""
 
@@ -240,97 +238,6 @@ class Certification:
             if np.isclose(row.eps, eps, rtol=1e-12, atol=0.0):
                 return row.fraction
         return None
-
-
-# ------------------------------------------------------------------------------- maps
-@dataclass(frozen=True)
-class FixedDim:
-    """A dimension held fixed in a 2-D slice of a higher-dimensional grid."""
-
-    dim: int
-    """The dimension."""
-    label: str
-    """Its name."""
-    cell: int
-    """The cell index it is fixed at."""
-    low: float
-    """Lower edge of that cell."""
-    high: float
-    """Upper edge of that cell."""
-
-
-@dataclass(frozen=True)
-class MapSlice:
-    """Actions, regions and certificates on a 2-D plane of cells."""
-
-    dims: tuple[int, int]
-    """The two grid dimensions shown (x, then y)."""
-    x_edges: tuple[float, ...]
-    """Cell edges along x."""
-    y_edges: tuple[float, ...]
-    """Cell edges along y."""
-    fixed: tuple[FixedDim, ...]
-    """The other dimensions and the cell each is fixed at (empty for a 2-D grid)."""
-    through: int | None
-    """Index of the visited state the slice passes through, if any."""
-    actions: np.ndarray
-    """Action of each cell, ``(K_x, K_y)`` (discrete: indices; continuous: first component)."""
-    regions: np.ndarray | None
-    """Same-action region number of each cell ``(K_x, K_y)``; None for continuous actions."""
-    certificates: np.ndarray | None
-    """Certificate of each cell centre ``(K_x, K_y)``; None when it was not computed."""
-
-
-@dataclass(frozen=True)
-class Region:
-    """One connected same-action region of the whole grid."""
-
-    id: int
-    """Region number."""
-    action: int
-    """Its action."""
-    size: int
-    """Its number of cells."""
-
-
-@dataclass(frozen=True)
-class BallView:
-    """A chosen state drawn with its l_inf and l_2 certificate balls and their witnesses."""
-
-    index: int
-    """Position of the state among the visited states."""
-    dims: tuple[int, int]
-    """The two dimensions drawn."""
-    state: tuple[float, ...]
-    """The state."""
-    action: Action
-    """Its action."""
-    weights: tuple[float, ...]
-    """Norm weights (a ball of radius ``r`` has semi-axis ``r * w_i``)."""
-    radius_inf: float
-    """Its l_inf certificate."""
-    witness_inf: tuple[float, ...] | None
-    """The l_inf witness."""
-    radius_2: float
-    """Its l_2 certificate."""
-    witness_2: tuple[float, ...] | None
-    """The l_2 witness."""
-
-
-@dataclass(frozen=True)
-class Maps:
-    """The paper's Fig. 1 views of the policy over its grid."""
-
-    slices: tuple[MapSlice, ...]
-    """One map for a 2-D grid; slices through chosen states otherwise."""
-    dims_reason: str
-    """Why these two dimensions are shown."""
-    region_count: int
-    """Number of same-action regions in the whole grid (0 when not computed)."""
-    regions: tuple[Region, ...]
-    """The largest regions, largest first."""
-    ball: BallView | None
-    """The state drawn with its certificate balls, when one has a finite certificate."""
 
 
 # ---------------------------------------------------------------------------- attacks
@@ -380,17 +287,6 @@ class Attacks:
     """Warnings about the suite as a whole (for example attacks weaker than random noise)."""
 
 
-# ------------------------------------------------------------------------------ notes
-@dataclass(frozen=True)
-class Note:
-    """A sanity warning or a statement about something that is not exact."""
-
-    level: str
-    """``warning`` or ``info``."""
-    text: str
-    """One or two sentences."""
-
-
 # ----------------------------------------------------------------------------- report
 @dataclass(frozen=True)
 class AuditReport:
@@ -400,7 +296,7 @@ class AuditReport:
     """Heading of the report, usually the checkpoint's name."""
     verdict: Verdict
     """1. Gates and checks."""
-    threat_model: ThreatModel
+    threat_model: ThreatSection
     """2. Threat model."""
     model: ModelCard
     """3. Model card."""
@@ -419,127 +315,19 @@ class AuditReport:
     def passed(self) -> bool:
         return self.verdict.passed
 
-    def to_dict(self) -> dict:
+    def to_document(self) -> dict:
         """The JSON-ready document (``results.json``); infinities as ``"inf"``."""
         body = to_jsonable(dataclasses.asdict(self))
         return {"schema": SCHEMA, "schema_version": SCHEMA_VERSION, **body}
 
     @classmethod
-    def from_dict(cls, data: dict) -> AuditReport:
-        """Read a document written by :meth:`to_dict`, or raise :class:`ConfigError`."""
-        if not isinstance(data, dict):
-            raise ConfigError("results document is not a JSON object: pass a results.json file")
-        schema, version = data.get("schema"), data.get("schema_version")
-        if schema != SCHEMA or version != SCHEMA_VERSION:
-            raise ConfigError(
-                f"results document has schema {schema!r} version {version!r}, expected "
-                f"{SCHEMA!r} version {SCHEMA_VERSION}: regenerate it with sarob-audit report"
-            )
+    def from_document(cls, data) -> AuditReport:
+        """Read a document written by :meth:`to_document`, or raise ``ConfigError``."""
+        check_schema(
+            data, SCHEMA, SCHEMA_VERSION, "results", "regenerate it with sarob-audit report"
+        )
         body = {k: v for k, v in data.items() if k not in ("schema", "schema_version")}
-        return _decode(cls, body, "results")
-
-
-# ------------------------------------------------------------------ decoding helpers
-def _float(value, where: str) -> float:
-    if value is None:
-        return float("nan")
-    if isinstance(value, str) and value in ("inf", "-inf"):
-        return float(value)
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ConfigError(f"results field {where} should be a number, got {value!r}")
-    return float(value)
-
-
-def _array(value, where: str) -> np.ndarray:
-    def conv(v):
-        if isinstance(v, list):
-            return [conv(u) for u in v]
-        return _float(v, where)
-
-    arr = np.asarray(conv(value), dtype=np.float64)
-    if arr.size and np.all(np.isfinite(arr)) and np.all(arr == np.round(arr)) and _all_ints(value):
-        return arr.astype(np.int64)
-    return arr
-
-
-def _all_ints(value) -> bool:
-    if isinstance(value, list):
-        return all(_all_ints(v) for v in value)
-    return isinstance(value, int) and not isinstance(value, bool)
-
-
-def _decode(tp, value, where: str):
-    """Build a value of type ``tp`` from JSON data, naming the field on a mismatch."""
-    origin = typing.get_origin(tp)
-    if origin in (Union, types.UnionType):
-        args = typing.get_args(tp)
-        if value is None and type(None) in args:
-            return None
-        options = [a for a in args if a is not type(None)]
-        if len(options) == 1:
-            return _decode(options[0], value, where)
-        # Action: an int, or a list of floats.
-        want = tuple if isinstance(value, list) else int
-        for a in options:
-            if (typing.get_origin(a) or a) is want:
-                return _decode(a, value, where)
-        raise ConfigError(f"results field {where} has an unexpected value {value!r}")
-    if dataclasses.is_dataclass(tp):
-        if not isinstance(value, dict):
-            raise ConfigError(
-                f"results field {where} should be an object, got {type(value).__name__}"
-            )
-        hints = typing.get_type_hints(tp)
-        kwargs = {}
-        for f in dataclasses.fields(tp):
-            if f.name not in value:
-                if (
-                    f.default is not dataclasses.MISSING
-                    or f.default_factory is not dataclasses.MISSING
-                ):
-                    continue
-                raise ConfigError(f"results field {where}.{f.name} is missing")
-            kwargs[f.name] = _decode(hints[f.name], value[f.name], f"{where}.{f.name}")
-        return tp(**kwargs)
-    if origin is tuple:
-        if not isinstance(value, list):
-            raise ConfigError(f"results field {where} should be a list, got {value!r}")
-        args = typing.get_args(tp)
-        if len(args) == 2 and args[1] is Ellipsis:
-            return tuple(_decode(args[0], v, f"{where}[{i}]") for i, v in enumerate(value))
-        if len(args) != len(value):
-            raise ConfigError(f"results field {where} should have {len(args)} entries")
-        return tuple(_decode(a, v, f"{where}[{i}]") for i, (a, v) in enumerate(zip(args, value)))
-    if origin is dict or tp is dict:
-        if not isinstance(value, dict):
-            raise ConfigError(f"results field {where} should be an object")
-        args = typing.get_args(tp)
-        if args and args[1] is float:
-            return {k: _float(v, f"{where}.{k}") for k, v in value.items()}
-        if args and args[1] is str:
-            return {k: str(v) for k, v in value.items()}
-        return dict(value)
-    if tp is np.ndarray:
-        if not isinstance(value, list):
-            raise ConfigError(f"results field {where} should be a list of numbers")
-        return _array(value, where)
-    if tp is float:
-        return _float(value, where)
-    if tp is bool:
-        if not isinstance(value, bool):
-            raise ConfigError(f"results field {where} should be true or false, got {value!r}")
-        return value
-    if tp is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(f"results field {where} should be an integer, got {value!r}")
-        return value
-    if tp is str:
-        if not isinstance(value, str):
-            raise ConfigError(f"results field {where} should be text, got {value!r}")
-        return value
-    if tp is Any:
-        return value
-    raise TypeError(f"cannot decode type {tp!r}")  # a programming error, not a user error
+        return decode(cls, body, "results")
 
 
 def example_dict() -> dict:

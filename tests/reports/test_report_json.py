@@ -54,7 +54,7 @@ def test_infinity_is_a_string_in_strict_json(tiny):
 
 def test_hand_written_example_document_validates():
     validate(example_dict())
-    assert AuditReport.from_dict(example_dict()).certification.radii[2] == np.inf
+    assert AuditReport.from_document(example_dict()).certification.radii[2] == np.inf
 
 
 @pytest.mark.skipif(not EXAMPLE.is_file(), reason="the committed example report is missing")
@@ -98,7 +98,7 @@ def test_bad_documents_give_one_line_errors(change, message):
     doc = example_dict()
     change(doc)
     with pytest.raises(ConfigError, match=message.replace("[", r"\[").replace("]", r"\]")):
-        AuditReport.from_dict(doc)
+        AuditReport.from_document(doc)
 
 
 def test_unreadable_files(tmp_path):

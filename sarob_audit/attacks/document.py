@@ -1,0 +1,320 @@
+"""The attack audit as a typed record, and its schema-versioned ``sarob-audit/attack`` document.
+
+:class:`AttackRecord` holds every number one ``run_attacks`` call reports, row by row
+(:class:`AttackRowRecord`). ``attack --json`` prints :meth:`AttackRecord.to_document`;
+``report --attack-json`` reads it back with :meth:`AttackRecord.from_document`, so a report's
+attack numbers are the attack numbers. Wall-clock timing lives in its own ``timing`` field, so two
+runs with the same seed give documents that are equal everywhere else. The module imports no
+torch (re-rendering and decoding need none).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+from sarob_audit.core.threat import Norm, ThreatModel, WeightsKind
+from sarob_audit.errors import ConfigError
+from sarob_audit.serialize import check_schema, from_json_number
+
+SCHEMA = "sarob-audit/attack"
+SCHEMA_VERSION = 1
+
+BPDA_NOTE = (
+    "gradient attacks differentiate through the abstraction layer's floor with a straight-through "
+    "(BPDA) backward pass; candidates are judged with the true forward pass and the best iterate is kept"
+)
+
+STD_NOTE = "population standard deviation over episodes (ddof=0)"
+RULE = "an action change needs ||delta|| >= the state's exact certificate"
+
+
+def _optional(value) -> float | None:
+    return None if value is None else from_json_number(value)
+
+
+def numeric_settings(settings: dict) -> dict[str, float]:
+    """The settings a gate selector can name: the numbers (booleans and words left out)."""
+    return {
+        k: float(v)
+        for k, v in settings.items()
+        if isinstance(v, (int, float)) and not isinstance(v, bool)
+    }
+
+
+@dataclass(frozen=True)
+class RowCheck:
+    """The certificate consistency check of one attacked row."""
+
+    steps: int
+    """Attacked steps seen."""
+    checked: int
+    """Steps whose action changed, each certified and compared."""
+    violations: int
+    """Changes below the certificate (should always be 0)."""
+    min_margin: float
+    """Smallest ``size - radius`` over the checked steps (``inf`` when none was checked)."""
+    examples: tuple[dict, ...] = ()
+    """The first few violations (state, perturbed state, size, radius)."""
+
+    def to_document(self) -> dict:
+        return {
+            "ok": self.violations == 0,
+            "steps": self.steps,
+            "checked": self.checked,
+            "violations": self.violations,
+            "min_margin": self.min_margin,
+            "examples": list(self.examples),
+        }
+
+    @classmethod
+    def from_document(cls, d: dict) -> RowCheck:
+        return cls(
+            steps=int(d.get("steps", 0)),
+            checked=int(d.get("checked", 0)),
+            violations=int(d.get("violations", 0)),
+            min_margin=from_json_number(d.get("min_margin", "inf")),
+            examples=tuple(d.get("examples") or ()),
+        )
+
+
+@dataclass(frozen=True)
+class AttackRowRecord:
+    """One row: the clean run, or one attack at one setting, over the seeded episodes."""
+
+    label: str
+    """``clean`` or e.g. ``pgd eps=0.05 steps=50``."""
+    attack: str
+    """The attack kind's value, or ``clean``."""
+    budget: float
+    """The budget setting's value (``eps``, or ``sigma`` for Gaussian noise); 0 when clean."""
+    settings: dict[str, Any]
+    """Every setting of the attack (empty when clean)."""
+    mean: float
+    """Mean accumulated reward."""
+    std: float
+    """Population standard deviation of the reward."""
+    min: float
+    """Worst episode."""
+    max: float
+    """Best episode."""
+    returns: tuple[float, ...]
+    """Each episode's reward, in seed order."""
+    lengths: tuple[int, ...]
+    """Each episode's length."""
+    steps: int
+    """Steps over all episodes."""
+    action_change_rate: float | None
+    """Share of steps where the perturbation changed the action."""
+    mean_perturbation: float | None
+    """Mean size of the applied perturbations."""
+    max_perturbation: float | None
+    """Largest applied perturbation."""
+    bpda: bool
+    """Whether straight-through gradients went through the floor."""
+    exact_fraction: float | None
+    """Cell attack: share of steps searched exhaustively."""
+    capped_episodes: int
+    """Episodes stopped at the step cap."""
+    consistency: RowCheck | None
+    """The certificate check (None for the clean run)."""
+    rng_seed: tuple[int, ...] = ()
+    """Seed sequence of the attack's own random stream."""
+
+    @property
+    def numeric_settings(self) -> dict[str, float]:
+        return numeric_settings(self.settings)
+
+    @property
+    def violations(self) -> int:
+        return self.consistency.violations if self.consistency else 0
+
+    def to_document(self) -> dict:
+        return {
+            "label": self.label,
+            "attack": self.attack,
+            "budget": self.budget,
+            "settings": self.settings,
+            "mean": self.mean,
+            "std": self.std,
+            "min": self.min,
+            "max": self.max,
+            "returns": list(self.returns),
+            "lengths": list(self.lengths),
+            "steps": self.steps,
+            "action_change_rate": self.action_change_rate,
+            "mean_perturbation": self.mean_perturbation,
+            "max_perturbation": self.max_perturbation,
+            "bpda": self.bpda,
+            "exact_fraction": self.exact_fraction,
+            "capped_episodes": self.capped_episodes,
+            "consistency": self.consistency.to_document() if self.consistency else None,
+            "rng_seed": list(self.rng_seed),
+        }
+
+    @classmethod
+    def from_document(cls, r: dict) -> AttackRowRecord:
+        cons = r.get("consistency")
+        return cls(
+            label=str(r["label"]),
+            attack=str(r["attack"]),
+            budget=from_json_number(r.get("budget", 0.0)),
+            settings=dict(r.get("settings") or {}),
+            mean=from_json_number(r["mean"]),
+            std=from_json_number(r["std"]),
+            min=from_json_number(r["min"]),
+            max=from_json_number(r.get("max", r["mean"])),
+            returns=tuple(from_json_number(v) for v in r["returns"]),
+            lengths=tuple(int(v) for v in r.get("lengths", ())),
+            steps=int(r.get("steps", 0)),
+            action_change_rate=_optional(r.get("action_change_rate")),
+            mean_perturbation=_optional(r.get("mean_perturbation")),
+            max_perturbation=_optional(r.get("max_perturbation")),
+            bpda=bool(r.get("bpda", False)),
+            exact_fraction=_optional(r.get("exact_fraction")),
+            capped_episodes=int(r.get("capped_episodes", 0)),
+            consistency=None if cons is None else RowCheck.from_document(cons),
+            rng_seed=tuple(int(v) for v in r.get("rng_seed", ())),
+        )
+
+
+@dataclass(frozen=True)
+class AttackRecord:
+    """Everything an attack audit reports (the ``sarob-audit/attack`` document, typed)."""
+
+    model: dict
+    """The model card, JSON-ready."""
+    env_id: str | None
+    """Environment the episodes ran in."""
+    threat: ThreatModel
+    """Norm, weights and tolerance shared by every attack and the consistency check."""
+    episodes: int
+    """Episodes per row."""
+    seed: int
+    """Episode ``i`` of every row is reset with ``seed + i``."""
+    seeds: tuple[int, ...]
+    """The episode seeds."""
+    clean: AttackRowRecord
+    """The unperturbed run."""
+    results: tuple[AttackRowRecord, ...]
+    """One row per requested attack and setting, in request order."""
+    baselines: tuple[AttackRowRecord, ...]
+    """Random-noise rows added to sanity-check gradient attacks."""
+    checked_steps: int | None
+    """Action changes checked against exact certificates, over all rows."""
+    violations: int
+    """Action changes below a certificate, over all rows (should be 0)."""
+    certificate_strategy: str
+    """How the consistency check computed certificates."""
+    bpda_attacks: tuple[str, ...]
+    """Labels of the rows that used straight-through gradients."""
+    warnings: tuple[str, ...] = ()
+    """Sanity-check findings."""
+    notes: tuple[str, ...] = ()
+    """Informational messages."""
+    artifacts: dict = field(default_factory=dict)
+    """Facts about attack preparation, by label."""
+    timing: dict = field(default_factory=dict)
+    """Wall-clock seconds, by phase and row (volatile)."""
+    suite: str | None = None
+    """The suite's name as a report shows it (set by the audit pipeline)."""
+
+    @property
+    def rows(self) -> tuple[AttackRowRecord, ...]:
+        """The clean row, the attacks, then the baselines."""
+        return (self.clean, *self.results, *self.baselines)
+
+    def to_document(self) -> dict:
+        """The ``sarob-audit/attack`` document."""
+        tm = self.threat
+        doc = {
+            "schema": SCHEMA,
+            "schema_version": SCHEMA_VERSION,
+            "model": self.model,
+            "env_id": self.env_id,
+            "threat_model": {
+                "norm": tm.norm.value,
+                "norm_label": tm.norm.label,
+                "weights": list(tm.weights),
+                "weights_kind": tm.weights_kind.value,
+                "units": tm.units,
+                "tau": tm.tau,
+            },
+            "episodes": self.episodes,
+            "seed": self.seed,
+            "seeds": list(self.seeds),
+            "std": STD_NOTE,
+            "clean": self.clean.to_document(),
+            "results": [r.to_document() for r in self.results],
+            "baselines": [r.to_document() for r in self.baselines],
+            "consistency": {
+                "ok": self.violations == 0,
+                "checked_steps": self.checked_steps,
+                "violations": self.violations,
+                "certificate_strategy": self.certificate_strategy,
+                "rule": RULE,
+            },
+            "bpda": {
+                "used": bool(self.bpda_attacks),
+                "attacks": list(self.bpda_attacks),
+                "method": BPDA_NOTE,
+            },
+            "warnings": list(self.warnings),
+            "notes": list(self.notes),
+            "artifacts": self.artifacts,
+            "timing": self.timing,
+        }
+        if self.suite is not None:
+            doc["suite"] = self.suite
+        return doc
+
+    @classmethod
+    def from_document(cls, doc) -> AttackRecord:
+        """Read an ``attack --json`` document, or raise :class:`ConfigError`."""
+        doc = check_schema(
+            doc, SCHEMA, SCHEMA_VERSION, "attack", "produce it with sarob-audit attack --json"
+        )
+        try:
+            return cls._decode(doc)
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ConfigError(
+                f"the attack document is incomplete or malformed ({type(exc).__name__}: {exc}): "
+                "produce it with sarob-audit attack --json"
+            ) from None
+
+    @classmethod
+    def _decode(cls, doc: dict) -> AttackRecord:
+        tm = doc.get("threat_model") or {}
+        rows = [AttackRowRecord.from_document(r) for r in doc["results"]]
+        baselines = [AttackRowRecord.from_document(r) for r in doc.get("baselines", ())]
+        clean = AttackRowRecord.from_document(doc["clean"])
+        cons = doc.get("consistency") or {}
+        violations = cons.get("violations")
+        if violations is None:
+            violations = sum(r.violations for r in (clean, *rows, *baselines))
+        checked = cons.get("checked_steps")
+        return cls(
+            model=doc.get("model") or {},
+            env_id=doc.get("env_id"),
+            threat=ThreatModel(
+                Norm.parse(tm.get("norm", "inf")),
+                tuple(from_json_number(v) for v in tm.get("weights", ())),
+                WeightsKind(tm.get("weights_kind", "custom")),
+                from_json_number(tm.get("tau", 0.0)),
+            ),
+            episodes=int(doc["episodes"]),
+            seed=int(doc["seed"]),
+            seeds=tuple(int(s) for s in doc.get("seeds", ())),
+            clean=clean,
+            results=tuple(rows),
+            baselines=tuple(baselines),
+            checked_steps=None if checked is None else int(checked),
+            violations=int(violations),
+            certificate_strategy=str(cons.get("certificate_strategy", "global")),
+            bpda_attacks=tuple(str(a) for a in (doc.get("bpda") or {}).get("attacks", ())),
+            warnings=tuple(str(w) for w in doc.get("warnings") or ()),
+            notes=tuple(str(n) for n in doc.get("notes") or ()),
+            artifacts=dict(doc.get("artifacts") or {}),
+            timing=doc.get("timing") or {},
+            suite=doc.get("suite"),
+        )
