@@ -38,6 +38,7 @@ from sarob_audit.certify.certificate import action_table, certify
 from sarob_audit.certify.norms import Norm
 from sarob_audit.core.checkpoint import load, policy_sha256
 from sarob_audit.core.policy import AbstractPolicy
+from sarob_audit.core.threat import ThreatModel, WeightsKind
 from sarob_audit.envs.defaults import make_env
 from sarob_audit.envs.rollout import collect_states
 from sarob_audit.errors import ConsistencyError, SarobError, UsageError
@@ -228,8 +229,7 @@ def _attack(policy, specs, suite, episodes, seed, env, progress):
         specs,
         episodes=episodes,
         seed=seed,
-        norm=suite.norm or Norm.INF,
-        weights=suite.weights,
+        threat=ThreatModel.for_policy(policy, suite.norm or Norm.INF, suite.weights),
         env=env,
         progress=progress,
         strict=False,
@@ -297,12 +297,21 @@ def visited_certificates(
     roll = collect_states(
         policy, suite.env_id, episodes=episodes, seed=seed, max_steps=max_steps, table=table
     )
-    median = float(np.median(certify(policy, roll.states, Norm.INF, table=table).radius))
+    median = float(
+        np.median(certify(policy, roll.states, ThreatModel.for_policy(policy), table=table).radius)
+    )
     threat = None
     norm = Norm.parse(suite.norm or Norm.INF)
     if suite.weights is not None or norm is not Norm.INF:
         threat = float(
-            np.median(certify(policy, roll.states, norm, suite.weights, table=table).radius)
+            np.median(
+                certify(
+                    policy,
+                    roll.states,
+                    ThreatModel.for_policy(policy, norm, suite.weights),
+                    table=table,
+                ).radius
+            )
         )
     return median, threat, len(roll.states)
 
@@ -556,13 +565,14 @@ def _comparison(res: PairResult) -> str:
 
 def _threat(suite: Suite, short: bool = False) -> str:
     norm = Norm.parse(suite.norm or Norm.INF).value
-    if suite.weights == "range" and short:
+    kind = suite.weights.kind if suite.weights is not None else WeightsKind.UNIT
+    if kind is WeightsKind.RANGE and short:
         return f"l_{norm}, fraction of each grid range (the suite's units)"
-    if suite.weights == "range":
+    if kind is WeightsKind.RANGE:
         return f"l_{norm}, eps and sigma as a fraction of each grid dimension's range"
     if suite.weights is None:
         return f"l_{norm}, eps and sigma in state units"
-    return f"l_{norm}, weights {suite.weights}"
+    return f"l_{norm}, weights {list(suite.weights.values or ())}"
 
 
 def _certificate_lines(res: PairResult) -> list[str]:

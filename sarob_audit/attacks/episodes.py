@@ -114,7 +114,7 @@ def run_episodes(
     ``attack=None`` is the clean run. ``check(states, perturbed, clean, attacked)`` is called on
     every step batch (the consistency check).
     """
-    policy, ball, spec = ctx.policy, ctx.threat.ball, ctx.policy.action.with_tau(ctx.threat.tau)
+    policy, ball, spec = ctx.policy, ctx.ball, ctx.policy.action.with_tau(ctx.threat.tau)
     e = len(seeds)
     obs = np.stack(
         [np.asarray(env.reset(seed=int(sd))[0], dtype=np.float64) for env, sd in zip(envs, seeds)]

@@ -21,7 +21,7 @@ class GaussianAttack:
 
     def __init__(self, config: GaussianConfig, ctx: AttackContext) -> None:
         self.sigma = config.sigma
-        self.weights = ctx.threat.weights
+        self.weights = ctx.threat.w
 
     def perturb(self, states, clean_actions, rng) -> Perturbed:
         noise = rng.standard_normal(states.shape) * (self.sigma * self.weights)  # (B, n)

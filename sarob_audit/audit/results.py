@@ -20,6 +20,9 @@ from sarob_audit.serialize import check_schema, decode, to_jsonable
 SCHEMA = "sarob-audit/audit"
 SCHEMA_VERSION = 1
 
+#: Budgets whose certified fraction every audit lists (gates may add more).
+DEFAULT_EPS = (0.01, 0.03, 0.05)
+
 
 @dataclass(frozen=True)
 class FixedDim:

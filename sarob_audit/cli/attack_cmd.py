@@ -16,8 +16,18 @@ from rich.table import Table
 from sarob_audit.attacks.catalog import CATALOG, AttackDecl
 from sarob_audit.attacks.settings import describe_settings
 from sarob_audit.certify.norms import Norm
-from sarob_audit.certify.strategy import Strategy
-from sarob_audit.cli.common import err, fail, handle_errors, load_model, out
+from sarob_audit.certify.strategy import CertifyOptions, Strategy
+from sarob_audit.cli.common import (
+    SUITE_DEFAULTS,
+    err,
+    fail,
+    handle_errors,
+    load_model,
+    out,
+    parse_weights,
+    settle,
+    threat_model,
+)
 from sarob_audit.errors import ConsistencyError, UsageError
 from sarob_audit.progress import cli_progress
 from sarob_audit.serialize import dumps
@@ -120,6 +130,8 @@ def attack(
     from sarob_audit.attacks import attack_document, load_suite, parse, run_attacks
     from sarob_audit.attacks.run import consistency_message
 
+    choice = parse_weights(weights)
+    options = CertifyOptions(strategy)
     loaded = load_suite(suite) if suite is not None else None
     specs = list(loaded.specs) if loaded else []
     for decl in CATALOG:
@@ -132,17 +144,17 @@ def attack(
     policy = load_model(model)
     if loaded:
         loaded.check_model(policy.env_id)
+    given = {"norm": norm, "weights": choice, "episodes": episodes, "seed": seed}
+    run = settle(given, loaded, SUITE_DEFAULTS)
     report = run_attacks(
         policy,
         specs,
-        episodes=_first(episodes, loaded and loaded.episodes, 20),
-        seed=_first(seed, loaded and loaded.seed, 0),
-        norm=_first(norm, loaded and loaded.norm, Norm.INF),
-        weights=_first(weights, loaded and loaded.weights, None),
-        tau=tau,
+        episodes=run["episodes"],
+        seed=run["seed"],
+        threat=threat_model(policy, run["norm"], run["weights"], tau),
         progress=cli_progress(quiet),
         strict=False,
-        strategy=strategy,
+        options=options,
     )
     if json:
         out.print(dumps(attack_document(report)), markup=False, highlight=False)
@@ -156,25 +168,20 @@ def attack(
         raise fail(consistency_message(report), ConsistencyError.exit_code)
 
 
-def _first(*values):
-    """The first value that is set: the command line, then the suite, then the default."""
-    return next((v for v in values if v is not None and v is not False), None)
-
-
 def _fmt(x: float) -> str:
     return f"{x:.4g}"
 
 
 def render(report: AttackReport) -> None:
     """Header lines and one table: the clean run first, then each attack and budget."""
-    from sarob_audit.attacks.report import BPDA_NOTE
+    from sarob_audit.attacks.document import BPDA_NOTE
 
     m, t = report.model, report.threat
     out.print(
         f"[bold]model[/]     {m['path'] or '(in memory)'}  ({report.env_id})  sha256 {m['sha256'][:12]}"
     )
     out.print(
-        f"[bold]threat[/]    {t.norm.label}, weights {t.weights_kind} {np.round(t.weights, 6).tolist()}: eps is the {t.units}"
+        f"[bold]threat[/]    {t.norm.label}, weights {t.weights_kind.value} {np.round(t.weights, 6).tolist()}: eps is the {t.units}"
     )
     out.print(
         f"[bold]episodes[/]  {report.episodes} per row, episode i reset with seed {report.seed} + i (clean and attacked alike)"

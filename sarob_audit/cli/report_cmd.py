@@ -11,12 +11,21 @@ import typer
 from rich.markup import escape
 
 from sarob_audit.certify.norms import Norm
-from sarob_audit.certify.strategy import DEFAULT_CELL_BUDGET, Strategy
-from sarob_audit.cli.common import handle_errors, load_model, out, parse_floats
+from sarob_audit.certify.strategy import DEFAULT_CELL_BUDGET, CertifyOptions, Strategy
+from sarob_audit.cli.common import (
+    SUITE_DEFAULTS,
+    handle_errors,
+    load_model,
+    out,
+    parse_floats,
+    parse_weights,
+    settle,
+    threat_model,
+)
 from sarob_audit.errors import UsageError
 from sarob_audit.models import DEFAULT_MODEL
 from sarob_audit.progress import cli_progress
-from sarob_audit.reports.gates import evaluate, parse_gates
+from sarob_audit.reports.gates import check_planned_rows, evaluate, parse_gates
 from sarob_audit.reports.jsonfmt import load_results, read_document
 from sarob_audit.reports.model import DEFAULT_EPS, AuditReport
 
@@ -104,37 +113,58 @@ def _rerender(ctx, source: Path, out_dir: Path | None, gates) -> tuple[AuditRepo
 
 
 def _config(ctx, policy, gates, **opts) -> AuditConfig:
+    """The audit's configuration: options given on the command line, then the suite's, then
+    the defaults (:func:`~sarob_audit.cli.options.settle`)."""
     from sarob_audit.audit.pipeline import AuditConfig
 
     suite = opts["suite"]
-    values = {k: opts[k] for k in ("norm", "weights", "episodes", "seed")}
+    loaded = None
     if suite is not None:
-        from sarob_audit.attacks import load_suite
+        from sarob_audit.attacks.suite import load_suite
 
-        s = load_suite(suite)
-        s.check_model(policy.env_id)
-        for key in values:
-            default = getattr(s, key)
-            if not _from_command_line(ctx, key) and default is not None:
-                if key == "weights" and not isinstance(default, str):
-                    default = ",".join(str(float(w)) for w in default)
-                values[key] = default
+        loaded = load_suite(suite)
+        loaded.check_model(policy.env_id)
+    given = {k: opts[k] if _from_command_line(ctx, k) else None for k in SUITE_DEFAULTS}
+    run = settle(given, loaded, {**SUITE_DEFAULTS, **{k: opts[k] for k in SUITE_DEFAULTS}})
     return AuditConfig(
-        norm=Norm.parse(values["norm"]),
-        weights=values["weights"],
+        threat=threat_model(policy, run["norm"], run["weights"], opts["tau"]),
+        options=CertifyOptions(opts["strategy"], opts["cell_budget"]),
         eps=tuple(parse_floats(opts["eps"], "--eps")),
-        episodes=int(values["episodes"]),
-        seed=int(values["seed"]),
-        strategy=opts["strategy"],
-        tau=opts["tau"],
-        cell_budget=opts["cell_budget"],
+        extra_eps=tuple(g.eps for g in gates if g.eps is not None),
+        episodes=int(run["episodes"]),
+        seed=int(run["seed"]),
         top=opts["top"],
         dims=opts["dims"],
         slices=opts["slices"],
         suite=suite,
         attacks=not opts["no_attacks"],
-        gates=gates,
     )
+
+
+def _saved(certify_json: Path | None, attack_json: Path | None):
+    """Saved ``certify --json`` and ``attack --json`` results, decoded (None when not given)."""
+    from sarob_audit.attacks.document import AttackRecord
+    from sarob_audit.certify.document import CertifyRecord
+
+    attacks = (
+        AttackRecord.from_document(read_document(attack_json, "attack")) if attack_json else None
+    )
+    certs = (
+        CertifyRecord.from_document(read_document(certify_json, "certify"))
+        if certify_json
+        else None
+    )
+    return certs, attacks
+
+
+def _check_gate_rows(policy, config: AuditConfig, gates, attacks) -> None:
+    """Attack gates must each select one row of the table-to-be, before any work starts."""
+    from sarob_audit.audit.suite import planned_rows, record_rows
+
+    if attacks is not None:
+        check_planned_rows(gates, record_rows(attacks))
+    elif config.attacks:
+        check_planned_rows(gates, planned_rows(policy, config))
 
 
 def _print_outcome(report: AuditReport, folder: Path) -> None:
@@ -241,7 +271,7 @@ def report(
             gates,
             suite=suite,
             norm=norm,
-            weights=weights,
+            weights=parse_weights(weights),
             episodes=episodes,
             seed=seed,
             eps=eps,
@@ -253,16 +283,21 @@ def report(
             slices=slices,
             no_attacks=no_attacks,
         )
-        from sarob_audit.audit.pipeline import run_audit
+        from sarob_audit.audit.pipeline import check_saved, run_audit
+        from sarob_audit.reports.assemble import assemble
 
-        result = run_audit(
+        certificates, attacks = _saved(certify_json, attack_json)
+        check_saved(policy, certificates, attacks)
+        _check_gate_rows(policy, config, gates, attacks)
+        audit = run_audit(
             policy,
             config,
-            checkpoint=model or DEFAULT_MODEL,
-            command=command_line(ctx),
-            certify_doc=read_document(certify_json, "certify") if certify_json else None,
-            attack_doc=read_document(attack_json, "attack") if attack_json else None,
+            certificates=certificates,
+            attacks=attacks,
             progress=cli_progress(quiet),
+        )
+        result = assemble(
+            audit, checkpoint=model or DEFAULT_MODEL, command=command_line(ctx), gates=gates
         )
         folder = out_dir or DEFAULT_FOLDER / result.title
     from sarob_audit.reports.output import append_step_summary, write_report

@@ -170,9 +170,7 @@ def check_compatible(cert: CertifyRecord, att: AttackRecord) -> None:
             f"the certify document uses norm {a.norm.value} but the attack document uses "
             f"{b.norm.value}: produce both with the same --norm"
         )
-    if b.weights and (
-        len(a.weights) != len(b.weights) or not np.allclose(a.w, b.w, rtol=1e-12)
-    ):
+    if b.weights and (len(a.weights) != len(b.weights) or not np.allclose(a.w, b.w, rtol=1e-12)):
         raise ConfigError(
             "the certify and attack documents use different norm weights: "
             "produce both with the same --weights"

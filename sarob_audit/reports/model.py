@@ -25,7 +25,15 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 # The sections the audit computes are its own types, shown here unchanged (and re-exported).
-from sarob_audit.audit.results import BallView, FixedDim, Maps, MapSlice, Note, Region  # noqa: F401
+from sarob_audit.audit.results import (  # noqa: F401
+    DEFAULT_EPS,
+    BallView,
+    FixedDim,
+    Maps,
+    MapSlice,
+    Note,
+    Region,
+)
 from sarob_audit.certify.document import Action, CertifiedAt, CertifiedState  # noqa: F401
 from sarob_audit.serialize import check_schema, decode, to_jsonable
 
@@ -34,9 +42,6 @@ if TYPE_CHECKING:
 
 SCHEMA = "sarob-audit/report"
 SCHEMA_VERSION = 1
-
-#: Budgets whose certified fraction every report lists (gates may add more).
-DEFAULT_EPS = (0.01, 0.03, 0.05)
 
 
 # --------------------------------------------------------------------------- verdict

@@ -18,9 +18,9 @@ from sarob_audit.attacks import parse, run_attacks
 from sarob_audit.attacks.cell import CellAttack
 from sarob_audit.attacks.interface import AttackContext
 from sarob_audit.attacks.pgd import PGDAttack
-from sarob_audit.attacks.run import threat_model
 from sarob_audit.certify import sweep
 from sarob_audit.core.checkpoint import load
+from sarob_audit.core.threat import ThreatModel, Weights
 from sarob_audit.models import DEFAULT_MODEL, bundled_models
 
 pytestmark = [
@@ -49,7 +49,7 @@ def test_cell_changes_every_action_pgd_changes(default_model, weights):
     if not default_model.action.is_discrete:
         pytest.skip("the q-ranked cell attack is for discrete policies")
     ctx = AttackContext(
-        default_model, threat_model(default_model, "inf", weights, None), sweep(default_model)
+        default_model, ThreatModel.for_policy(default_model, "inf", weights), sweep(default_model)
     )
     states = _visited(default_model)
     clean = ctx.actions(states)
@@ -68,6 +68,12 @@ def test_episodes_are_consistent_and_sigma_zero_is_clean(default_model):
         + parse("pgd", f"eps={budgets},steps=50")
         + parse("cell", f"eps={budgets}")
     )
-    report = run_attacks(default_model, specs, episodes=10, seed=0, weights="range")
+    report = run_attacks(
+        default_model,
+        specs,
+        episodes=10,
+        seed=0,
+        threat=ThreatModel.for_policy(default_model, weights=Weights.parse("range")),
+    )
     assert report.consistent
     np.testing.assert_array_equal(report.result("gaussian sigma=0").returns, report.clean.returns)

@@ -193,7 +193,9 @@ def test_documents_of_another_model_are_refused(
         tmp_path / "r",
     )
     assert result.exit_code == 3
-    assert "the attack document has schema ('sarob-audit/attack', 9), expected" in result.stderr
+    assert (
+        "the attack document has schema 'sarob-audit/attack' version 9, expected" in result.stderr
+    )
     assert not (tmp_path / "r").exists()
 
 
