@@ -30,8 +30,8 @@ import torch
 
 from sarob_audit.attacks.ball import Ball
 from sarob_audit.attacks.configs import GradientConfig
-from sarob_audit.certify.norms import Norm
 from sarob_audit.core.policy import AbstractPolicy
+from sarob_audit.core.threat import Norm
 
 #: Candidates are kept this far (relatively) inside the ball, so rounding in ``s + u * w`` never
 #: pushes a measured perturbation above ``eps``.

@@ -15,7 +15,6 @@ from rich.table import Table
 
 from sarob_audit.attacks.catalog import CATALOG, AttackDecl
 from sarob_audit.attacks.settings import describe_settings
-from sarob_audit.certify.norms import Norm
 from sarob_audit.certify.strategy import CertifyOptions, Strategy
 from sarob_audit.cli.common import (
     SUITE_DEFAULTS,
@@ -28,6 +27,7 @@ from sarob_audit.cli.common import (
     settle,
     threat_model,
 )
+from sarob_audit.core.threat import Norm
 from sarob_audit.errors import ConsistencyError, UsageError
 from sarob_audit.progress import cli_progress
 from sarob_audit.serialize import dumps

@@ -8,7 +8,6 @@ import numpy as np
 import typer
 from rich.table import Table
 
-from sarob_audit.certify.norms import Norm
 from sarob_audit.certify.strategy import DEFAULT_CELL_BUDGET, CertifyOptions, Strategy
 from sarob_audit.cli.common import (
     err,
@@ -19,6 +18,7 @@ from sarob_audit.cli.common import (
     parse_weights,
     threat_model,
 )
+from sarob_audit.core.threat import Norm
 from sarob_audit.errors import UsageError
 from sarob_audit.progress import cli_progress
 from sarob_audit.serialize import dumps

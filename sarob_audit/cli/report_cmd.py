@@ -10,7 +10,6 @@ from typing import TYPE_CHECKING
 import typer
 from rich.markup import escape
 
-from sarob_audit.certify.norms import Norm
 from sarob_audit.certify.strategy import DEFAULT_CELL_BUDGET, CertifyOptions, Strategy
 from sarob_audit.cli.common import (
     SUITE_DEFAULTS,
@@ -22,6 +21,7 @@ from sarob_audit.cli.common import (
     settle,
     threat_model,
 )
+from sarob_audit.core.threat import Norm
 from sarob_audit.errors import UsageError
 from sarob_audit.models import DEFAULT_MODEL
 from sarob_audit.progress import cli_progress

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sarob_audit.certify.norms import NORM_LABELS
+from sarob_audit.core.threat import NORM_LABELS
 from sarob_audit.reports.figures import action_name, curve_key, slice_title
 from sarob_audit.reports.model import AuditReport, MapSlice
 
