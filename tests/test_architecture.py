@@ -22,7 +22,7 @@ ALLOWED = {
     "core": set(),
     "backends": set(),
     "certify": {"core", "backends"},
-    "envs": {"core", "certify"},
+    "envs": {"core", "certify", "backends"},
     "attacks": {"core", "certify", "envs", "backends"},
     "train": {"core", "certify", "envs", "backends"},
     "integrations": {"core", "envs"},
