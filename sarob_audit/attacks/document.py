@@ -13,7 +13,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
-from sarob_audit.core.threat import Norm, ThreatModel, WeightsKind
+from sarob_audit.core.threat import ThreatModel
 from sarob_audit.errors import ConfigError
 from sarob_audit.serialize import check_schema, from_json_number
 
@@ -296,12 +296,7 @@ class AttackRecord:
         return cls(
             model=doc.get("model") or {},
             env_id=doc.get("env_id"),
-            threat=ThreatModel(
-                Norm.parse(tm.get("norm", "inf")),
-                tuple(from_json_number(v) for v in tm.get("weights", ())),
-                WeightsKind(tm.get("weights_kind", "custom")),
-                from_json_number(tm.get("tau", 0.0)),
-            ),
+            threat=ThreatModel.from_document({"norm": "inf", "weights": [], **tm}),
             episodes=int(doc["episodes"]),
             seed=int(doc["seed"]),
             seeds=tuple(int(s) for s in doc.get("seeds", ())),

@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from sarob_audit.core.threat import Norm, ThreatModel, WeightsKind
+from sarob_audit.core.threat import ThreatModel
 from sarob_audit.errors import ConfigError
 from sarob_audit.serialize import check_schema, from_json_number
 
@@ -334,12 +334,7 @@ class CertifyRecord:
     @classmethod
     def _decode(cls, doc: dict) -> CertifyRecord:
         tm, s, per = doc["threat_model"], doc["summary"], doc["per_state"]
-        threat = ThreatModel(
-            Norm.parse(tm["norm"]),
-            tuple(from_json_number(v) for v in tm["weights"]),
-            WeightsKind(tm.get("weights_kind", "custom")),
-            from_json_number(tm.get("tau", 0.0)),
-        )
+        threat = ThreatModel.from_document(tm)
         regions = doc.get("regions")
         timing = doc.get("timing") or {}
         return cls(

@@ -127,25 +127,18 @@ def attack(
     Rows: the clean run, suite entries, then options in the order listed below.
     """
     # The attacks need torch; loaded here so that --help stays quick.
-    from sarob_audit.attacks import attack_document, load_suite, parse, run_attacks
+    from sarob_audit.attacks import attack_document, load_suite, run_attacks
     from sarob_audit.attacks.run import consistency_message
 
     choice = parse_weights(weights)
     options = CertifyOptions(strategy)
     loaded = load_suite(suite) if suite is not None else None
-    specs = list(loaded.specs) if loaded else []
-    for decl in CATALOG:
-        for text in given.get(decl.param) or []:
-            specs.extend(parse(decl.kind, text))
-    if not specs:
-        raise UsageError(
-            "no attacks given: add e.g. --pgd eps=0.05 or --suite attacks/table1-mountaincar.toml"
-        )
+    specs = _requested(loaded, given)
     policy = load_model(model)
     if loaded:
         loaded.check_model(policy.env_id)
-    given = {"norm": norm, "weights": choice, "episodes": episodes, "seed": seed}
-    run = settle(given, loaded, SUITE_DEFAULTS)
+    chosen = {"norm": norm, "weights": choice, "episodes": episodes, "seed": seed}
+    run = settle(chosen, loaded, SUITE_DEFAULTS)
     report = run_attacks(
         policy,
         specs,
@@ -166,6 +159,21 @@ def attack(
         err.print(f"[bold yellow]warning:[/] {warning}", highlight=False)
     if not report.consistent:
         raise fail(consistency_message(report), ConsistencyError.exit_code)
+
+
+def _requested(suite, given: dict[str, list[str]]) -> list:
+    """The suite's attacks, then each declared attack's options in catalog order."""
+    from sarob_audit.attacks.catalog import parse
+
+    specs = list(suite.specs) if suite else []
+    for decl in CATALOG:
+        for text in given.get(decl.param) or []:
+            specs.extend(parse(decl.kind, text))
+    if not specs:
+        raise UsageError(
+            "no attacks given: add e.g. --pgd eps=0.05 or --suite attacks/table1-mountaincar.toml"
+        )
+    return specs
 
 
 def _fmt(x: float) -> str:

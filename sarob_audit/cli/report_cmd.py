@@ -167,6 +167,25 @@ def _check_gate_rows(policy, config: AuditConfig, gates, attacks) -> None:
         check_planned_rows(gates, planned_rows(policy, config))
 
 
+def _audit(ctx, model: str | None, gates, opts: dict, saved, progress) -> AuditReport:
+    """Load the model, run the audit (or read saved results) and assemble the report."""
+    from sarob_audit.audit.pipeline import check_saved, run_audit
+    from sarob_audit.reports.assemble import assemble
+
+    _check_gates_need(gates, not opts["no_attacks"] or saved[1] is not None)
+    policy = load_model(model)
+    config = _config(ctx, policy, gates, **opts)
+    certificates, attacks = _saved(*saved)
+    check_saved(policy, certificates, attacks)
+    _check_gate_rows(policy, config, gates, attacks)
+    result = run_audit(
+        policy, config, certificates=certificates, attacks=attacks, progress=progress
+    )
+    return assemble(
+        result, checkpoint=model or DEFAULT_MODEL, command=command_line(ctx), gates=gates
+    )
+
+
 def _print_outcome(report: AuditReport, folder: Path) -> None:
     """Failing gates and checks first, then passing gates, then where the report went."""
     v = report.verdict
@@ -263,12 +282,7 @@ def report(
     if from_results is not None:
         result, folder = _rerender(ctx, from_results, out_dir, gates)
     else:
-        _check_gates_need(gates, not no_attacks or attack_json is not None)
-        policy = load_model(model)
-        config = _config(
-            ctx,
-            policy,
-            gates,
+        opts = dict(
             suite=suite,
             norm=norm,
             weights=parse_weights(weights),
@@ -283,22 +297,8 @@ def report(
             slices=slices,
             no_attacks=no_attacks,
         )
-        from sarob_audit.audit.pipeline import check_saved, run_audit
-        from sarob_audit.reports.assemble import assemble
-
-        certificates, attacks = _saved(certify_json, attack_json)
-        check_saved(policy, certificates, attacks)
-        _check_gate_rows(policy, config, gates, attacks)
-        audit = run_audit(
-            policy,
-            config,
-            certificates=certificates,
-            attacks=attacks,
-            progress=cli_progress(quiet),
-        )
-        result = assemble(
-            audit, checkpoint=model or DEFAULT_MODEL, command=command_line(ctx), gates=gates
-        )
+        saved = (certify_json, attack_json)
+        result = _audit(ctx, model, gates, opts, saved, cli_progress(quiet))
         folder = out_dir or DEFAULT_FOLDER / result.title
     from sarob_audit.reports.output import append_step_summary, write_report
 

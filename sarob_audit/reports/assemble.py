@@ -19,7 +19,7 @@ from sarob_audit.attacks.document import AttackRecord, AttackRowRecord
 from sarob_audit.audit.labels import action_labels, state_labels
 from sarob_audit.audit.results import AuditResult, Note
 from sarob_audit.certify.document import OUT_OF_BOUNDS, CertifyRecord
-from sarob_audit.core.threat import Norm
+from sarob_audit.core.threat import NORM_LABELS, Norm
 from sarob_audit.errors import ConfigError
 from sarob_audit.reports.gates import Gate, evaluate
 from sarob_audit.reports.model import (
@@ -247,7 +247,7 @@ def _notes(
         notes.append(
             Note(
                 "info",
-                f"{Norm.parse(tm.norm).label} certificates are rounded down by a few "
+                f"{NORM_LABELS.get(tm.norm, tm.norm)} certificates are rounded down by a few "
                 "ulps so that float summation in another order can never make them optimistic.",
             )
         )
