@@ -11,7 +11,8 @@ consistency check (:mod:`.consistency`), the suite loader (:mod:`.suite`) and th
     from sarob_audit.attacks import parse, load_suite, run_attacks, attack_document
 
     specs = parse("pgd", "eps=0.01|0.03,steps=50") + parse("gaussian", "sigma=0.02")
-    report = run_attacks(policy, specs, episodes=20, seed=0, norm="inf")
+    threat = ThreatModel.for_policy(policy, "inf")     # from sarob_audit.core.threat
+    report = run_attacks(policy, specs, episodes=20, seed=0, threat=threat)
     doc = attack_document(report)        # the sarob-audit/attack JSON document
 """
 
@@ -22,14 +23,14 @@ from sarob_audit.lazy import lazy_exports
 _HOMES = {
     "CATALOG": "sarob_audit.attacks.catalog",
     "REGISTRY": "sarob_audit.attacks.catalog",
-    "SCHEMA": "sarob_audit.attacks.report",
-    "SCHEMA_VERSION": "sarob_audit.attacks.report",
+    "SCHEMA": "sarob_audit.attacks.document",
+    "SCHEMA_VERSION": "sarob_audit.attacks.document",
     "AttackKind": "sarob_audit.attacks.kinds",
+    "AttackRecord": "sarob_audit.attacks.document",
     "AttackReport": "sarob_audit.attacks.report",
     "AttackSpec": "sarob_audit.attacks.settings",
     "RunResult": "sarob_audit.attacks.report",
     "Suite": "sarob_audit.attacks.suite",
-    "ThreatModel": "sarob_audit.attacks.interface",
     "attack_document": "sarob_audit.attacks.report",
     "load_suite": "sarob_audit.attacks.suite",
     "parse": "sarob_audit.attacks.catalog",
@@ -46,11 +47,11 @@ __all__ = [
     "SCHEMA",
     "SCHEMA_VERSION",
     "AttackKind",
+    "AttackRecord",
     "AttackReport",
     "AttackSpec",
     "RunResult",
     "Suite",
-    "ThreatModel",
     "attack_document",
     "load_suite",
     "parse",

@@ -15,13 +15,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from sarob_audit.attacks.interface import ThreatModel
+from sarob_audit.attacks.ball import Ball
 from sarob_audit.certify.certificate import Strategy, certify
 from sarob_audit.certify.strategy import CertifyOptions
 from sarob_audit.certify.sweep import ActionTable
 from sarob_audit.core.policy import AbstractPolicy
-from sarob_audit.core.threat import Norm
-from sarob_audit.core.threat import ThreatModel as CoreThreat
+from sarob_audit.core.threat import ThreatModel
 
 #: Violations kept in full per attack (all are counted).
 MAX_KEPT = 10
@@ -82,12 +81,9 @@ class ConsistencyResult:
 def certificate_radii(policy: AbstractPolicy, threat: ThreatModel, table: ActionTable | None):
     """``states (B, n) -> radius (B,)``: exact certificates with the run's threat model."""
     strategy = Strategy.GLOBAL if table is not None else Strategy.LOCAL
-    core = CoreThreat(
-        Norm.parse(threat.norm), tuple(float(v) for v in threat.weights), tau=threat.tau
-    )
 
     def radii(states: np.ndarray) -> np.ndarray:
-        certs = certify(policy, states, core, CertifyOptions(strategy), table=table)
+        certs = certify(policy, states, threat, CertifyOptions(strategy), table=table)
         return certs.radius
 
     return radii
@@ -114,7 +110,7 @@ class ConsistencyCheck:
         changed = np.flatnonzero(self.differs(attacked, clean))
         if not len(changed):
             return
-        size = self.threat.ball.size(perturbed[changed] - states[changed])
+        size = Ball(self.threat.norm, self.threat.w).size(perturbed[changed] - states[changed])
         radius = self.radii(states[changed])
         self.checked += len(changed)
         self.min_margin = min(self.min_margin, float(np.min(size - radius)))

@@ -201,7 +201,7 @@ class EpisodeBlock:
 def episode_block(job: EpisodeJob, unit: EpisodeBlock) -> EpisodeStats:
     """The episodes of one block, in lockstep: one batched attack call per time step."""
     ctx, attack, check = job.ctx, job.attack, job.check
-    policy, ball, spec = ctx.policy, ctx.threat.ball, ctx.policy.action.with_tau(ctx.threat.tau)
+    policy, ball, spec = ctx.policy, ctx.ball, ctx.policy.action.with_tau(ctx.threat.tau)
     envs = [job.envs[p] for p in unit.positions]
     e = len(envs)
     obs = np.stack(

@@ -51,7 +51,7 @@ class MADAttack:
         require_continuous(ctx.policy, "--mad")
         self.config = config
         self.policy = ctx.policy
-        self.ball = ctx.threat.ball
+        self.ball = ctx.ball
 
     def perturb(self, states, clean_actions, rng) -> Perturbed:
         objective = mad_objective(self.policy.action, clean_actions, self.config.sigma)

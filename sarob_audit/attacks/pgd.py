@@ -58,7 +58,7 @@ class PGDAttack:
         self.config = config
         self.policy = ctx.policy
         self.spec = ctx.policy.action.with_tau(ctx.threat.tau)
-        self.ball = ctx.threat.ball
+        self.ball = ctx.ball
 
     def perturb(self, states, clean_actions, rng) -> Perturbed:
         objective = action_change_objective(self.spec, clean_actions)

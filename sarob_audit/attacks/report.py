@@ -1,7 +1,8 @@
 """The attack audit's result model and its schema-versioned JSON document.
 
-:class:`AttackReport` holds everything one ``run_attacks`` call measured; :func:`attack_document`
-turns it into the ``sarob-audit/attack`` document that ``sarob-audit attack --json`` prints and
+:class:`AttackReport` holds everything one ``run_attacks`` call measured; :func:`attack_record`
+turns it into the typed :class:`~sarob_audit.attacks.document.AttackRecord`, and
+:func:`attack_document` into the ``sarob-audit/attack`` document that ``sarob-audit attack --json`` prints and
 that reports embed. Wall-clock timing lives in its own ``timing`` field, so two runs with the same
 seed give documents that are equal everywhere else.
 """
@@ -14,17 +15,13 @@ from typing import Any
 import numpy as np
 
 from sarob_audit.attacks.consistency import ConsistencyResult
+from sarob_audit.attacks.document import BPDA_NOTE as BPDA_NOTE  # re-exported
+from sarob_audit.attacks.document import SCHEMA as SCHEMA
+from sarob_audit.attacks.document import SCHEMA_VERSION as SCHEMA_VERSION
+from sarob_audit.attacks.document import AttackRecord, AttackRowRecord, RowCheck
 from sarob_audit.attacks.episodes import EpisodeStats
-from sarob_audit.attacks.interface import ThreatModel
 from sarob_audit.attacks.settings import AttackSpec
-
-SCHEMA = "sarob-audit/attack"
-SCHEMA_VERSION = 1
-
-BPDA_NOTE = (
-    "gradient attacks differentiate through the abstraction layer's floor with a straight-through "
-    "(BPDA) backward pass; candidates are judged with the true forward pass and the best iterate is kept"
-)
+from sarob_audit.core.threat import ThreatModel
 
 
 @dataclass(frozen=True)
@@ -77,28 +74,38 @@ class RunResult:
             return None
         return self.stats.exact_steps / self.stats.enumerated_steps
 
-    def to_dict(self) -> dict[str, Any]:
-        return {
-            "label": self.label,
-            "attack": self.spec.kind.value if self.spec else "clean",
-            "budget": self.spec.budget if self.spec else 0.0,
-            "settings": self.spec.settings if self.spec else {},
-            "mean": self.mean,
-            "std": self.std,
-            "min": self.min,
-            "max": self.max,
-            "returns": self.returns,
-            "lengths": self.stats.lengths,
-            "steps": self.stats.steps,
-            "action_change_rate": self.stats.action_change_rate,
-            "mean_perturbation": self.stats.mean_norm,
-            "max_perturbation": self.stats.norm_max,
-            "bpda": self.bpda,
-            "exact_fraction": self.exact_fraction,
-            "capped_episodes": self.stats.capped_episodes,
-            "consistency": self.consistency.to_dict() if self.consistency else None,
-            "rng_seed": list(self.rng_seed),
-        }
+    def to_record(self) -> AttackRowRecord:
+        """The row as the attack document records it."""
+        stats, c = self.stats, self.consistency
+        return AttackRowRecord(
+            label=self.label,
+            attack=self.spec.kind.value if self.spec else "clean",
+            budget=self.spec.budget if self.spec else 0.0,
+            settings=self.spec.settings if self.spec else {},
+            mean=self.mean,
+            std=self.std,
+            min=self.min,
+            max=self.max,
+            returns=tuple(float(v) for v in self.returns),
+            lengths=tuple(int(v) for v in stats.lengths),
+            steps=int(stats.steps),
+            action_change_rate=stats.action_change_rate,
+            mean_perturbation=stats.mean_norm,
+            max_perturbation=stats.norm_max,
+            bpda=self.bpda,
+            exact_fraction=self.exact_fraction,
+            capped_episodes=int(stats.capped_episodes),
+            consistency=None
+            if c is None
+            else RowCheck(
+                c.steps,
+                c.checked,
+                c.violations,
+                c.min_margin,
+                tuple(v.to_dict() for v in c.examples),
+            ),
+            rng_seed=tuple(int(v) for v in self.rng_seed),
+        )
 
 
 @dataclass(frozen=True)
@@ -156,37 +163,29 @@ class AttackReport:
         raise KeyError(label)
 
 
+def attack_record(report: AttackReport) -> AttackRecord:
+    """The typed record of a report (what the ``sarob-audit/attack`` document holds)."""
+    return AttackRecord(
+        model=report.model,
+        env_id=report.env_id,
+        threat=report.threat,
+        episodes=report.episodes,
+        seed=report.seed,
+        seeds=tuple(report.seeds),
+        clean=report.clean.to_record(),
+        results=tuple(r.to_record() for r in report.results),
+        baselines=tuple(r.to_record() for r in report.baselines),
+        checked_steps=sum(r.consistency.checked for r in report.rows if r.consistency),
+        violations=sum(r.consistency.violations for r in report.rows if r.consistency),
+        certificate_strategy=report.certificate_strategy,
+        bpda_attacks=tuple(report.bpda_attacks),
+        warnings=tuple(report.warnings),
+        notes=tuple(report.notes),
+        artifacts=report.artifacts,
+        timing=report.timing,
+    )
+
+
 def attack_document(report: AttackReport) -> dict[str, Any]:
     """The ``sarob-audit/attack`` JSON document of a report (see :mod:`sarob_audit.serialize`)."""
-    violations = sum(r.consistency.violations for r in report.rows if r.consistency)
-    checked = sum(r.consistency.checked for r in report.rows if r.consistency)
-    return {
-        "schema": SCHEMA,
-        "schema_version": SCHEMA_VERSION,
-        "model": report.model,
-        "env_id": report.env_id,
-        "threat_model": report.threat.to_dict(),
-        "episodes": report.episodes,
-        "seed": report.seed,
-        "seeds": report.seeds,
-        "std": "population standard deviation over episodes (ddof=0)",
-        "clean": report.clean.to_dict(),
-        "results": [r.to_dict() for r in report.results],
-        "baselines": [r.to_dict() for r in report.baselines],
-        "consistency": {
-            "ok": violations == 0,
-            "checked_steps": checked,
-            "violations": violations,
-            "certificate_strategy": report.certificate_strategy,
-            "rule": "an action change needs ||delta|| >= the state's exact certificate",
-        },
-        "bpda": {
-            "used": bool(report.bpda_attacks),
-            "attacks": report.bpda_attacks,
-            "method": BPDA_NOTE,
-        },
-        "warnings": list(report.warnings),
-        "notes": list(report.notes),
-        "artifacts": report.artifacts,
-        "timing": report.timing,
-    }
+    return attack_record(report).to_document()

@@ -6,6 +6,7 @@ Example (needs a checkpoint on disk, so it is not run as a doctest)::
     from sarob_audit.attacks import parse, run_attacks
 
     report = run_attacks(load("model.pt"), parse("pgd", "eps=0.01|0.05,steps=50"), episodes=20)
+    # another norm: threat=ThreatModel.for_policy(policy, "2", Weights.parse("range"))
     report.result("pgd eps=0.05 steps=50").mean
 """
 
@@ -24,15 +25,15 @@ from sarob_audit.attacks.configs import RandomConfig
 from sarob_audit.attacks.consistency import ConsistencyCheck, certificate_radii
 from sarob_audit.attacks.episodes import env_factory, run_episodes
 from sarob_audit.attacks.gradient import few_threads_for
-from sarob_audit.attacks.interface import AttackContext, AttackKind, ThreatModel
+from sarob_audit.attacks.interface import AttackContext, AttackKind
 from sarob_audit.attacks.report import AttackReport, RunResult
 from sarob_audit.attacks.settings import AttackSpec
-from sarob_audit.certify.certificate import Strategy, action_table
-from sarob_audit.certify.document import weights_kind
-from sarob_audit.certify.norms import Norm, resolve_weights
+from sarob_audit.certify.certificate import action_table
+from sarob_audit.certify.strategy import CertifyOptions
 from sarob_audit.certify.sweep import ActionTable
 from sarob_audit.core.card import model_card
 from sarob_audit.core.policy import AbstractPolicy
+from sarob_audit.core.threat import ThreatModel
 from sarob_audit.errors import ConfigError, ConsistencyError
 from sarob_audit.progress import Progress, null_progress
 
@@ -46,31 +47,17 @@ NOISE_RELATIVE = 0.01
 CHANGE_RATE_SLACK = 0.01
 
 
-def threat_model(
-    policy: AbstractPolicy, norm: Norm | str, weights, tau: float | None
-) -> ThreatModel:
-    """The run's threat model from the command-line style options."""
-    if tau is not None and not (np.isfinite(tau) and tau >= 0):
-        raise ConfigError(f"tau must be a finite number >= 0, got {tau}")
-    grid = policy.grid
-    w = resolve_weights(weights, grid.low_array, grid.high_array)
-    t = 0.0 if policy.action.is_discrete else (policy.action.tau if tau is None else float(tau))
-    return ThreatModel(Norm.parse(norm), w, weights_kind(weights), t)
-
-
 def run_attacks(
     policy: AbstractPolicy,
     specs: Sequence[AttackSpec],
     *,
     episodes: int = 20,
     seed: int = 0,
-    norm: Norm | str = Norm.INF,
-    weights=None,
-    tau: float | None = None,
+    threat: ThreatModel | None = None,
     env: str | Callable[[], Any] | None = None,
     progress: Progress | None = None,
     strict: bool = True,
-    strategy: Strategy | str = Strategy.AUTO,
+    options: CertifyOptions | None = None,
     table: ActionTable | None = None,
 ) -> AttackReport:
     """Run the clean episodes and every attack of ``specs`` on the same seeded episodes.
@@ -80,21 +67,23 @@ def run_attacks(
         specs: attacks at their settings (see :func:`sarob_audit.attacks.parse` and suites).
         episodes: episodes per row; episode ``i`` is reset with ``seed + i``.
         seed: first episode seed; attack noise streams derive from it too.
-        norm, weights: the threat model (as for certificates: ``weights="range"`` etc.).
-        tau: continuous actions: "same action" tolerance (default: the policy's).
+        threat: norm, weights and ``tau``, as for certificates (default:
+            :meth:`ThreatModel.for_policy`, l_inf with unit weights and the policy's ``tau``).
         env: environment id or factory (default: the policy's ``env_id``).
         progress: progress reporter (episodes as they finish, critic training).
         strict: raise :class:`ConsistencyError` after the run if any attack beat a certificate.
-        strategy: how the consistency check (and the cell attack's lookups) get actions:
-            ``global`` sweeps the grid once, ``local`` never sweeps; ``auto`` picks as
-            certification does (see :func:`~sarob_audit.certify.certificate.resolve_strategy`).
+        options: the certificate options; their strategy says how the consistency check (and
+            the cell attack's lookups) get actions: ``global`` sweeps the grid once, ``local``
+            never sweeps; ``auto`` picks as certification does (see
+            :func:`~sarob_audit.certify.certificate.resolve_strategy`).
         table: an action table already swept from this policy (a report's sweep), reused
             instead of sweeping again; implies the global strategy.
     """
     if episodes < 1:
         raise ConfigError(f"episodes must be at least 1, got {episodes}")
     progress = progress or null_progress()
-    threat = threat_model(policy, norm, weights, tau)  # bad options fail before any work
+    threat = threat if threat is not None else ThreatModel.for_policy(policy)
+    strategy = (options or CertifyOptions()).strategy
     with few_threads_for(policy):
         t_start = time.perf_counter()
         swept = table is None

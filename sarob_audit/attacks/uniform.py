@@ -19,7 +19,7 @@ class RandomAttack:
 
     def __init__(self, config: RandomConfig, ctx: AttackContext) -> None:
         self.config = config
-        self.ball = ctx.threat.ball
+        self.ball = ctx.ball
 
     def perturb(self, states, clean_actions, rng) -> Perturbed:
         states = np.asarray(states, dtype=np.float64)

@@ -1,4 +1,8 @@
-"""The states to certify: read from ``.npy`` or ``.csv`` files, or visited in seeded episodes."""
+"""The states to certify: read from ``.npy`` or ``.csv`` files, or visited in seeded episodes.
+
+State collection lives here, above both ``certify`` and ``envs``, so that neither of those
+packages imports the other's functions for it.
+"""
 
 from __future__ import annotations
 
@@ -6,7 +10,13 @@ from pathlib import Path
 
 import numpy as np
 
+from sarob_audit.certify.document import StatesSource
 from sarob_audit.errors import ConfigError, StateError
+
+
+def file_source(path: str | Path) -> StatesSource:
+    """Where states read by :func:`load_states` came from."""
+    return StatesSource("file", path=str(path))
 
 
 def load_states(path: str | Path) -> np.ndarray:
@@ -62,10 +72,10 @@ def visited_states(
     table=None,
     strategy="auto",
     no_env_hint: str = "pass --states FILE to certify given states",
-) -> tuple[np.ndarray, dict]:
+) -> tuple[np.ndarray, StatesSource]:
     """States the policy acts on in ``episodes`` seeded episodes of its own environment.
 
-    Returns the ``(B, n)`` states and the ``states_source`` record of the certify document.
+    Returns the ``(B, n)`` states and where they came from.
     ``table`` / ``strategy``: the run's action table, as for
     :func:`~sarob_audit.envs.rollout.collect_states`. ``no_env_hint`` says what to do instead
     when the model names no environment.
@@ -81,12 +91,12 @@ def visited_states(
     roll = collect_states(
         policy, policy.env_id, episodes=episodes, seed=seed, table=table, strategy=strategy
     )
-    source = {
-        "kind": "episodes",
-        "env_id": policy.env_id,
-        "episodes": episodes,
-        "seed": seed,
-        "seeds": list(roll.seeds),
-        "mean_return": float(np.mean(roll.returns)),
-    }
+    source = StatesSource(
+        "episodes",
+        env_id=policy.env_id,
+        episodes=episodes,
+        seed=seed,
+        seeds=tuple(int(s) for s in roll.seeds),
+        mean_return=float(np.mean(roll.returns)),
+    )
     return roll.states, source

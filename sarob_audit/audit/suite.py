@@ -10,11 +10,15 @@ attacks, episodes, seed, norm and weights.
 
 from __future__ import annotations
 
-from sarob_audit.attacks import attack_document, load_suite, parse, run_attacks
-from sarob_audit.attacks.run import baseline_specs
+from dataclasses import replace
+
+from sarob_audit.attacks.catalog import parse
+from sarob_audit.attacks.document import AttackRecord, numeric_settings
 from sarob_audit.attacks.settings import AttackSpec
+from sarob_audit.attacks.suite import load_suite
 from sarob_audit.certify.sweep import ActionTable
 from sarob_audit.core.policy import AbstractPolicy
+from sarob_audit.core.threat import ThreatModel
 from sarob_audit.progress import Progress
 
 #: Steps of the default PGD attack (the paper's Table I setting).
@@ -43,17 +47,10 @@ def suite_specs(policy: AbstractPolicy, config) -> tuple[list[AttackSpec], str]:
     return list(suite.specs), f"{suite.name} ({config.suite.as_posix()})"
 
 
-def numeric_settings(settings: dict) -> dict[str, float]:
-    """The settings a gate selector can name: the numbers (booleans and words left out)."""
-    return {
-        k: float(v)
-        for k, v in settings.items()
-        if isinstance(v, (int, float)) and not isinstance(v, bool)
-    }
-
-
 def planned_rows(policy: AbstractPolicy, config) -> list[tuple[str, dict[str, float], str]]:
     """``(attack, settings, label)`` of each row the report's attack table will have."""
+    from sarob_audit.attacks.run import baseline_specs
+
     specs, _ = suite_specs(policy, config)
     rows = [("clean", {}, "clean")]
     rows += [(s.kind.value, numeric_settings(s.settings), s.label) for s in specs]
@@ -64,32 +61,32 @@ def planned_rows(policy: AbstractPolicy, config) -> list[tuple[str, dict[str, fl
     return rows
 
 
-def document_rows(doc: dict) -> list[tuple[str, dict[str, float], str]]:
-    """``(attack, settings, label)`` of each row of an attack document."""
-    rows = [doc["clean"], *doc["results"], *doc.get("baselines", ())]
-    return [
-        (str(r["attack"]), numeric_settings(r.get("settings") or {}), str(r["label"])) for r in rows
-    ]
+def record_rows(rec: AttackRecord) -> list[tuple[str, dict[str, float], str]]:
+    """``(attack, settings, label)`` of each row of saved attack results."""
+    return [(r.attack, r.numeric_settings, r.label) for r in rec.rows]
 
 
-def run_suite_document(
-    policy: AbstractPolicy, config, table: ActionTable | None, progress: Progress
-) -> dict:
-    """Run the report's attacks and return their document, with the suite's name added."""
+def run_suite(
+    policy: AbstractPolicy,
+    config,
+    threat: ThreatModel,
+    table: ActionTable | None,
+    progress: Progress,
+) -> AttackRecord:
+    """Run the report's attacks and return their record, with the suite's name added."""
+    from sarob_audit.attacks.report import attack_record
+    from sarob_audit.attacks.run import run_attacks
+
     specs, name = suite_specs(policy, config)
     result = run_attacks(
         policy,
         specs,
         episodes=config.episodes,
         seed=config.seed,
-        norm=config.norm,
-        weights=config.weights,
-        tau=config.tau,
+        threat=threat,
         progress=progress,
         strict=False,  # a violation is shown in the report and fails its verdict
-        strategy=config.strategy,
+        options=config.options,
         table=table,  # the report's own sweep: the policy is swept once per report
     )
-    doc = attack_document(result)
-    doc["suite"] = name
-    return doc
+    return replace(attack_record(result), suite=name)

@@ -1,7 +1,16 @@
-"""What every command shares: consoles, the error wrapper, model loading and list options.
+"""What every command shares: consoles, the error wrapper, model loading and the options.
 
 Data goes to stdout (``out``); progress bars, messages and errors go to stderr (``err``).
 Every :class:`~sarob_audit.errors.SarobError` becomes one red line and the error's exit code.
+
+Options are parsed here, once, at the edge, and merged with a suite's defaults by one
+precedence rule: a value given on the command line wins, then the suite's, then the command's
+default (:func:`settle`). ``--weights`` becomes :class:`~sarob_audit.core.threat.Weights`, and
+:func:`threat_model` resolves it against the policy's grid into the run's one
+:class:`~sarob_audit.core.threat.ThreatModel`.
+
+>>> settle({"seed": None, "episodes": 5}, None, {"seed": 0, "episodes": 20})
+{'seed': 0, 'episodes': 5}
 """
 
 from __future__ import annotations
@@ -10,14 +19,16 @@ import functools
 import math
 import os
 import sys
+from collections.abc import Mapping
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import typer
 from rich.console import Console
 from rich.markup import escape
 
-from sarob_audit.errors import SarobError, UsageError
+from sarob_audit.core.threat import Norm, ThreatModel, Weights
+from sarob_audit.errors import ConfigError, SarobError, UsageError
 from sarob_audit.models import resolve_model
 
 if TYPE_CHECKING:
@@ -95,3 +106,31 @@ def parse_floats(text: str, name: str, *, minimum: float | None = None) -> list[
                 f"{name} values must be finite and at least {minimum:g}, got {bad[0]:g}"
             )
     return values
+
+
+#: The options a suite file may set (``[suite]`` keys), with every command's default.
+SUITE_DEFAULTS: dict[str, Any] = {"norm": Norm.INF, "weights": None, "episodes": 20, "seed": 0}
+
+
+def settle(given: Mapping[str, Any], suite, defaults: Mapping[str, Any]) -> dict[str, Any]:
+    """Each option of ``defaults``: from ``given`` (the command line) unless it is None, else
+    from ``suite`` (an attack :class:`~sarob_audit.attacks.suite.Suite` or None), else the
+    default."""
+    settled = {}
+    for key, default in defaults.items():
+        values = (given.get(key), getattr(suite, key, None) if suite is not None else None)
+        settled[key] = next((v for v in values if v is not None), default)
+    return settled
+
+
+def parse_weights(text: str | None) -> Weights | None:
+    """``--weights`` text (``range`` or comma-separated numbers) as :class:`Weights`."""
+    return None if text is None else Weights.parse(text)
+
+
+def threat_model(policy, norm, weights: Weights | None, tau: float | None) -> ThreatModel:
+    """The run's threat model: ``norm`` and ``weights`` resolved against ``policy``'s grid;
+    ``tau`` (continuous actions) defaults to the policy's own tolerance."""
+    if tau is not None and not (tau >= 0 and tau != float("inf")):
+        raise ConfigError(f"tau must be a finite number >= 0, got {tau}")
+    return ThreatModel.for_policy(policy, Norm.parse(norm), weights, tau)

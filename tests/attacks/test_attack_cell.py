@@ -7,17 +7,17 @@ import pytest
 
 from sarob_audit.attacks import parse
 from sarob_audit.attacks.cell import AxisTables, CellAttack, reachable
-from sarob_audit.attacks.interface import AttackContext, ThreatModel
+from sarob_audit.attacks.interface import AttackContext
 from sarob_audit.attacks.pgd import PGDAttack
 from sarob_audit.certify import certify, sweep
 from sarob_audit.certify.norms import Norm
-from sarob_audit.core.threat import ThreatModel as CoreThreat
+from sarob_audit.core.threat import ThreatModel
 
 WEIGHTS = np.array([1.0, 0.5])
 
 
 def _ctx(policy, norm, weights=WEIGHTS):
-    return AttackContext(policy, ThreatModel(norm, weights), sweep(policy))
+    return AttackContext(policy, ThreatModel(norm, tuple(weights)), sweep(policy))
 
 
 def _all_cells(grid):
@@ -30,7 +30,7 @@ def brute_force(policy, ctx, state, q, eps):
     cells = _all_cells(grid)
     lo, hi = grid.cell_region(cells)
     points = np.minimum(np.maximum(state, lo), np.nextafter(hi, -np.inf))
-    ok = ctx.threat.ball.size(points - state) <= eps
+    ok = ctx.ball.size(points - state) <= eps
     actions = ctx.table.lookup(cells[ok])
     return q[actions].min(), set(actions.tolist())
 
@@ -47,7 +47,7 @@ def test_cell_attack_matches_brute_force(bumpy, norm, eps):
     assert out.exact.all()
     q = bumpy.q_values(states)
     chosen = ctx.actions(out.states)
-    assert (ctx.threat.ball.size(out.states - states) <= eps).all()
+    assert (ctx.ball.size(out.states - states) <= eps).all()
     for k, s in enumerate(states):
         worst, reach = brute_force(bumpy, ctx, s, q[k], eps)
         assert chosen[k] in reach
@@ -60,7 +60,7 @@ def test_cell_attack_changes_the_action_exactly_where_the_certificate_allows(bum
     ctx = _ctx(bumpy, norm)
     states = np.random.default_rng(2).uniform(0, 1, size=(300, 2))
     radius = certify(
-        bumpy, states, CoreThreat.for_policy(bumpy, norm, WEIGHTS), table=ctx.table
+        bumpy, states, ThreatModel.for_policy(bumpy, norm, WEIGHTS), table=ctx.table
     ).radius
     clean = ctx.actions(states)
     attack = CellAttack(parse("cell", f"eps={eps}")[0].config, ctx, "cell")
@@ -87,11 +87,11 @@ def test_budget_caps_the_search_and_says_so(bumpy):
     ctx = _ctx(bumpy, Norm.INF)
     tables = AxisTables.of(bumpy.grid)
     s = np.array([0.5, 0.5])
-    cells, points, complete = reachable(tables, s, ctx.threat.ball, 0.13, budget=10)
+    cells, points, complete = reachable(tables, s, ctx.ball, 0.13, budget=10)
     assert not complete and 0 < len(cells) <= 10
-    assert (ctx.threat.ball.size(points - s) <= 0.13).all()
+    assert (ctx.ball.size(points - s) <= 0.13).all()
     np.testing.assert_array_equal(bumpy.grid.cell_index(points), cells)
-    cells, points, complete = reachable(tables, s, ctx.threat.ball, 0.13, budget=10**6)
+    cells, points, complete = reachable(tables, s, ctx.ball, 0.13, budget=10**6)
     assert complete and len(cells) > 10
     np.testing.assert_array_equal(bumpy.grid.cell_index(points), cells)
     out = CellAttack(parse("cell", "eps=0.13,budget=10")[0].config, ctx, "cell").perturb(
@@ -105,13 +105,13 @@ def test_points_one_ulp_below_an_edge_are_used_for_cells_below(bumpy):
     ctx = _ctx(bumpy, Norm.INF, np.ones(2))
     tables = AxisTables.of(bumpy.grid)
     s = np.array([0.5, 0.51])  # 0.5 is an edge: the cell below is reachable at one ulp
-    cells, points, _ = reachable(tables, s, ctx.threat.ball, 1e-12, budget=100)
+    cells, points, _ = reachable(tables, s, ctx.ball, 1e-12, budget=100)
     assert sorted(cells[:, 0].tolist()) == [24, 25]
     np.testing.assert_array_equal(bumpy.grid.cell_index(points), cells)
 
 
 def test_continuous_distance_objective_matches_brute_force(pendulum):
-    ctx = AttackContext(pendulum, ThreatModel(Norm.INF, np.ones(3)), sweep(pendulum))
+    ctx = AttackContext(pendulum, ThreatModel(Norm.INF, (1.0,) * 3), sweep(pendulum))
     attack = CellAttack(parse("cell", "eps=0.3,by=distance")[0].config, ctx, "cell")
     states = np.random.default_rng(4).uniform([-1, -1, -8], [1, 1, 8], size=(40, 3))
     clean = ctx.actions(states)
@@ -121,7 +121,7 @@ def test_continuous_distance_objective_matches_brute_force(pendulum):
     lo, hi = grid.cell_region(cells)
     for k, s in enumerate(states):
         pts = np.minimum(np.maximum(s, lo), np.nextafter(hi, -np.inf))
-        ok = ctx.threat.ball.size(pts - s) <= 0.3
+        ok = ctx.ball.size(pts - s) <= 0.3
         best = np.abs(ctx.table.lookup(cells[ok]) - clean[k]).max()
         got = np.abs(ctx.actions(out.states[k : k + 1])[0] - clean[k]).max()
         assert got == best
@@ -134,7 +134,7 @@ def test_auto_objective_per_policy_kind(mc_policy, pendulum, pendulum_plain):
     def auto(policy):
         return resolve_objective(
             CellObjective.AUTO,
-            AttackContext(policy, ThreatModel(Norm.INF, np.ones(policy.grid.n)), None),
+            AttackContext(policy, ThreatModel(Norm.INF, (1.0,) * policy.grid.n), None),
         )
 
     assert auto(mc_policy) is CellObjective.Q

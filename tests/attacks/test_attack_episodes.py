@@ -6,15 +6,16 @@ import pytest
 from sarob_audit.attacks import parse
 from sarob_audit.attacks.episodes import env_factory, run_episodes
 from sarob_audit.attacks.gaussian import GaussianAttack
-from sarob_audit.attacks.interface import AttackContext, ThreatModel
+from sarob_audit.attacks.interface import AttackContext
 from sarob_audit.certify import sweep
 from sarob_audit.certify.norms import Norm
+from sarob_audit.core.threat import ThreatModel
 from sarob_audit.errors import ConfigError
 from sarob_audit.progress import null_progress
 
 
 def _run(policy, attack, rng, block, seeds=(3, 4, 5)):
-    ctx = AttackContext(policy, ThreatModel(Norm.INF, np.ones(policy.grid.n)), sweep(policy))
+    ctx = AttackContext(policy, ThreatModel(Norm.INF, (1.0,) * policy.grid.n), sweep(policy))
     make = env_factory(policy, "MountainCar-v0")
     envs = [make() for _ in seeds]
     try:

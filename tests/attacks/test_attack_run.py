@@ -12,6 +12,7 @@ from sarob_audit.attacks import SCHEMA, SCHEMA_VERSION, attack_document, parse, 
 from sarob_audit.attacks.episodes import EpisodeStats
 from sarob_audit.attacks.report import RunResult
 from sarob_audit.attacks.run import sanity_warnings
+from sarob_audit.core.threat import ThreatModel, Weights
 from sarob_audit.errors import ConfigError
 from sarob_audit.serialize import dumps
 
@@ -115,7 +116,13 @@ DOC_SCHEMA = {
 
 
 def test_document_is_strict_json_with_the_schema_fields(mc_policy):
-    report = run_attacks(mc_policy, _specs(), episodes=2, seed=0, weights="range")
+    report = run_attacks(
+        mc_policy,
+        _specs(),
+        episodes=2,
+        seed=0,
+        threat=ThreatModel.for_policy(mc_policy, weights=Weights.parse("range")),
+    )
     doc = json.loads(dumps(attack_document(report)))
     jsonschema.validate(doc, DOC_SCHEMA)
     assert doc["seeds"] == [0, 1]
@@ -161,7 +168,7 @@ def test_bad_run_options(mc_policy):
     with pytest.raises(ConfigError, match="episodes must be at least 1"):
         run_attacks(mc_policy, _specs(), episodes=0)
     with pytest.raises(ConfigError, match="unknown norm"):
-        run_attacks(mc_policy, _specs(), episodes=1, norm="3")
+        run_attacks(mc_policy, _specs(), episodes=1, threat=ThreatModel.for_policy(mc_policy, "3"))
     with pytest.raises(ConfigError, match="--mad works on continuous-action policies only"):
         run_attacks(mc_policy, parse("mad", "eps=0.1"), episodes=1)
     with pytest.raises(ConfigError, match=r"--critic needs a checkpoint with a critic network"):

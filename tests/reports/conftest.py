@@ -28,7 +28,7 @@ from sarob_audit.reports.model import (
     ModelCard,
     Note,
     Region,
-    ThreatModel,
+    ThreatSection,
     Verdict,
 )
 
@@ -150,7 +150,7 @@ def tiny_report(*, failing: bool = True) -> AuditReport:
         versions={"sarob-audit": "0.1.0", "torch": "2.13"},
         command="sarob-audit report tiny.pt --fail-under 'certified@0.01>=0.9'",
     )
-    threat = ThreatModel(
+    threat = ThreatSection(
         norm="inf",
         weights=(1.0, 1.0),
         weights_kind="unit",

@@ -12,9 +12,8 @@ from matplotlib.figure import Figure
 
 from sarob_audit import AbstractPolicy, ActionSpec, Grid
 from sarob_audit.audit.maps import build_maps, choose_dims
-from sarob_audit.audit.pipeline import normalise
 from sarob_audit.certify import certify, sweep
-from sarob_audit.certify.document import certify_document
+from sarob_audit.certify.document import CertifyRecord, StatesSource
 from sarob_audit.certify.maps import action_regions, certificate_map
 from sarob_audit.core.threat import ThreatModel
 from sarob_audit.errors import ConfigError
@@ -22,11 +21,15 @@ from sarob_audit.reports import figures
 
 
 def document(policy, states, norm="inf", weights=None):
+    """The certify record of ``states`` (what ``certify --json`` would print)."""
     certs = certify(policy, states, ThreatModel.for_policy(policy, norm, weights))
-    source = {"kind": "file", "path": "states.npy"}
-    return normalise(
-        certify_document(policy, certs, eps=[0.05], source=source, weights_option=weights)
-    )
+    source = StatesSource("file", path="states.npy")
+    return CertifyRecord.from_certificates(policy, certs, eps=[0.05], source=source)
+
+
+def smallest_rows(rec: CertifyRecord) -> list[dict]:
+    """The record's smallest-certificate rows as the document writes them."""
+    return [r.to_document() for r in rec.smallest]
 
 
 @pytest.fixture(scope="module")
@@ -47,7 +50,7 @@ def test_three_dims_get_slices_through_the_smallest_certificate_states(cube):
     assert 1 <= len(maps.slices) <= 3
     whole = certificate_map(table, ThreatModel.build(table.grid, "inf", "range"))
     labels = action_regions(table).labels
-    rows = {r["index"]: r for r in doc["smallest"]}
+    rows = {r["index"]: r for r in smallest_rows(doc)}
     for s in maps.slices:
         assert s.dims == dims
         (other,) = set(range(3)) - set(dims)
@@ -77,7 +80,7 @@ def test_dimension_pair_follows_the_witnesses(cube):
     policy, table, doc = cube
     w = np.array([1.2, 1.0, 0.8])
     move = np.zeros(3)
-    for r in doc["smallest"]:
+    for r in smallest_rows(doc):
         if r["witness"] is not None:
             move += np.abs(np.array(r["witness"]) - np.array(r["state"])) / w
     want = tuple(sorted(int(d) for d in np.argsort(-move, kind="stable")[:2]))
@@ -111,8 +114,8 @@ def test_ball_radii_are_the_certify_radii(cube):
     assert (
         b.radius_2 == certify(policy, state, ThreatModel.for_policy(policy, "2", "range")).radius[0]
     )
-    assert b.index == next(r["index"] for r in doc["smallest"] if r["witness"] is not None)
-    assert b.radius_inf == float(doc["smallest"][0]["radius"])
+    assert b.index == next(r["index"] for r in smallest_rows(doc) if r["witness"] is not None)
+    assert b.radius_inf == float(smallest_rows(doc)[0]["radius"])
 
 
 def test_two_dims_show_the_whole_grid(hand_policy):
