@@ -8,6 +8,7 @@ C order, in chunks, so memory stays bounded by the chunk size whatever the grid 
 from __future__ import annotations
 
 import contextlib
+import threading
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -125,12 +126,28 @@ def _sweep_job(policy: AbstractPolicy, split: int) -> SweepJob:
     return SweepJob(policy, split, block)
 
 
+_SCRATCH = threading.local()
+
+
+def _scratch(job: SweepJob) -> torch.Tensor:
+    """A writable copy of ``job.tail``, one per thread and job, reused by its blocks.
+
+    Every block overwrites all of its leading columns and none of the others, so the copy
+    never carries anything from one block into the next; it saves copying the whole block.
+    """
+    held = getattr(_SCRATCH, "held", None)
+    if held is None or held[0] is not job:
+        held = (job, job.tail.clone())
+        _SCRATCH.held = held
+    return held[1]
+
+
 def sweep_block(job: SweepJob, lead: tuple[int, ...]) -> np.ndarray:
     """Actions ``(T,)`` or ``(T, m)`` of the block with leading indices ``lead``, in C order."""
     grid, dims, split = job.policy.grid, job.policy.grid.n, job.split
     block = job.tail
     if lead:  # the leading columns: this block's fixed leading indices
-        block = block.clone()
+        block = _scratch(job)
         head = torch.from_numpy(grid.features(np.array([lead + (0,) * (dims - split)])))
         block[:, :split] = head[0, :split]
         block[:, dims : dims + split] = head[0, dims : dims + split]
@@ -185,6 +202,7 @@ def sweep(
             done = executor.map(sweep_block, group, shared=job, bar=bar, sizes=[size] * len(group))
             for b, actions in enumerate(done, start=first):
                 out[b * size : (b + 1) * size] = actions
+    _SCRATCH.__dict__.pop("held", None)  # let the policy go (blocks run here left it there)
     seconds = time.perf_counter() - t0
     shape = grid.shape if spec.is_discrete else (*grid.shape, spec.size)
     return ActionTable(grid, spec, out.reshape(shape), seconds)

@@ -1,0 +1,60 @@
+"""The executor seam of certification: sweeps and certificate shards through any executor."""
+
+import numpy as np
+import pytest
+
+from sarob_audit import AbstractPolicy, Grid
+from sarob_audit.certify import certify, sweep
+from sarob_audit.certify.strategy import CertifyOptions
+from sarob_audit.core.policy import ActionSpec
+from sarob_audit.core.threat import ThreatModel
+
+
+class Shuffled:
+    """Runs the units here in reverse order and returns the results in order (as a remote
+    backend may), counting the units it was given."""
+
+    def __init__(self):
+        self.units = 0
+
+    def map(self, fn, units, *, shared=None, bar=None, sizes=None):
+        self.units += len(units)
+        out = {i: fn(shared, units[i]) for i in reversed(range(len(units)))}
+        if bar is not None:
+            bar.advance(sum(sizes) if sizes is not None else len(units))
+        return [out[i] for i in range(len(units))]
+
+
+def _policy(continuous=False):
+    grid = Grid([0, 0, 0], [1, 1, 1], 0.125)
+    if continuous:
+        spec = ActionSpec.continuous([-1.0], [1.0], tau=0.05)
+        return AbstractPolicy.mlp(grid, (16,), action=spec, seed=4)
+    return AbstractPolicy.mlp(grid, (16,), 3, seed=4)
+
+
+@pytest.mark.parametrize("continuous", [False, True])
+def test_a_sweep_in_many_blocks_through_any_executor_is_the_plain_sweep(continuous):
+    policy = _policy(continuous)
+    executor = Shuffled()
+    got = sweep(policy, chunk=8, executor=executor)  # 64 blocks of 8 cells
+    assert executor.units == 64
+    every = policy.grid.unravel(np.arange(policy.grid.n_cells))
+    want = policy.cell_actions(every).reshape(got.actions.shape)
+    np.testing.assert_array_equal(got.actions, want)
+    np.testing.assert_array_equal(got.actions, sweep(policy).actions)
+
+
+@pytest.mark.parametrize("strategy", ["global", "local"])
+def test_certificate_shards_through_any_executor_give_the_same_certificates(strategy):
+    policy = _policy()
+    states = np.random.default_rng(0).uniform(-0.2, 1.2, size=(40, 3))
+    threat = ThreatModel.build(policy.grid, "2", "range")
+    options = CertifyOptions(strategy)
+    plain = certify(policy, states, threat, options)
+    executor = Shuffled()
+    got = certify(policy, states, threat, options, executor=executor)
+    assert executor.units >= (3 if strategy == "local" else 1)
+    for name in ("radius", "exact", "witness", "witness_cell", "witness_action", "actions"):
+        np.testing.assert_array_equal(getattr(got, name), getattr(plain, name))
+    assert got.threat == plain.threat == threat
