@@ -270,6 +270,43 @@ def log_row(step, returns, last, batch_states, guide, rc, exploration: float) ->
     )
 
 
+@dataclass(frozen=True)
+class ReplayRound:
+    """One round of an off-policy trainer: ``gradient_steps`` replayed batches of
+    ``batch_size`` rows and, while the robust term is on, each batch's neighbour pairs."""
+
+    idx: np.ndarray
+    """Buffer rows of the round ``(G * B,)``, batch ``j`` holding ``idx[j B : (j + 1) B]``."""
+    states: np.ndarray
+    """Their raw states ``(G * B, n)`` (the last batch's are logged with certificates)."""
+    pairs: list | None
+    """Per batch its :class:`~sarob_audit.train.robust.PairBlock`, or ``None`` while off."""
+
+    @classmethod
+    def draw(cls, buffer, guide, config, step: int, rng: np.random.Generator) -> ReplayRound:
+        """Sample the round with ``rng``; one neighbour search for all of it, on one table."""
+        b, rounds = config.batch_size, config.gradient_steps
+        idx = buffer.sample(b * rounds, rng)  # (G * B,)
+        states = buffer.states[idx]
+        radius = config.robust.radius_at(step / config.steps)  # 0 until the term switches on
+        pairs = None
+        if radius > 0:
+            pairs = guide.round_blocks(states, buffer.cells[idx], radius, b)
+        return cls(idx, states, pairs)
+
+    def batch(self, buffer, j: int, size: int):
+        """Batch ``j`` of the round (``size`` rows)."""
+        return buffer.batch(self.idx[j * size : (j + 1) * size])
+
+    def pair_block(self, j: int, last: dict):
+        """Batch ``j``'s pairs (``None`` while the robust term is off), counted into ``last``."""
+        if self.pairs is None:
+            return None
+        block = self.pairs[j]
+        last["pairs"] += len(block)
+        return block
+
+
 class ReplayBuffer:
     """A circular buffer of transitions; states are kept raw and as layer features.
 

@@ -41,6 +41,7 @@ from sarob_audit.train.common import (
     Batch,
     BestWeights,
     ReplayBuffer,
+    ReplayRound,
     TrainLog,
     TrainResult,
     check_exploring_starts,
@@ -239,30 +240,12 @@ def _train(config: DDPGConfig, seed: int, bar) -> TrainResult:
 
         # --- learn: critic TD loss, then actor loss (+ robust surrogate) ----------------------
         if step >= config.learning_starts and step % config.train_frequency == 0:
-            b, rounds = config.batch_size, config.gradient_steps
-            all_idx = buffer.sample(b * rounds, rng)  # (G * B,) this round's batches
-            batch_states = buffer.states[all_idx]
-            radius = rc.radius_at(step / config.steps)  # 0 until the robust term switches on
-            round_pairs = None
-            if radius > 0:  # one neighbour search for the whole round, against one table
-                round_pairs = guide.round_blocks(batch_states, buffer.cells[all_idx], radius, b)
-            for j in range(rounds):
-                batch = buffer.batch(all_idx[j * b : (j + 1) * b])
-                loss_c = critic_loss(nets, batch, config)
-                critic_opt.zero_grad()
-                loss_c.backward()
-                critic_opt.step()
-                pair_x = pair_rows = None
-                if round_pairs is not None:
-                    pairs = round_pairs[j]
-                    pair_x, pair_rows = pairs.x, pairs.rows  # (M, 2n), (M,)
-                    last["pairs"] += len(pairs)
-                loss_a, nominal, surrogate = actor_loss(nets, batch, config, pair_x, pair_rows)
-                actor_opt.zero_grad()
-                loss_a.backward()
-                actor_opt.step()
-                _polyak(nets.actor_target, nets.actor, config.polyak)
-                _polyak(nets.critic_target, nets.critic, config.polyak)
+            rnd = ReplayRound.draw(buffer, guide, config, step, rng)
+            batch_states = rnd.states
+            for j in range(config.gradient_steps):
+                batch = rnd.batch(buffer, j, config.batch_size)
+                pairs = rnd.pair_block(j, last)
+                nominal, surrogate = _update(nets, (critic_opt, actor_opt), batch, pairs, config)
                 last["updates"] += 1
             last["nominal"] = float(nominal.detach())
             last["surrogate"] = float(surrogate.detach()) if surrogate is not None else 0.0
@@ -290,3 +273,21 @@ def _train(config: DDPGConfig, seed: int, bar) -> TrainResult:
         selected_step=selected,
         validation=tuple(selection.scores),
     )
+
+
+def _update(nets, opts, batch, pairs, config):
+    """One gradient step of the critic, then the actor (+ the surrogate on ``pairs``), then the
+    target networks; returns the actor's nominal loss and surrogate."""
+    critic_opt, actor_opt = opts
+    loss_c = critic_loss(nets, batch, config)
+    critic_opt.zero_grad()
+    loss_c.backward()
+    critic_opt.step()
+    pair_x, pair_rows = (None, None) if pairs is None else (pairs.x, pairs.rows)  # (M, 2n), (M,)
+    loss_a, nominal, surrogate = actor_loss(nets, batch, config, pair_x, pair_rows)
+    actor_opt.zero_grad()
+    loss_a.backward()
+    actor_opt.step()
+    _polyak(nets.actor_target, nets.actor, config.polyak)
+    _polyak(nets.critic_target, nets.critic, config.polyak)
+    return nominal, surrogate

@@ -40,6 +40,7 @@ from sarob_audit.train.common import (
     Batch,
     BestWeights,
     ReplayBuffer,
+    ReplayRound,
     TrainLog,
     TrainResult,
     fold_normalizer,
@@ -235,20 +236,12 @@ def _train(config: DQNConfig, seed: int, bar) -> TrainResult:
 
         # --- learn: TD loss (+ robust surrogate) on replayed batches ----------------------
         if step >= config.learning_starts and step % config.train_frequency == 0:
-            b, rounds = config.batch_size, config.gradient_steps
-            all_idx = buffer.sample(b * rounds, rng)  # (G * B,) this round's batches
-            batch_states = buffer.states[all_idx]  # (G * B, n)
-            radius = rc.radius_at(step / config.steps)  # 0 until the robust term switches on
-            round_pairs = None
-            if radius > 0:  # one neighbour search for the whole round, against one table
-                round_pairs = guide.round_blocks(batch_states, buffer.cells[all_idx], radius, b)
-            for j in range(rounds):
-                batch = buffer.batch(all_idx[j * b : (j + 1) * b])
-                pair_x = pair_a = None
-                if round_pairs is not None:
-                    pairs = round_pairs[j]
-                    pair_x, pair_a = pairs.x, pairs.state_actions  # (M, 2n), (M,)
-                    last["pairs"] += len(pairs)
+            rnd = ReplayRound.draw(buffer, guide, config, step, rng)
+            batch_states = rnd.states  # (G * B, n)
+            for j in range(config.gradient_steps):
+                batch = rnd.batch(buffer, j, config.batch_size)
+                pairs = rnd.pair_block(j, last)
+                pair_x, pair_a = (None, None) if pairs is None else (pairs.x, pairs.state_actions)
                 loss, nominal, surrogate = dqn_loss(
                     q_net, target_net, batch, config, q_policy.action, pair_x, pair_a
                 )

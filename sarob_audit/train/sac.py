@@ -51,6 +51,7 @@ from sarob_audit.train.common import (
     Batch,
     BestWeights,
     ReplayBuffer,
+    ReplayRound,
     TrainLog,
     TrainResult,
     check_exploring_starts,
@@ -280,6 +281,7 @@ def _train(config: SACConfig, seed: int, bar) -> TrainResult:
     critic_params = [*nets.critic1.parameters(), *nets.critic2.parameters()]
     critic_opt = torch.optim.Adam(critic_params, lr=config.critic_learning_rate)
     alpha_opt = torch.optim.Adam([nets.log_alpha], lr=config.learning_rate)
+    opts, entropy = (critic_opt, actor_opt, alpha_opt), target_entropy
     buffer = ReplayBuffer(config.buffer_size, grid.n, spec.size)
     guide = CertificateGuide(policy, rc)
     rng = np.random.default_rng(seed)
@@ -318,37 +320,12 @@ def _train(config: SACConfig, seed: int, bar) -> TrainResult:
 
         # --- learn: critics, then actor (+ robust surrogate), then the temperature ----------
         if step >= config.learning_starts and step % config.train_frequency == 0:
-            b, rounds = config.batch_size, config.gradient_steps
-            all_idx = buffer.sample(b * rounds, rng)  # (G * B,) this round's batches
-            batch_states = buffer.states[all_idx]
-            radius = rc.radius_at(step / config.steps)  # 0 until the robust term switches on
-            round_pairs = None
-            if radius > 0:  # one neighbour search for the whole round, against one table
-                round_pairs = guide.round_blocks(batch_states, buffer.cells[all_idx], radius, b)
-            for j in range(rounds):
-                batch = buffer.batch(all_idx[j * b : (j + 1) * b])
-                loss_c = critic_loss(nets, batch, config, sampler)
-                critic_opt.zero_grad()
-                loss_c.backward()
-                critic_opt.step()
-                pair_x = pair_rows = None
-                if round_pairs is not None:
-                    pairs = round_pairs[j]
-                    pair_x, pair_rows = pairs.x, pairs.rows  # (M, 2n), (M,)
-                    last["pairs"] += len(pairs)
-                loss_a, nominal, surrogate, logp = actor_loss(
-                    nets, batch, config, sampler, pair_x, pair_rows
-                )
-                actor_opt.zero_grad()
-                loss_a.backward()
-                actor_opt.step()
-                if config.autotune:
-                    loss_alpha = -(nets.log_alpha * (logp + target_entropy)).mean()
-                    alpha_opt.zero_grad()
-                    loss_alpha.backward()
-                    alpha_opt.step()
-                _polyak(nets.critic1_target, nets.critic1, config.polyak)
-                _polyak(nets.critic2_target, nets.critic2, config.polyak)
+            rnd = ReplayRound.draw(buffer, guide, config, step, rng)
+            batch_states = rnd.states
+            for j in range(config.gradient_steps):
+                batch = rnd.batch(buffer, j, config.batch_size)
+                pairs = rnd.pair_block(j, last)
+                nominal, surrogate = _update(nets, opts, batch, pairs, config, sampler, entropy)
                 last["updates"] += 1
             last["nominal"] = float(nominal.detach())
             last["surrogate"] = float(surrogate.detach()) if surrogate is not None else 0.0
@@ -376,3 +353,26 @@ def _train(config: SACConfig, seed: int, bar) -> TrainResult:
         selected_step=selected,
         validation=tuple(selection.scores),
     )
+
+
+def _update(nets, opts, batch, pairs, config, sampler, target_entropy):
+    """One gradient step of the critics, then the actor (+ the surrogate on ``pairs``), then
+    the temperature, then the target critics; returns the actor's nominal loss and surrogate."""
+    critic_opt, actor_opt, alpha_opt = opts
+    loss_c = critic_loss(nets, batch, config, sampler)
+    critic_opt.zero_grad()
+    loss_c.backward()
+    critic_opt.step()
+    pair_x, pair_rows = (None, None) if pairs is None else (pairs.x, pairs.rows)  # (M, 2n), (M,)
+    loss_a, nominal, surrogate, logp = actor_loss(nets, batch, config, sampler, pair_x, pair_rows)
+    actor_opt.zero_grad()
+    loss_a.backward()
+    actor_opt.step()
+    if config.autotune:
+        loss_alpha = -(nets.log_alpha * (logp + target_entropy)).mean()
+        alpha_opt.zero_grad()
+        loss_alpha.backward()
+        alpha_opt.step()
+    _polyak(nets.critic1_target, nets.critic1, config.polyak)
+    _polyak(nets.critic2_target, nets.critic2, config.polyak)
+    return nominal, surrogate
