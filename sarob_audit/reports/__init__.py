@@ -1,7 +1,8 @@
 """Robustness reports: one results model, three renderers, CI gates.
 
 * :mod:`.model`: :class:`AuditReport`, the frozen, schema-versioned model of all results;
-* :mod:`.assemble`: the model of an audit's result (computed by :mod:`sarob_audit.audit`);
+* :mod:`.assemble`: :func:`assemble` turns an :class:`~sarob_audit.audit.results.AuditResult`
+  (computed by :mod:`sarob_audit.audit`) into that model;
 * :mod:`.gates`: ``--fail-under`` thresholds;
 * renderers, pure functions of the model: :func:`render_markdown`, :func:`render_html`,
   :func:`render_json` (figures in :mod:`.figures`, shared content in :mod:`.content`);
@@ -17,6 +18,7 @@ _HOMES = {
     "SCHEMA_VERSION": "sarob_audit.reports.model",
     "AuditReport": "sarob_audit.reports.model",
     "append_step_summary": "sarob_audit.reports.output",
+    "assemble": "sarob_audit.reports.assemble",
     "evaluate": "sarob_audit.reports.gates",
     "load_results": "sarob_audit.reports.jsonfmt",
     "parse_gate": "sarob_audit.reports.gates",
@@ -37,6 +39,7 @@ __all__ = [
     "SCHEMA_VERSION",
     "AuditReport",
     "append_step_summary",
+    "assemble",
     "evaluate",
     "load_results",
     "parse_gate",
