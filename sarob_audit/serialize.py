@@ -88,6 +88,18 @@ def check_schema(doc, schema: str, version: int, what: str, fix: str) -> dict:
     return doc
 
 
+def decode_document(doc, schema: str, version: int, what: str, fix: str, decode):
+    """``decode(doc)`` after :func:`check_schema`; a missing or malformed field becomes one
+    :class:`ConfigError` line instead of a traceback."""
+    check_schema(doc, schema, version, what, fix)
+    try:
+        return decode(doc)
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ConfigError(
+            f"the {what} document is incomplete or malformed ({type(exc).__name__}: {exc}): {fix}"
+        ) from None
+
+
 def dumps(doc, *, indent: int | None = 2) -> str:
     """Serialise a document (strict JSON: no NaN or Infinity literals)."""
     return json.dumps(to_jsonable(doc), indent=indent, allow_nan=False, sort_keys=False)

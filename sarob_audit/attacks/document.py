@@ -14,8 +14,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from sarob_audit.core.threat import ThreatModel
-from sarob_audit.errors import ConfigError
-from sarob_audit.serialize import check_schema, from_json_number
+from sarob_audit.serialize import decode_document, from_json_number
 
 SCHEMA = "sarob-audit/attack"
 SCHEMA_VERSION = 1
@@ -270,17 +269,9 @@ class AttackRecord:
 
     @classmethod
     def from_document(cls, doc) -> AttackRecord:
-        """Read an ``attack --json`` document, or raise :class:`ConfigError`."""
-        doc = check_schema(
-            doc, SCHEMA, SCHEMA_VERSION, "attack", "produce it with sarob-audit attack --json"
-        )
-        try:
-            return cls._decode(doc)
-        except (KeyError, TypeError, ValueError) as exc:
-            raise ConfigError(
-                f"the attack document is incomplete or malformed ({type(exc).__name__}: {exc}): "
-                "produce it with sarob-audit attack --json"
-            ) from None
+        """Read an ``attack --json`` document, or raise ``ConfigError``."""
+        fix = "produce it with sarob-audit attack --json"
+        return decode_document(doc, SCHEMA, SCHEMA_VERSION, "attack", fix, cls._decode)
 
     @classmethod
     def _decode(cls, doc: dict) -> AttackRecord:

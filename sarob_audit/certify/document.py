@@ -16,8 +16,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from sarob_audit.core.threat import ThreatModel
-from sarob_audit.errors import ConfigError
-from sarob_audit.serialize import check_schema, from_json_number
+from sarob_audit.serialize import decode_document, from_json_number
 
 if TYPE_CHECKING:
     from sarob_audit.certify.certificate import Certificates
@@ -319,17 +318,9 @@ class CertifyRecord:
 
     @classmethod
     def from_document(cls, doc) -> CertifyRecord:
-        """Read a ``certify --json`` document, or raise :class:`ConfigError`."""
-        doc = check_schema(
-            doc, SCHEMA, SCHEMA_VERSION, "certify", "produce it with sarob-audit certify --json"
-        )
-        try:
-            return cls._decode(doc)
-        except (KeyError, TypeError, ValueError) as exc:
-            raise ConfigError(
-                f"the certify document is incomplete or malformed ({type(exc).__name__}: {exc}): "
-                "produce it with sarob-audit certify --json"
-            ) from None
+        """Read a ``certify --json`` document, or raise ``ConfigError``."""
+        fix = "produce it with sarob-audit certify --json"
+        return decode_document(doc, SCHEMA, SCHEMA_VERSION, "certify", fix, cls._decode)
 
     @classmethod
     def _decode(cls, doc: dict) -> CertifyRecord:
