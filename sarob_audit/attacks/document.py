@@ -13,6 +13,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
+from sarob_audit.attacks.kinds import AttackKind
 from sarob_audit.core.threat import ThreatModel
 from sarob_audit.serialize import decode_document, from_json_number
 
@@ -154,9 +155,12 @@ class AttackRowRecord:
     @classmethod
     def from_document(cls, r: dict) -> AttackRowRecord:
         cons = r.get("consistency")
+        attack = str(r["attack"])
+        if attack != "clean":
+            AttackKind(attack)  # an unknown kind is a ValueError: a malformed document
         return cls(
             label=str(r["label"]),
-            attack=str(r["attack"]),
+            attack=attack,
             budget=from_json_number(r.get("budget", 0.0)),
             settings=dict(r.get("settings") or {}),
             mean=from_json_number(r["mean"]),

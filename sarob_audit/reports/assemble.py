@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from sarob_audit.attacks.document import AttackRecord, AttackRowRecord
+from sarob_audit.attacks.kinds import AttackKind
 from sarob_audit.audit.labels import action_labels, state_labels
 from sarob_audit.audit.results import AuditResult, Note
 from sarob_audit.certify.document import OUT_OF_BOUNDS, CertifyRecord
@@ -111,7 +112,7 @@ def certification(rec: CertifyRecord) -> Certification:
 # ---------------------------------------------------------------------- attacks
 def _attack_row(r: AttackRowRecord) -> AttackRow:
     clean = r.attack == "clean"
-    key = None if clean else ("sigma" if r.attack == "gaussian" else "eps")
+    key = None if clean else AttackKind(r.attack).budget_key
     return AttackRow(
         attack=r.attack,
         label=r.label,
