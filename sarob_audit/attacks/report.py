@@ -155,6 +155,11 @@ class AttackReport:
     def bpda_attacks(self) -> list[str]:
         return [r.label for r in (*self.results, *self.baselines) if r.bpda]
 
+    def to_document(self) -> dict[str, Any]:
+        """The ``sarob-audit/attack`` document (read back as an
+        :class:`~sarob_audit.attacks.document.AttackRecord`)."""
+        return attack_record(self).to_document()
+
     def result(self, label: str) -> RunResult:
         """The row with this label."""
         for r in self.rows:
@@ -188,4 +193,4 @@ def attack_record(report: AttackReport) -> AttackRecord:
 
 def attack_document(report: AttackReport) -> dict[str, Any]:
     """The ``sarob-audit/attack`` JSON document of a report (see :mod:`sarob_audit.serialize`)."""
-    return attack_record(report).to_document()
+    return report.to_document()
