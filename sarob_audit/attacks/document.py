@@ -13,9 +13,9 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
+from sarob_audit.attacks.kinds import AttackKind
 from sarob_audit.core.threat import ThreatModel
-from sarob_audit.errors import ConfigError
-from sarob_audit.serialize import check_schema, from_json_number
+from sarob_audit.serialize import decode_document, from_json_number
 
 SCHEMA = "sarob-audit/attack"
 SCHEMA_VERSION = 1
@@ -155,9 +155,12 @@ class AttackRowRecord:
     @classmethod
     def from_document(cls, r: dict) -> AttackRowRecord:
         cons = r.get("consistency")
+        attack = str(r["attack"])
+        if attack != "clean":
+            AttackKind(attack)  # an unknown kind is a ValueError: a malformed document
         return cls(
             label=str(r["label"]),
-            attack=str(r["attack"]),
+            attack=attack,
             budget=from_json_number(r.get("budget", 0.0)),
             settings=dict(r.get("settings") or {}),
             mean=from_json_number(r["mean"]),
@@ -270,17 +273,9 @@ class AttackRecord:
 
     @classmethod
     def from_document(cls, doc) -> AttackRecord:
-        """Read an ``attack --json`` document, or raise :class:`ConfigError`."""
-        doc = check_schema(
-            doc, SCHEMA, SCHEMA_VERSION, "attack", "produce it with sarob-audit attack --json"
-        )
-        try:
-            return cls._decode(doc)
-        except (KeyError, TypeError, ValueError) as exc:
-            raise ConfigError(
-                f"the attack document is incomplete or malformed ({type(exc).__name__}: {exc}): "
-                "produce it with sarob-audit attack --json"
-            ) from None
+        """Read an ``attack --json`` document, or raise ``ConfigError``."""
+        fix = "produce it with sarob-audit attack --json"
+        return decode_document(doc, SCHEMA, SCHEMA_VERSION, "attack", fix, cls._decode)
 
     @classmethod
     def _decode(cls, doc: dict) -> AttackRecord:
