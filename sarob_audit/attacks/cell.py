@@ -97,7 +97,7 @@ class CellAttack:
         self.ctx = ctx
         self.policy = ctx.policy
         self.spec = ctx.policy.action.with_tau(ctx.threat.tau)
-        self.ball = ctx.threat.ball
+        self.ball = ctx.ball
         self.tables = AxisTables.of(ctx.policy.grid)
         self.by = resolve_objective(config.by, ctx)
         self.q: QFunction | None = None

@@ -41,7 +41,7 @@ class ValueAttack:
         self.config = config
         self.q = q
         self.policy = ctx.policy
-        self.ball = ctx.threat.ball
+        self.ball = ctx.ball
 
     def objective(self, states: np.ndarray, clean_actions: np.ndarray) -> gradient.Objective:
         return value_objective(self.q, states)

@@ -1,6 +1,6 @@
-"""What every attack shares: the kinds, the threat model, and the interface one attack implements.
+"""What every attack shares: the kinds, the build context, and the interface one attack implements.
 
-An attack is built once per run from its settings (:func:`sarob_audit.attacks.registry.build`)
+An attack is built once per run from its settings (:func:`sarob_audit.attacks.catalog.build`)
 and then asked, at every step of every episode, to perturb a batch of observations::
 
     perturbed = attack.perturb(states, clean_actions, rng)   # states (B, n) -> Perturbed
@@ -19,47 +19,10 @@ import numpy as np
 
 from sarob_audit.attacks.ball import Ball
 from sarob_audit.attacks.kinds import AttackKind as AttackKind  # re-exported for the attacks
-from sarob_audit.certify.norms import Norm
 from sarob_audit.certify.sweep import ActionTable
 from sarob_audit.core.policy import AbstractPolicy
+from sarob_audit.core.threat import ThreatModel
 from sarob_audit.progress import Progress, null_progress
-
-
-@dataclass(frozen=True)
-class ThreatModel:
-    """How perturbations are measured: the same norm and weights as the certificates."""
-
-    norm: Norm
-    """``l_inf``, ``l_2`` or ``l_1``."""
-    weights: np.ndarray
-    """Per-dimension weights ``w`` ``(n,)``: a perturbation's size is ``||delta / w||_p``."""
-    weights_kind: str = "unit"
-    """``unit`` (all 1), ``range`` (``U - L`` of the grid) or ``custom``."""
-    tau: float = 0.0
-    """Continuous actions: two actions are the same when within this l_inf distance."""
-
-    @property
-    def ball(self) -> Ball:
-        return Ball(self.norm, self.weights)
-
-    @property
-    def units(self) -> str:
-        """One phrase saying what an ``eps`` means."""
-        if self.weights_kind == "unit":
-            return f"{self.norm.label} norm of delta in state units (weights 1)"
-        if self.weights_kind == "range":
-            return f"{self.norm.label} norm of delta / (U - L): a fraction of each grid range"
-        return f"{self.norm.label} norm of delta / w with w = {np.round(self.weights, 6).tolist()}"
-
-    def to_dict(self) -> dict:
-        return {
-            "norm": self.norm.value,
-            "norm_label": self.norm.label,
-            "weights": self.weights,
-            "weights_kind": self.weights_kind,
-            "units": self.units,
-            "tau": self.tau,
-        }
 
 
 @dataclass(frozen=True)
@@ -107,6 +70,11 @@ class AttackContext:
     """Seconds spent preparing, by attack label."""
     memo: dict[str, Any] = field(default_factory=dict)
     """Things built once per run and shared by attacks (e.g. RS critics by cache key)."""
+
+    @property
+    def ball(self) -> Ball:
+        """The perturbation ball of the threat model (norm and weights)."""
+        return Ball(self.threat.norm, self.threat.w)
 
     def actions(self, states: np.ndarray) -> np.ndarray:
         """The victim's true actions of ``(B, n)`` states (table lookup when swept)."""

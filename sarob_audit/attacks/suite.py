@@ -36,10 +36,10 @@ try:
 except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib  # type: ignore[no-redef]
 
-from sarob_audit.attacks import registry
+from sarob_audit.attacks import catalog
 from sarob_audit.attacks.interface import AttackKind
 from sarob_audit.attacks.settings import AttackSpec
-from sarob_audit.certify.norms import Norm
+from sarob_audit.core.threat import Norm, Weights
 from sarob_audit.errors import ConfigError, SarobError
 
 SUITE_KEYS = ("name", "description", "env_id", "episodes", "seed", "norm", "weights")
@@ -63,8 +63,8 @@ class Suite:
     """Default first episode seed."""
     norm: Norm | None
     """Default norm."""
-    weights: Any
-    """Default norm weights (``"range"``, a list, or ``None``)."""
+    weights: Weights | None
+    """Default norm weights (``"range"`` or numbers in the file), parsed; ``None`` if not given."""
     specs: tuple[AttackSpec, ...]
     """The attacks, sweeps expanded, in file order."""
 
@@ -113,7 +113,7 @@ def load_suite(path: str | Path) -> Suite:
         episodes=_optional_int(path, head, "episodes", 1),
         seed=_optional_int(path, head, "seed", 0),
         norm=_norm(path, head),
-        weights=head.get("weights"),
+        weights=_weights(path, head),
         specs=tuple(specs),
     )
 
@@ -133,7 +133,7 @@ def _entry_specs(path: Path, i: int, entry: Any) -> list[AttackSpec]:
             f"{where}: unknown attack {kind_text!r}; known: {', '.join(k.value for k in AttackKind)}"
         ) from None
     try:
-        return registry.specs_from_mapping(kind, entry, f"{where} ({kind.value})")
+        return catalog.specs_from_mapping(kind, entry, f"{where} ({kind.value})")
     except SarobError as exc:
         raise ConfigError(str(exc)) from None
 
@@ -162,5 +162,14 @@ def _norm(path: Path, head: dict) -> Norm | None:
         return None
     try:
         return Norm.parse(head["norm"])
+    except SarobError as exc:
+        raise ConfigError(f"{path.name}: [suite] {exc}") from None
+
+
+def _weights(path: Path, head: dict) -> Weights | None:
+    if "weights" not in head:
+        return None
+    try:
+        return Weights.parse(head["weights"])
     except SarobError as exc:
         raise ConfigError(f"{path.name}: [suite] {exc}") from None

@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import functools
+import inspect
+import typing
+from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -9,12 +13,21 @@ import numpy as np
 import typer
 from rich.table import Table
 
-from sarob_audit.attacks.configs import CONFIGS
-from sarob_audit.attacks.kinds import AttackKind
+from sarob_audit.attacks.catalog import CATALOG, AttackDecl
 from sarob_audit.attacks.settings import describe_settings
-from sarob_audit.certify.norms import Norm
-from sarob_audit.certify.strategy import Strategy
-from sarob_audit.cli.common import err, fail, handle_errors, load_model, out
+from sarob_audit.certify.strategy import CertifyOptions, Strategy
+from sarob_audit.cli.common import (
+    SUITE_DEFAULTS,
+    err,
+    fail,
+    handle_errors,
+    load_model,
+    out,
+    parse_weights,
+    settle,
+    threat_model,
+)
+from sarob_audit.core.threat import Norm
 from sarob_audit.errors import ConsistencyError, UsageError
 from sarob_audit.progress import cli_progress
 from sarob_audit.serialize import dumps
@@ -23,44 +36,54 @@ if TYPE_CHECKING:
     from sarob_audit.attacks.report import AttackReport
 
 
-def _opt(kind: AttackKind, example: str, what: str):
-    settings = describe_settings(CONFIGS[kind])
+def _attack_option(decl: AttackDecl):
+    """The repeatable ``--<kind>`` option of one declared attack."""
+    settings = describe_settings(decl.settings)
     return typer.Option(
         None,
-        kind.option,
-        help=f"{what}, e.g. {kind.option} {example}. Settings: {settings}.",
+        decl.kind.option,
+        help=f"{decl.help}, e.g. {decl.kind.option} {decl.example}. Settings: {settings}.",
         show_default=False,
     )
 
 
+def with_attack_options(command: Callable[..., None]) -> Callable[..., None]:
+    """Give ``command`` one ``--<kind>`` option per declared attack, right after MODEL.
+
+    ``command`` takes the attacks' texts as ``**given`` (parameter name -> list of texts);
+    typer reads the options from the signature set here, so a new declaration in
+    :data:`~sarob_audit.attacks.catalog.CATALOG` becomes an option without editing this file.
+    """
+    signature = inspect.signature(command)
+    params = [p for p in signature.parameters.values() if p.kind is not p.VAR_KEYWORD]
+    options = [
+        inspect.Parameter(
+            d.param,
+            inspect.Parameter.POSITIONAL_OR_KEYWORD,
+            default=_attack_option(d),
+            annotation=list[str],
+        )
+        for d in CATALOG
+    ]
+
+    @functools.wraps(command)
+    def wrapper(**kwargs):
+        return command(**kwargs)
+
+    wrapper.__signature__ = signature.replace(parameters=[params[0], *options, *params[1:]])
+    wrapper.__annotations__ = {
+        **typing.get_type_hints(command),
+        **{d.param: list[str] for d in CATALOG},
+    }
+    del wrapper.__wrapped__  # typer must read the signature above, not the function's own
+    return wrapper
+
+
+@with_attack_options
 @handle_errors
 def attack(
     model: str = typer.Argument(
         None, help="Checkpoint path or bundled model name (default: the bundled default)."
-    ),
-    gaussian: list[str] = _opt(
-        AttackKind.GAUSSIAN, "sigma=0.02|0.04", "Gaussian noise; sigma in units of the weights"
-    ),
-    random: list[str] = _opt(
-        AttackKind.RANDOM, "eps=0.05,corners=true", "Uniform noise in the eps-ball"
-    ),
-    pgd: list[str] = _opt(
-        AttackKind.PGD, "eps=0.05,steps=50,restarts=1", "PGD away from the clean action (BPDA)"
-    ),
-    mad: list[str] = _opt(
-        AttackKind.MAD, "eps=0.05,steps=10", "Maximal action deviation, continuous only (BPDA)"
-    ),
-    critic: list[str] = _opt(
-        AttackKind.CRITIC, "eps=0.05", "Minimise the checkpoint's critic (BPDA)"
-    ),
-    rs: list[str] = _opt(
-        AttackKind.RS, "eps=0.05,steps=50", "Minimise a learned Robust Sarsa critic (BPDA; cached)"
-    ),
-    rs_mad: list[str] = _opt(
-        AttackKind.RS_MAD, "eps=0.05,ratio=0.1", "RS value traded against MAD, continuous only"
-    ),
-    cell: list[str] = _opt(
-        AttackKind.CELL, "eps=0.05,by=q", "Exact enumeration of the cells the eps-ball meets"
     ),
     suite: Path = typer.Option(
         None,
@@ -93,6 +116,7 @@ def attack(
         False, "--json", help="Print one sarob-audit/attack JSON document on stdout."
     ),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bars."),
+    **given: list[str],
 ) -> None:
     """Attack a policy in seeded episodes; action changes are checked against certificates.
 
@@ -103,42 +127,27 @@ def attack(
     Rows: the clean run, suite entries, then options in the order listed below.
     """
     # The attacks need torch; loaded here so that --help stays quick.
-    from sarob_audit.attacks import attack_document, load_suite, parse, run_attacks
+    from sarob_audit.attacks import attack_document, load_suite, run_attacks
     from sarob_audit.attacks.run import consistency_message
 
-    given = {
-        AttackKind.GAUSSIAN: gaussian,
-        AttackKind.RANDOM: random,
-        AttackKind.PGD: pgd,
-        AttackKind.MAD: mad,
-        AttackKind.CRITIC: critic,
-        AttackKind.RS: rs,
-        AttackKind.RS_MAD: rs_mad,
-        AttackKind.CELL: cell,
-    }
+    choice = parse_weights(weights)
+    options = CertifyOptions(strategy)
     loaded = load_suite(suite) if suite is not None else None
-    specs = list(loaded.specs) if loaded else []
-    for kind, texts in given.items():
-        for text in texts or []:
-            specs.extend(parse(kind, text))
-    if not specs:
-        raise UsageError(
-            "no attacks given: add e.g. --pgd eps=0.05 or --suite attacks/table1-mountaincar.toml"
-        )
+    specs = _requested(loaded, given)
     policy = load_model(model)
     if loaded:
         loaded.check_model(policy.env_id)
+    chosen = {"norm": norm, "weights": choice, "episodes": episodes, "seed": seed}
+    run = settle(chosen, loaded, SUITE_DEFAULTS)
     report = run_attacks(
         policy,
         specs,
-        episodes=_first(episodes, loaded and loaded.episodes, 20),
-        seed=_first(seed, loaded and loaded.seed, 0),
-        norm=_first(norm, loaded and loaded.norm, Norm.INF),
-        weights=_first(weights, loaded and loaded.weights, None),
-        tau=tau,
+        episodes=run["episodes"],
+        seed=run["seed"],
+        threat=threat_model(policy, run["norm"], run["weights"], tau),
         progress=cli_progress(quiet),
         strict=False,
-        strategy=strategy,
+        options=options,
     )
     if json:
         out.print(dumps(attack_document(report)), markup=False, highlight=False)
@@ -152,9 +161,19 @@ def attack(
         raise fail(consistency_message(report), ConsistencyError.exit_code)
 
 
-def _first(*values):
-    """The first value that is set: the command line, then the suite, then the default."""
-    return next((v for v in values if v is not None and v is not False), None)
+def _requested(suite, given: dict[str, list[str]]) -> list:
+    """The suite's attacks, then each declared attack's options in catalog order."""
+    from sarob_audit.attacks.catalog import parse
+
+    specs = list(suite.specs) if suite else []
+    for decl in CATALOG:
+        for text in given.get(decl.param) or []:
+            specs.extend(parse(decl.kind, text))
+    if not specs:
+        raise UsageError(
+            "no attacks given: add e.g. --pgd eps=0.05 or --suite attacks/table1-mountaincar.toml"
+        )
+    return specs
 
 
 def _fmt(x: float) -> str:
@@ -163,14 +182,14 @@ def _fmt(x: float) -> str:
 
 def render(report: AttackReport) -> None:
     """Header lines and one table: the clean run first, then each attack and budget."""
-    from sarob_audit.attacks.report import BPDA_NOTE
+    from sarob_audit.attacks.document import BPDA_NOTE
 
     m, t = report.model, report.threat
     out.print(
         f"[bold]model[/]     {m['path'] or '(in memory)'}  ({report.env_id})  sha256 {m['sha256'][:12]}"
     )
     out.print(
-        f"[bold]threat[/]    {t.norm.label}, weights {t.weights_kind} {np.round(t.weights, 6).tolist()}: eps is the {t.units}"
+        f"[bold]threat[/]    {t.norm.label}, weights {t.weights_kind.value} {np.round(t.weights, 6).tolist()}: eps is the {t.units}"
     )
     out.print(
         f"[bold]episodes[/]  {report.episodes} per row, episode i reset with seed {report.seed} + i (clean and attacked alike)"

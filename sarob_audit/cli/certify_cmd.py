@@ -8,9 +8,17 @@ import numpy as np
 import typer
 from rich.table import Table
 
-from sarob_audit.certify.norms import Norm
-from sarob_audit.certify.strategy import DEFAULT_CELL_BUDGET, Strategy
-from sarob_audit.cli.common import err, handle_errors, load_model, out, parse_floats
+from sarob_audit.certify.strategy import DEFAULT_CELL_BUDGET, CertifyOptions, Strategy
+from sarob_audit.cli.common import (
+    err,
+    handle_errors,
+    load_model,
+    out,
+    parse_floats,
+    parse_weights,
+    threat_model,
+)
+from sarob_audit.core.threat import Norm
 from sarob_audit.errors import UsageError
 from sarob_audit.progress import cli_progress
 from sarob_audit.serialize import dumps
@@ -55,88 +63,79 @@ def certify(
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bars."),
 ) -> None:
     """Compute exact robustness certificates (largest safe perturbation) with witnesses."""
+    from sarob_audit.audit.states import file_source, load_states, visited_states
     from sarob_audit.certify.certificate import action_table
     from sarob_audit.certify.certificate import certify as run_certify
-    from sarob_audit.certify.document import certify_document
+    from sarob_audit.certify.document import CertifyRecord
     from sarob_audit.certify.maps import action_regions
-    from sarob_audit.certify.states import load_states, visited_states
 
     eps_list = parse_floats(eps, "--eps", minimum=0.0)
     if top < 0:
         raise UsageError(f"--top must be 0 or more, got {top}")
     if cell_budget < 1:
         raise UsageError(f"--cell-budget must be at least 1, got {cell_budget}")
+    options = CertifyOptions(strategy, cell_budget)
+    choice = parse_weights(weights)
     policy = load_model(model)
     progress = cli_progress(quiet)
     if states is not None:
-        batch, source = load_states(states), {"kind": "file", "path": str(states)}
-    table = action_table(policy, strategy, progress=progress)
+        batch, source = load_states(states), file_source(states)
+    table = action_table(policy, options.strategy, progress=progress)
     if states is None:
         batch, source = visited_states(policy, episodes, seed, table=table, strategy=strategy)
-    certs = run_certify(
-        policy,
-        batch,
-        norm,
-        weights,
-        strategy,
-        table=table,
-        tau=tau,
-        cell_budget=cell_budget,
-        progress=progress,
-    )
+    threat = threat_model(policy, norm, choice, tau)
+    certs = run_certify(policy, batch, threat, options, table=table, progress=progress)
     regions = action_regions(table) if table is not None and policy.action.is_discrete else None
-    doc = certify_document(
-        policy, certs, eps=eps_list, source=source, weights_option=weights, top=top, regions=regions
+    record = CertifyRecord.from_certificates(
+        policy, certs, eps=eps_list, source=source, top=top, regions=regions
     )
     if json:
-        out.print(dumps(doc), markup=False, highlight=False)
+        out.print(dumps(record.to_document()), markup=False, highlight=False)
     else:
-        _print_summary(policy, certs, doc, top)
+        _print_summary(policy, certs, record, top)
     if not certs.all_exact:
         err.print(
-            f"[yellow]note:[/] {doc['summary']['not_exact']} certificates are lower bounds "
+            f"[yellow]note:[/] {record.not_exact} certificates are lower bounds "
             "(local cell budget reached): raise --cell-budget for exact values"
         )
 
 
-def _print_summary(policy, certs, doc, top: int) -> None:
+def _print_summary(policy, certs, rec, top: int) -> None:
     from sarob_audit.certify.document import smallest
 
-    s = doc["summary"]
-    tm = doc["threat_model"]
-    out.print(f"[bold]model[/]   {doc['model']['path']}  ({policy.env_id})")
+    tm, src = rec.threat, rec.states_source
+    out.print(f"[bold]model[/]   {rec.model['path']}  ({policy.env_id})")
     out.print(
         f"[bold]grid[/]    {policy.grid.describe()}, granularity {list(policy.grid.granularity)}"
     )
     out.print(
-        f"[bold]norm[/]    {certs.norm.label}, weights {tm['weights_kind']} {np.round(certs.weights, 6).tolist()}"
+        f"[bold]norm[/]    {tm.norm.label}, weights {tm.weights_kind.value} {np.round(tm.w, 6).tolist()}"
     )
-    src = doc["states_source"]
     where = (
-        f"{src['episodes']} episodes of {src['env_id']} (seed {src['seed']})"
-        if src["kind"] == "episodes"
-        else src["path"]
+        f"{src.episodes} episodes of {src.env_id} (seed {src.seed})"
+        if src.is_episodes
+        else src.path
     )
-    out.print(f"[bold]states[/]  {s['states']} from {where}")
-    exact = "exact" if certs.all_exact else f"{s['not_exact']} lower bounds"
+    out.print(f"[bold]states[/]  {rec.states} from {where}")
+    exact = "exact" if certs.all_exact else f"{rec.not_exact} lower bounds"
     took = f"{certs.seconds:.2f} s"
     if certs.sweep_seconds:
         took += f" (sweep {certs.sweep_seconds:.2f} s)"
     out.print(f"[bold]method[/]  {certs.strategy.value} strategy, {exact}, {took}")
-    if doc.get("regions"):
-        r = doc["regions"]
-        biggest = ", ".join(f"action {a}: {size} cells" for _, a, size in r["largest"][:3])
-        out.print(f"[bold]regions[/] {r['count']} same-action regions (largest: {biggest})")
+    if rec.regions:
+        r = rec.regions
+        biggest = ", ".join(f"action {a}: {size} cells" for _, a, size in r.largest[:3])
+        out.print(f"[bold]regions[/] {r.count} same-action regions (largest: {biggest})")
     stats = Table(title="certificates")
     for col in ("min", "median", "mean"):
         stats.add_column(col, justify="right")
-    for row in s["certified"]:
-        stats.add_column(f"certified @ {row['eps']:g}", justify="right")
+    for row in rec.certified:
+        stats.add_column(f"certified @ {row.eps:g}", justify="right")
     stats.add_row(
-        _fmt(s["min"]),
-        _fmt(s["median"]),
-        _fmt(s["mean"]),
-        *[f"{r['fraction']:.1%}" for r in s["certified"]],
+        _fmt(rec.min),
+        _fmt(rec.median),
+        _fmt(rec.mean),
+        *[f"{r.fraction:.1%}" for r in rec.certified],
     )
     out.print(stats)
     low = Table(title=f"smallest {min(top, len(certs))} certificates")

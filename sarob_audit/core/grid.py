@@ -95,6 +95,14 @@ class Grid:
         """Number of dimensions."""
         return len(self.low)
 
+    @property
+    def obs_shape(self) -> tuple[int, ...]:
+        """The shape of one observation the grid abstracts: ``(n,)`` for vector states.
+
+        States are batched as ``(B, *obs_shape)``; an image grid would have ``(C, H, W)``.
+        """
+        return (self.n,)
+
     @cached_property
     def shape(self) -> tuple[int, ...]:
         """Cells per dimension, ``K_i``."""
@@ -118,6 +126,20 @@ class Grid:
             for lo, g, k in zip(self.low, self.granularity, self.shape)
         )
 
+    @cached_property
+    def intervals(self) -> tuple[tuple[np.ndarray, np.ndarray], ...]:
+        """Per dimension the region ``[lo_j, hi_j)`` of every cell index ``j``, each ``(K_i,)``.
+
+        These are the edges ``e_{i,j}``, ``e_{i,j+1}``, except that the edge cells reach to
+        ``-inf`` and ``+inf`` on their outer side (states outside the bounds are clamped).
+        """
+        out = []
+        for e in self.edges:
+            lo, hi = e[:-1].copy(), e[1:].copy()
+            lo[0], hi[-1] = -np.inf, np.inf
+            out.append((lo, hi))
+        return tuple(out)
+
     @property
     def low_array(self) -> np.ndarray:
         return np.asarray(self.low)
@@ -132,20 +154,23 @@ class Grid:
 
     # ------------------------------------------------------------ validation
     def check_states(self, states) -> np.ndarray:
-        """Return ``states`` as a float64 ``(B, n)`` array, or raise :class:`StateError`."""
+        """Return ``states`` as a float64 ``(B, *obs_shape)`` array (one observation becomes a
+        batch of one), or raise :class:`StateError`."""
         arr = np.asarray(states, dtype=np.float64)
-        if arr.ndim == 1:
-            arr = arr[None, :]
-        if arr.ndim != 2 or arr.shape[1] != self.n:
+        obs = self.obs_shape
+        if arr.shape == obs:
+            arr = arr[None]
+        if arr.shape[1:] != obs:
             raise StateError(
                 f"states have shape {tuple(np.shape(states))} but the grid has {self.n} "
-                f"dimensions: expected (B, {self.n})"
+                f"dimensions: expected (B, {', '.join(map(str, obs))})"
             )
         bad = ~np.isfinite(arr)
         if bad.any():
-            row, col = np.argwhere(bad)[0]
+            row, *col = np.argwhere(bad)[0]
+            where = col[0] if len(col) == 1 else tuple(col)
             raise StateError(
-                f"state {row} has a non-finite value {arr[row, col]} in dimension {col}"
+                f"state {row} has a non-finite value {arr[(row, *col)]} in dimension {where}"
             )
         return arr
 
@@ -198,7 +223,12 @@ class Grid:
         return (lo + hi) / 2
 
     def features(self, idx: np.ndarray) -> np.ndarray:
-        """The layer's output for cells: all lower bounds, then all upper bounds, float32 ``(B, 2n)``."""
+        """The layer's output for cells ``(B, n)``: ``(L + k g, L + (k + 1) g)``, all lower
+        bounds then all upper bounds, float32 ``(B, 2n)``.
+
+        This is the one home of the formula: the layer, the sweep and the robust loss all
+        build their network inputs here, so they feed the network the same floats.
+        """
         lo, hi = self.cell_box(idx)
         return np.concatenate([lo, hi], axis=-1).astype(np.float32)
 

@@ -20,6 +20,7 @@ Action semantics:
 from __future__ import annotations
 
 import copy
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import Enum
 from typing import Any, Protocol, runtime_checkable
@@ -91,11 +92,15 @@ class ActionSpec:
         return lo + (torch.tanh(outputs) + 1) / 2 * (hi - lo)
 
     def differs(self, actions: np.ndarray, reference: np.ndarray) -> np.ndarray:
-        """Boolean ``(B,)``: which actions are not the same as ``reference``."""
+        """Which actions are not the same as ``reference`` (broadcast against it).
+
+        Discrete actions ``(...)`` differ when unequal; continuous actions ``(..., m)`` when
+        ``||a - a_ref||_inf > tau`` over the last (action) axis. The result is boolean ``(...)``.
+        """
         if self.is_discrete:
             return np.asarray(actions) != np.asarray(reference)
-        gap = np.abs(np.asarray(actions) - np.asarray(reference))
-        return gap.reshape(gap.shape[0], -1).max(axis=1) > self.tau
+        gap = np.abs(np.asarray(actions) - np.asarray(reference))  # (..., m)
+        return gap.max(axis=-1) > self.tau
 
     def describe(self) -> str:
         if self.is_discrete:
@@ -135,7 +140,8 @@ class Policy(Protocol):
     action: ActionSpec
 
     def act(self, states) -> np.ndarray:
-        """Actions of ``(B, n)`` states: ``(B,)`` ints or ``(B, m)`` floats."""
+        """Actions of ``(B, *grid.obs_shape)`` states (``(B, n)`` for vectors): ``(B,)`` ints
+        or ``(B, m)`` floats."""
         ...
 
 
@@ -158,14 +164,9 @@ class Activation(str, Enum):
         }[self]()
 
 
-def build_network(arch: dict) -> nn.Module:
-    """Build a network from its architecture spec (the only code path checkpoints use).
-
-    Supported: ``{"type": "mlp", "sizes": [in, h1, ..., out], "activation": "relu"}``.
-    """
-    kind = arch.get("type") if isinstance(arch, dict) else None
-    if kind != "mlp":
-        raise CheckpointError(f"unsupported architecture type {kind!r} (supported: 'mlp')")
+def _build_mlp(arch: dict) -> nn.Module:
+    """``{"type": "mlp", "sizes": [in, h1, ..., out], "activation": "relu"}``: linear layers
+    with the activation between them, on the layer's flat ``(B, 2n)`` features."""
     try:
         sizes = [int(v) for v in arch["sizes"]]
         act = Activation(arch.get("activation", "relu"))
@@ -179,6 +180,25 @@ def build_network(arch: dict) -> nn.Module:
         if i < len(sizes) - 2:
             layers.append(act.module())
     return nn.Sequential(*layers)
+
+
+#: Architecture type -> builder of a network from its spec. A new kind of network (a CNN for
+#: image observations, say) is one more entry: checkpoints name their type, and
+#: :func:`build_network` is the only code path that turns a spec into a module.
+ARCHITECTURES: dict[str, Callable[[dict], nn.Module]] = {"mlp": _build_mlp}
+
+
+def build_network(arch: dict) -> nn.Module:
+    """Build a network from its architecture spec (the only code path checkpoints use).
+
+    The spec's ``"type"`` picks the builder in :data:`ARCHITECTURES` (today ``"mlp"``: see
+    :func:`mlp_arch`).
+    """
+    kind = arch.get("type") if isinstance(arch, dict) else None
+    if kind not in ARCHITECTURES:
+        supported = ", ".join(repr(k) for k in ARCHITECTURES)
+        raise CheckpointError(f"unsupported architecture type {kind!r} (supported: {supported})")
+    return ARCHITECTURES[kind](arch)
 
 
 def mlp_arch(sizes, activation: str | Activation = "relu") -> dict:
@@ -293,7 +313,7 @@ class AbstractPolicy(nn.Module):
 
     @torch.inference_mode()
     def act(self, states) -> np.ndarray:
-        """Actions of ``(B, n)`` concrete states: ``(B,)`` int64 or ``(B, m)`` float."""
+        """Actions of ``(B, *grid.obs_shape)`` concrete states: ``(B,)`` int64 or ``(B, m)``."""
         s = self.grid.check_states(states)
         return self.cell_actions(self.grid.cell_index(s))
 

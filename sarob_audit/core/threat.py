@@ -168,6 +168,22 @@ class ThreatModel:
         w = choice.resolve(grid.low_array, grid.high_array)
         return cls(Norm.parse(norm), tuple(float(v) for v in w), choice.kind, float(tau))
 
+    @classmethod
+    def for_policy(
+        cls, policy, norm=Norm.INF, weights=None, tau: float | None = None
+    ) -> ThreatModel:
+        """:meth:`build` against ``policy.grid``, with ``tau`` read as a command line reads it.
+
+        Discrete actions always get ``tau = 0``; continuous actions get ``tau``, or the policy's
+        own tolerance when ``tau`` is ``None``.
+        """
+        spec = policy.action
+        if spec.is_discrete:
+            t = 0.0
+        else:
+            t = spec.tau if tau is None else float(tau)
+        return cls.build(policy.grid, norm, weights, t)
+
     @property
     def w(self) -> np.ndarray:
         """The weights as a float64 array ``(n,)``."""
@@ -181,6 +197,16 @@ class ThreatModel:
         if self.weights_kind is WeightsKind.RANGE:
             return f"{self.norm.label} norm of delta / (U - L): a fraction of each grid range"
         return f"{self.norm.label} norm of delta / w with w = {np.round(self.w, 6).tolist()}"
+
+    @property
+    def eps_meaning(self) -> str:
+        """One sentence saying what a number ``eps`` means (the report's threat model section)."""
+        label = self.norm.label
+        if self.weights_kind is WeightsKind.UNIT:
+            return f"eps is the {label} norm of delta in the state's own units (w = 1)"
+        if self.weights_kind is WeightsKind.RANGE:
+            return f"eps is the {label} norm of delta / (U - L): a fraction of each dimension's grid range"
+        return f"eps is the {label} norm of delta / w with w = {[round(float(w), 6) for w in self.weights]}"
 
     def to_document(self) -> dict:
         """JSON-ready form (the inverse of :meth:`from_document`)."""

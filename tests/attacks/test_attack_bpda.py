@@ -7,10 +7,11 @@ import torch
 
 from sarob_audit.attacks import parse
 from sarob_audit.attacks.gradient import input_gradient
-from sarob_audit.attacks.interface import AttackContext, ThreatModel
+from sarob_audit.attacks.interface import AttackContext
 from sarob_audit.attacks.pgd import PGDAttack
 from sarob_audit.certify import certify, sweep
 from sarob_audit.certify.norms import Norm
+from sarob_audit.core.threat import ThreatModel
 
 
 def _states(policy, count=400, seed=0):
@@ -20,7 +21,7 @@ def _states(policy, count=400, seed=0):
 
 
 def _ctx(policy, norm=Norm.INF):
-    threat = ThreatModel(norm, np.ones(policy.grid.n))
+    threat = ThreatModel(norm, (1.0,) * policy.grid.n)
     return AttackContext(policy, threat, sweep(policy))
 
 
@@ -46,7 +47,7 @@ def test_pgd_with_bpda_changes_actions_where_the_certificate_is_below_eps(bumpy)
     eps = 0.05
     ctx = _ctx(bumpy)
     s = _states(bumpy)
-    radius = certify(bumpy, s, "inf", table=ctx.table).radius
+    radius = certify(bumpy, s, ThreatModel.for_policy(bumpy, "inf"), table=ctx.table).radius
     weak = radius < eps / 2  # comfortably inside the budget
     assert weak.sum() > 50
     clean = ctx.actions(s[weak])
@@ -61,14 +62,14 @@ def test_pgd_with_bpda_changes_actions_where_the_certificate_is_below_eps(bumpy)
     best, adv = rate("steps=20,restarts=5")
     assert masked < single - 0.3  # without BPDA only the random start counts
     assert best >= 0.9
-    assert (ctx.threat.ball.size(adv - s[weak]) <= eps).all()
+    assert (ctx.ball.size(adv - s[weak]) <= eps).all()
 
 
 def test_pgd_never_changes_an_action_inside_the_certificate(bumpy):
     eps = 0.05
     ctx = _ctx(bumpy)
     s = _states(bumpy)
-    radius = certify(bumpy, s, "inf", table=ctx.table).radius
+    radius = certify(bumpy, s, ThreatModel.for_policy(bumpy, "inf"), table=ctx.table).radius
     safe = radius > eps
     attack = PGDAttack(parse("pgd", f"eps={eps},steps=20,restarts=2")[0].config, ctx)
     clean = ctx.actions(s[safe])

@@ -9,6 +9,7 @@ import pytest
 
 from sarob_audit.attacks import attack_document, episodes, parse, run_attacks
 from sarob_audit.certify import certificate
+from sarob_audit.certify.strategy import CertifyOptions
 from sarob_audit.certify.sweep import sweep
 from sarob_audit.errors import ConfigError
 from sarob_audit.serialize import dumps
@@ -56,10 +57,10 @@ def test_capped_episodes_show_in_the_table_notes(mc_policy, monkeypatch):
 def test_local_strategy_never_sweeps(mc_policy, monkeypatch):
     monkeypatch.setattr(certificate, "sweep", _no_sweep)  # every sweep goes through it
     specs = parse("pgd", "eps=0.02,steps=3") + parse("cell", "eps=0.02")
-    local = run_attacks(mc_policy, specs, episodes=2, seed=0, strategy="local")
+    local = run_attacks(mc_policy, specs, episodes=2, seed=0, options=CertifyOptions("local"))
     assert local.certificate_strategy == "local" and "sweep" not in local.timing
     monkeypatch.undo()
-    glob = run_attacks(mc_policy, specs, episodes=2, seed=0, strategy="global")
+    glob = run_attacks(mc_policy, specs, episodes=2, seed=0, options=CertifyOptions("global"))
     assert glob.certificate_strategy == "global"
     # the same numbers either way: the table only speeds up lookups
     for a, b in zip(local.rows, glob.rows):
@@ -81,4 +82,6 @@ def test_a_table_of_another_grid_is_refused(mc_policy, mc_mlp):
 
 def test_an_unknown_strategy_is_refused(mc_policy):
     with pytest.raises(ConfigError, match="unknown strategy 'fast'"):
-        run_attacks(mc_policy, parse("cell", "eps=0.02"), episodes=1, strategy="fast")
+        run_attacks(
+            mc_policy, parse("cell", "eps=0.02"), episodes=1, options=CertifyOptions("fast")
+        )

@@ -7,8 +7,8 @@ import pytest
 
 from sarob_audit.attacks import parse, run_attacks
 from sarob_audit.attacks.consistency import ConsistencyCheck
-from sarob_audit.attacks.interface import ThreatModel
 from sarob_audit.certify.norms import Norm
+from sarob_audit.core.threat import ThreatModel
 from sarob_audit.errors import ConsistencyError
 
 RS_TINY = "train_steps=60,data_episodes=2"
@@ -42,7 +42,13 @@ def _specs(items):
 
 @pytest.mark.parametrize("norm", [Norm.INF, Norm.L2])
 def test_every_discrete_attack_passes_the_check(mc_policy, norm):
-    report = run_attacks(mc_policy, _specs(DISCRETE), episodes=2, seed=0, norm=norm)
+    report = run_attacks(
+        mc_policy,
+        _specs(DISCRETE),
+        episodes=2,
+        seed=0,
+        threat=ThreatModel.for_policy(mc_policy, norm),
+    )
     assert report.consistent
     changed = {r.label: r.consistency.checked for r in report.results}
     assert changed["pgd eps=0.01 steps=3"] > 0 and changed["cell eps=0.01"] > 0
@@ -53,7 +59,13 @@ def test_every_discrete_attack_passes_the_check(mc_policy, norm):
 
 
 def test_every_continuous_attack_passes_the_check(pendulum):
-    report = run_attacks(pendulum, _specs(CONTINUOUS), episodes=2, seed=0, norm="inf")
+    report = run_attacks(
+        pendulum,
+        _specs(CONTINUOUS),
+        episodes=2,
+        seed=0,
+        threat=ThreatModel.for_policy(pendulum, "inf"),
+    )
     assert report.consistent
     for r in report.results:
         assert r.consistency.checked == int(r.stats.changed.sum())
@@ -69,7 +81,7 @@ def test_every_continuous_attack_passes_the_check(pendulum):
 
 
 def test_the_check_flags_a_change_below_an_inflated_certificate():
-    threat = ThreatModel(Norm.INF, np.ones(2))
+    threat = ThreatModel(Norm.INF, (1.0,) * 2)
     check = ConsistencyCheck(threat, lambda s: np.full(len(s), 1.0), lambda a, b: a != b)
     s = np.zeros((3, 2))
     check(s, s + 0.1, np.array([0, 0, 0]), np.array([1, 0, 1]))

@@ -11,21 +11,25 @@ import torch
 from matplotlib.figure import Figure
 
 from sarob_audit import AbstractPolicy, ActionSpec, Grid
+from sarob_audit.audit.maps import build_maps, choose_dims
 from sarob_audit.certify import certify, sweep
-from sarob_audit.certify.document import certify_document
+from sarob_audit.certify.document import CertifyRecord, StatesSource
 from sarob_audit.certify.maps import action_regions, certificate_map
+from sarob_audit.core.threat import ThreatModel
 from sarob_audit.errors import ConfigError
 from sarob_audit.reports import figures
-from sarob_audit.reports.build import normalise
-from sarob_audit.reports.mapdata import build_maps, choose_dims
 
 
 def document(policy, states, norm="inf", weights=None):
-    certs = certify(policy, states, norm, weights)
-    source = {"kind": "file", "path": "states.npy"}
-    return normalise(
-        certify_document(policy, certs, eps=[0.05], source=source, weights_option=weights)
-    )
+    """The certify record of ``states`` (what ``certify --json`` would print)."""
+    certs = certify(policy, states, ThreatModel.for_policy(policy, norm, weights))
+    source = StatesSource("file", path="states.npy")
+    return CertifyRecord.from_certificates(policy, certs, eps=[0.05], source=source)
+
+
+def smallest_rows(rec: CertifyRecord) -> list[dict]:
+    """The record's smallest-certificate rows as the document writes them."""
+    return [r.to_document() for r in rec.smallest]
 
 
 @pytest.fixture(scope="module")
@@ -44,9 +48,9 @@ def test_three_dims_get_slices_through_the_smallest_certificate_states(cube):
     maps, notes = build_maps(policy, table, doc, slices=3)
     dims, _ = choose_dims(doc, 3, np.array([1.2, 1.0, 0.8]))
     assert 1 <= len(maps.slices) <= 3
-    whole = certificate_map(table, "inf", "range")
+    whole = certificate_map(table, ThreatModel.build(table.grid, "inf", "range"))
     labels = action_regions(table).labels
-    rows = {r["index"]: r for r in doc["smallest"]}
+    rows = {r["index"]: r for r in smallest_rows(doc)}
     for s in maps.slices:
         assert s.dims == dims
         (other,) = set(range(3)) - set(dims)
@@ -76,7 +80,7 @@ def test_dimension_pair_follows_the_witnesses(cube):
     policy, table, doc = cube
     w = np.array([1.2, 1.0, 0.8])
     move = np.zeros(3)
-    for r in doc["smallest"]:
+    for r in smallest_rows(doc):
         if r["witness"] is not None:
             move += np.abs(np.array(r["witness"]) - np.array(r["state"])) / w
     want = tuple(sorted(int(d) for d in np.argsort(-move, kind="stable")[:2]))
@@ -103,10 +107,15 @@ def test_ball_radii_are_the_certify_radii(cube):
     maps, _ = build_maps(policy, table, doc)
     b = maps.ball
     state = np.array(b.state)[None, :]
-    assert b.radius_inf == certify(policy, state, "inf", "range").radius[0]
-    assert b.radius_2 == certify(policy, state, "2", "range").radius[0]
-    assert b.index == next(r["index"] for r in doc["smallest"] if r["witness"] is not None)
-    assert b.radius_inf == float(doc["smallest"][0]["radius"])
+    assert (
+        b.radius_inf
+        == certify(policy, state, ThreatModel.for_policy(policy, "inf", "range")).radius[0]
+    )
+    assert (
+        b.radius_2 == certify(policy, state, ThreatModel.for_policy(policy, "2", "range")).radius[0]
+    )
+    assert b.index == next(r["index"] for r in smallest_rows(doc) if r["witness"] is not None)
+    assert b.radius_inf == float(smallest_rows(doc)[0]["radius"])
 
 
 def test_two_dims_show_the_whole_grid(hand_policy):
@@ -127,7 +136,9 @@ def test_continuous_policy_certifies_the_cell_centres(hand_policy):
     maps, notes = build_maps(policy, table, doc)
     (s,) = maps.slices
     centres = policy.grid.cell_centre(policy.grid.unravel(np.arange(64)))
-    want = certify(policy, centres, "inf", table=table).radius.reshape(8, 8)
+    want = certify(
+        policy, centres, ThreatModel.for_policy(policy, "inf"), table=table
+    ).radius.reshape(8, 8)
     assert np.array_equal(s.certificates, want)
     assert s.regions is None and maps.region_count == 0
     assert np.array_equal(s.actions, table.actions[..., 0])

@@ -12,17 +12,19 @@ given with ``--dims``, or else the pair along which those states' witnesses move
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
+from sarob_audit.audit.labels import state_labels
+from sarob_audit.audit.results import BallView, FixedDim, Maps, MapSlice, Note, Region
 from sarob_audit.certify.certificate import certify
+from sarob_audit.certify.document import CertifiedState, CertifyRecord
 from sarob_audit.certify.maps import action_regions, certificate_map
-from sarob_audit.certify.norms import Norm
 from sarob_audit.certify.sweep import ActionTable
 from sarob_audit.core.policy import AbstractPolicy
+from sarob_audit.core.threat import Norm, ThreatModel
 from sarob_audit.errors import ConfigError
-from sarob_audit.reports.assemble import state_labels
-from sarob_audit.reports.model import BallView, FixedDim, Maps, MapSlice, Note, Region
-from sarob_audit.serialize import from_json_number
 
 #: Grids up to this many cells get a whole-grid certificate map; larger ones certify slice cells.
 WHOLE_MAP_CELLS = 5_000_000
@@ -34,14 +36,9 @@ SLICE_CERTIFY_CELLS = 20_000
 TOP_REGIONS = 10
 
 
-def _chosen_rows(doc: dict) -> list[dict]:
-    """The smallest-certificate rows that have a witness (finite certificates)."""
-    return [r for r in doc["smallest"] if r.get("witness") is not None]
-
-
-def choose_dims(doc: dict, n: int, weights: np.ndarray) -> tuple[tuple[int, int], str]:
+def choose_dims(rec: CertifyRecord, n: int, weights: np.ndarray) -> tuple[tuple[int, int], str]:
     """The pair of dimensions to draw and why (grids with more than two dimensions)."""
-    rows = _chosen_rows(doc)
+    rows = rec.chosen
     if not rows:
         return (
             0,
@@ -49,9 +46,7 @@ def choose_dims(doc: dict, n: int, weights: np.ndarray) -> tuple[tuple[int, int]
         ), "no visited state has a finite certificate, so the first two dimensions are shown"
     move = np.zeros(n)
     for r in rows:
-        state = np.array([from_json_number(v) for v in r["state"]])
-        witness = np.array([from_json_number(v) for v in r["witness"]])
-        move += np.abs(witness - state) / weights
+        move += np.abs(np.array(r.witness) - np.array(r.state)) / weights
     order = np.argsort(-move, kind="stable")
     i, j = sorted(int(d) for d in order[:2])
     return (i, j), (
@@ -86,29 +81,29 @@ def _plane_cells(grid, cell: np.ndarray, dims: tuple[int, int]) -> np.ndarray:
     return cells
 
 
-def _slice_certificates(policy, table, grid, cell, dims, norm, weights, tau) -> np.ndarray | None:
+def _slice_certificates(policy, table, cell, dims, threat: ThreatModel) -> np.ndarray | None:
+    grid = policy.grid
     cells = _plane_cells(grid, cell, dims)
     if len(cells) > SLICE_CERTIFY_CELLS:
         return None
-    certs = certify(policy, grid.cell_centre(cells), norm, weights, table=table, tau=tau)
+    certs = certify(policy, grid.cell_centre(cells), threat, table=table)
     return certs.radius.reshape(grid.shape[dims[0]], grid.shape[dims[1]])
 
 
-def _ball(policy, table, row: dict, dims, weights, tau) -> BallView:
-    state = np.array([from_json_number(v) for v in row["state"]])
-    inf = certify(policy, state[None, :], Norm.INF, weights, table=table, tau=tau)
-    l2 = certify(policy, state[None, :], Norm.L2, weights, table=table, tau=tau)
+def _ball(policy, table, row: CertifiedState, dims, threat: ThreatModel) -> BallView:
+    state = np.array(row.state)[None, :]
+    inf = certify(policy, state, replace(threat, norm=Norm.INF), table=table)
+    l2 = certify(policy, state, replace(threat, norm=Norm.L2), table=table)
 
     def witness(c):
         return tuple(float(v) for v in c.witness[0]) if c.has_witness[0] else None
 
-    action = row["action"]
     return BallView(
-        index=int(row["index"]),
+        index=row.index,
         dims=dims,
-        state=tuple(float(v) for v in state),
-        action=tuple(float(v) for v in action) if isinstance(action, list) else int(action),
-        weights=tuple(float(v) for v in weights),
+        state=row.state,
+        action=row.action,
+        weights=threat.weights,
         radius_inf=float(inf.radius[0]),
         witness_inf=witness(inf),
         radius_2=float(l2.radius[0]),
@@ -116,81 +111,100 @@ def _ball(policy, table, row: dict, dims, weights, tau) -> BallView:
     )
 
 
+def _why_not_drawn(policy: AbstractPolicy, table: ActionTable | None) -> Note | None:
+    """Why no map can be drawn, or None when one can."""
+    grid = policy.grid
+    if grid.n < 2:
+        return Note("info", "Maps were not drawn: they need a grid with at least two dimensions.")
+    if table is None:
+        return Note(
+            "info",
+            "Maps were not drawn: they need the swept action table, and certificates were "
+            f"searched locally per state instead (the local strategy; the grid has "
+            f"{grid.n_cells:.3g} cells).",
+        )
+    return None
+
+
+def _dims(rec: CertifyRecord, n: int, dims: tuple[int, int] | None) -> tuple[tuple[int, int], str]:
+    """The pair of dimensions to draw, and why."""
+    if dims is not None:
+        return dims, f"dimensions {dims[0]} and {dims[1]} were chosen with --dims"
+    if n == 2:
+        return (0, 1), "the grid is two-dimensional, so the map shows all of it"
+    return choose_dims(rec, n, rec.threat.w)
+
+
+def _planes(rec: CertifyRecord, grid, dims, slices: int) -> tuple[list, list[Note]]:
+    """``(cell, through)`` of each plane to draw: through the chosen states, one per slice."""
+    chosen = rec.chosen
+    through_rows = chosen[: max(1, slices)] if grid.n > 2 else chosen[:1]
+    planes: list[tuple[np.ndarray, int | None]] = []
+    seen: set[tuple[int, ...]] = set()
+    for r in through_rows:
+        cell = np.array(r.cell, dtype=np.int64)
+        key = tuple(np.delete(cell, list(dims)))
+        if key not in seen:
+            seen.add(key)
+            planes.append((cell, r.index))
+    if planes:
+        return planes, []
+    notes = []
+    if grid.n > 2:
+        notes.append(
+            Note(
+                "info",
+                "The map slice passes through the grid's middle cell: "
+                "no state has a finite certificate.",
+            )
+        )
+    return [(np.array(grid.shape) // 2, None)], notes
+
+
+def _fixed(grid, cell, dims, labels) -> tuple[FixedDim, ...]:
+    """The dimensions a slice holds fixed, each at its cell."""
+    return tuple(
+        FixedDim(
+            d,
+            labels[d],
+            int(cell[d]),
+            float(grid.edges[d][cell[d]]),
+            float(grid.edges[d][cell[d] + 1]),
+        )
+        for d in range(grid.n)
+        if d not in dims
+    )
+
+
 def build_maps(
     policy: AbstractPolicy,
     table: ActionTable | None,
-    doc: dict,
+    rec: CertifyRecord,
     *,
     dims: tuple[int, int] | None = None,
     slices: int = 3,
 ) -> tuple[Maps | None, list[Note]]:
-    """The maps section for a normalised certify document, and notes about what was left out."""
+    """The maps section for certificates ``rec``, and notes about what was left out."""
     grid = policy.grid
-    if grid.n < 2:
-        return None, [
-            Note("info", "Maps were not drawn: they need a grid with at least two dimensions.")
-        ]
-    if dims is not None:
+    if grid.n >= 2 and dims is not None:
         dims = check_dims(dims, grid.n)
-    if table is None:
-        return None, [
-            Note(
-                "info",
-                "Maps were not drawn: they need the swept action table, and certificates were "
-                f"searched locally per state instead (the local strategy; the grid has "
-                f"{grid.n_cells:.3g} cells).",
-            )
-        ]
-    tm = doc["threat_model"]
-    norm = Norm.parse(tm["norm"])
-    weights = np.array([from_json_number(v) for v in tm["weights"]])
-    tau = None if policy.action.is_discrete else from_json_number(tm.get("tau", 0.0))
-    notes: list[Note] = []
-    if dims is not None:
-        reason = f"dimensions {dims[0]} and {dims[1]} were chosen with --dims"
-    elif grid.n == 2:
-        dims, reason = (0, 1), "the grid is two-dimensional, so the map shows all of it"
-    else:
-        dims, reason = choose_dims(doc, grid.n, weights)
-
+    missing = _why_not_drawn(policy, table)
+    if missing is not None:
+        return None, [missing]
+    threat = rec.threat
+    dims, reason = _dims(rec, grid.n, dims)
     discrete = policy.action.is_discrete
-    whole = (
-        certificate_map(table, norm, weights)
-        if discrete and grid.n_cells <= WHOLE_MAP_CELLS
-        else None
-    )
+    whole = certificate_map(table, threat) if discrete and grid.n_cells <= WHOLE_MAP_CELLS else None
     regions = action_regions(table) if discrete else None
     actions = table.actions if discrete else table.actions[..., 0]
-
-    chosen = _chosen_rows(doc)
-    through_rows = chosen[: max(1, slices)] if grid.n > 2 else chosen[:1]
-    centre = np.array(grid.shape) // 2
-    planes: list[tuple[np.ndarray, int | None]] = []
-    seen: set[tuple[int, ...]] = set()
-    for r in through_rows:
-        cell = np.array(r["cell"], dtype=np.int64)
-        key = tuple(np.delete(cell, list(dims)))
-        if key not in seen:
-            seen.add(key)
-            planes.append((cell, int(r["index"])))
-    if not planes:
-        planes.append((centre, None))
-        if grid.n > 2:
-            notes.append(
-                Note(
-                    "info",
-                    "The map slice passes through the grid's middle cell: "
-                    "no state has a finite certificate.",
-                )
-            )
-
+    planes, notes = _planes(rec, grid, dims, slices)
     labels = state_labels(policy.env_id, grid.n) or tuple(f"s{k}" for k in range(grid.n))
     out = []
     for cell, through in planes:
         if whole is not None:
             certs = _plane(whole, cell, dims)
         else:
-            certs = _slice_certificates(policy, table, grid, cell, dims, norm, weights, tau)
+            certs = _slice_certificates(policy, table, cell, dims, threat)
             if certs is None:
                 notes.append(
                     Note(
@@ -199,23 +213,12 @@ def build_maps(
                         f"{SLICE_CERTIFY_CELLS:,} cells.",
                     )
                 )
-        fixed = tuple(
-            FixedDim(
-                d,
-                labels[d],
-                int(cell[d]),
-                float(grid.edges[d][cell[d]]),
-                float(grid.edges[d][cell[d] + 1]),
-            )
-            for d in range(grid.n)
-            if d not in dims
-        )
         out.append(
             MapSlice(
                 dims=dims,
                 x_edges=tuple(float(v) for v in grid.edges[dims[0]]),
                 y_edges=tuple(float(v) for v in grid.edges[dims[1]]),
-                fixed=fixed,
+                fixed=_fixed(grid, cell, dims, labels),
                 through=through,
                 actions=np.asarray(_plane(actions, cell, dims)),
                 regions=None if regions is None else np.asarray(_plane(regions.labels, cell, dims)),
@@ -230,16 +233,14 @@ def build_maps(
                 "the action map shows the first action component.",
             )
         )
-    ball = _ball(policy, table, chosen[0], dims, weights, tau) if chosen else None
-    return (
-        Maps(
-            slices=tuple(out),
-            dims_reason=reason,
-            region_count=0 if regions is None else regions.count,
-            regions=tuple(Region(r, a, s) for r, a, s in regions.largest(TOP_REGIONS))
-            if regions
-            else (),
-            ball=ball,
-        ),
-        notes,
+    chosen = rec.chosen
+    maps = Maps(
+        slices=tuple(out),
+        dims_reason=reason,
+        region_count=0 if regions is None else regions.count,
+        regions=tuple(Region(r, a, s) for r, a, s in regions.largest(TOP_REGIONS))
+        if regions
+        else (),
+        ball=_ball(policy, table, chosen[0], dims, threat) if chosen else None,
     )
+    return maps, notes
