@@ -5,8 +5,8 @@ One module per attack (``gaussian``, ``uniform`` (random noise), ``pgd``, ``mad`
 attack (:mod:`.catalog`: kind, settings, builder, summary; free of torch so that ``attack --help``
 stays quick), a small interface (:mod:`.interface`), the shared
 gradient search with BPDA (:mod:`.gradient`), the episode runner (:mod:`.episodes`), the
-consistency check (:mod:`.consistency`), the suite loader (:mod:`.suite`) and the result model
-(:mod:`.report`). The entry points::
+consistency check (:mod:`.consistency`), the suite loader (:mod:`.suite`), the result model
+(:mod:`.report`) and its typed document (:mod:`.document`, free of torch). The entry points::
 
     from sarob_audit.attacks import parse, load_suite, run_attacks, attack_document
 
