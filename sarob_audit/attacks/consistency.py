@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from sarob_audit.attacks.ball import Ball
+from sarob_audit.attacks.document import RowCheck, Violation
 from sarob_audit.certify.certificate import Strategy, certify
 from sarob_audit.certify.strategy import CertifyOptions
 from sarob_audit.certify.sweep import ActionTable
@@ -24,58 +25,6 @@ from sarob_audit.core.threat import ThreatModel
 
 #: Violations kept in full per attack (all are counted).
 MAX_KEPT = 10
-
-
-@dataclass(frozen=True)
-class Violation:
-    """An action change with a perturbation smaller than the state's certificate."""
-
-    state: np.ndarray
-    """The true state ``(n,)``."""
-    perturbed: np.ndarray
-    """The observation the policy saw ``(n,)``."""
-    size: float
-    """``||perturbed - state||`` in the threat model's norm."""
-    radius: float
-    """The state's certificate ``eps_bar(state)``."""
-
-    def to_dict(self) -> dict:
-        return {
-            "state": self.state,
-            "perturbed": self.perturbed,
-            "size": self.size,
-            "radius": self.radius,
-        }
-
-
-@dataclass(frozen=True)
-class ConsistencyResult:
-    """The check's verdict for one attacked run."""
-
-    steps: int
-    """Attacked steps seen."""
-    checked: int
-    """Steps whose action changed, each certified and compared."""
-    violations: int
-    """Changes below the certificate (should always be 0)."""
-    examples: tuple[Violation, ...]
-    """The first few violations in full."""
-    min_margin: float
-    """Smallest ``size - radius`` over the checked steps (``inf`` when none was checked)."""
-
-    @property
-    def ok(self) -> bool:
-        return self.violations == 0
-
-    def to_dict(self) -> dict:
-        return {
-            "ok": self.ok,
-            "steps": self.steps,
-            "checked": self.checked,
-            "violations": self.violations,
-            "min_margin": self.min_margin,
-            "examples": [v.to_dict() for v in self.examples],
-        }
 
 
 def certificate_radii(policy: AbstractPolicy, threat: ThreatModel, table: ActionTable | None):
@@ -122,7 +71,12 @@ class ConsistencyCheck:
                 Violation(states[i].copy(), perturbed[i].copy(), float(size[k]), float(radius[k]))
             )
 
-    def result(self) -> ConsistencyResult:
-        return ConsistencyResult(
-            self.steps, self.checked, self.violations, tuple(self.examples), self.min_margin
+    def result(self) -> RowCheck:
+        """The verdict of the run, as the attack document records it."""
+        return RowCheck(
+            self.steps,
+            self.checked,
+            self.violations,
+            self.min_margin,
+            tuple(self.examples),
         )

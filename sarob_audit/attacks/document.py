@@ -13,6 +13,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+
 from sarob_audit.attacks.kinds import AttackKind
 from sarob_audit.core.threat import ThreatModel
 from sarob_audit.serialize import decode_document, from_json_number
@@ -43,6 +45,37 @@ def numeric_settings(settings: dict) -> dict[str, float]:
 
 
 @dataclass(frozen=True)
+class Violation:
+    """An action change with a perturbation smaller than the state's certificate."""
+
+    state: np.ndarray
+    """The true state ``(n,)``."""
+    perturbed: np.ndarray
+    """The observation the policy saw ``(n,)``."""
+    size: float
+    """``||perturbed - state||`` in the threat model's norm."""
+    radius: float
+    """The state's certificate ``eps_bar(state)``."""
+
+    def to_document(self) -> dict:
+        return {
+            "state": self.state,
+            "perturbed": self.perturbed,
+            "size": self.size,
+            "radius": self.radius,
+        }
+
+    @classmethod
+    def from_document(cls, d: dict) -> Violation:
+        return cls(
+            np.array([from_json_number(v) for v in d["state"]]),
+            np.array([from_json_number(v) for v in d["perturbed"]]),
+            from_json_number(d["size"]),
+            from_json_number(d["radius"]),
+        )
+
+
+@dataclass(frozen=True)
 class RowCheck:
     """The certificate consistency check of one attacked row."""
 
@@ -54,8 +87,12 @@ class RowCheck:
     """Changes below the certificate (should always be 0)."""
     min_margin: float
     """Smallest ``size - radius`` over the checked steps (``inf`` when none was checked)."""
-    examples: tuple[dict, ...] = ()
-    """The first few violations (state, perturbed state, size, radius)."""
+    examples: tuple[Violation, ...] = ()
+    """The first few violations in full."""
+
+    @property
+    def ok(self) -> bool:
+        return self.violations == 0
 
     def to_document(self) -> dict:
         return {
@@ -64,7 +101,7 @@ class RowCheck:
             "checked": self.checked,
             "violations": self.violations,
             "min_margin": self.min_margin,
-            "examples": list(self.examples),
+            "examples": [v.to_document() for v in self.examples],
         }
 
     @classmethod
@@ -74,7 +111,7 @@ class RowCheck:
             checked=int(d.get("checked", 0)),
             violations=int(d.get("violations", 0)),
             min_margin=from_json_number(d.get("min_margin", "inf")),
-            examples=tuple(d.get("examples") or ()),
+            examples=tuple(Violation.from_document(v) for v in d.get("examples") or ()),
         )
 
 

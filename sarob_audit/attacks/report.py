@@ -14,7 +14,6 @@ from typing import Any
 
 import numpy as np
 
-from sarob_audit.attacks.consistency import ConsistencyResult
 from sarob_audit.attacks.document import BPDA_NOTE as BPDA_NOTE  # re-exported
 from sarob_audit.attacks.document import SCHEMA as SCHEMA
 from sarob_audit.attacks.document import SCHEMA_VERSION as SCHEMA_VERSION
@@ -34,7 +33,7 @@ class RunResult:
     """The attack and its settings (``None`` for the clean run)."""
     stats: EpisodeStats
     """Per-episode returns and the per-step tallies."""
-    consistency: ConsistencyResult | None
+    consistency: RowCheck | None
     """The certificate consistency check (``None`` for the clean run)."""
     bpda: bool
     """Whether the attack used straight-through gradients through the floor."""
@@ -76,7 +75,7 @@ class RunResult:
 
     def to_record(self) -> AttackRowRecord:
         """The row as the attack document records it."""
-        stats, c = self.stats, self.consistency
+        stats = self.stats
         return AttackRowRecord(
             label=self.label,
             attack=self.spec.kind.value if self.spec else "clean",
@@ -95,15 +94,7 @@ class RunResult:
             bpda=self.bpda,
             exact_fraction=self.exact_fraction,
             capped_episodes=int(stats.capped_episodes),
-            consistency=None
-            if c is None
-            else RowCheck(
-                c.steps,
-                c.checked,
-                c.violations,
-                c.min_margin,
-                tuple(v.to_dict() for v in c.examples),
-            ),
+            consistency=self.consistency,
             rng_seed=tuple(int(v) for v in self.rng_seed),
         )
 
