@@ -49,3 +49,7 @@ class ConsistencyError(SarobError):
 
 class GridTooLargeError(GridError):
     """The grid has too many cells for a full sweep."""
+
+
+class BoundsError(ConfigError):
+    """A network has a layer that the bound propagation does not support."""

@@ -1,0 +1,188 @@
+"""Bound propagation through a chain of affine maps and activations: IBP and CROWN.
+
+Both take a batch of input boxes ``x in [lo, hi]`` ``(B, k)`` and give sound bounds, in float64,
+on the outputs of the network *as the policy executes it* (float32 rounding included, see
+:mod:`sarob_audit.bounds.rounding`).
+
+**IBP** (interval bound propagation, Gowal et al. 2018) pushes a box through each step. An
+affine map ``y = W x + b`` sends the box with centre ``c`` and radius ``r`` to
+
+    [W c + b - |W| r - s,  W c + b + |W| r + s]
+
+with ``s`` the execution error of the map plus our float64 error; an activation ``f`` sends
+``[l, u]`` to its interval image (``[f(l), f(u)]`` for monotone ``f``, widened by its error).
+
+**CROWN** (Zhang et al. 2018) bounds a linear specification ``C y_L`` of the output from below by
+a backward pass. Starting with ``A = C``, it walks the steps from the last to the first:
+
+* affine ``z = W x + b + e`` (``|e| <= E``):   ``A z >= (A W) x + A b - |A| E``, so ``A <- A W``;
+* activation ``h = f(z) + e'``, with lines ``sl z + bl <= f(z) <= su z + bu`` on the
+  pre-activation bounds ``[l, u]``:
+
+      A h >= A+ (sl z + bl) + A- (su z + bu) - |A| E',    so  A <- A+ sl + A- su
+
+  (``A+ = max(A, 0)``, ``A- = min(A, 0)``, products per neuron);
+* at the input box: ``min_x A x = A c - |A| r``.
+
+The sum of the constants, minus the slack terms and our float64 error (each step adds the
+relative float64 error bound times the same step computed on absolute values), is the lower
+bound. Upper bounds are ``-lower(-C)``. CROWN's result is intersected with the interval
+bound, which is sometimes tighter on a row (both are sound). Pre-activation bounds of every activation after the
+first are themselves computed by CROWN (specification ``[I; -I]``) and intersected with IBP's,
+both being sound.
+"""
+
+from __future__ import annotations
+
+from enum import Enum
+
+import torch
+
+from sarob_audit.bounds.network import Affine, Elementwise, Op
+from sarob_audit.bounds.rounding import centre_radius, down, rel64, up
+
+Interval = tuple[torch.Tensor, torch.Tensor]
+
+
+class Relaxation(str, Enum):
+    """How the bounds relax the network."""
+
+    IBP = "ibp"
+    """Interval bound propagation: boxes through every layer (fast, loose)."""
+    CROWN = "crown"
+    """Linear backward relaxation (CROWN): tighter, a few times slower."""
+
+
+def _mv(a: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+    """Batched matrix-vector product ``(B, S, k) x (B, k) -> (B, S)``."""
+    return (a @ v.unsqueeze(-1)).squeeze(-1)
+
+
+def _absmax(iv: Interval) -> torch.Tensor:
+    return torch.maximum(iv[0].abs(), iv[1].abs())
+
+
+def _affine_ibp(op: Affine, lo, hi, r64: float) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    c, r = centre_radius(lo, hi)  # (B, k)
+    wa = op.weight.abs()
+    zc = c @ op.weight.T + op.bias  # (B, m)
+    zr = r @ wa.T
+    err = op.exec_error(_absmax((lo, hi)))
+    mag = (c.abs() + r) @ wa.T + op.bias.abs() + zc.abs() + zr + err
+    slack = err + r64 * mag
+    return down(zc - zr - slack), up(zc + zr + slack), err
+
+
+def _act_ibp(op: Elementwise, lo, hi) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    flo, fhi = op.act.ibp(lo, hi)
+    err = op.act.exec_error(_absmax((flo, fhi)), _absmax((lo, hi)), op.unit)
+    exact = err == 0  # no execution error: the activation's own image is already outward
+    return (
+        torch.where(exact, flo, down(flo - err)),
+        torch.where(exact, fhi, up(fhi + err)),
+        err,
+    )
+
+
+def _backward(ops: list[Op], bounds, errs, spec: torch.Tensor, r64: float) -> torch.Tensor:
+    """CROWN lower bound ``(B, S)`` of ``spec @ output`` with ``spec`` ``(B, S, m)``.
+
+    ``bounds[i]`` bounds the input of ``ops[i]``; ``errs[i]`` is that step's execution error.
+    """
+    a = spec
+    batch, rows = spec.shape[:2]
+    const = spec.new_zeros(batch, rows)
+    slack = spec.new_zeros(batch, rows)
+    mag = spec.new_zeros(batch, rows)
+    for i in reversed(range(len(ops))):
+        op, iv = ops[i], bounds[i]
+        a_abs = a.abs()
+        slack = slack + _mv(a_abs, errs[i])
+        if isinstance(op, Affine):
+            mag = mag + _mv(a_abs, _absmax(iv) @ op.weight.abs().T + op.bias.abs())
+            const = const + a @ op.bias
+            a = a @ op.weight  # (B, S, k)
+        else:
+            sl, bl, su, bu = op.act.lines(*iv)  # (B, h) each
+            ap, an = a.clamp(min=0), a.clamp(max=0)
+            const = const + _mv(ap, bl) + _mv(an, bu)
+            size = torch.maximum(sl.abs(), su.abs()) * _absmax(iv) + torch.maximum(
+                bl.abs(), bu.abs()
+            )
+            mag = mag + _mv(a_abs, size)
+            a = ap * sl.unsqueeze(1) + an * su.unsqueeze(1)
+    c, r = centre_radius(*bounds[0])
+    a_abs = a.abs()
+    value = _mv(a, c) - _mv(a_abs, r) + const
+    mag = mag + _mv(a_abs, c.abs() + r) + const.abs() + slack
+    lower = down(value - slack - r64 * mag)
+    return torch.nan_to_num(lower, nan=-torch.inf)
+
+
+def _r64(ops: list[Op]) -> float:
+    width = max(max(op.weight.shape) for op in ops if isinstance(op, Affine))
+    return rel64(width, len(ops))
+
+
+def forward_bounds(ops: list[Op], lo, hi, relaxation: Relaxation) -> tuple[list[Interval], list]:
+    """Intervals of the input of every step and of the output, and each step's execution error.
+
+    Returns ``(bounds, errs)`` with ``len(bounds) == len(ops) + 1``.
+    """
+    r64 = _r64(ops)
+    bounds: list[Interval] = [(lo, hi)]
+    errs: list[torch.Tensor] = []
+    for i, op in enumerate(ops):
+        lo, hi = bounds[i]
+        if isinstance(op, Affine):
+            nlo, nhi, err = _affine_ibp(op, lo, hi, r64)
+            followed = i + 1 < len(ops) and isinstance(ops[i + 1], Elementwise)
+            if relaxation is Relaxation.CROWN and i > 0 and followed:
+                crown = _backward(ops[: i + 1], bounds, [*errs, err], _pm_eye(nlo), r64)
+                m = nlo.shape[1]
+                nlo, nhi = torch.maximum(nlo, crown[:, :m]), torch.minimum(nhi, -crown[:, m:])
+        else:
+            nlo, nhi, err = _act_ibp(op, lo, hi)
+        errs.append(err)
+        bounds.append((nlo, nhi))
+    return bounds, errs
+
+
+def _pm_eye(like: torch.Tensor) -> torch.Tensor:
+    """``(B, 2m, m)``: the specification ``[I; -I]`` for both bounds of ``m`` values."""
+    batch, m = like.shape
+    eye = torch.eye(m, dtype=like.dtype)
+    return torch.cat([eye, -eye]).expand(batch, 2 * m, m)
+
+
+def spec_lower_bounds(
+    ops: list[Op], lo: torch.Tensor, hi: torch.Tensor, spec: torch.Tensor, relaxation: Relaxation
+) -> torch.Tensor:
+    """Sound lower bounds ``(B, S)`` of ``spec @ output`` over the boxes ``[lo, hi]`` ``(B, k)``.
+
+    ``spec`` is ``(B, S, m)``. With IBP the output interval is combined row by row
+    (``C+ lo + C- hi``); with CROWN the backward pass starts from ``spec`` itself, which is far
+    tighter for differences of outputs than subtracting their separate bounds.
+    """
+    bounds, errs = forward_bounds(ops, lo, hi, relaxation)
+    r64 = _r64(ops)
+    olo, ohi = bounds[-1]
+    value = _mv(spec.clamp(min=0), olo) + _mv(spec.clamp(max=0), ohi)
+    mag = _mv(spec.abs(), _absmax((olo, ohi)))
+    interval = torch.nan_to_num(down(value - r64 * mag), nan=-torch.inf)
+    if relaxation is Relaxation.IBP:
+        return interval
+    # CROWN is not tighter than the interval on every row (a chord can be loose), and both are
+    # sound, so the larger of the two lower bounds is.
+    return torch.maximum(_backward(ops, bounds, errs, spec, r64), interval)
+
+
+def output_interval(ops: list[Op], lo, hi, relaxation: Relaxation) -> Interval:
+    """Sound ``(lo, hi)`` ``(B, m)`` of the outputs over the boxes."""
+    bounds, errs = forward_bounds(ops, lo, hi, relaxation)
+    olo, ohi = bounds[-1]
+    if relaxation is Relaxation.CROWN:
+        crown = _backward(ops, bounds, errs, _pm_eye(olo), _r64(ops))
+        m = olo.shape[1]
+        olo, ohi = torch.maximum(olo, crown[:, :m]), torch.minimum(ohi, -crown[:, m:])
+    return olo, ohi
