@@ -55,7 +55,7 @@ class Relaxation(str, Enum):
 
 def _mv(a: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
     """Batched matrix-vector product ``(B, S, k) x (B, k) -> (B, S)``."""
-    return (a @ v.unsqueeze(-1)).squeeze(-1)
+    return (a * v.unsqueeze(1)).sum(-1)
 
 
 def _absmax(iv: Interval) -> torch.Tensor:
@@ -92,29 +92,29 @@ def _backward(ops: list[Op], bounds, errs, spec: torch.Tensor, r64: float) -> to
     a = spec
     batch, rows = spec.shape[:2]
     const = spec.new_zeros(batch, rows)
+    # The allowance for execution error and for our own rounding: each step adds |A| times its
+    # execution error plus r64 times the step's magnitude (its products on absolute values).
     slack = spec.new_zeros(batch, rows)
-    mag = spec.new_zeros(batch, rows)
     for i in reversed(range(len(ops))):
         op, iv = ops[i], bounds[i]
         a_abs = a.abs()
-        slack = slack + _mv(a_abs, errs[i])
         if isinstance(op, Affine):
-            mag = mag + _mv(a_abs, _absmax(iv) @ op.weight.abs().T + op.bias.abs())
+            size = _absmax(iv) @ op.weight.abs().T + op.bias.abs()  # (B, m)
+            slack = slack + _mv(a_abs, errs[i] + r64 * (size + errs[i]))
             const = const + a @ op.bias
             a = a @ op.weight  # (B, S, k)
         else:
-            sl, bl, su, bu = op.act.lines(*iv)  # (B, h) each
+            sl, bl, su, bu = (t.unsqueeze(1) for t in op.act.lines(*iv))  # (B, 1, h) each
             ap, an = a.clamp(min=0), a.clamp(max=0)
-            const = const + _mv(ap, bl) + _mv(an, bu)
-            size = torch.maximum(sl.abs(), su.abs()) * _absmax(iv) + torch.maximum(
-                bl.abs(), bu.abs()
-            )
-            mag = mag + _mv(a_abs, size)
-            a = ap * sl.unsqueeze(1) + an * su.unsqueeze(1)
+            const = const + (ap * bl + an * bu).sum(-1)
+            size = torch.maximum(sl.abs(), su.abs()) * _absmax(iv).unsqueeze(1)
+            size = size + torch.maximum(bl.abs(), bu.abs())  # (B, 1, h)
+            slack = slack + (a_abs * (errs[i].unsqueeze(1) * (1 + r64) + r64 * size)).sum(-1)
+            a = ap * sl + an * su
     c, r = centre_radius(*bounds[0])
     a_abs = a.abs()
     value = _mv(a, c) - _mv(a_abs, r) + const
-    mag = mag + _mv(a_abs, c.abs() + r) + const.abs() + slack
+    mag = _mv(a_abs, c.abs() + r) + const.abs() + slack
     lower = down(value - slack - r64 * mag)
     return torch.nan_to_num(lower, nan=-torch.inf)
 
