@@ -3,7 +3,9 @@
 The relaxations (:class:`Relaxation`: IBP and CROWN) live in :mod:`.propagate`, the activations'
 lines in :mod:`.activations`, the float error model in :mod:`.rounding`, and the first-layer
 folding over boxes of cells in :mod:`.cells`. Every bound is computed in float64, rounded
-outward, and contains the outputs as the policy executes them in float32.
+outward, and contains the outputs as the policy executes them in float32. The boxes are of inputs
+*as the network receives them*: a caller holding float64 states must widen a box to the float32
+numbers around it (:meth:`Box.float32_hull`) before bounding a float32 network over it.
 
 >>> import numpy as np, torch
 >>> from torch import nn
@@ -38,6 +40,7 @@ from sarob_audit.errors import StateError
 __all__ = [
     "LAYERS",
     "Box",
+    "NetworkBounds",
     "CellBox",
     "PolicyBounds",
     "Relaxation",
@@ -74,28 +77,63 @@ class Box:
         object.__setattr__(self, "lower", lo)
         object.__setattr__(self, "upper", hi)
 
+    def float32_hull(self) -> Box:
+        """The smallest box of float32 corners containing this one.
+
+        A float32 network sees ``float32(x)``, which may lie one float32 step outside a box of
+        float64 numbers; every such rounding lands inside the hull.
+        """
+        lo32, hi32 = self.lower.astype(np.float32), self.upper.astype(np.float32)
+        lo32 = np.where(lo32 > self.lower, np.nextafter(lo32, np.float32(-np.inf)), lo32)
+        hi32 = np.where(hi32 < self.upper, np.nextafter(hi32, np.float32(np.inf)), hi32)
+        return Box(lo32.astype(np.float64), hi32.astype(np.float64))
+
     def tensors(self) -> tuple[torch.Tensor, torch.Tensor]:
         return torch.as_tensor(self.lower), torch.as_tensor(self.upper)
+
+
+class NetworkBounds:
+    """A network lowered once (weights in float64) to bound many batches of input boxes.
+
+    Raises :class:`~sarob_audit.errors.BoundsError` for a network the bounds do not support.
+    """
+
+    def __init__(self, net: nn.Module) -> None:
+        self.ops = network_ops(net)
+        self.n_outputs = [op for op in self.ops if isinstance(op, Affine)][-1].weight.shape[0]
+
+    def output_bounds(self, box: Box, relaxation: Relaxation = Relaxation.CROWN):
+        """Sound ``(lo, hi)`` ``(B, m)`` of the outputs for every input in each box."""
+        lo, hi = output_interval(self.ops, *box.tensors(), relaxation)
+        return lo.numpy(), hi.numpy()
+
+    def margin_bounds(self, box: Box, actions, relaxation: Relaxation = Relaxation.CROWN):
+        """Lower bounds ``(B, m)`` of ``out_a - out_j`` over each box (``+inf`` at ``j = a``)."""
+        acts = torch.as_tensor(np.asarray(actions, dtype=np.int64)).reshape(-1)
+        spec = margin_spec(acts, self.n_outputs)
+        lows = spec_lower_bounds(self.ops, *box.tensors(), spec, relaxation).numpy()
+        lows[np.arange(len(lows)), acts.numpy()] = np.inf
+        return lows
+
+    def action_bounds(self, box: Box, spec: ActionSpec, relaxation=Relaxation.CROWN):
+        """Sound ``(lo, hi)`` ``(B, m)`` of the executed continuous actions over each box."""
+        lo, hi = output_interval(self.ops, *box.tensors(), relaxation)
+        alo, ahi = squash_bounds(spec, lo, hi)
+        return alo.numpy(), ahi.numpy()
 
 
 def output_bounds(
     net: nn.Module, box: Box, relaxation: Relaxation = Relaxation.CROWN
 ) -> tuple[np.ndarray, np.ndarray]:
     """Sound ``(lo, hi)`` ``(B, m)`` of ``net(x)`` for every ``x`` in each box."""
-    lo, hi = output_interval(network_ops(net), *box.tensors(), relaxation)
-    return lo.numpy(), hi.numpy()
+    return NetworkBounds(net).output_bounds(box, relaxation)
 
 
 def margin_bounds(
     net: nn.Module, box: Box, actions, relaxation: Relaxation = Relaxation.CROWN
 ) -> np.ndarray:
     """Lower bounds ``(B, m)`` of ``out_a - out_j`` over each box (``+inf`` in column ``a``)."""
-    ops = network_ops(net)
-    acts = torch.as_tensor(np.asarray(actions, dtype=np.int64)).reshape(-1)
-    m = [op for op in ops if isinstance(op, Affine)][-1].weight.shape[0]
-    lows = spec_lower_bounds(ops, *box.tensors(), margin_spec(acts, m), relaxation).numpy()
-    lows[np.arange(len(lows)), acts.numpy()] = np.inf
-    return lows
+    return NetworkBounds(net).margin_bounds(box, actions, relaxation)
 
 
 def margin_lower_bound(
@@ -114,6 +152,4 @@ def action_bounds(
     net: nn.Module, box: Box, spec: ActionSpec, relaxation: Relaxation = Relaxation.CROWN
 ) -> tuple[np.ndarray, np.ndarray]:
     """Sound ``(lo, hi)`` ``(B, m)`` of the executed continuous actions over each box."""
-    lo, hi = output_interval(network_ops(net), *box.tensors(), relaxation)
-    alo, ahi = squash_bounds(spec, lo, hi)
-    return alo.numpy(), ahi.numpy()
+    return NetworkBounds(net).action_bounds(box, spec, relaxation)

@@ -53,11 +53,6 @@ class Relaxation(str, Enum):
     """Linear backward relaxation (CROWN): tighter, a few times slower."""
 
 
-def _mv(a: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
-    """Batched matrix-vector product ``(B, S, k) x (B, k) -> (B, S)``."""
-    return (a * v.unsqueeze(1)).sum(-1)
-
-
 def _absmax(iv: Interval) -> torch.Tensor:
     return torch.maximum(iv[0].abs(), iv[1].abs())
 
@@ -84,33 +79,65 @@ def _act_ibp(op: Elementwise, lo, hi) -> tuple[torch.Tensor, torch.Tensor, torch
     )
 
 
-def _backward(ops: list[Op], bounds, errs, spec: torch.Tensor, r64: float) -> torch.Tensor:
-    """CROWN lower bound ``(B, S)`` of ``spec @ output`` with ``spec`` ``(B, S, m)``.
+def _mv(a: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+    """``|A|``-style products ``(B, k) -> (B, S)`` for a shared ``(S, k)`` or batched ``A``."""
+    if a.dim() == 2:
+        return v @ a.T
+    return (a * v.unsqueeze(1)).sum(-1)
 
-    ``bounds[i]`` bounds the input of ``ops[i]``; ``errs[i]`` is that step's execution error.
+
+def _backward(ops: list[Op], bounds, errs, spec: torch.Tensor, r64: float) -> torch.Tensor:
+    """CROWN lower bound ``(B, S)`` of ``spec @ output``.
+
+    ``spec`` is ``(S, m)``, shared by every box, or ``(B, S, m)``. ``bounds[i]`` bounds the
+    input of ``ops[i]``; ``errs[i]`` is that step's execution error. While the coefficients are
+    still shared (before the first activation), they stay ``(S, k)``; right after it they are
+    kept factored as ``A+ diag(sl) + A- diag(su)`` and multiplied into the next weight matrix
+    directly, so the ``(B, S, k)`` tensor of the widest layer is never formed.
     """
+    batch = bounds[0][0].shape[0]
+    rows = spec.shape[-2]
     a = spec
-    batch, rows = spec.shape[:2]
+    factored = None  # (A+, A-, sl, su) of a shared A+ / A- and per-box slopes
     const = spec.new_zeros(batch, rows)
     # The allowance for execution error and for our own rounding: each step adds |A| times its
     # execution error plus r64 times the step's magnitude (its products on absolute values).
     slack = spec.new_zeros(batch, rows)
     for i in reversed(range(len(ops))):
         op, iv = ops[i], bounds[i]
-        a_abs = a.abs()
         if isinstance(op, Affine):
             size = _absmax(iv) @ op.weight.abs().T + op.bias.abs()  # (B, m)
-            slack = slack + _mv(a_abs, errs[i] + r64 * (size + errs[i]))
-            const = const + a @ op.bias
-            a = a @ op.weight  # (B, S, k)
+            vec = errs[i] + r64 * (size + errs[i])
+            if factored is not None:
+                ap, an, sl, su = factored  # (S, m) shared, (B, m) per box
+                slack = slack + (vec * sl.abs()) @ ap.T - (vec * su.abs()) @ an.T
+                const = const + (op.bias * sl) @ ap.T + (op.bias * su) @ an.T
+                w = op.weight
+                a = ap @ (sl.unsqueeze(-1) * w) + an @ (su.unsqueeze(-1) * w)  # (B, S, k)
+                factored = None
+            else:
+                slack = slack + _mv(a.abs(), vec)
+                const = const + a @ op.bias
+                a = a @ op.weight  # (S, k) or (B, S, k)
         else:
-            sl, bl, su, bu = (t.unsqueeze(1) for t in op.act.lines(*iv))  # (B, 1, h) each
+            if factored is not None:  # two activations in a row: form A
+                ap, an, sl, su = factored
+                a, factored = ap * sl.unsqueeze(1) + an * su.unsqueeze(1), None
+            sl, bl, su, bu = op.act.lines(*iv)  # (B, h) each
+            size = torch.maximum(sl.abs(), su.abs()) * _absmax(iv)
+            size = size + torch.maximum(bl.abs(), bu.abs())  # (B, h)
+            vec = errs[i] * (1 + r64) + r64 * size
+            slack = slack + _mv(a.abs(), vec)
             ap, an = a.clamp(min=0), a.clamp(max=0)
-            const = const + (ap * bl + an * bu).sum(-1)
-            size = torch.maximum(sl.abs(), su.abs()) * _absmax(iv).unsqueeze(1)
-            size = size + torch.maximum(bl.abs(), bu.abs())  # (B, 1, h)
-            slack = slack + (a_abs * (errs[i].unsqueeze(1) * (1 + r64) + r64 * size)).sum(-1)
-            a = ap * sl + an * su
+            if a.dim() == 2:
+                const = const + bl @ ap.T + bu @ an.T
+                factored = (ap, an, sl, su)
+            else:
+                const = const + (ap * bl.unsqueeze(1) + an * bu.unsqueeze(1)).sum(-1)
+                a = ap * sl.unsqueeze(1) + an * su.unsqueeze(1)
+    if factored is not None:
+        ap, an, sl, su = factored
+        a = ap * sl.unsqueeze(1) + an * su.unsqueeze(1)
     c, r = centre_radius(*bounds[0])
     a_abs = a.abs()
     value = _mv(a, c) - _mv(a_abs, r) + const
@@ -149,10 +176,10 @@ def forward_bounds(ops: list[Op], lo, hi, relaxation: Relaxation) -> tuple[list[
 
 
 def _pm_eye(like: torch.Tensor) -> torch.Tensor:
-    """``(B, 2m, m)``: the specification ``[I; -I]`` for both bounds of ``m`` values."""
-    batch, m = like.shape
+    """``(2m, m)``: the specification ``[I; -I]`` for both bounds of ``m`` values."""
+    m = like.shape[1]
     eye = torch.eye(m, dtype=like.dtype)
-    return torch.cat([eye, -eye]).expand(batch, 2 * m, m)
+    return torch.cat([eye, -eye])
 
 
 def spec_lower_bounds(

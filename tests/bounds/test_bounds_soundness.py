@@ -145,3 +145,20 @@ def test_crown_is_tighter_than_ibp_on_average():
     box = random_boxes(rng, 4)
     widths = {r: np.subtract(*output_bounds(net, box, r)[::-1]) for r in Relaxation}
     assert np.median(widths[Relaxation.CROWN]) <= np.median(widths[Relaxation.IBP])
+
+
+def test_float32_hull_holds_the_rounded_states():
+    """Float64 states cast to float32 stay in the hull, and its bounds hold their outputs."""
+    rng = np.random.default_rng(9)
+    centre = rng.normal(0, 1, (BOXES, 3))
+    box = Box(centre - 0.01, centre + 0.01)
+    hull = box.float32_hull()
+    assert (hull.lower <= box.lower).all() and (hull.upper >= box.upper).all()
+    x64 = box.lower[:, None] + rng.uniform(size=(BOXES, PER_BOX, 3)) * 0.02
+    x64[:, :2] = np.stack([box.lower, box.upper], axis=1)
+    x32 = x64.astype(np.float32)
+    assert (x32 >= hull.lower[:, None]).all() and (x32 <= hull.upper[:, None]).all()
+    net = random_net(rng, nn.Tanh, 3, 2)
+    lo, hi = output_bounds(net, hull, Relaxation.CROWN)
+    y = executed(net, x32)
+    assert (y >= lo[:, None]).all() and (y <= hi[:, None]).all()
