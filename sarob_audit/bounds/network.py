@@ -1,7 +1,8 @@
 """A torch network as the chain of affine maps and activations that the bounds propagate.
 
 :func:`network_ops` lowers an ``nn.Sequential`` (what :func:`~sarob_audit.core.policy.build_network`
-builds; nested ``Sequential`` are flattened) into a list of :class:`Affine` and
+builds; nested ``Sequential`` are flattened; the boxes are ``(B, n)`` vectors, on which ``Flatten``
+is the identity) into a list of :class:`Affine` and
 :class:`Elementwise` steps, with weights cast to float64. Each layer type has one entry in
 ``LAYERS``, a function from the module to its steps, so another layer (a ``Conv2d`` lowered to
 the affine map of its unfolded matrix, say) is one more entry.
@@ -70,7 +71,10 @@ class Elementwise:
 
 Op = Affine | Elementwise
 
-SUPPORTED = "Linear, ReLU, LeakyReLU (slope in [0, 1]), ELU (alpha in (0, 1]), Tanh, Sigmoid, SiLU, GELU, Identity"
+SUPPORTED = (
+    "Linear, ReLU, LeakyReLU (slope in [0, 1]), ELU (alpha in (0, 1]), Tanh, Sigmoid, SiLU, "
+    "GELU, Identity, Flatten"
+)
 
 
 def _unsupported(module: nn.Module, why: str = "") -> BoundsError:
@@ -114,6 +118,12 @@ def _elu(m: nn.ELU) -> list[Op]:
     return [Elementwise(ELU(float(m.alpha)), 0.0)]
 
 
+def _flatten(m: nn.Flatten) -> list[Op]:
+    if (m.start_dim, m.end_dim) != (1, -1):
+        raise _unsupported(m, "only Flatten(1, -1), the identity on (B, n) vectors")
+    return []
+
+
 def _gelu(m: nn.GELU) -> list[Op]:
     if m.approximate != "none":
         raise _unsupported(m, "only the exact erf form")
@@ -131,6 +141,7 @@ LAYERS: dict[type[nn.Module], Callable[[nn.Module], list[Op]]] = {
     nn.SiLU: _elementwise(Swish("silu", name="SiLU", exec_pre=0.0)),
     nn.GELU: _gelu,
     nn.Identity: lambda m: [],
+    nn.Flatten: _flatten,
 }
 
 

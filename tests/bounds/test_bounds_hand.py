@@ -96,7 +96,7 @@ def test_unsupported_layer_message_is_pinned():
     assert str(info.value) == (
         "bounds do not support layer Softplus(beta=1.0, threshold=20.0): supported are Linear, "
         "ReLU, LeakyReLU (slope in [0, 1]), ELU (alpha in (0, 1]), Tanh, Sigmoid, SiLU, GELU, "
-        "Identity; --strategy global still works where the grid can be swept"
+        "Identity, Flatten; --strategy global still works where the grid can be swept"
     )
     assert isinstance(info.value, ConfigError)
 
@@ -108,6 +108,7 @@ def test_unsupported_layer_message_is_pinned():
         (nn.ELU(2.0), "alpha outside (0, 1]"),
         (nn.GELU(approximate="tanh"), "only the exact erf form"),
         (nn.Conv2d(1, 1, 3), ""),
+        (nn.Flatten(0), "only Flatten(1, -1)"),
     ],
 )
 def test_unsupported_variants_name_the_layer(layer, why):
@@ -115,6 +116,17 @@ def test_unsupported_variants_name_the_layer(layer, why):
         check_supported(nn.Sequential(nn.Linear(2, 2), layer))
     assert type(layer).__name__ in str(info.value) and why in str(info.value)
     assert "\n" not in str(info.value)
+
+
+def test_flatten_and_nested_sequentials_are_lowered():
+    """An SB3-style stack: Flatten, then a nested Sequential of Linear and Tanh."""
+    torch.manual_seed(0)
+    net = nn.Sequential(nn.Flatten(), nn.Sequential(nn.Linear(3, 8), nn.Tanh()), nn.Linear(8, 2))
+    x = torch.randn(50, 3)
+    lo, hi = output_bounds(net, Box(x.double().numpy(), x.double().numpy()), Relaxation.CROWN)
+    with torch.no_grad():
+        y = net(x).double().numpy()
+    assert (lo <= y).all() and (y <= hi).all()
 
 
 def test_a_network_must_start_with_linear():
