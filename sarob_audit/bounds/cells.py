@@ -29,7 +29,12 @@ import numpy as np
 import torch
 
 from sarob_audit.bounds.network import Affine, Op, network_ops
-from sarob_audit.bounds.propagate import Relaxation, output_interval, spec_lower_bounds
+from sarob_audit.bounds.propagate import (
+    Relaxation,
+    output_interval,
+    spec_bounds_and_slopes,
+    spec_lower_bounds,
+)
 from sarob_audit.bounds.specs import margin_spec, proves_argmax, proves_same_action, squash_bounds
 from sarob_audit.core.grid import Grid
 from sarob_audit.core.policy import AbstractPolicy
@@ -106,6 +111,17 @@ def fold_first_layer(ops: list[Op], n: int) -> list[Op]:
     return [folded, *ops[1:]]
 
 
+@dataclass(frozen=True)
+class Proof:
+    """What bounding a batch of boxes of cells established."""
+
+    proved: np.ndarray
+    """``(B,)`` every cell of the box provably has the reference action."""
+    cost: np.ndarray
+    """``(B, n)`` per dimension, how much its width loosens the bounds of the rows not yet
+    proved (CROWN: ``sum_rows |A_i| width_i``; IBP: the width): the dimension to split."""
+
+
 class PolicyBounds:
     """A policy's network lowered and folded once, to bound many boxes of cells.
 
@@ -128,7 +144,7 @@ class PolicyBounds:
 
     def margin_bounds(self, lo_idx, hi_idx, actions, relaxation=Relaxation.CROWN) -> np.ndarray:
         """Lower bounds ``(B, m)`` of ``out_a - out_j`` over each box (``+inf`` at ``j = a``)."""
-        acts = torch.as_tensor(np.asarray(actions, dtype=np.int64))
+        acts = torch.as_tensor(np.array(actions, dtype=np.int64))
         m = self.policy.action.size
         lows = spec_lower_bounds(
             self.ops, *self._box(lo_idx, hi_idx), margin_spec(acts, m), relaxation
@@ -142,13 +158,35 @@ class PolicyBounds:
         ``reference`` is ``(B,)`` discrete actions or ``(B, m)`` continuous ones; continuous
         actions count as the same within the policy's ``tau``.
         """
+        return self.proof(lo_idx, hi_idx, reference, relaxation).proved
+
+    def proof(self, lo_idx, hi_idx, reference, relaxation=Relaxation.CROWN) -> Proof:
+        """Which boxes are proved, and per dimension how much its width costs the proof."""
         spec = self.policy.action
+        y_lo, y_hi = self._box(lo_idx, hi_idx)
+        n = self.grid.n
         if spec.is_discrete:
-            margins = self.margin_bounds(lo_idx, hi_idx, reference, relaxation)
-            return proves_argmax(margins, reference)
-        lo, hi = output_interval(self.ops, *self._box(lo_idx, hi_idx), relaxation)
-        alo, ahi = squash_bounds(spec, lo, hi)
-        return proves_same_action(alo.numpy(), ahi.numpy(), reference, spec.tau)
+            acts = torch.as_tensor(np.array(reference, dtype=np.int64))
+            rows = margin_spec(acts, spec.size)
+            lows, a = spec_bounds_and_slopes(self.ops, y_lo, y_hi, rows, relaxation)
+            lows = lows.numpy()
+            lows[np.arange(len(lows)), acts.numpy()] = np.inf
+            proved = proves_argmax(lows, acts.numpy())
+            failing = torch.as_tensor(~np.isinf(lows) & (lows <= 0))  # (B, S) rows still open
+        else:
+            rows = torch.cat([torch.eye(spec.size), -torch.eye(spec.size)]).to(torch.float64)
+            rows = rows.expand(len(y_lo), *rows.shape)
+            lows, a = spec_bounds_and_slopes(self.ops, y_lo, y_hi, rows, relaxation)
+            m = spec.size
+            alo, ahi = squash_bounds(spec, lows[:, :m], -lows[:, m:])
+            proved = proves_same_action(alo.numpy(), ahi.numpy(), reference, spec.tau)
+            failing = torch.ones(lows.shape, dtype=torch.bool)
+        width = (y_hi - y_lo)[:, :n]  # (B, n) widths of the free lower features
+        if a is None:
+            cost = width
+        else:
+            cost = ((a[:, :, :n].abs() * width.unsqueeze(1)) * failing.unsqueeze(-1)).sum(1)
+        return Proof(proved, cost.numpy())
 
 
 def policy_box_bounds(policy: AbstractPolicy, lo_idx, hi_idx, relaxation=Relaxation.CROWN):

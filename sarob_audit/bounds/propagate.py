@@ -86,8 +86,8 @@ def _mv(a: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
     return (a * v.unsqueeze(1)).sum(-1)
 
 
-def _backward(ops: list[Op], bounds, errs, spec: torch.Tensor, r64: float) -> torch.Tensor:
-    """CROWN lower bound ``(B, S)`` of ``spec @ output``.
+def _backward(ops: list[Op], bounds, errs, spec: torch.Tensor, r64: float):
+    """CROWN lower bound ``(B, S)`` of ``spec @ output``, and its input coefficients ``A``.
 
     ``spec`` is ``(S, m)``, shared by every box, or ``(B, S, m)``. ``bounds[i]`` bounds the
     input of ``ops[i]``; ``errs[i]`` is that step's execution error. While the coefficients are
@@ -143,7 +143,7 @@ def _backward(ops: list[Op], bounds, errs, spec: torch.Tensor, r64: float) -> to
     value = _mv(a, c) - _mv(a_abs, r) + const
     mag = _mv(a_abs, c.abs() + r) + const.abs() + slack
     lower = down(value - slack - r64 * mag)
-    return torch.nan_to_num(lower, nan=-torch.inf)
+    return torch.nan_to_num(lower, nan=-torch.inf), a
 
 
 def _r64(ops: list[Op]) -> float:
@@ -165,7 +165,7 @@ def forward_bounds(ops: list[Op], lo, hi, relaxation: Relaxation) -> tuple[list[
             nlo, nhi, err = _affine_ibp(op, lo, hi, r64)
             followed = i + 1 < len(ops) and isinstance(ops[i + 1], Elementwise)
             if relaxation is Relaxation.CROWN and i > 0 and followed:
-                crown = _backward(ops[: i + 1], bounds, [*errs, err], _pm_eye(nlo), r64)
+                crown, _ = _backward(ops[: i + 1], bounds, [*errs, err], _pm_eye(nlo), r64)
                 m = nlo.shape[1]
                 nlo, nhi = torch.maximum(nlo, crown[:, :m]), torch.minimum(nhi, -crown[:, m:])
         else:
@@ -191,6 +191,15 @@ def spec_lower_bounds(
     (``C+ lo + C- hi``); with CROWN the backward pass starts from ``spec`` itself, which is far
     tighter for differences of outputs than subtracting their separate bounds.
     """
+    return spec_bounds_and_slopes(ops, lo, hi, spec, relaxation)[0]
+
+
+def spec_bounds_and_slopes(
+    ops: list[Op], lo: torch.Tensor, hi: torch.Tensor, spec: torch.Tensor, relaxation: Relaxation
+) -> tuple[torch.Tensor, torch.Tensor | None]:
+    """:func:`spec_lower_bounds` and, for CROWN, the coefficients ``A`` ``(B, S, k)`` of its
+    linear lower bound ``A x + c`` (``None`` for IBP): ``|A| (hi - lo) / 2`` says how much each
+    input's width costs each row, which is what a branch and bound should split."""
     bounds, errs = forward_bounds(ops, lo, hi, relaxation)
     r64 = _r64(ops)
     olo, ohi = bounds[-1]
@@ -198,10 +207,11 @@ def spec_lower_bounds(
     mag = _mv(spec.abs(), _absmax((olo, ohi)))
     interval = torch.nan_to_num(down(value - r64 * mag), nan=-torch.inf)
     if relaxation is Relaxation.IBP:
-        return interval
+        return interval, None
     # CROWN is not tighter than the interval on every row (a chord can be loose), and both are
     # sound, so the larger of the two lower bounds is.
-    return torch.maximum(_backward(ops, bounds, errs, spec, r64), interval)
+    crown, a = _backward(ops, bounds, errs, spec, r64)
+    return torch.maximum(crown, interval), a.expand(lo.shape[0], *a.shape[-2:])
 
 
 def output_interval(ops: list[Op], lo, hi, relaxation: Relaxation) -> Interval:
@@ -209,7 +219,7 @@ def output_interval(ops: list[Op], lo, hi, relaxation: Relaxation) -> Interval:
     bounds, errs = forward_bounds(ops, lo, hi, relaxation)
     olo, ohi = bounds[-1]
     if relaxation is Relaxation.CROWN:
-        crown = _backward(ops, bounds, errs, _pm_eye(olo), _r64(ops))
+        crown, _ = _backward(ops, bounds, errs, _pm_eye(olo), _r64(ops))
         m = olo.shape[1]
         olo, ohi = torch.maximum(olo, crown[:, :m]), torch.minimum(ohi, -crown[:, m:])
     return olo, ohi
