@@ -120,8 +120,15 @@ def linf_certificate(grid: Grid, w, b, state) -> float:
     return float("inf")
 
 
-@pytest.mark.parametrize("n", [11, 27])
-@pytest.mark.parametrize("hidden", [False, True])
+@pytest.mark.parametrize(
+    ("n", "hidden"),
+    [
+        (11, False),
+        (11, True),
+        pytest.param(27, False, marks=pytest.mark.slow),
+        pytest.param(27, True, marks=pytest.mark.slow),
+    ],
+)
 def test_exact_in_high_dimensions_for_a_linear_score(n, hidden):
     rng = np.random.default_rng(n)
     grid = Grid([-1.0] * n, [1.0] * n, 0.125)  # 16 cells a dimension, dyadic edges
@@ -138,7 +145,7 @@ def test_exact_in_high_dimensions_for_a_linear_score(n, hidden):
     assert (policy.cell_actions(out.cell) != actions).all()
 
 
-@pytest.mark.parametrize("n", [11, 27])
+@pytest.mark.parametrize("n", [11, pytest.param(27, marks=pytest.mark.slow)])
 def test_exact_in_high_dimensions_when_one_coordinate_decides(n):
     """Action 0 iff the lower bound of coordinate 3 is >= 0.25: the certificate is the distance
     to that threshold along coordinate 3 (or to the cell below it), whatever the rest."""
