@@ -120,6 +120,10 @@ class Proof:
     cost: np.ndarray
     """``(B, n)`` per dimension, how much its width loosens the bounds of the rows not yet
     proved (CROWN: ``sum_rows |A_i| width_i``; IBP: the width): the dimension to split."""
+    upper_corner: np.ndarray | None
+    """``(B, n)`` discrete actions with CROWN: where the linear lower bound of the weakest margin
+    is smallest, per dimension whether at the box's upper index (its slope is negative) or its
+    lower one: the box's corner most likely to take another action. ``None`` otherwise."""
 
 
 class PolicyBounds:
@@ -173,6 +177,7 @@ class PolicyBounds:
             lows[np.arange(len(lows)), acts.numpy()] = np.inf
             proved = proves_argmax(lows, acts.numpy())
             failing = torch.as_tensor(~np.isinf(lows) & (lows <= 0))  # (B, S) rows still open
+            worst = lows.argmin(axis=1)
         else:
             rows = torch.cat([torch.eye(spec.size), -torch.eye(spec.size)]).to(torch.float64)
             rows = rows.expand(len(y_lo), *rows.shape)
@@ -181,12 +186,15 @@ class PolicyBounds:
             alo, ahi = squash_bounds(spec, lows[:, :m], -lows[:, m:])
             proved = proves_same_action(alo.numpy(), ahi.numpy(), reference, spec.tau)
             failing = torch.ones(lows.shape, dtype=torch.bool)
+            worst = None
         width = (y_hi - y_lo)[:, :n]  # (B, n) widths of the free lower features
         if a is None:
-            cost = width
-        else:
-            cost = ((a[:, :, :n].abs() * width.unsqueeze(1)) * failing.unsqueeze(-1)).sum(1)
-        return Proof(proved, cost.numpy())
+            return Proof(proved, width.numpy(), None)
+        cost = ((a[:, :, :n].abs() * width.unsqueeze(1)) * failing.unsqueeze(-1)).sum(1)
+        if worst is None:
+            return Proof(proved, cost.numpy(), None)
+        slope = a[torch.arange(len(a)), torch.as_tensor(worst), :n]  # (B, n) of the worst row
+        return Proof(proved, cost.numpy(), (slope < 0).numpy())
 
 
 def policy_box_bounds(policy: AbstractPolicy, lo_idx, hi_idx, relaxation=Relaxation.CROWN):

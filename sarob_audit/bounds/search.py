@@ -319,7 +319,10 @@ class _StateSearch:
         """Probe each box's nearest cell, discharge the boxes the bounds prove, split the rest.
 
         The probe finds a candidate early (the nearest cell of a box is the first candidate the
-        box could give), which keeps later rounds to the boxes that can still matter. A box is
+        box could give), which keeps later rounds to the boxes that can still matter; a box the
+        bounds do not prove is probed again at the corner where
+        the linear lower bound of its weakest margin is smallest, the likeliest place of a
+        differing cell, so that a witness, hence a finite upper bound, turns up. A box is
         bounded whole, since one that reaches past the target radius may still be proved at
         once. If it is not, it is split across the dimension whose width costs its bounds most:
         at the edges of the ball where the box reaches past them in that dimension (up to three
@@ -335,6 +338,9 @@ class _StateSearch:
         lo, hi, cut_lo, cut_hi = lo[open_], hi[open_], cut_lo[open_], cut_hi[open_]
         if not len(lo):
             return
+        if proof.upper_corner is not None:  # a second probe, where the bound is weakest
+            corner = np.where(proof.upper_corner[open_], hi, lo)
+            self.enumerate(corner, corner, cell_actions)
         cost = np.where(hi > lo, proof.cost[open_], -1.0)  # one index cannot be split
         dim = cost.argmax(axis=1)
         rows = np.arange(len(lo))
