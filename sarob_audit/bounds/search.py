@@ -8,16 +8,20 @@ from ``s_i`` to the ``j``-th interval of dimension ``i`` (smallest at the state'
     LB(box) = || (D_i[clamp(k_i, lo_i, hi_i)])_i ||_p
 
 which is the distance of the box's own cell nearest to ``s`` (computed with the same floats, in
-the same dimension order, as a cell's distance everywhere else). The search keeps a queue of
-boxes ordered by ``LB``, starting from the whole grid, and takes them in rounds:
+the same dimension order, as a cell's distance everywhere else). Each state's search first
+evaluates the nearest ``seed_cells`` cells in order of distance (the local strategy's outward
+search): if a differing cell is among them, that is the exact answer. Otherwise every cell nearer
+than the radius it reached is known, and the branch and bound keeps a queue of boxes ordered by
+``LB``, starting from the whole grid (boxes wholly inside that radius are dropped), and takes
+them in rounds:
 
 * a box of at most ``leaf_cells`` cells is enumerated: its cells are evaluated exactly and each
   differing one is a candidate;
 * a larger box whose bounds (:class:`~sarob_audit.bounds.cells.PolicyBounds`) prove that every
   cell has action ``a`` (within ``tau``) is discharged whole;
-* any other box is split in two at the middle of the dimension whose width costs its bounds
-  most (CROWN: the sum over the rows not yet proved of ``|A_i| width_i``, with ``A`` the
-  coefficients of the linear lower bound; IBP: the widest dimension).
+* any other box is split across the dimension whose width costs its bounds most (CROWN: the
+  sum over the rows not yet proved of ``|A_i| width_i``, with ``A`` the coefficients of the
+  linear lower bound; IBP: the widest dimension), in the middle or at the ball's edges (below).
 
 The rounds work inside a target radius ``r`` that grows by a quarter (or to the nearest box
 left) whenever every box within it is resolved. The *ball's edges* in dimension ``i`` are the
@@ -36,8 +40,10 @@ cell in it (each part is monotone in every index), so once the smallest key left
 best candidate's triple, that candidate is the exact nearest differing cell, and the same cell
 as the table search's: every cell closer, or as close and earlier in the order, has been proved
 or evaluated. The nearest cell of every bounded box is evaluated too (a probe), which finds a
-candidate early and keeps later rounds to the boxes that can still matter. When a budget (cells evaluated, boxes bounded, seconds) runs out first, the result is
-a certified interval: ``radius = min(smallest LB left, best distance)`` is sound (every cell
+candidate early and keeps later rounds to the boxes that can still matter.
+
+When a budget (cells evaluated, boxes bounded, seconds) runs out first, the result is a
+certified interval: ``radius = min(smallest LB left, best distance)`` is sound (every cell
 closer has action ``a``), ``upper`` is the best candidate's distance (``inf`` if none) and
 ``exact`` is false.
 
