@@ -10,7 +10,7 @@ The issue's reference figure for auto_LiRPA's CROWN on this kind of CPU and netw
 about 4 ms per box at batch 1 and 0.26 ms at batch 256; it is quoted, not measured here (the
 library cannot be installed beside this torch).
 
-Then the branch and bound (:func:`~sarob_audit.bounds.search.box_search`) beside today's local
+Then the branch and bound (:func:`~sarob_audit.certify.box_search.box_search`) beside today's local
 strategy on the same states of the 11-D grid of ``bench_certify.py`` (16 cells a dimension,
 MLP 64x64, first layer x1 and x10), l_inf: the share of exact certificates, states per second,
 and for the branch and bound the median width of the certified interval where it is not exact.
@@ -35,9 +35,10 @@ from torch import nn
 
 from sarob_audit import AbstractPolicy, Grid
 from sarob_audit.bounds import Box, NetworkBounds, PolicyBounds, Relaxation
-from sarob_audit.bounds.search import box_search
 from sarob_audit.certify import certify
+from sarob_audit.certify.box_search import box_search
 from sarob_audit.certify.search import axis_distances
+from sarob_audit.certify.strategy import CertifyOptions, Strategy
 from sarob_audit.core.checkpoint import load
 from sarob_audit.core.threat import ThreatModel
 from sarob_audit.models import bundled_models
@@ -76,7 +77,9 @@ def bench_search(n_states: int) -> None:
         with torch.no_grad():
             policy.net[0].weight.mul_(scale)
         t0 = CLOCK()
-        local = certify(policy, states, "inf", strategy="local")
+        local = certify(
+            policy, states, ThreatModel.build(grid, "inf"), CertifyOptions(Strategy.LOCAL)
+        )
         t_local = CLOCK() - t0
         t0 = CLOCK()
         bnb = box_search(policy, states, ThreatModel.build(grid, "inf"))
@@ -130,7 +133,9 @@ def bench_tightness(n_states: int) -> None:
         policy = load(path)
         grid = policy.grid
         states = rng.uniform(grid.low_array, grid.high_array, (n_states, grid.n))
-        exact = certify(policy, states, "inf", strategy="global").radius
+        exact = certify(
+            policy, states, ThreatModel.for_policy(policy), CertifyOptions(Strategy.GLOBAL)
+        ).radius
         finite = np.isfinite(exact) & (exact > 0)
         ratios = {
             r: np.median(one_shot_radius(policy, states[finite], r) / exact[finite])

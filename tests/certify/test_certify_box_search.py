@@ -12,8 +12,9 @@ from torch import nn
 from fakes import random_policy
 from sarob_audit import AbstractPolicy, ActionSpec, Grid
 from sarob_audit.bounds import Relaxation
-from sarob_audit.bounds.search import SearchBudget, SearchOptions, box_search
 from sarob_audit.certify import certify
+from sarob_audit.certify.box_search import SearchBudget, SearchOptions, box_search
+from sarob_audit.certify.strategy import CertifyOptions, Strategy
 from sarob_audit.core.threat import ThreatModel
 from sarob_audit.errors import BoundsError, ConfigError
 
@@ -22,7 +23,8 @@ PURE = SearchOptions(seed_cells=0)  # no outward enumeration first: the boxes do
 
 
 def global_certificates(policy, states, norm="inf", weights=None):
-    return certify(policy, states, norm=norm, weights=weights, strategy="global")
+    threat = ThreatModel.build(policy.grid, norm, weights, policy.action.tau)
+    return certify(policy, states, threat, CertifyOptions(Strategy.GLOBAL))
 
 
 def assert_same_as_global(policy, states, norm, weights, options):
