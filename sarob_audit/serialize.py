@@ -21,7 +21,7 @@ import tempfile
 import types
 import typing
 from collections.abc import Iterator
-from dataclasses import asdict, is_dataclass
+from dataclasses import is_dataclass
 from importlib import metadata
 from pathlib import Path
 from typing import Any, Union
@@ -44,7 +44,8 @@ def to_jsonable(obj):
     if isinstance(obj, Path):
         return str(obj)
     if is_dataclass(obj) and not isinstance(obj, type):
-        return to_jsonable(asdict(obj))
+        own = getattr(obj, "to_document", None)
+        return to_jsonable(own()) if own else encode(obj)
     if isinstance(obj, (np.bool_, bool)):
         return bool(obj)
     if isinstance(obj, (np.integer, int)):
@@ -57,6 +58,20 @@ def to_jsonable(obj):
             return "inf" if x > 0 else "-inf"
         return x
     return obj
+
+
+def encode(record) -> dict:
+    """A dataclass as a JSON object, one key per field in declaration order (read back by
+    :func:`decode`); a nested record with its own ``to_document`` is written by it.
+
+    >>> @dataclasses.dataclass
+    ... class Row:
+    ...     state: np.ndarray
+    ...     radius: float
+    >>> encode(Row(np.array([0.5, 1.0]), float("inf")))
+    {'state': [0.5, 1.0], 'radius': 'inf'}
+    """
+    return {f.name: to_jsonable(getattr(record, f.name)) for f in dataclasses.fields(record)}
 
 
 def from_json_number(value) -> float:

@@ -17,7 +17,7 @@ import numpy as np
 
 from sarob_audit.attacks.kinds import AttackKind
 from sarob_audit.core.threat import ThreatModel
-from sarob_audit.serialize import decode_document, from_json_number
+from sarob_audit.serialize import decode, decode_document, encode
 
 SCHEMA = "sarob-audit/attack"
 SCHEMA_VERSION = 1
@@ -29,10 +29,6 @@ BPDA_NOTE = (
 
 STD_NOTE = "population standard deviation over episodes (ddof=0)"
 RULE = "an action change needs ||delta|| >= the state's exact certificate"
-
-
-def _optional(value) -> float | None:
-    return None if value is None else from_json_number(value)
 
 
 def numeric_settings(settings: dict) -> dict[str, float]:
@@ -57,23 +53,6 @@ class Violation:
     radius: float
     """The state's certificate ``eps_bar(state)``."""
 
-    def to_document(self) -> dict:
-        return {
-            "state": self.state,
-            "perturbed": self.perturbed,
-            "size": self.size,
-            "radius": self.radius,
-        }
-
-    @classmethod
-    def from_document(cls, d: dict) -> Violation:
-        return cls(
-            np.array([from_json_number(v) for v in d["state"]]),
-            np.array([from_json_number(v) for v in d["perturbed"]]),
-            from_json_number(d["size"]),
-            from_json_number(d["radius"]),
-        )
-
 
 @dataclass(frozen=True)
 class RowCheck:
@@ -95,24 +74,7 @@ class RowCheck:
         return self.violations == 0
 
     def to_document(self) -> dict:
-        return {
-            "ok": self.violations == 0,
-            "steps": self.steps,
-            "checked": self.checked,
-            "violations": self.violations,
-            "min_margin": self.min_margin,
-            "examples": [v.to_document() for v in self.examples],
-        }
-
-    @classmethod
-    def from_document(cls, d: dict) -> RowCheck:
-        return cls(
-            steps=int(d.get("steps", 0)),
-            checked=int(d.get("checked", 0)),
-            violations=int(d.get("violations", 0)),
-            min_margin=from_json_number(d.get("min_margin", "inf")),
-            examples=tuple(Violation.from_document(v) for v in d.get("examples") or ()),
-        )
+        return {"ok": self.ok, **encode(self)}
 
 
 @dataclass(frozen=True)
@@ -165,57 +127,6 @@ class AttackRowRecord:
     @property
     def violations(self) -> int:
         return self.consistency.violations if self.consistency else 0
-
-    def to_document(self) -> dict:
-        return {
-            "label": self.label,
-            "attack": self.attack,
-            "budget": self.budget,
-            "settings": self.settings,
-            "mean": self.mean,
-            "std": self.std,
-            "min": self.min,
-            "max": self.max,
-            "returns": list(self.returns),
-            "lengths": list(self.lengths),
-            "steps": self.steps,
-            "action_change_rate": self.action_change_rate,
-            "mean_perturbation": self.mean_perturbation,
-            "max_perturbation": self.max_perturbation,
-            "bpda": self.bpda,
-            "exact_fraction": self.exact_fraction,
-            "capped_episodes": self.capped_episodes,
-            "consistency": self.consistency.to_document() if self.consistency else None,
-            "rng_seed": list(self.rng_seed),
-        }
-
-    @classmethod
-    def from_document(cls, r: dict) -> AttackRowRecord:
-        cons = r.get("consistency")
-        attack = str(r["attack"])
-        if attack != "clean":
-            AttackKind(attack)  # an unknown kind is a ValueError: a malformed document
-        return cls(
-            label=str(r["label"]),
-            attack=attack,
-            budget=from_json_number(r.get("budget", 0.0)),
-            settings=dict(r.get("settings") or {}),
-            mean=from_json_number(r["mean"]),
-            std=from_json_number(r["std"]),
-            min=from_json_number(r["min"]),
-            max=from_json_number(r.get("max", r["mean"])),
-            returns=tuple(from_json_number(v) for v in r["returns"]),
-            lengths=tuple(int(v) for v in r.get("lengths", ())),
-            steps=int(r.get("steps", 0)),
-            action_change_rate=_optional(r.get("action_change_rate")),
-            mean_perturbation=_optional(r.get("mean_perturbation")),
-            max_perturbation=_optional(r.get("max_perturbation")),
-            bpda=bool(r.get("bpda", False)),
-            exact_fraction=_optional(r.get("exact_fraction")),
-            capped_episodes=int(r.get("capped_episodes", 0)),
-            consistency=None if cons is None else RowCheck.from_document(cons),
-            rng_seed=tuple(int(v) for v in r.get("rng_seed", ())),
-        )
 
 
 @dataclass(frozen=True)
@@ -284,9 +195,9 @@ class AttackRecord:
             "seed": self.seed,
             "seeds": list(self.seeds),
             "std": STD_NOTE,
-            "clean": self.clean.to_document(),
-            "results": [r.to_document() for r in self.results],
-            "baselines": [r.to_document() for r in self.baselines],
+            "clean": encode(self.clean),
+            "results": [encode(r) for r in self.results],
+            "baselines": [encode(r) for r in self.baselines],
             "consistency": {
                 "ok": self.violations == 0,
                 "checked_steps": self.checked_steps,
@@ -317,9 +228,9 @@ class AttackRecord:
     @classmethod
     def _decode(cls, doc: dict) -> AttackRecord:
         tm = doc.get("threat_model") or {}
-        rows = [AttackRowRecord.from_document(r) for r in doc["results"]]
-        baselines = [AttackRowRecord.from_document(r) for r in doc.get("baselines", ())]
-        clean = AttackRowRecord.from_document(doc["clean"])
+        rows = _rows(doc["results"], "attack.results")
+        baselines = _rows(doc.get("baselines", []), "attack.baselines")
+        (clean,) = _rows([doc["clean"]], "attack.clean")
         cons = doc.get("consistency") or {}
         violations = cons.get("violations")
         if violations is None:
@@ -333,8 +244,8 @@ class AttackRecord:
             seed=int(doc["seed"]),
             seeds=tuple(int(s) for s in doc.get("seeds", ())),
             clean=clean,
-            results=tuple(rows),
-            baselines=tuple(baselines),
+            results=rows,
+            baselines=baselines,
             checked_steps=None if checked is None else int(checked),
             violations=int(violations),
             certificate_strategy=str(cons.get("certificate_strategy", "global")),
@@ -345,3 +256,11 @@ class AttackRecord:
             timing=doc.get("timing") or {},
             suite=doc.get("suite"),
         )
+
+
+def _rows(values, where: str) -> tuple[AttackRowRecord, ...]:
+    rows = decode(tuple[AttackRowRecord, ...], values, where)
+    for r in rows:
+        if r.attack != "clean":
+            AttackKind(r.attack)  # an unknown kind is a ValueError: a malformed document
+    return rows
