@@ -9,7 +9,7 @@ document), and :class:`Maps`. The module imports no torch, so renderers can use 
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -148,8 +148,8 @@ class AuditResult:
             "schema_version": SCHEMA_VERSION,
             "certify": self.certification.to_document(),
             "attack": None if self.attacks is None else self.attacks.to_document(),
-            "maps": None if self.maps is None else to_jsonable(asdict(self.maps)),
-            "notes": [to_jsonable(asdict(n)) for n in self.notes],
+            "maps": to_jsonable(self.maps),
+            "notes": to_jsonable(self.notes),
             "file_sha256": self.file_sha256,
             "timing": dict(self.timing),
         }

@@ -48,10 +48,10 @@ from __future__ import annotations
 
 from typing import Any
 
-import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from sarob_audit.envs.control import ControlEnv
 from sarob_audit.errors import ConfigError
 
 #: Registered gymnasium id of this environment.
@@ -148,7 +148,7 @@ def step_reward(state: np.ndarray, u: float) -> float:
     return -min(abs(d_rel - d_goal) / DEVIATION_SCALE, 1.0) - EFFORT_WEIGHT * u * u
 
 
-class AccEnv(gym.Env[np.ndarray, np.ndarray]):
+class AccEnv(ControlEnv):
     """Adaptive cruise control with a braking lead car (rules in the module docstring).
 
     Observation: ``Box([10, 0, -25], [50, 150, 25], float64)``, ``(v_ego, D_rel, v_rel)``.
@@ -160,42 +160,22 @@ class AccEnv(gym.Env[np.ndarray, np.ndarray]):
         substeps: Euler sub-steps per 0.1 s control period.
     """
 
-    metadata = {"render_modes": []}
+    name = "ACC"
+    state_text = "six finite numbers (x_lead, v_lead, g_lead, x_ego, v_ego, g_ego)"
+    init_low, init_high = INIT_LOW, INIT_HIGH
 
     def __init__(self, render_mode: str | None = None, substeps: int = SUBSTEPS) -> None:
-        if render_mode is not None:
-            raise ConfigError(f"ACC has no render modes, got render_mode={render_mode!r}: omit it")
+        box = spaces.Box(np.array(OBS_LOW), np.array(OBS_HIGH), shape=(3,), dtype=np.float64)
+        super().__init__(render_mode, box)
         if not isinstance(substeps, int) or substeps < 1:
             raise ConfigError(f"ACC substeps must be a positive integer, got {substeps!r}")
         self.substeps = substeps
-        self.observation_space = spaces.Box(
-            np.array(OBS_LOW), np.array(OBS_HIGH), shape=(3,), dtype=np.float64
-        )
-        self.action_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
-        self._state: np.ndarray | None = None
-
-    @property
-    def state(self) -> np.ndarray:
-        """A copy of the 6-D state ``(x_lead, v_lead, g_lead, x_ego, v_ego, g_ego)``."""
-        if self._state is None:
-            raise ConfigError("ACC has no state yet: call reset() first")
-        return self._state.copy()
 
     def _observation(self) -> np.ndarray:
         return np.clip(observe(self._state), OBS_LOW, OBS_HIGH)
 
-    def reset(
-        self, *, seed: int | None = None, options: dict[str, Any] | None = None
-    ) -> tuple[np.ndarray, dict[str, Any]]:
-        super().reset(seed=seed)
-        if options and "state" in options:
-            self._state = _given_state(options["state"])
-        else:
-            self._state = self.np_random.uniform(INIT_LOW, INIT_HIGH).astype(np.float64)
-        return self._observation(), {}
-
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        u = _control_of(action)
+        u = self.control_of(action)
         self._state = acc_step(self.state, A_MAX * u, substeps=self.substeps)
         unsafe = is_unsafe(self._state)
         reward = UNSAFE_REWARD if unsafe else step_reward(self._state, u)
@@ -203,20 +183,3 @@ class AccEnv(gym.Env[np.ndarray, np.ndarray]):
         info = {"unsafe": unsafe, "safety_margin": d_rel - safe_distance(v_e)}
         # Truncation at the horizon is the registered TimeLimit's job.
         return self._observation(), reward, unsafe, False, info
-
-
-def _control_of(action: Any) -> float:
-    a = np.asarray(action, dtype=np.float64).reshape(-1)
-    if a.size != 1 or not np.isfinite(a[0]):
-        raise ConfigError(f"ACC expects one finite action value in [-1, 1], got {action!r}")
-    return float(np.clip(a[0], -1.0, 1.0))
-
-
-def _given_state(value: Any) -> np.ndarray:
-    s = np.asarray(value, dtype=np.float64).reshape(-1)
-    if s.size != 6 or not np.all(np.isfinite(s)):
-        raise ConfigError(
-            "ACC reset state must be six finite numbers "
-            f"(x_lead, v_lead, g_lead, x_ego, v_ego, g_ego), got {value!r}"
-        )
-    return s.copy()

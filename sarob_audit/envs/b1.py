@@ -40,11 +40,10 @@ from __future__ import annotations
 
 from typing import Any
 
-import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from sarob_audit.errors import ConfigError
+from sarob_audit.envs.control import ControlEnv
 
 #: Registered gymnasium id of this environment.
 ENV_ID = "sarob_audit/B1-v0"
@@ -97,19 +96,7 @@ def in_goal(state: np.ndarray) -> bool:
     return bool(np.all(s >= GOAL_LOW) and np.all(s <= GOAL_HIGH))
 
 
-def control_of(action: Any) -> float:
-    """The control ``u = clip(a, -1, 1)`` of a one-element action.
-
-    Raises:
-        ConfigError: If the action is not one finite number.
-    """
-    a = np.asarray(action, dtype=np.float64).reshape(-1)
-    if a.size != 1 or not np.isfinite(a[0]):
-        raise ConfigError(f"B1 expects one finite action value in [-1, 1], got {action!r}")
-    return float(np.clip(a[0], -1.0, 1.0))
-
-
-class B1Env(gym.Env[np.ndarray, np.ndarray]):
+class B1Env(ControlEnv):
     """B1 oscillator, variant ``euler-0.2s-u1`` (see the module docstring for the rules).
 
     Observation: ``Box(-2, 2, (2,), float64)``, the state ``(x1, x2)`` clipped.
@@ -117,37 +104,20 @@ class B1Env(gym.Env[np.ndarray, np.ndarray]):
     ``reset(options={"state": [x1, x2]})`` starts from a given state instead of sampling.
     """
 
-    metadata = {"render_modes": []}
+    name = "B1"
+    state_text = "two finite numbers (x1, x2)"
+    init_low, init_high = INIT_LOW, INIT_HIGH
+    reset_info = {"variant": VARIANT}
 
     def __init__(self, render_mode: str | None = None) -> None:
-        if render_mode is not None:
-            raise ConfigError(f"B1 has no render modes, got render_mode={render_mode!r}: omit it")
-        self.observation_space = spaces.Box(-OBS_LIMIT, OBS_LIMIT, shape=(2,), dtype=np.float64)
-        self.action_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
-        self._state: np.ndarray | None = None
-
-    @property
-    def state(self) -> np.ndarray:
-        """A copy of the true (unclipped) state ``(x1, x2)``."""
-        if self._state is None:
-            raise ConfigError("B1 has no state yet: call reset() first")
-        return self._state.copy()
+        box = spaces.Box(-OBS_LIMIT, OBS_LIMIT, shape=(2,), dtype=np.float64)
+        super().__init__(render_mode, box)
 
     def _observation(self) -> np.ndarray:
         return np.clip(self._state, -OBS_LIMIT, OBS_LIMIT)
 
-    def reset(
-        self, *, seed: int | None = None, options: dict[str, Any] | None = None
-    ) -> tuple[np.ndarray, dict[str, Any]]:
-        super().reset(seed=seed)
-        if options and "state" in options:
-            self._state = _given_state(options["state"])
-        else:
-            self._state = self.np_random.uniform(INIT_LOW, INIT_HIGH).astype(np.float64)
-        return self._observation(), {"variant": VARIANT}
-
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        u = control_of(action)
+        u = self.control_of(action)
         self._state = b1_step(self.state, u)
         unsafe = is_unsafe(self._state)
         goal = in_goal(self._state)
@@ -155,10 +125,3 @@ class B1Env(gym.Env[np.ndarray, np.ndarray]):
         info = {"variant": VARIANT, "unsafe": unsafe, "goal": goal}
         # Truncation at the horizon is the registered TimeLimit's job.
         return self._observation(), reward, unsafe or goal, False, info
-
-
-def _given_state(value: Any) -> np.ndarray:
-    s = np.asarray(value, dtype=np.float64).reshape(-1)
-    if s.size != 2 or not np.all(np.isfinite(s)):
-        raise ConfigError(f"B1 reset state must be two finite numbers (x1, x2), got {value!r}")
-    return s.copy()

@@ -93,41 +93,23 @@ def model_card(card: dict, *, checkpoint: str, command: str, file_sha: str | Non
 
 
 # ---------------------------------------------------------------- certification
+def _copy(section, record, **others):
+    """A ``section`` whose fields are ``record``'s attributes of the same names, except ``others``."""
+    names = [f.name for f in dataclasses.fields(section) if f.name not in others]
+    return section(**{name: getattr(record, name) for name in names}, **others)
+
+
 def certification(rec: CertifyRecord) -> Certification:
     """The certification section: the certify record's numbers, unchanged."""
-    return Certification(
-        strategy=rec.strategy,
-        exact=rec.exact,
-        not_exact=rec.not_exact,
-        states=rec.states,
-        min=rec.min,
-        median=rec.median,
-        mean=rec.mean,
-        certified=rec.certified,
-        radii=rec.radius,
-        smallest=rec.smallest,
-    )
+    return _copy(Certification, rec, radii=rec.radius)
 
 
 # ---------------------------------------------------------------------- attacks
 def _attack_row(r: AttackRowRecord) -> AttackRow:
     clean = r.attack == "clean"
     key = None if clean else AttackKind(r.attack).budget_key
-    return AttackRow(
-        attack=r.attack,
-        label=r.label,
-        params=r.numeric_settings,
-        budget_name=key,
-        budget=None if clean else r.budget,
-        mean=r.mean,
-        std=r.std,
-        min=r.min,
-        returns=r.returns,
-        action_change_rate=r.action_change_rate,
-        mean_perturbation=r.mean_perturbation,
-        bpda=r.bpda,
-        violations=r.violations,
-    )
+    budget = None if clean else r.budget
+    return _copy(AttackRow, r, params=r.numeric_settings, budget_name=key, budget=budget)
 
 
 def attacks(rec: AttackRecord) -> Attacks:

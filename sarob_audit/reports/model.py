@@ -18,7 +18,6 @@ document apart from that field.
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
@@ -35,7 +34,7 @@ from sarob_audit.audit.results import (  # noqa: F401
     Region,
 )
 from sarob_audit.certify.document import Action, CertifiedAt, CertifiedState  # noqa: F401
-from sarob_audit.serialize import check_schema, decode, to_jsonable
+from sarob_audit.serialize import check_schema, decode, encode
 
 if TYPE_CHECKING:
     from sarob_audit.core.threat import ThreatModel
@@ -322,8 +321,7 @@ class AuditReport:
 
     def to_document(self) -> dict:
         """The JSON-ready document (``results.json``); infinities as ``"inf"``."""
-        body = to_jsonable(dataclasses.asdict(self))
-        return {"schema": SCHEMA, "schema_version": SCHEMA_VERSION, **body}
+        return {"schema": SCHEMA, "schema_version": SCHEMA_VERSION, **encode(self)}
 
     @classmethod
     def from_document(cls, data) -> AuditReport:
