@@ -76,11 +76,7 @@ def encode(record) -> dict:
 
 def from_json_number(value) -> float:
     """Inverse of :func:`to_jsonable` for one number (``"inf"`` -> inf, ``None`` -> NaN)."""
-    if value is None:
-        return float("nan")
-    if isinstance(value, str):
-        return float(value)
-    return float(value)
+    return float("nan") if value is None else float(value)
 
 
 def check_schema(doc, schema: str, version: int, what: str, fix: str) -> dict:
@@ -197,6 +193,14 @@ def _all_ints(value) -> bool:
     return isinstance(value, int) and not isinstance(value, bool)
 
 
+#: Scalar types: how to recognise a JSON value of each, and its name in errors.
+_SCALARS = {
+    bool: (lambda v: isinstance(v, bool), "true or false"),
+    int: (lambda v: isinstance(v, int) and not isinstance(v, bool), "an integer"),
+    str: (lambda v: isinstance(v, str), "text"),
+}
+
+
 def decode(tp, value, where: str):
     """Build a value of type ``tp`` (a frozen dataclass tree) from JSON data.
 
@@ -205,44 +209,11 @@ def decode(tp, value, where: str):
     """
     origin = typing.get_origin(tp)
     if origin in (Union, types.UnionType):
-        args = typing.get_args(tp)
-        if value is None and type(None) in args:
-            return None
-        options = [a for a in args if a is not type(None)]
-        if len(options) == 1:
-            return decode(options[0], value, where)
-        # Action: an int, or a list of floats.
-        want = tuple if isinstance(value, list) else int
-        for a in options:
-            if (typing.get_origin(a) or a) is want:
-                return decode(a, value, where)
-        raise ConfigError(f"results field {where} has an unexpected value {value!r}")
+        return _decode_union(typing.get_args(tp), value, where)
     if dataclasses.is_dataclass(tp):
-        if not isinstance(value, dict):
-            raise ConfigError(
-                f"results field {where} should be an object, got {type(value).__name__}"
-            )
-        hints = typing.get_type_hints(tp)
-        kwargs = {}
-        for f in dataclasses.fields(tp):
-            if f.name not in value:
-                if (
-                    f.default is not dataclasses.MISSING
-                    or f.default_factory is not dataclasses.MISSING
-                ):
-                    continue
-                raise ConfigError(f"results field {where}.{f.name} is missing")
-            kwargs[f.name] = decode(hints[f.name], value[f.name], f"{where}.{f.name}")
-        return tp(**kwargs)
+        return _decode_record(tp, value, where)
     if origin is tuple:
-        if not isinstance(value, list):
-            raise ConfigError(f"results field {where} should be a list, got {value!r}")
-        args = typing.get_args(tp)
-        if len(args) == 2 and args[1] is Ellipsis:
-            return tuple(decode(args[0], v, f"{where}[{i}]") for i, v in enumerate(value))
-        if len(args) != len(value):
-            raise ConfigError(f"results field {where} should have {len(args)} entries")
-        return tuple(decode(a, v, f"{where}[{i}]") for i, (a, v) in enumerate(zip(args, value)))
+        return _decode_tuple(typing.get_args(tp), value, where)
     if origin is dict or tp is dict:
         if not isinstance(value, dict):
             raise ConfigError(f"results field {where} should be an object")
@@ -258,18 +229,48 @@ def decode(tp, value, where: str):
         return _array(value, where)
     if tp is float:
         return _float(value, where)
-    if tp is bool:
-        if not isinstance(value, bool):
-            raise ConfigError(f"results field {where} should be true or false, got {value!r}")
-        return value
-    if tp is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(f"results field {where} should be an integer, got {value!r}")
-        return value
-    if tp is str:
-        if not isinstance(value, str):
-            raise ConfigError(f"results field {where} should be text, got {value!r}")
+    if tp in _SCALARS:
+        ok, what = _SCALARS[tp]
+        if not ok(value):
+            raise ConfigError(f"results field {where} should be {what}, got {value!r}")
         return value
     if tp is Any:
         return value
     raise TypeError(f"cannot decode type {tp!r}")  # a programming error, not a user error
+
+
+def _decode_union(args, value, where: str):
+    if value is None and type(None) in args:
+        return None
+    options = [a for a in args if a is not type(None)]
+    if len(options) == 1:
+        return decode(options[0], value, where)
+    # Action: an int, or a list of floats.
+    want = tuple if isinstance(value, list) else int
+    for a in options:
+        if (typing.get_origin(a) or a) is want:
+            return decode(a, value, where)
+    raise ConfigError(f"results field {where} has an unexpected value {value!r}")
+
+
+def _decode_record(tp, value, where: str):
+    if not isinstance(value, dict):
+        raise ConfigError(f"results field {where} should be an object, got {type(value).__name__}")
+    hints = typing.get_type_hints(tp)
+    kwargs = {}
+    for f in dataclasses.fields(tp):
+        if f.name in value:
+            kwargs[f.name] = decode(hints[f.name], value[f.name], f"{where}.{f.name}")
+        elif f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
+            raise ConfigError(f"results field {where}.{f.name} is missing")
+    return tp(**kwargs)
+
+
+def _decode_tuple(args, value, where: str) -> tuple:
+    if not isinstance(value, list):
+        raise ConfigError(f"results field {where} should be a list, got {value!r}")
+    if len(args) == 2 and args[1] is Ellipsis:
+        return tuple(decode(args[0], v, f"{where}[{i}]") for i, v in enumerate(value))
+    if len(args) != len(value):
+        raise ConfigError(f"results field {where} should have {len(args)} entries")
+    return tuple(decode(a, v, f"{where}[{i}]") for i, (a, v) in enumerate(zip(args, value)))
