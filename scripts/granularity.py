@@ -27,22 +27,17 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
-import torch
+from table1 import attack, cert, env_arg, median_certificates, ms, row, run_script, status_log
 
-from sarob_audit.attacks import AttackKind, AttackReport, Suite, load_suite, run_attacks
-from sarob_audit.certify.certificate import action_table, certify
+from sarob_audit.attacks import AttackKind, AttackReport, Suite, load_suite
 from sarob_audit.certify.norms import Norm
 from sarob_audit.certify.sweep import sweep
 from sarob_audit.core.checkpoint import load, save
 from sarob_audit.core.grid import Grid
-from sarob_audit.core.policy import AbstractPolicy
 from sarob_audit.core.threat import ThreatModel
-from sarob_audit.envs.defaults import default_grid, make_env
-from sarob_audit.envs.rollout import collect_states
-from sarob_audit.errors import SarobError, UsageError
+from sarob_audit.envs.defaults import default_grid
 from sarob_audit.models import DEFAULT_MODEL, bundled_models
 from sarob_audit.progress import Progress, cli_progress
-from sarob_audit.serialize import write_atomic
 from sarob_audit.train.algorithms import Algorithm, TrainRequest, build_config, run
 from sarob_audit.train.robust import RobustConfig
 
@@ -111,12 +106,6 @@ class GranularityTable:
     """Wall time of the whole run."""
 
 
-def _env_arg(max_steps: int | None):
-    if max_steps is None:
-        return ENV_ID
-    return lambda: make_env(ENV_ID, max_episode_steps=max_steps)
-
-
 def train_one(granularity, *, steps: int, seed: int, robust: RobustConfig, progress: Progress):
     """One DQN on the given grid with ``robust`` (the environment's tuned preset otherwise)."""
     request = TrainRequest(
@@ -124,27 +113,6 @@ def train_one(granularity, *, steps: int, seed: int, robust: RobustConfig, progr
     )
     config = build_config(request)
     return run(config, seed=seed, progress=progress)
-
-
-def visited_certificates(
-    policy: AbstractPolicy, episodes: int, seed: int, max_steps: int | None
-) -> tuple[float, float, int]:
-    """Median exact l_inf certificate over the clean episodes' states: state units and range."""
-    table = action_table(policy)  # one sweep for the episodes and both certificates
-    roll = collect_states(
-        policy, ENV_ID, episodes=episodes, seed=seed, max_steps=max_steps, table=table
-    )
-    state = float(
-        np.median(certify(policy, roll.states, ThreatModel.for_policy(policy), table=table).radius)
-    )
-    ranged = float(
-        np.median(
-            certify(
-                policy, roll.states, ThreatModel.for_policy(policy, Norm.INF, "range"), table=table
-            ).radius
-        )
-    )
-    return state, ranged, len(roll.states)
 
 
 def build_table(
@@ -207,17 +175,12 @@ def _model_name(grid: Grid, k: float) -> str:
 def evaluate(result, g, grid, k, suite, episodes, seed, max_steps, progress) -> GranularityRun:
     """The suite's attacks, the visited states' certificates and the actions the grid uses."""
     policy = result.policy
-    report = run_attacks(
-        policy,
-        suite.specs,
-        episodes=episodes,
-        seed=seed,
-        threat=ThreatModel.for_policy(policy, suite.norm or Norm.INF, suite.weights),
-        env=_env_arg(max_steps),
-        progress=progress,
-        strict=False,
+    env = env_arg(ENV_ID, max_steps)
+    report = attack(policy, suite.specs, suite, episodes, seed, env, progress)
+    threats = [ThreatModel.for_policy(policy), ThreatModel.for_policy(policy, Norm.INF, "range")]
+    (state, ranged), n = median_certificates(
+        policy, ENV_ID, threats, episodes=episodes, seed=seed, max_steps=max_steps
     )
-    state, ranged, n = visited_certificates(policy, episodes, seed, max_steps)
     used = len(np.unique(sweep(policy).actions))
     return GranularityRun(
         tuple(g), grid, k, used, report, state, ranged, n, result.seconds, result.final
@@ -225,18 +188,6 @@ def evaluate(result, g, grid, k, suite, episodes, seed, max_steps, progress) -> 
 
 
 # ------------------------------------------------------------------ Markdown
-def _ms(mean: float, std: float) -> str:
-    return f"{mean:.1f} ± {std:.1f}"
-
-
-def _num(x: float) -> str:
-    return "inf" if math.isinf(x) else f"{x:.4g}"
-
-
-def _row(cells) -> str:
-    return "| " + " | ".join(cells) + " |"
-
-
 def _g(g: tuple[float, ...]) -> str:
     return "(" + ", ".join(f"{x:g}" for x in g) + ")"
 
@@ -298,12 +249,12 @@ def _intro(t: GranularityTable) -> list[str]:
 def _returns(t: GranularityTable) -> list[str]:
     header = ["granularity (position, velocity)", "grid", "objective", "w/o perturbation"]
     header += [_column(s) for s in t.suite.specs]
-    lines = ["## Returns (mean ± std over episodes)", "", _row(header), _row(["---"] * len(header))]
+    lines = ["## Returns (mean ± std over episodes)", "", row(header), row(["---"] * len(header))]
     for r in t.runs:
         cells = [_g(r.granularity), f"{r.grid.shape[0]}x{r.grid.shape[1]}", _objective(r)]
-        cells.append(_ms(r.report.clean.mean, r.report.clean.std))
-        cells += [_ms(x.mean, x.std) for x in r.report.results]
-        lines.append(_row(cells))
+        cells.append(ms(r.report.clean.mean, r.report.clean.std))
+        cells += [ms(x.mean, x.std) for x in r.report.results]
+        lines.append(row(cells))
     return lines
 
 
@@ -328,18 +279,18 @@ def _certificates(t: GranularityTable) -> list[str]:
         "means no cell of the grid has another action: a policy that uses one action everywhere "
         "(see the actions column) is trivially robust and useless.",
         "",
-        _row(header),
-        _row(["---"] * len(header)),
+        row(header),
+        row(["---"] * len(header)),
     ]
     for r in t.runs:
         lines.append(
-            _row(
+            row(
                 [
                     _g(r.granularity),
                     f"{r.grid.n_cells:,}",
                     _objective(r),
-                    _num(r.median_certificate),
-                    _num(r.median_certificate_range),
+                    cert(r.median_certificate),
+                    cert(r.median_certificate_range),
                     str(r.states),
                     str(r.actions_used),
                     f"{r.train_seconds:.0f} s",
@@ -453,13 +404,9 @@ def main(argv: list[str] | None = None) -> int:
     """Train, evaluate and write the Markdown atomically; 0 on success, 1 on a consistency bug."""
     argv = list(sys.argv[1:] if argv is None else argv)
     args = _parser().parse_args(argv)
-    torch.set_num_threads(1)
-    try:
-        if args.episodes < 1:
-            raise UsageError(f"--episodes must be at least 1, got {args.episodes}")
-        if args.max_steps is not None and args.max_steps < 1:
-            raise UsageError(f"--max-steps must be at least 1, got {args.max_steps}")
-        table = build_table(
+
+    def build() -> GranularityTable:
+        return build_table(
             granularities=tuple(args.granularity or GRANULARITIES),
             steps=args.steps,
             seed=args.seed,
@@ -470,16 +417,13 @@ def main(argv: list[str] | None = None) -> int:
             save_dir=args.save_dir,
             command=shlex.join(["python", SCRIPT, *argv]),
             progress=cli_progress(args.quiet),
-            log=(lambda *_: None) if args.quiet else (lambda m: print(m, file=sys.stderr)),
+            log=status_log(args.quiet),
         )
-    except SarobError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return exc.exit_code
-    write_atomic(args.out, render_markdown(table))
-    if not args.quiet:
-        print(f"wrote {args.out}", file=sys.stderr)
-    bugs = sum(x.consistency.violations for r in table.runs for x in r.report.rows if x.consistency)
-    return 1 if bugs else 0
+
+    def bugs(t: GranularityTable) -> int:
+        return sum(x.consistency.violations for r in t.runs for x in r.report.rows if x.consistency)
+
+    return run_script(args, build, render_markdown, bugs)
 
 
 if __name__ == "__main__":

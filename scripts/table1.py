@@ -217,13 +217,15 @@ class ModelRun:
     """Wall time of this model's evaluation."""
 
 
-def _env_arg(env_id: str, max_steps: int | None):
+def env_arg(env_id: str, max_steps: int | None):
+    """The environment id, or a factory that caps its episodes at ``max_steps``."""
     if max_steps is None:
         return env_id
     return lambda: make_env(env_id, max_episode_steps=max_steps)
 
 
-def _attack(policy, specs, suite, episodes, seed, env, progress):
+def attack(policy, specs, suite, episodes, seed, env, progress):
+    """``specs`` on ``policy`` in the suite's threat model (violations reported, not raised)."""
     return run_attacks(
         policy,
         specs,
@@ -253,24 +255,30 @@ def run_model(
     """
     t0 = time.perf_counter()
     policy = load(path)
-    env = _env_arg(suite.env_id, max_steps)
+    env = env_arg(suite.env_id, max_steps)
     reports, not_applicable = [], {}
     try:
-        reports.append(_attack(policy, specs, suite, episodes, seed, env, progress))
+        reports.append(attack(policy, specs, suite, episodes, seed, env, progress))
     except ConsistencyError:
         raise
     except SarobError:
         for spec in specs:
             try:
-                reports.append(_attack(policy, [spec], suite, episodes, seed, env, progress))
+                reports.append(attack(policy, [spec], suite, episodes, seed, env, progress))
             except ConsistencyError:
                 raise
             except SarobError as exc:
                 not_applicable[spec.label] = str(exc)
     if not reports:
-        reports.append(_attack(policy, [], suite, episodes, seed, env, progress))
+        reports.append(attack(policy, [], suite, episodes, seed, env, progress))
     rows = {r.label: r for rep in reports for r in (*rep.results, *rep.baselines)}
-    median, median_threat, n_states = visited_certificates(policy, suite, episodes, seed, max_steps)
+    threats = [ThreatModel.for_policy(policy)]
+    if suite.weights is not None or Norm.parse(suite.norm or Norm.INF) is not Norm.INF:
+        threats.append(ThreatModel.for_policy(policy, suite.norm or Norm.INF, suite.weights))
+    medians, n_states = median_certificates(
+        policy, suite.env_id, threats, episodes=episodes, seed=seed, max_steps=max_steps
+    )
+    median, median_threat = medians[0], (medians[1] if len(medians) > 1 else None)
     return ModelRun(
         name=path.stem,
         sha256=policy_sha256(policy),
@@ -288,32 +296,17 @@ def run_model(
     )
 
 
-def visited_certificates(
-    policy: AbstractPolicy, suite: Suite, episodes: int, seed: int, max_steps: int | None
-) -> tuple[float, float | None, int]:
-    """Median exact certificate over the clean episodes' states: l_inf in state units, and in
-    the suite's threat model when that differs (e.g. Mountain Car's fraction-of-range units)."""
-    table = action_table(policy)  # one sweep for the episodes and the certificates
+def median_certificates(
+    policy: AbstractPolicy, env_id: str, threats, *, episodes: int, seed: int, max_steps
+) -> tuple[list[float], int]:
+    """Median exact certificate in each threat model over the states the clean episodes visit,
+    and the number of those states (one sweep serves the episodes and every certificate)."""
+    table = action_table(policy)
     roll = collect_states(
-        policy, suite.env_id, episodes=episodes, seed=seed, max_steps=max_steps, table=table
+        policy, env_id, episodes=episodes, seed=seed, max_steps=max_steps, table=table
     )
-    median = float(
-        np.median(certify(policy, roll.states, ThreatModel.for_policy(policy), table=table).radius)
-    )
-    threat = None
-    norm = Norm.parse(suite.norm or Norm.INF)
-    if suite.weights is not None or norm is not Norm.INF:
-        threat = float(
-            np.median(
-                certify(
-                    policy,
-                    roll.states,
-                    ThreatModel.for_policy(policy, norm, suite.weights),
-                    table=table,
-                ).radius
-            )
-        )
-    return median, threat, len(roll.states)
+    radii = [certify(policy, roll.states, t, table=table).radius for t in threats]
+    return [float(np.median(r)) for r in radii], len(roll.states)
 
 
 # ------------------------------------------------------------------ the whole table
@@ -438,11 +431,11 @@ def build_table(
 
 
 # ------------------------------------------------------------------ Markdown
-def _ms(mean: float, std: float) -> str:
+def ms(mean: float, std: float) -> str:
     return f"{mean:.1f} ± {std:.1f}"
 
 
-def _cert(x: float | None) -> str:
+def cert(x: float | None) -> str:
     if x is None:
         return "-"
     return "inf" if math.isinf(x) else f"{x:.4g}"
@@ -473,22 +466,22 @@ def _header(specs: tuple[AttackSpec, ...]) -> list[str]:
 
 
 def _our_cells(run: ModelRun, specs) -> list[str]:
-    cells = [_ms(run.clean.mean, run.clean.std)]
+    cells = [ms(run.clean.mean, run.clean.std)]
     for s in specs:
         if s.label in run.not_applicable:
             cells.append("n/a")
         else:
             r = run.rows[s.label]
-            cells.append(_ms(r.mean, r.std))
+            cells.append(ms(r.mean, r.std))
     return cells
 
 
 def _paper_cells(values, specs) -> list[str]:
     """The paper's row; attacks the suite adds after the paper's columns get "-" (not in it)."""
-    return [_ms(*v) for v in values] + ["-"] * (1 + len(specs) - len(values))
+    return [ms(*v) for v in values] + ["-"] * (1 + len(specs) - len(values))
 
 
-def _row(cells: list[str]) -> str:
+def row(cells: list[str]) -> str:
     return "| " + " | ".join(cells) + " |"
 
 
@@ -504,19 +497,19 @@ def render_pair(res: PairResult, episodes: int) -> list[str]:
         f"Ours: mean ± std over {episodes} seeded episodes, both models on the same seeds. "
         "Paper: the Nominal and SARob rows of its Table I.",
         "",
-        _row(header),
-        _row(["---"] * len(header)),
-        _row(["Nominal (ours)", *_our_cells(res.nominal, res.specs)]),
-        _row(["SaRob (ours)", *_our_cells(res.robust, res.specs)]),
-        _row(["Nominal (paper)", *_paper_cells(paper["Nominal"], res.specs)]),
-        _row(["SARob (paper)", *_paper_cells(paper["SARob"], res.specs)]),
+        row(header),
+        row(["---"] * len(header)),
+        row(["Nominal (ours)", *_our_cells(res.nominal, res.specs)]),
+        row(["SaRob (ours)", *_our_cells(res.robust, res.specs)]),
+        row(["Nominal (paper)", *_paper_cells(paper["Nominal"], res.specs)]),
+        row(["SARob (paper)", *_paper_cells(paper["SARob"], res.specs)]),
         "",
         _comparison(res),
         "",
         "Share of steps whose action the perturbation changed (ours):",
         "",
-        _row(["model", *header[2:]]),
-        _row(["---"] * (len(header) - 1)),
+        row(["model", *header[2:]]),
+        row(["---"] * (len(header) - 1)),
     ]
     for label, run in (("Nominal (ours)", res.nominal), ("SaRob (ours)", res.robust)):
         rates = [
@@ -525,7 +518,7 @@ def render_pair(res: PairResult, episodes: int) -> list[str]:
             else f"{run.rows[s.label].stats.action_change_rate:.1%}"
             for s in res.specs
         ]
-        lines.append(_row([label, *rates]))
+        lines.append(row([label, *rates]))
     lines += ["", *_certificate_lines(res), "", *_detail_lines(res)]
     return lines
 
@@ -582,14 +575,14 @@ def _certificate_lines(res: PairResult) -> list[str]:
         "",
         "| certificate | Nominal (ours) | SaRob (ours) | ratio SaRob / Nominal |",
         "| --- | --- | --- | --- |",
-        f"| l_inf, state units | {_cert(n.median_certificate)} ({n.states} states) | "
-        f"{_cert(r.median_certificate)} ({r.states} states) | "
+        f"| l_inf, state units | {cert(n.median_certificate)} ({n.states} states) | "
+        f"{cert(r.median_certificate)} ({r.states} states) | "
         f"{_ratio(r.median_certificate, n.median_certificate)} |",
     ]
     if n.median_certificate_threat is not None:
         lines.append(
-            f"| {_threat(res.suite, short=True)} | {_cert(n.median_certificate_threat)} | "
-            f"{_cert(r.median_certificate_threat)} | "
+            f"| {_threat(res.suite, short=True)} | {cert(n.median_certificate_threat)} | "
+            f"{cert(r.median_certificate_threat)} | "
             f"{_ratio(r.median_certificate_threat, n.median_certificate_threat)} |"
         )
     return lines
@@ -616,7 +609,7 @@ def _detail_lines(res: PairResult) -> list[str]:
             lines.append(f"  - {label}: does not apply ({why})")
         baselines = [r for k, r in run.rows.items() if k.endswith("(baseline)")]
         if baselines:
-            shown = ", ".join(f"eps={b.spec.budget:g}: {_ms(b.mean, b.std)}" for b in baselines)
+            shown = ", ".join(f"eps={b.spec.budget:g}: {ms(b.mean, b.std)}" for b in baselines)
             lines.append(
                 f"  - uniform random noise at the attack budgets (sanity baseline): {shown}"
             )
@@ -743,16 +736,36 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Run the table and write the Markdown atomically; 0 on success, 1 on a consistency bug."""
-    argv = list(sys.argv[1:] if argv is None else argv)
-    args = _parser().parse_args(argv)
+def run_script(args, build, render, bugs) -> int:
+    """Check the shared options, ``build()`` the table and write ``render(table)`` atomically to
+    ``args.out``; 0 on success, 1 when ``bugs(table)`` counts consistency violations."""
     torch.set_num_threads(1)
     try:
         if args.episodes < 1:
             raise UsageError(f"--episodes must be at least 1, got {args.episodes}")
         if args.max_steps is not None and args.max_steps < 1:
             raise UsageError(f"--max-steps must be at least 1, got {args.max_steps}")
+        table = build()
+    except SarobError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return exc.exit_code
+    write_atomic(args.out, render(table))
+    if not args.quiet:
+        print(f"wrote {args.out}", file=sys.stderr)
+    return 1 if bugs(table) else 0
+
+
+def status_log(quiet: bool):
+    """Where status lines go: stderr, or nowhere with ``--quiet``."""
+    return (lambda *_: None) if quiet else (lambda m: print(m, file=sys.stderr))
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the table and write the Markdown atomically; 0 on success, 1 on a consistency bug."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    args = _parser().parse_args(argv)
+
+    def build() -> Table1:
         known = {x for e in ENVIRONMENTS for x in e[:2]}
         bad = [e for e in args.env if e not in known]
         if bad:
@@ -760,9 +773,8 @@ def main(argv: list[str] | None = None) -> int:
                 f"--env {bad[0]!r} is not a Table I environment; use one of "
                 + ", ".join(e[1] for e in ENVIRONMENTS)
             )
-        models = args.models or bundled_dir()
-        table = build_table(
-            models=models,
+        return build_table(
+            models=args.models or bundled_dir(),
             suites=args.suites,
             episodes=args.episodes,
             seed=args.seed,
@@ -771,16 +783,13 @@ def main(argv: list[str] | None = None) -> int:
             max_steps=args.max_steps,
             command=shlex.join(["python", SCRIPT, *argv]),
             progress=cli_progress(args.quiet),
-            log=(lambda *_: None) if args.quiet else (lambda m: print(m, file=sys.stderr)),
+            log=status_log(args.quiet),
         )
-    except SarobError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return exc.exit_code
-    write_atomic(args.out, render_markdown(table))
-    if not args.quiet:
-        print(f"wrote {args.out}", file=sys.stderr)
-    bugs = sum(r.violations for res in table.results for r in (res.nominal, res.robust))
-    return 1 if bugs else 0
+
+    def bugs(t: Table1) -> int:
+        return sum(r.violations for res in t.results for r in (res.nominal, res.robust))
+
+    return run_script(args, build, render_markdown, bugs)
 
 
 if __name__ == "__main__":

@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-import importlib.util
 import re
-import sys
 from pathlib import Path
 
 import pytest
@@ -14,24 +12,6 @@ from sarob_audit.core.policy import ActionSpec
 from sarob_audit.envs.defaults import default_grid
 
 REPO = Path(__file__).resolve().parents[2]
-
-
-def _script(name: str):
-    spec = importlib.util.spec_from_file_location(f"script_{name}", REPO / "scripts" / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # dataclasses look their module up while the class is built
-    spec.loader.exec_module(module)
-    return module
-
-
-@pytest.fixture(scope="module")
-def table1():
-    return _script("table1")
-
-
-@pytest.fixture(scope="module")
-def granularity():
-    return _script("granularity")
 
 
 def _model(folder: Path, name: str, env_id: str, seed: int) -> None:

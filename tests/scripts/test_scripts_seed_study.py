@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import importlib.util
 import sys
 from pathlib import Path
 
@@ -13,21 +12,6 @@ from sarob_audit.envs.defaults import default_grid
 
 REPO = Path(__file__).resolve().parents[2]
 TRAIN = "sarob-audit train --env MountainCar-v0 --algo dqn --steps 300"
-
-
-@pytest.fixture(scope="module")
-def seed_study():
-    sys.path.insert(0, str(REPO / "scripts"))  # as when run as `python scripts/seed_study.py`
-    try:
-        spec = importlib.util.spec_from_file_location(
-            "script_seed_study", REPO / "scripts" / "seed_study.py"
-        )
-        module = importlib.util.module_from_spec(spec)
-        sys.modules[spec.name] = module
-        spec.loader.exec_module(module)
-        yield module
-    finally:
-        sys.path.remove(str(REPO / "scripts"))
 
 
 @pytest.fixture
