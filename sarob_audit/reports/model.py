@@ -11,9 +11,9 @@ to run although the inputs are the same (wall times, the creation time) lives in
 field, :attr:`AuditReport.volatile`, so two runs of the same model, seed and suite give the same
 document apart from that field.
 
->>> r = AuditReport.from_document(AuditReport.from_document(example_dict()).to_document())
->>> r.certification.certified[0].fraction
-0.75
+>>> AuditReport.from_document({"schema": SCHEMA, "schema_version": SCHEMA_VERSION, "title": "t"})
+Traceback (most recent call last):
+sarob_audit.errors.ConfigError: results field results.verdict is missing
 """
 
 from __future__ import annotations
@@ -331,65 +331,3 @@ class AuditReport:
         )
         body = {k: v for k, v in data.items() if k not in ("schema", "schema_version")}
         return decode(cls, body, "results")
-
-
-def example_dict() -> dict:
-    """A tiny hand-made results document (used by doctests and the schema test)."""
-    grid = {
-        "low": [0.0, 0.0],
-        "high": [1.0, 1.0],
-        "granularity": [0.5, 0.5],
-        "shape": [2, 2],
-        "n_cells": 4,
-        "labels": ["x", "y"],
-    }
-    return {
-        "schema": SCHEMA,
-        "schema_version": SCHEMA_VERSION,
-        "title": "tiny",
-        "verdict": {"gates": [], "checks": []},
-        "threat_model": {
-            "norm": "inf",
-            "weights": [1.0, 1.0],
-            "weights_kind": "unit",
-            "units": "eps is measured as ||delta / w||_p",
-            "action_kind": "discrete",
-            "tau": None,
-            "out_of_bounds": "clamped",
-            "bpda_attacks": [],
-            "episodes": 1,
-            "seed": 0,
-            "seeds": [0],
-            "states_source": "4 given states",
-        },
-        "model": {
-            "checkpoint": "tiny.pt",
-            "env_id": None,
-            "algorithm": None,
-            "grid": grid,
-            "action_semantics": "discrete, 2 actions",
-            "action_labels": None,
-            "architecture": "mlp 4-2",
-            "provenance": {},
-            "tensor_sha256": "0" * 64,
-            "file_sha256": None,
-            "versions": {},
-            "command": "sarob-audit report tiny.pt",
-        },
-        "certification": {
-            "strategy": "global",
-            "exact": True,
-            "not_exact": 0,
-            "states": 4,
-            "min": 0.25,
-            "median": 0.25,
-            "mean": "inf",
-            "certified": [{"eps": 0.1, "fraction": 0.75}],
-            "radii": [0.25, 0.05, "inf", 0.25],
-            "smallest": [],
-        },
-        "maps": None,
-        "attacks": None,
-        "notes": [],
-        "volatile": {},
-    }

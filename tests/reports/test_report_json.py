@@ -11,9 +11,71 @@ import pytest
 
 from sarob_audit.errors import ConfigError
 from sarob_audit.reports.jsonfmt import load_results, parse_json, render_json, schema
-from sarob_audit.reports.model import SCHEMA, SCHEMA_VERSION, AuditReport, example_dict
+from sarob_audit.reports.model import SCHEMA, SCHEMA_VERSION, AuditReport
 
 EXAMPLE = Path(__file__).resolve().parents[2] / "reports" / "example" / "results.json"
+
+
+def example_dict() -> dict:
+    """A tiny hand-made results document."""
+    grid = {
+        "low": [0.0, 0.0],
+        "high": [1.0, 1.0],
+        "granularity": [0.5, 0.5],
+        "shape": [2, 2],
+        "n_cells": 4,
+        "labels": ["x", "y"],
+    }
+    return {
+        "schema": SCHEMA,
+        "schema_version": SCHEMA_VERSION,
+        "title": "tiny",
+        "verdict": {"gates": [], "checks": []},
+        "threat_model": {
+            "norm": "inf",
+            "weights": [1.0, 1.0],
+            "weights_kind": "unit",
+            "units": "eps is measured as ||delta / w||_p",
+            "action_kind": "discrete",
+            "tau": None,
+            "out_of_bounds": "clamped",
+            "bpda_attacks": [],
+            "episodes": 1,
+            "seed": 0,
+            "seeds": [0],
+            "states_source": "4 given states",
+        },
+        "model": {
+            "checkpoint": "tiny.pt",
+            "env_id": None,
+            "algorithm": None,
+            "grid": grid,
+            "action_semantics": "discrete, 2 actions",
+            "action_labels": None,
+            "architecture": "mlp 4-2",
+            "provenance": {},
+            "tensor_sha256": "0" * 64,
+            "file_sha256": None,
+            "versions": {},
+            "command": "sarob-audit report tiny.pt",
+        },
+        "certification": {
+            "strategy": "global",
+            "exact": True,
+            "not_exact": 0,
+            "states": 4,
+            "min": 0.25,
+            "median": 0.25,
+            "mean": "inf",
+            "certified": [{"eps": 0.1, "fraction": 0.75}],
+            "radii": [0.25, 0.05, "inf", 0.25],
+            "smallest": [],
+        },
+        "maps": None,
+        "attacks": None,
+        "notes": [],
+        "volatile": {},
+    }
 
 
 def validate(doc: dict) -> None:
