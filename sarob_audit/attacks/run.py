@@ -109,53 +109,31 @@ def _run(
 ) -> AttackReport:
     """The rows of one run (``timing`` already holds the sweep's seconds when it swept)."""
     ctx = AttackContext(policy, threat, table, env_factory(policy, env), progress)
-    attacks = [(spec, catalog.build(spec, ctx)) for spec in specs]  # fail fast on bad settings
-    baselines_planned = baseline_specs(specs)
-    attacks += [(spec, catalog.build(spec, ctx)) for spec in baselines_planned]
+    planned = baseline_specs(specs)
+    attacks = [(spec, catalog.build(spec, ctx)) for spec in (*specs, *planned)]  # fail fast
     radii = certificate_radii(policy, threat, table)
     differs = policy.action.with_tau(threat.tau).differs
     seeds = [seed + i for i in range(episodes)]
     envs = [ctx.make_env() for _ in range(episodes)]
-    rows: list[RunResult] = []
-    try:
+
+    def row(label, spec, attack, rng_seed) -> RunResult:
         t0 = time.perf_counter()
-        clean_stats = run_episodes(
-            ctx,
-            envs,
-            seeds,
-            None,
-            np.random.default_rng(seed),
-            progress=progress,
-            description="clean",
+        check = None if attack is None else ConsistencyCheck(threat, radii, differs)
+        rng = np.random.default_rng(seed if attack is None else list(rng_seed))
+        stats = run_episodes(
+            ctx, envs, seeds, attack, rng, check=check, progress=progress, description=label
         )
-        timing["clean"] = time.perf_counter() - t0
-        clean = RunResult("clean", None, clean_stats, None, False, (seed,))
-        for spec, attack in attacks:
-            t0 = time.perf_counter()
-            label = _label(spec, baselines_planned)
-            check = ConsistencyCheck(threat, radii, differs)
-            rng_seed = (seed, spec.seed_offset)
-            stats = run_episodes(
-                ctx,
-                envs,
-                seeds,
-                attack,
-                np.random.default_rng(list(rng_seed)),
-                check=check,
-                progress=progress,
-                description=label,
-            )
-            rows.append(
-                RunResult(
-                    label,
-                    spec,
-                    stats,
-                    check.result(),
-                    bool(attack.gradient and _bpda(spec)),
-                    rng_seed,
-                )
-            )
-            timing[label] = time.perf_counter() - t0
+        timing[label] = time.perf_counter() - t0
+        bpda = attack is not None and bool(attack.gradient and _bpda(spec))
+        verdict = None if check is None else check.result()
+        return RunResult(label, spec, stats, verdict, bpda, rng_seed)
+
+    try:
+        clean = row("clean", None, None, (seed,))
+        rows = [
+            row(_label(spec, planned), spec, attack, (seed, spec.seed_offset))
+            for spec, attack in attacks
+        ]
     finally:
         for e in envs:
             e.close()
