@@ -7,7 +7,7 @@ import torch
 from torch import nn
 
 from sarob_audit import AbstractPolicy, ActionSpec, Grid
-from sarob_audit.core.policy import mlp_arch
+from sarob_audit.core.policy import build_network, mlp_arch
 
 
 def threshold_policy(grid: Grid | None = None) -> AbstractPolicy:
@@ -23,6 +23,24 @@ def threshold_policy(grid: Grid | None = None) -> AbstractPolicy:
         net[0].weight[0, 0] = 1.0
         net[0].bias[1] = 0.6
     return AbstractPolicy.from_network(grid, net, ActionSpec.discrete(2), arch=mlp_arch([4, 2]))
+
+
+def velocity_policy(tilt: float = 0.0) -> AbstractPolicy:
+    """MountainCar on an 18x14 grid: push in the direction of the velocity cell's midpoint
+    (Q = +-50 * (lo + hi)), and with ``tilt`` a little more to the right as the position grows."""
+    grid = Grid([-1.2, -0.07], [0.6, 0.07], [0.1, 0.01])
+    arch = mlp_arch([4, 3])
+    net = build_network(arch)
+    with torch.no_grad():
+        net[0].weight.zero_()
+        net[0].bias.zero_()
+        net[0].weight[0, 1] = net[0].weight[0, 3] = -50.0
+        net[0].weight[2, 1] = net[0].weight[2, 3] = 50.0
+        if tilt:
+            net[0].weight[2, 0] = net[0].weight[2, 2] = tilt
+            net[0].weight[0, 0] = net[0].weight[0, 2] = -tilt
+        net[0].bias[1] = 0.05
+    return AbstractPolicy(grid, net, ActionSpec.discrete(3), arch=arch, env_id="MountainCar-v0")
 
 
 def random_policy(n: int, seed: int, n_actions: int = 3, hidden=(16,)) -> AbstractPolicy:

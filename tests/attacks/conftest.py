@@ -5,24 +5,9 @@ from __future__ import annotations
 import pytest
 import torch
 
+from fakes import velocity_policy
 from sarob_audit.core.grid import Grid
 from sarob_audit.core.policy import AbstractPolicy, ActionSpec, Extra, build_network, mlp_arch
-
-MC_GRID = dict(low=[-1.2, -0.07], high=[0.6, 0.07], granularity=[0.1, 0.01])
-
-
-def velocity_policy() -> AbstractPolicy:
-    """MountainCar: push in the direction of the velocity cell's midpoint (Q = +-50 * (lo + hi))."""
-    grid = Grid(**MC_GRID)
-    arch = mlp_arch([4, 3])
-    net = build_network(arch)
-    with torch.no_grad():
-        net[0].weight.zero_()
-        net[0].bias.zero_()
-        net[0].weight[0, 1] = net[0].weight[0, 3] = -50.0
-        net[0].weight[2, 1] = net[0].weight[2, 3] = 50.0
-        net[0].bias[1] = 0.05
-    return AbstractPolicy(grid, net, ActionSpec.discrete(3), arch=arch, env_id="MountainCar-v0")
 
 
 def mlp_policy(seed: int = 0) -> AbstractPolicy:

@@ -6,12 +6,11 @@ import os
 
 import numpy as np
 import pytest
-import torch
 from typer.testing import CliRunner
 
-from sarob_audit import AbstractPolicy, ActionSpec, Grid, save
+import fakes
+from sarob_audit import AbstractPolicy, save
 from sarob_audit.cli.app import app
-from sarob_audit.core.policy import build_network, mlp_arch
 from sarob_audit.reports.model import (
     AttackRow,
     Attacks,
@@ -54,20 +53,9 @@ eps = [0.01]
 
 
 def velocity_policy() -> AbstractPolicy:
-    """MountainCar on an 18x14 grid: push in the direction of the velocity, a little towards the
-    right as the position grows; three same-action regions, episodes of about 125 steps."""
-    grid = Grid([-1.2, -0.07], [0.6, 0.07], [0.1, 0.01])
-    arch = mlp_arch([4, 3])
-    net = build_network(arch)
-    with torch.no_grad():
-        net[0].weight.zero_()
-        net[0].bias.zero_()
-        net[0].weight[0, 1] = net[0].weight[0, 3] = -50.0
-        net[0].weight[2, 1] = net[0].weight[2, 3] = 50.0
-        net[0].weight[2, 0] = net[0].weight[2, 2] = 0.4
-        net[0].weight[0, 0] = net[0].weight[0, 2] = -0.4
-        net[0].bias[1] = 0.05
-    policy = AbstractPolicy(grid, net, ActionSpec.discrete(3), arch=arch, env_id="MountainCar-v0")
+    """The MountainCar velocity policy, tilted to the right as the position grows: three
+    same-action regions, episodes of about 125 steps."""
+    policy = fakes.velocity_policy(tilt=0.4)
     policy.info = {"algorithm": "hand-set weights", "note": "a | pipe and <b>markup</b>"}
     return policy
 
