@@ -175,9 +175,14 @@ def threat_section(cert: CertifyRecord, att: AttackRecord | None) -> ThreatSecti
     if att is not None:
         episodes, seed, seeds = att.episodes, att.seed, att.seeds
     discrete = (cert.model.get("action") or {}).get("kind") == "discrete"
-    return ThreatSection.of(
-        cert.threat,
-        discrete=discrete,
+    tm = cert.threat
+    return ThreatSection(
+        norm=tm.norm.value,
+        weights=tm.weights,
+        weights_kind=tm.weights_kind.value,
+        units=tm.eps_meaning,
+        action_kind="discrete" if discrete else "continuous",
+        tau=None if discrete else tm.tau,  # shown for continuous actions only
         out_of_bounds=OUT_OF_BOUNDS,
         bpda_attacks=att.bpda_attacks if att is not None else (),
         episodes=episodes,

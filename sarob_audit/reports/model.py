@@ -19,7 +19,7 @@ sarob_audit.errors.ConfigError: results field results.verdict is missing
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
@@ -35,9 +35,6 @@ from sarob_audit.audit.results import (  # noqa: F401
 )
 from sarob_audit.certify.document import Action, CertifiedAt, CertifiedState  # noqa: F401
 from sarob_audit.serialize import check_schema, decode, encode
-
-if TYPE_CHECKING:
-    from sarob_audit.core.threat import ThreatModel
 
 SCHEMA = "sarob-audit/report"
 SCHEMA_VERSION = 1
@@ -104,7 +101,7 @@ class Verdict:
 @dataclass(frozen=True)
 class ThreatSection:
     """The threat model section: the run's :class:`~sarob_audit.core.threat.ThreatModel` in
-    words and numbers, with the episodes and states it was applied to (built by :meth:`of`)."""
+    words and numbers, with the episodes and states it was applied to."""
 
     norm: str
     """The perturbation norm: ``inf``, ``2`` or ``1``."""
@@ -130,35 +127,6 @@ class ThreatSection:
     """The episode seeds actually used."""
     states_source: str
     """Where the certified states came from, in words."""
-
-    @classmethod
-    def of(
-        cls,
-        threat: ThreatModel,
-        *,
-        discrete: bool,
-        out_of_bounds: str,
-        bpda_attacks: tuple[str, ...],
-        episodes: int,
-        seed: int,
-        seeds: tuple[int, ...],
-        states_source: str,
-    ) -> ThreatSection:
-        """The section of one threat model (``tau`` is shown for continuous actions only)."""
-        return cls(
-            norm=threat.norm.value,
-            weights=threat.weights,
-            weights_kind=threat.weights_kind.value,
-            units=threat.eps_meaning,
-            action_kind="discrete" if discrete else "continuous",
-            tau=None if discrete else threat.tau,
-            out_of_bounds=out_of_bounds,
-            bpda_attacks=bpda_attacks,
-            episodes=episodes,
-            seed=seed,
-            seeds=seeds,
-            states_source=states_source,
-        )
 
 
 # ------------------------------------------------------------------------- model card
