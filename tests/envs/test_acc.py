@@ -1,13 +1,10 @@
-"""ACC: registration, gymnasium API compliance, dynamics, safety termination, seeding."""
+"""ACC: dynamics, safety termination, seeding (registration: test_control_envs)."""
 
 from __future__ import annotations
-
-import warnings
 
 import gymnasium
 import numpy as np
 import pytest
-from gymnasium.utils.env_checker import check_env
 from scipy.integrate import solve_ivp
 
 from sarob_audit.envs import ACC_ID
@@ -24,19 +21,6 @@ from sarob_audit.envs.acc import (
 from sarob_audit.errors import ConfigError
 
 S0 = [100.0, 32.0, 0.0, 10.0, 30.0, 0.0]
-
-
-def test_registered_with_its_horizon():
-    env = gymnasium.make(ACC_ID)
-    assert isinstance(env.unwrapped, AccEnv)
-    assert env.spec.max_episode_steps == 50
-
-
-def test_passes_gymnasium_env_checker_without_warnings():
-    env = gymnasium.make(ACC_ID).unwrapped
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")
-        check_env(env)
 
 
 def test_one_euler_step_matches_hand_computation():

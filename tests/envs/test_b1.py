@@ -1,13 +1,10 @@
-"""B1: registration, gymnasium API compliance, one-step dynamics, termination, seeding."""
+"""B1: one-step dynamics, clipping, termination, seeding (registration: test_control_envs)."""
 
 from __future__ import annotations
-
-import warnings
 
 import gymnasium
 import numpy as np
 import pytest
-from gymnasium.utils.env_checker import check_env
 
 from sarob_audit.envs import B1_ID
 from sarob_audit.envs.b1 import B1Env, b1_step, in_goal, is_unsafe
@@ -18,19 +15,6 @@ def _start(state) -> B1Env:
     env = B1Env()
     env.reset(options={"state": state})
     return env
-
-
-def test_registered_with_its_horizon():
-    env = gymnasium.make(B1_ID)
-    assert isinstance(env.unwrapped, B1Env)
-    assert env.spec.max_episode_steps == 100
-
-
-def test_passes_gymnasium_env_checker_without_warnings():
-    env = gymnasium.make(B1_ID).unwrapped
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")
-        check_env(env)
 
 
 def test_one_step_matches_hand_computation():
