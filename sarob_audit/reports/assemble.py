@@ -57,7 +57,8 @@ def model_card(card: dict, *, checkpoint: str, command: str, file_sha: str | Non
     """The report's model card from a document's ``model`` entry."""
     grid = card["grid"]
     n = len(grid["low"])
-    provenance = {str(k): _text(v) for k, v in (card.get("provenance") or {}).items()}
+    recorded = card.get("provenance") or {}
+    provenance = {str(k): _text(v) for k, v in recorded.items()}
     arch = describe_arch(card.get("arch"))
     extras = card.get("extras") or {}
     if extras:
@@ -66,9 +67,7 @@ def model_card(card: dict, *, checkpoint: str, command: str, file_sha: str | Non
         )
     action = card.get("action") or {}
     labels = action.get("labels") or action_labels(card.get("env_id"))
-    algorithm = (card.get("provenance") or {}).get("algorithm") or (
-        card.get("provenance") or {}
-    ).get("algo")
+    algorithm = recorded.get("algorithm") or recorded.get("algo")
     return ModelCard(
         checkpoint=checkpoint,
         env_id=card.get("env_id"),
