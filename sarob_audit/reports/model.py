@@ -11,16 +11,15 @@ to run although the inputs are the same (wall times, the creation time) lives in
 field, :attr:`AuditReport.volatile`, so two runs of the same model, seed and suite give the same
 document apart from that field.
 
->>> r = AuditReport.from_document(AuditReport.from_document(example_dict()).to_document())
->>> r.certification.certified[0].fraction
-0.75
+>>> AuditReport.from_document({"schema": SCHEMA, "schema_version": SCHEMA_VERSION, "title": "t"})
+Traceback (most recent call last):
+sarob_audit.errors.ConfigError: results field results.verdict is missing
 """
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
@@ -35,10 +34,7 @@ from sarob_audit.audit.results import (  # noqa: F401
     Region,
 )
 from sarob_audit.certify.document import Action, CertifiedAt, CertifiedState  # noqa: F401
-from sarob_audit.serialize import check_schema, decode, to_jsonable
-
-if TYPE_CHECKING:
-    from sarob_audit.core.threat import ThreatModel
+from sarob_audit.serialize import check_schema, decode, encode
 
 SCHEMA = "sarob-audit/report"
 SCHEMA_VERSION = 1
@@ -105,7 +101,7 @@ class Verdict:
 @dataclass(frozen=True)
 class ThreatSection:
     """The threat model section: the run's :class:`~sarob_audit.core.threat.ThreatModel` in
-    words and numbers, with the episodes and states it was applied to (built by :meth:`of`)."""
+    words and numbers, with the episodes and states it was applied to."""
 
     norm: str
     """The perturbation norm: ``inf``, ``2`` or ``1``."""
@@ -131,35 +127,6 @@ class ThreatSection:
     """The episode seeds actually used."""
     states_source: str
     """Where the certified states came from, in words."""
-
-    @classmethod
-    def of(
-        cls,
-        threat: ThreatModel,
-        *,
-        discrete: bool,
-        out_of_bounds: str,
-        bpda_attacks: tuple[str, ...],
-        episodes: int,
-        seed: int,
-        seeds: tuple[int, ...],
-        states_source: str,
-    ) -> ThreatSection:
-        """The section of one threat model (``tau`` is shown for continuous actions only)."""
-        return cls(
-            norm=threat.norm.value,
-            weights=threat.weights,
-            weights_kind=threat.weights_kind.value,
-            units=threat.eps_meaning,
-            action_kind="discrete" if discrete else "continuous",
-            tau=None if discrete else threat.tau,
-            out_of_bounds=out_of_bounds,
-            bpda_attacks=bpda_attacks,
-            episodes=episodes,
-            seed=seed,
-            seeds=seeds,
-            states_source=states_source,
-        )
 
 
 # ------------------------------------------------------------------------- model card
@@ -322,8 +289,7 @@ class AuditReport:
 
     def to_document(self) -> dict:
         """The JSON-ready document (``results.json``); infinities as ``"inf"``."""
-        body = to_jsonable(dataclasses.asdict(self))
-        return {"schema": SCHEMA, "schema_version": SCHEMA_VERSION, **body}
+        return {"schema": SCHEMA, "schema_version": SCHEMA_VERSION, **encode(self)}
 
     @classmethod
     def from_document(cls, data) -> AuditReport:
@@ -333,65 +299,3 @@ class AuditReport:
         )
         body = {k: v for k, v in data.items() if k not in ("schema", "schema_version")}
         return decode(cls, body, "results")
-
-
-def example_dict() -> dict:
-    """A tiny hand-made results document (used by doctests and the schema test)."""
-    grid = {
-        "low": [0.0, 0.0],
-        "high": [1.0, 1.0],
-        "granularity": [0.5, 0.5],
-        "shape": [2, 2],
-        "n_cells": 4,
-        "labels": ["x", "y"],
-    }
-    return {
-        "schema": SCHEMA,
-        "schema_version": SCHEMA_VERSION,
-        "title": "tiny",
-        "verdict": {"gates": [], "checks": []},
-        "threat_model": {
-            "norm": "inf",
-            "weights": [1.0, 1.0],
-            "weights_kind": "unit",
-            "units": "eps is measured as ||delta / w||_p",
-            "action_kind": "discrete",
-            "tau": None,
-            "out_of_bounds": "clamped",
-            "bpda_attacks": [],
-            "episodes": 1,
-            "seed": 0,
-            "seeds": [0],
-            "states_source": "4 given states",
-        },
-        "model": {
-            "checkpoint": "tiny.pt",
-            "env_id": None,
-            "algorithm": None,
-            "grid": grid,
-            "action_semantics": "discrete, 2 actions",
-            "action_labels": None,
-            "architecture": "mlp 4-2",
-            "provenance": {},
-            "tensor_sha256": "0" * 64,
-            "file_sha256": None,
-            "versions": {},
-            "command": "sarob-audit report tiny.pt",
-        },
-        "certification": {
-            "strategy": "global",
-            "exact": True,
-            "not_exact": 0,
-            "states": 4,
-            "min": 0.25,
-            "median": 0.25,
-            "mean": "inf",
-            "certified": [{"eps": 0.1, "fraction": 0.75}],
-            "radii": [0.25, 0.05, "inf", 0.25],
-            "smallest": [],
-        },
-        "maps": None,
-        "attacks": None,
-        "notes": [],
-        "volatile": {},
-    }
