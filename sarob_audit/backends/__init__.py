@@ -4,9 +4,16 @@ Algorithms that split into independent units (chunks of a sweep's cells, shards 
 certify, seeded attack episodes) never loop over them themselves: they hand a module-level
 function and the list of units to an :class:`Executor`, which returns the results in the order
 of the units. :class:`LocalExecutor` runs them in this process, one after the other; other
-backends run the same units elsewhere and must return the same results.
+backends run the same units elsewhere and must return the same results: ``Backend.RAY``
+(:mod:`sarob_audit.backends.ray`, the ``ray`` extra) runs each unit as a Ray task.
 """
 
-from sarob_audit.backends.executor import Backend, Executor, LocalExecutor, executor_for
+from sarob_audit.backends.executor import (
+    Backend,
+    BackendError,
+    Executor,
+    LocalExecutor,
+    executor_for,
+)
 
-__all__ = ["Backend", "Executor", "LocalExecutor", "executor_for"]
+__all__ = ["Backend", "BackendError", "Executor", "LocalExecutor", "executor_for"]

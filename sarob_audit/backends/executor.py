@@ -24,6 +24,7 @@ from collections.abc import Callable, Sequence
 from enum import Enum
 from typing import Any, Protocol, TypeVar
 
+from sarob_audit.errors import SarobError, UsageError
 from sarob_audit.progress import Bar
 
 S = TypeVar("S")
@@ -35,6 +36,11 @@ class Backend(str, Enum):
     """Where units of work run (the ``--backend`` choice)."""
 
     LOCAL = "local"
+    RAY = "ray"
+
+
+class BackendError(SarobError):
+    """A backend cannot run the work: its extra is not installed, or its cluster failed."""
 
 
 class Executor(Protocol):
@@ -91,8 +97,21 @@ class LocalExecutor:
 
 
 def executor_for(backend: Backend | str = Backend.LOCAL, **settings: Any) -> Executor:
-    """The executor of ``backend`` (``settings`` are the backend's own, such as an address)."""
+    """The executor of ``backend`` (``settings`` are the backend's own, such as an address).
+
+    ``Backend.RAY`` takes the settings of :class:`~sarob_audit.backends.ray.RayExecutor`
+    (``address``, ``num_cpus``, ``max_retries``, ``cpus_per_task``); settings left at ``None``
+    are dropped, so a command line can pass its options through whatever the backend.
+    """
     backend = Backend(getattr(backend, "value", backend))
+    settings = {key: value for key, value in settings.items() if value is not None}
     if backend is Backend.LOCAL:
+        if settings:
+            names = ", ".join(sorted(settings))
+            raise UsageError(f"the local backend has no setting {names} (ray has)")
         return LocalExecutor()
+    if backend is Backend.RAY:
+        from sarob_audit.backends.ray import RayExecutor  # imports ray only when built
+
+        return RayExecutor(**settings)
     raise AssertionError(f"no executor for backend {backend}")  # every Backend member is mapped
