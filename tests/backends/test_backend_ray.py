@@ -7,7 +7,9 @@ import a test module by name.
 
 from __future__ import annotations
 
+import json
 import os
+import subprocess
 import sys
 import time
 from dataclasses import dataclass
@@ -227,3 +229,27 @@ def test_unreachable_address_is_one_line(monkeypatch):
 def test_num_cpus_with_an_address_is_refused():
     with pytest.raises(BackendError, match="num_cpus sets the size of a new local Ray instance"):
         RayExecutor(address="head:6379", num_cpus=2)
+
+
+def test_ray_address_from_the_environment_is_used(monkeypatch):
+    monkeypatch.setattr(ray, "is_initialized", lambda: False)
+    monkeypatch.setenv("RAY_ADDRESS", "127.0.0.1:9")
+    with pytest.raises(BackendError, match=r"^no Ray cluster answers at 127\.0\.0\.1:9 "):
+        RayExecutor()
+
+
+def test_an_instance_it_starts_is_stopped_by_close(ray_instance):
+    # A new interpreter, so that the executor starts its own local instance (1 CPU).
+    code = (
+        "import json, operator, ray\n"
+        "from sarob_audit.backends.ray import RayExecutor\n"
+        "ex = RayExecutor(num_cpus=1)\n"
+        "out = ex.map(operator.add, [1, 2, 3], shared=10)\n"
+        "up = ray.is_initialized()\n"
+        "ex.close()\n"
+        "print(json.dumps([out, up, ray.is_initialized()]))"
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=120
+    )
+    assert json.loads(done.stdout.strip().splitlines()[-1]) == [[11, 12, 13], True, False]
