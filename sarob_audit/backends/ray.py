@@ -1,7 +1,7 @@
 """The Ray backend: the same units of work as Ray tasks, on a local instance or a cluster.
 
 ``RayExecutor.map(fn, units, shared=...)`` puts ``shared`` into Ray's object store once, starts
-one task ``fn(shared, unit)`` per unit, and gathers the results in the order of the units,
+one task ``fn(shared, unit)`` per unit (each worker deserializes ``shared`` once), and gathers the results in the order of the units,
 advancing the progress bar as tasks complete. Each unit carries its own seed, so the results
 equal :class:`~sarob_audit.backends.LocalExecutor`'s whatever worker runs which unit, and when.
 
@@ -51,12 +51,32 @@ def import_ray():
     return ray
 
 
-def _run_unit(fn: Callable[[S, T], R], shared: S, unit: T, threads: int) -> R:
+#: In a worker process: the last shared object it read, by object-store id. Units of one map
+#: call that land on the same worker reuse it instead of deserializing it again for each task.
+_worker_shared: dict[str, Any] = {}
+
+
+def _shared_in_worker(box: list) -> Any:
+    """The shared object behind ``box[0]`` (a reference Ray does not resolve by itself)."""
+    ref = box[0]
+    if ref is None:
+        return None
+    key = ref.hex()
+    if key not in _worker_shared:
+        import ray
+
+        _worker_shared.clear()  # keep one: a long-lived worker must not pile up old policies
+        _worker_shared[key] = ray.get(ref)
+    return _worker_shared[key]
+
+
+def _run_unit(fn: Callable[[S, T], R], box: list, unit: T, threads: int) -> R:
     """The body of every task: ``fn(shared, unit)`` on the threads Ray reserved for it.
 
     Torch would otherwise start one thread per core of the node in every worker, so two
     workers on two cores would each run two threads.
     """
+    shared = _shared_in_worker(box)
     if "torch" in sys.modules:
         torch = sys.modules["torch"]
         if torch.get_num_threads() != threads:
@@ -142,8 +162,10 @@ class RayExecutor:
         ray = self._ray
         if not units:
             return []
-        shared_ref = self._put_shared(shared)
-        refs = [self._task.remote(fn, shared_ref, unit, self._threads) for unit in units]
+        # The reference travels inside a list, so that Ray hands it to the task unresolved and
+        # each worker deserializes the shared object once (see _shared_in_worker).
+        box = [self._put_shared(shared)]
+        refs = [self._task.remote(fn, box, unit, self._threads) for unit in units]
         index = {ref: i for i, ref in enumerate(refs)}
         out: list[Any] = [None] * len(refs)
         pending = list(refs)

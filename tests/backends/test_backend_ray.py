@@ -93,6 +93,11 @@ def threads_unit(shared, k: int) -> int:
     return torch.get_num_threads()
 
 
+def where_unit(shared, k: int) -> tuple[int, int]:
+    time.sleep(0.02)
+    return os.getpid(), id(shared)
+
+
 def policy_unit(policy, states: np.ndarray) -> np.ndarray:
     return policy.act(states)
 
@@ -156,6 +161,13 @@ def test_shared_is_put_once_per_object(executor, monkeypatch):
         np.testing.assert_array_equal(a, b)
     executor.map(matrix_unit, [0], shared=shared.copy())  # another object: put again
     assert len(puts) == 2
+
+
+def test_each_worker_deserializes_shared_once(executor):
+    seen: dict[int, set[int]] = {}
+    for pid, obj in executor.map(where_unit, list(range(12)), shared=np.arange(5.0)):
+        seen.setdefault(pid, set()).add(obj)
+    assert all(len(objects) == 1 for objects in seen.values())
 
 
 def test_policy_travels_through_the_object_store(executor):
