@@ -1,7 +1,8 @@
 """Backend benchmarks: Ray with 2 workers against the local backend, side by side in one run.
 
 1. fixed costs: starting a local Ray instance, the first task (a worker starts), one empty task
-   on a warm instance, and the per-task overhead within a batch of empty tasks;
+   on a warm instance, and the per-task overhead within a batch of empty tasks (also with the
+   bundled policy as the shared object);
 2. workload rows, each timed on both backends with interleaved repeats and printed as the
    ratio local time / Ray time (the speedup; 2.0 is the ceiling on 2 cores):
    * CPU-bound numpy units (sorting, single-threaded in numpy);
@@ -29,6 +30,8 @@ from torch import nn
 
 from sarob_audit.backends import LocalExecutor
 from sarob_audit.backends.ray import RayExecutor
+from sarob_audit.core.checkpoint import load
+from sarob_audit.models import resolve_model
 
 CLOCK = time.perf_counter
 WORKERS = 2
@@ -111,17 +114,24 @@ def fixed_costs() -> tuple[RayExecutor, dict[str, float]]:
     singles = [timed(lambda: ray_ex.map(empty_unit, [0]))[0] for _ in range(50)]
     batch = 1000
     t_batch, _ = timed(lambda: ray_ex.map(empty_unit, list(range(batch))))
+    policy = load(resolve_model(None))
+    t_policy, _ = timed(lambda: ray_ex.map(empty_unit, list(range(batch)), shared=policy))
     costs = {
         "start": t_start,
         "first": t_first,
         "single": statistics.median(singles),
         "per_task": t_batch / batch,
+        "per_task_policy": t_policy / batch,
     }
     print(f"[fixed costs] local Ray instance with {WORKERS} CPUs")
     print(f"  start (ray.init of a new local instance):  {costs['start']:.2f} s")
     print(f"  first task (a worker process starts):      {costs['first']:.2f} s")
     print(f"  one empty task on a warm instance (median of 50): {1e3 * costs['single']:.2f} ms")
     print(f"  per task within {batch} empty tasks:        {1e3 * costs['per_task']:.3f} ms")
+    print(
+        f"  the same with the bundled policy shared:   {1e3 * costs['per_task_policy']:.3f} ms "
+        "(put once, read once per worker)"
+    )
     return ray_ex, costs
 
 
