@@ -115,6 +115,7 @@ def fixed_costs() -> tuple[RayExecutor, dict[str, float]]:
     batch = 1000
     t_batch, _ = timed(lambda: ray_ex.map(empty_unit, list(range(batch))))
     policy = load(resolve_model(None))
+    ray_ex.map(empty_unit, list(range(4 * WORKERS)), shared=policy.clone())  # workers load torch
     t_policy, _ = timed(lambda: ray_ex.map(empty_unit, list(range(batch)), shared=policy))
     costs = {
         "start": t_start,
