@@ -132,22 +132,21 @@ class RayExecutor:
         target = address or os.environ.get("RAY_ADDRESS") or None
         if target is not None:
             _check_reachable(target)
-        settings: dict[str, Any] = {}
-        if num_cpus is not None:  # a new local instance of this size, even beside a cluster
-            settings = {"address": "local", "num_cpus": num_cpus, "include_dashboard": False}
-        elif target is None:
-            settings = {"include_dashboard": False}
+        # num_cpus: a new local instance of this size, even where a cluster runs on this machine.
+        where = (
+            {"address": address} if num_cpus is None else {"address": "local", "num_cpus": num_cpus}
+        )
         try:
             ray.init(
-                address=settings.pop("address", address),
+                **where,
+                include_dashboard=False,  # ignored by Ray when it connects to a cluster
                 ignore_reinit_error=True,
                 log_to_driver=False,
                 logging_level="ERROR",
-                **settings,
             )
         except (ConnectionError, ValueError, RuntimeError) as err:
-            where = f"the Ray cluster at {target}" if target else "a local Ray instance"
-            raise BackendError(f"cannot start or reach {where}: {_first_line(err)}") from None
+            what = f"the Ray cluster at {target}" if target else "a local Ray instance"
+            raise BackendError(f"cannot start or reach {what}: {_first_line(err)}") from None
 
     def map(
         self,
