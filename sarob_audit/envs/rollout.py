@@ -6,7 +6,9 @@ returns those states in order, with each episode's return and length.
 
 Episode ``i`` is reset with seed ``seed + i`` and then runs without further randomness from this
 module, so the same ``(policy, env_id, episodes, seed)`` always gives the same
-:class:`Rollout`. Episodes run one after another in a plain loop rather than in a vector env:
+:class:`Rollout`. Blocks of seeded episodes go through an executor
+(:mod:`sarob_audit.backends`); inside a block, episodes run one after another in a plain loop
+rather than in a vector env:
 that keeps the bookkeeping exact (a vector env's autoreset ignores the action sent right after
 an episode ends, which is easy to misattribute).
 
@@ -30,6 +32,7 @@ from dataclasses import dataclass
 import gymnasium
 import numpy as np
 
+from sarob_audit.backends import Executor, LocalExecutor
 from sarob_audit.core.policy import Policy
 from sarob_audit.envs.defaults import make_env
 from sarob_audit.errors import ConfigError
@@ -40,7 +43,7 @@ class Rollout:
     """The states, returns and lengths of seeded greedy episodes (arrays are read-only)."""
 
     states: np.ndarray
-    """``(T, n)`` float64: every observation the policy acted on, in order, episode by episode.
+    """``(T, *obs_shape)`` float64 (``(T, n)`` for vectors): every observation the policy acted on, in order, episode by episode.
     The final observation of an episode (after its last action) is not included."""
     episode: np.ndarray
     """``(T,)`` int64: the episode number ``0 .. episodes - 1`` of each row of ``states``."""
@@ -80,6 +83,8 @@ def collect_states(
     max_steps: int | None = None,
     table=None,
     strategy="auto",
+    executor: Executor | None = None,
+    block: int | None = None,
 ) -> Rollout:
     """Run ``policy`` greedily in ``make_env(env_id)`` and record what it saw.
 
@@ -92,6 +97,10 @@ def collect_states(
         table: The run's action table if it already has one (see
             :func:`sarob_audit.certify.certificate.action_table`); reused, not swept again.
         strategy: Otherwise the certification strategy that decides whether to sweep one.
+        executor: Where blocks of episodes run (default: this process, in order).
+        block: Episodes per block (default: all of them in one block, on one environment).
+            A block's episodes depend only on their seeds, so any block size gives the same
+            :class:`Rollout`.
 
     Returns:
         The :class:`Rollout`; it is the same for the same arguments.
@@ -101,40 +110,78 @@ def collect_states(
             action kind does not match the environment.
     """
     _check_counts(episodes, max_steps)
+    block = episodes if block is None else int(block)
+    if block < 1:
+        raise ConfigError(f"block must be a positive number of episodes, got {block}")
     env = make_env(env_id)
     try:
         _check_compatible(policy, env, env_id)
-        act = _acting(policy, table, strategy)
-        runs = [_run_episode(act, policy, env, seed + i, max_steps) for i in range(episodes)]
     finally:
         env.close()
-    n = policy.grid.n
-    states = [np.asarray(s, dtype=np.float64).reshape(-1, n) for s, _ in runs]
+    job = RolloutJob(policy, _table_for(policy, table, strategy), env_id, max_steps)
+    seeds = [seed + i for i in range(episodes)]
+    units = [tuple(seeds[a : a + block]) for a in range(0, episodes, block)]
+    executor = executor or LocalExecutor()
+    runs = [run for part in executor.map(rollout_block, units, shared=job) for run in part]
+    obs = policy.grid.obs_shape
+    states = [np.asarray(s, dtype=np.float64).reshape(-1, *obs) for s, _ in runs]
     lengths = np.array([len(s) for s in states], dtype=np.int64)
     return Rollout(
         states=_frozen(np.concatenate(states, axis=0)),
         episode=_frozen(np.repeat(np.arange(episodes, dtype=np.int64), lengths)),
         returns=_frozen(np.array([r for _, r in runs], dtype=np.float64)),
         lengths=_frozen(lengths),
-        seeds=tuple(seed + i for i in range(episodes)),
+        seeds=tuple(seeds),
     )
 
 
-def _acting(policy: Policy, table, strategy):
-    """``states -> actions`` as attack episodes compute them, so both see the same trajectories.
+@dataclass(frozen=True)
+class RolloutJob:
+    """What every block of greedy episodes shares."""
 
-    An abstraction-layer policy acts by a lookup in its action table whenever the run has one
-    (``table``, or a sweep under ``strategy``), as attack episodes do; otherwise by ``act``. (A
-    network evaluated on one row and on a batch may differ in the last bits of a continuous
-    action, and a trajectory can carry that difference on.)
+    policy: Policy
+    """The policy acting."""
+    table: object
+    """Its action table (the run's actions come from it), or ``None`` to act with ``act``."""
+    env_id: str
+    """The environment, made once per block."""
+    max_steps: int | None
+    """Optional cap on actions per episode."""
+
+
+def rollout_block(job: RolloutJob, seeds: tuple[int, ...]) -> list[tuple[list[np.ndarray], float]]:
+    """The episodes reset with ``seeds``, one after another on one fresh environment.
+
+    Each episode's result depends only on its seed (``reset(seed=...)`` restarts the
+    environment's randomness), so blocks may run anywhere in any order.
+    """
+    act = _acting(job.policy, job.table)
+    env = make_env(job.env_id)
+    try:
+        return [_run_episode(act, job.policy, env, sd, job.max_steps) for sd in seeds]
+    finally:
+        env.close()
+
+
+def _table_for(policy: Policy, table, strategy):
+    """The action table episodes act with: ``table``, a sweep under ``strategy``, or ``None``.
+
+    An abstraction-layer policy acts by a lookup in its action table whenever the run has one,
+    as attack episodes do; otherwise by ``act``. (A network evaluated on one row and on a batch
+    may differ in the last bits of a continuous action, and a trajectory can carry that
+    difference on.)
     """
     from sarob_audit.core.policy import AbstractPolicy
 
     if not isinstance(policy, AbstractPolicy):
-        return policy.act
+        return None
     from sarob_audit.certify.certificate import action_table
 
-    table = action_table(policy, strategy, table)
+    return action_table(policy, strategy, table)
+
+
+def _acting(policy: Policy, table):
+    """``states -> actions`` as attack episodes compute them, so both see the same trajectories."""
     if table is None:
         return policy.act
     grid = policy.grid
@@ -150,9 +197,9 @@ def _run_episode(
     total = 0.0
     done = False
     while not done and (max_steps is None or len(seen) < max_steps):
-        state = np.asarray(obs, dtype=np.float64)  # (n,)
+        state = np.asarray(obs, dtype=np.float64)  # (*obs_shape,)
         seen.append(state)
-        action = act(state[None, :])[0]  # scalar or (m,)
+        action = act(state[None])[0]  # scalar or (m,)
         obs, reward, terminated, truncated, _ = env.step(to_env_action(policy, action))
         total += float(reward)
         done = terminated or truncated
@@ -178,9 +225,11 @@ def _check_counts(episodes: int, max_steps: int | None) -> None:
 
 def _check_compatible(policy: Policy, env: gymnasium.Env, env_id: str) -> None:
     obs_shape = env.observation_space.shape
-    if obs_shape is None or len(obs_shape) != 1 or obs_shape[0] != policy.grid.n:
+    want = policy.grid.obs_shape
+    if obs_shape is None or tuple(obs_shape) != want:
+        expects = f"{want[0]}-D states" if len(want) == 1 else f"observations shaped {want}"
         raise ConfigError(
-            f"the policy expects {policy.grid.n}-D states but {env_id!r} observes shape "
+            f"the policy expects {expects} but {env_id!r} observes shape "
             f"{obs_shape}: use a policy trained on {env_id!r}"
         )
     discrete_env = isinstance(env.action_space, gymnasium.spaces.Discrete)

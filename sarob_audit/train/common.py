@@ -10,7 +10,7 @@ import contextlib
 import copy
 import math
 from collections.abc import Iterator
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass
 
 import numpy as np
 import torch
@@ -111,14 +111,6 @@ def linear_schedule(start: float, end: float, duration: int, t: int) -> float:
 
 def recent_mean(returns: list[float], last: int = 10) -> float:
     return float(np.mean(returns[-last:])) if returns else float("nan")
-
-
-def check_positive(name: str, value, *, allow_zero: bool = False) -> None:
-    """Raise :class:`ConfigError` unless ``value`` is a positive (or non-negative) number."""
-    ok = value >= 0 if allow_zero else value > 0
-    if isinstance(value, bool) or not ok:
-        bound = ">= 0" if allow_zero else "positive"
-        raise ConfigError(f"{name} must be {bound}, got {value!r}")
 
 
 class InputNormalizer(torch.nn.Module):
@@ -278,12 +270,41 @@ def log_row(step, returns, last, batch_states, guide, rc, exploration: float) ->
     )
 
 
-class RobustSettings:
-    """Base of the trainers' configs, which each carry a ``robust`` field."""
+@dataclass(frozen=True)
+class ReplayRound:
+    """One round of an off-policy trainer: ``gradient_steps`` replayed batches of
+    ``batch_size`` rows and, while the robust term is on, each batch's neighbour pairs."""
 
-    def with_robust(self, **changes):
-        """A copy with some robust settings changed, e.g. ``cfg.with_robust(k=0.5)``."""
-        return replace(self, robust=replace(self.robust, **changes))
+    idx: np.ndarray
+    """Buffer rows of the round ``(G * B,)``, batch ``j`` holding ``idx[j B : (j + 1) B]``."""
+    states: np.ndarray
+    """Their raw states ``(G * B, n)`` (the last batch's are logged with certificates)."""
+    pairs: list | None
+    """Per batch its :class:`~sarob_audit.train.robust.PairBlock`, or ``None`` while off."""
+
+    @classmethod
+    def draw(cls, buffer, guide, config, step: int, rng: np.random.Generator) -> ReplayRound:
+        """Sample the round with ``rng``; one neighbour search for all of it, on one table."""
+        b, rounds = config.batch_size, config.gradient_steps
+        idx = buffer.sample(b * rounds, rng)  # (G * B,)
+        states = buffer.states[idx]
+        radius = config.robust.radius_at(step / config.steps)  # 0 until the term switches on
+        pairs = None
+        if radius > 0:
+            pairs = guide.round_blocks(states, buffer.cells[idx], radius, b)
+        return cls(idx, states, pairs)
+
+    def batch(self, buffer, j: int, size: int):
+        """Batch ``j`` of the round (``size`` rows)."""
+        return buffer.batch(self.idx[j * size : (j + 1) * size])
+
+    def pair_block(self, j: int, last: dict):
+        """Batch ``j``'s pairs (``None`` while the robust term is off), counted into ``last``."""
+        if self.pairs is None:
+            return None
+        block = self.pairs[j]
+        last["pairs"] += len(block)
+        return block
 
 
 class ReplayBuffer:
@@ -344,14 +365,6 @@ class Batch:
 
 
 # --- exploring starts (DDPG, SAC) -------------------------------------------------------------
-def check_exploring_share(share: float) -> None:
-    """Raise :class:`ConfigError` unless ``share`` (of the training episodes) lies in [0, 1]."""
-    if not 0.0 <= share <= 1.0:
-        raise ConfigError(
-            f"exploring starts must be a share in [0, 1] of the episodes, got {share}"
-        )
-
-
 def reset_episode(env, exploring_starts: float, rng: np.random.Generator) -> np.ndarray:
     """The next training episode's first observation: with probability ``exploring_starts``
     an exploring start, else the environment's own reset (``rng`` is untouched at 0)."""

@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import copy
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import gymnasium
 import numpy as np
@@ -41,12 +41,10 @@ from sarob_audit.train.common import (
     Batch,
     BestWeights,
     ReplayBuffer,
-    RobustSettings,
+    ReplayRound,
     TrainLog,
     TrainResult,
-    check_exploring_share,
     check_exploring_starts,
-    check_positive,
     fold_normalizer,
     log_row,
     normalized_mlp,
@@ -54,85 +52,23 @@ from sarob_audit.train.common import (
     reset_episode,
     torch_threads,
 )
-from sarob_audit.train.robust import CertificateGuide, RobustConfig, combine, robust_loss
+from sarob_audit.train.config import ActorCriticConfig
+from sarob_audit.train.robust import CertificateGuide, combine, robust_loss
 
 
 @dataclass(frozen=True)
-class DDPGConfig(RobustSettings):
+class DDPGConfig(ActorCriticConfig):
     """Everything a DDPG run needs besides its seed."""
 
-    env_id: str = "Pendulum-v1"
-    """A gymnasium id with a Box action space."""
     steps: int = 30_000
-    """Environment steps to train for."""
-    granularity: float | tuple[float, ...] | None = None
-    """Grid cell widths; None uses the environment's default grid."""
-    hidden: tuple[int, ...] = (64, 64)
-    """Hidden widths of the actor after the abstraction layer (the critic uses the same)."""
-    activation: str = "relu"
-    """Hidden activation of both networks."""
-    learning_rate: float = 1e-3
-    """Adam step size of the actor."""
-    critic_learning_rate: float = 1e-3
-    """Adam step size of the critic."""
-    buffer_size: int = 100_000
-    """Replay buffer capacity in transitions."""
-    batch_size: int = 128
-    """Transitions per gradient step."""
-    gamma: float = 0.99
-    """Discount factor."""
-    polyak: float = 0.005
-    """Target networks move this share towards the online networks after each update."""
-    learning_starts: int = 1_000
-    """Environment steps of uniformly random actions before the first update."""
     train_frequency: int = 2
-    """Environment steps between rounds of gradient steps."""
     gradient_steps: int = 2
-    """Gradient steps per round."""
     exploration_noise: float = 0.1
     """Std of the Gaussian action noise, as a share of each action's half-range."""
-    exploring_starts: float = 0.0
-    """Share of training episodes (after the first) that start from a state drawn uniformly
-    in the observation box, through ``reset(options={"state": ...})``, instead of the
-    environment's initial set; evaluation always uses the initial set. 0 turns it off."""
-    action_tau: float = 0.0
-    """Certificates treat actions within this l_inf distance as the same (stored in the
-    checkpoint's action spec); the robust term pushes only cells beyond it."""
-    robust: RobustConfig = field(default_factory=RobustConfig)
-    """The certificate-guided term on the actor; ``robust.k = 1`` is nominal DDPG."""
-    eval_every: int = 0
-    """Every this many steps, run greedy validation episodes and remember the best actor;
-    the run returns it if it beats the final one. 0 keeps the final weights."""
-    eval_episodes: int = 5
-    """Validation episodes per check."""
-    eval_seed: int = 10_000
-    """Validation episode i is reset with this seed + i (far from the usual evaluation seeds)."""
-    log_every: int = 2_000
-    """Environment steps between log rows; the last step always logs."""
-    threads: int = 1
-    """Torch threads during training (restored afterwards)."""
 
     def validate(self) -> DDPGConfig:
         """Return ``self``, or raise :class:`ConfigError` naming the first bad value."""
-        for name in (
-            "steps",
-            "buffer_size",
-            "batch_size",
-            "train_frequency",
-            "gradient_steps",
-            "log_every",
-            "eval_episodes",
-            "learning_rate",
-            "critic_learning_rate",
-        ):
-            check_positive(name, getattr(self, name))
-        for name in ("learning_starts", "eval_every", "exploration_noise", "action_tau"):
-            check_positive(name, getattr(self, name), allow_zero=True)
-        if not 0.0 <= self.gamma <= 1.0:
-            raise ConfigError(f"gamma must lie in [0, 1], got {self.gamma}")
-        if not 0.0 < self.polyak <= 1.0:
-            raise ConfigError(f"polyak must lie in (0, 1], got {self.polyak}")
-        check_exploring_share(self.exploring_starts)
+        self._check(non_negative=("exploration_noise",))
         self.robust.validate()
         return self
 
@@ -304,30 +240,12 @@ def _train(config: DDPGConfig, seed: int, bar) -> TrainResult:
 
         # --- learn: critic TD loss, then actor loss (+ robust surrogate) ----------------------
         if step >= config.learning_starts and step % config.train_frequency == 0:
-            b, rounds = config.batch_size, config.gradient_steps
-            all_idx = buffer.sample(b * rounds, rng)  # (G * B,) this round's batches
-            batch_states = buffer.states[all_idx]
-            radius = rc.radius_at(step / config.steps)  # 0 until the robust term switches on
-            round_pairs = None
-            if radius > 0:  # one neighbour search for the whole round, against one table
-                round_pairs = guide.round_blocks(batch_states, buffer.cells[all_idx], radius, b)
-            for j in range(rounds):
-                batch = buffer.batch(all_idx[j * b : (j + 1) * b])
-                loss_c = critic_loss(nets, batch, config)
-                critic_opt.zero_grad()
-                loss_c.backward()
-                critic_opt.step()
-                pair_x = pair_rows = None
-                if round_pairs is not None:
-                    pairs = round_pairs[j]
-                    pair_x, pair_rows = pairs.x, pairs.rows  # (M, 2n), (M,)
-                    last["pairs"] += len(pairs)
-                loss_a, nominal, surrogate = actor_loss(nets, batch, config, pair_x, pair_rows)
-                actor_opt.zero_grad()
-                loss_a.backward()
-                actor_opt.step()
-                _polyak(nets.actor_target, nets.actor, config.polyak)
-                _polyak(nets.critic_target, nets.critic, config.polyak)
+            rnd = ReplayRound.draw(buffer, guide, config, step, rng)
+            batch_states = rnd.states
+            for j in range(config.gradient_steps):
+                batch = rnd.batch(buffer, j, config.batch_size)
+                pairs = rnd.pair_block(j, last)
+                nominal, surrogate = _update(nets, (critic_opt, actor_opt), batch, pairs, config)
                 last["updates"] += 1
             last["nominal"] = float(nominal.detach())
             last["surrogate"] = float(surrogate.detach()) if surrogate is not None else 0.0
@@ -355,3 +273,21 @@ def _train(config: DDPGConfig, seed: int, bar) -> TrainResult:
         selected_step=selected,
         validation=tuple(selection.scores),
     )
+
+
+def _update(nets, opts, batch, pairs, config):
+    """One gradient step of the critic, then the actor (+ the surrogate on ``pairs``), then the
+    target networks; returns the actor's nominal loss and surrogate."""
+    critic_opt, actor_opt = opts
+    loss_c = critic_loss(nets, batch, config)
+    critic_opt.zero_grad()
+    loss_c.backward()
+    critic_opt.step()
+    pair_x, pair_rows = (None, None) if pairs is None else (pairs.x, pairs.rows)  # (M, 2n), (M,)
+    loss_a, nominal, surrogate = actor_loss(nets, batch, config, pair_x, pair_rows)
+    actor_opt.zero_grad()
+    loss_a.backward()
+    actor_opt.step()
+    _polyak(nets.actor_target, nets.actor, config.polyak)
+    _polyak(nets.critic_target, nets.critic, config.polyak)
+    return nominal, surrogate

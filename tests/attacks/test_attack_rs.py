@@ -10,9 +10,10 @@ import torch
 from sarob_audit import load, save
 from sarob_audit.attacks import parse, rs_critic, run_attacks
 from sarob_audit.attacks.episodes import env_factory
-from sarob_audit.attacks.interface import AttackContext, ThreatModel
+from sarob_audit.attacks.interface import AttackContext
 from sarob_audit.certify import sweep
 from sarob_audit.certify.norms import Norm
+from sarob_audit.core.threat import ThreatModel
 
 TINY = "train_steps=40,data_episodes=2"
 
@@ -68,7 +69,7 @@ def test_a_corrupt_or_foreign_cache_file_is_retrained(mc_policy, tmp_path):
     path.write_bytes(b"not a checkpoint")
     assert rs_critic.load_critic(path, mc_policy, config) is None
     ctx = AttackContext(
-        mc_policy, ThreatModel(Norm.INF, np.ones(2)), sweep(mc_policy), env_factory(mc_policy)
+        mc_policy, ThreatModel(Norm.INF, (1.0,) * 2), sweep(mc_policy), env_factory(mc_policy)
     )
     rs_critic.obtain(mc_policy, config, ctx, "rs")
     assert ctx.artifacts["rs"]["rs_critic"]["origin"] == "trained"
@@ -81,7 +82,7 @@ def test_critic_learns_the_victims_values(mc_policy):
     """On MountainCar (-1 per step) a trained critic ranks states nearer the goal higher."""
     config = parse("rs", "eps=0.01,train_steps=1500,data_episodes=8")[0].config
     ctx = AttackContext(
-        mc_policy, ThreatModel(Norm.INF, np.ones(2)), sweep(mc_policy), env_factory(mc_policy)
+        mc_policy, ThreatModel(Norm.INF, (1.0,) * 2), sweep(mc_policy), env_factory(mc_policy)
     )
     q = rs_critic.obtain(mc_policy, config, ctx, "rs")
     near = torch.tensor([[0.45, 0.03]], dtype=torch.float64)
