@@ -50,7 +50,14 @@ class _RichBar:
 
 
 class RichProgress:
-    """Rich progress bars on stderr."""
+    """Rich progress bars on stderr.
+
+    Bars draw in the process that made them: sent to another process (a worker of a remote
+    backend, inside the work's shared objects), a reporter arrives as one that shows nothing.
+    """
+
+    def __reduce__(self):
+        return (null_progress, ())
 
     def __init__(self) -> None:
         from rich.console import Console

@@ -122,6 +122,18 @@ class ConsistencyCheck:
                 Violation(states[i].copy(), perturbed[i].copy(), float(size[k]), float(radius[k]))
             )
 
+    def fresh(self) -> ConsistencyCheck:
+        """The same check with nothing counted yet (one per block of episodes)."""
+        return ConsistencyCheck(self.threat, self.radii, self.differs)
+
+    def merge(self, other: ConsistencyCheck) -> None:
+        """Add what ``other`` counted (blocks merge in order, so the examples keep that order)."""
+        self.steps += other.steps
+        self.checked += other.checked
+        self.violations += other.violations
+        self.min_margin = min(self.min_margin, other.min_margin)
+        self.examples.extend(other.examples[: max(0, MAX_KEPT - len(self.examples))])
+
     def result(self) -> ConsistencyResult:
         return ConsistencyResult(
             self.steps, self.checked, self.violations, tuple(self.examples), self.min_margin

@@ -23,7 +23,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -32,6 +32,9 @@ from sarob_audit.backends import Executor, LocalExecutor
 from sarob_audit.envs.rollout import to_env_action
 from sarob_audit.errors import ConfigError
 from sarob_audit.progress import Bar, Progress
+
+if TYPE_CHECKING:
+    from sarob_audit.attacks.consistency import ConsistencyCheck
 
 #: Hard stop for environments without a time limit (episodes cut here are flagged as capped).
 MAX_EPISODE_STEPS = 100_000
@@ -128,7 +131,7 @@ def run_episodes(
     attack: Attack | None,
     rng: np.random.Generator,
     *,
-    check: Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray], None] | None = None,
+    check: ConsistencyCheck | None = None,
     progress: Progress,
     description: str,
     executor: Executor | None = None,
@@ -136,8 +139,9 @@ def run_episodes(
 ) -> EpisodeStats:
     """Run ``len(seeds)`` episodes on ``envs`` (one env per episode), in blocks run in lockstep.
 
-    ``attack=None`` is the clean run. ``check(states, perturbed, clean, attacked)`` is called on
-    every step batch (the consistency check).
+    ``attack=None`` is the clean run. ``check`` is the consistency check: every block calls a
+    fresh copy of it on each attacked step batch, and the copies are merged into ``check`` in
+    block order, so it counts the same whether the blocks ran here or elsewhere.
 
     The episodes go to ``executor`` in blocks of ``block`` consecutive seeds (default: one block
     of all of them, which is the lockstep run the paper's tables were measured with). A block
@@ -167,7 +171,10 @@ def run_episodes(
             bar=None if here else bar,
             sizes=[len(u.seeds) for u in units],
         )
-    return EpisodeStats.join(parts)
+    if check is not None:  # each block checked its own steps, wherever it ran
+        for _, block_check in parts:
+            check.merge(block_check)
+    return EpisodeStats.join([stats for stats, _ in parts])
 
 
 @dataclass(frozen=True)
@@ -180,8 +187,8 @@ class EpisodeJob:
     """One environment per episode of the run (block positions index it)."""
     attack: Attack | None
     """The attack (``None`` for the clean run)."""
-    check: Callable | None
-    """The consistency check, called on every attacked step batch."""
+    check: ConsistencyCheck | None
+    """The run's consistency check; each block counts in a fresh copy (see :func:`episode_block`)."""
     bar: Bar | None = None
     """Advanced as episodes end, where the blocks run in this process."""
 
@@ -198,9 +205,14 @@ class EpisodeBlock:
     """The block's random stream (the attack's noise, restarts)."""
 
 
-def episode_block(job: EpisodeJob, unit: EpisodeBlock) -> EpisodeStats:
-    """The episodes of one block, in lockstep: one batched attack call per time step."""
-    ctx, attack, check = job.ctx, job.attack, job.check
+def episode_block(job: EpisodeJob, unit: EpisodeBlock) -> tuple[EpisodeStats, Any]:
+    """The episodes of one block, in lockstep: one batched attack call per time step.
+
+    Returns the block's statistics and its own consistency check (``None`` without one), which
+    the caller merges into the run's: a block that ran in another process cannot add to it.
+    """
+    ctx, attack = job.ctx, job.attack
+    check = None if job.check is None else job.check.fresh()
     policy, ball, spec = ctx.policy, ctx.ball, ctx.policy.action.with_tau(ctx.threat.tau)
     envs = [job.envs[p] for p in unit.positions]
     e = len(envs)
@@ -247,6 +259,7 @@ def episode_block(job: EpisodeJob, unit: EpisodeBlock) -> EpisodeStats:
     capped = active.copy()  # still running when the cap stopped the loop
     if capped.any() and job.bar is not None:
         job.bar.advance(int(capped.sum()))
-    return EpisodeStats(
+    stats = EpisodeStats(
         returns, lengths, changed, norm_sum, norm_max, exact_steps, enumerated, capped
     )
+    return stats, check

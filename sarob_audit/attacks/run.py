@@ -28,6 +28,7 @@ from sarob_audit.attacks.gradient import few_threads_for
 from sarob_audit.attacks.interface import AttackContext, AttackKind
 from sarob_audit.attacks.report import AttackReport, RunResult
 from sarob_audit.attacks.settings import AttackSpec
+from sarob_audit.backends import Executor
 from sarob_audit.certify.certificate import action_table
 from sarob_audit.certify.strategy import CertifyOptions
 from sarob_audit.certify.sweep import ActionTable
@@ -59,6 +60,8 @@ def run_attacks(
     strict: bool = True,
     options: CertifyOptions | None = None,
     table: ActionTable | None = None,
+    executor: Executor | None = None,
+    block: int | None = None,
 ) -> AttackReport:
     """Run the clean episodes and every attack of ``specs`` on the same seeded episodes.
 
@@ -78,6 +81,10 @@ def run_attacks(
             :func:`~sarob_audit.certify.certificate.resolve_strategy`).
         table: an action table already swept from this policy (a report's sweep), reused
             instead of sweeping again; implies the global strategy.
+        executor: where the sweep and the blocks of episodes run (default: this process).
+        block: episodes per unit of work (default: all episodes of a row in one lockstep
+            block). The block size, not the executor, decides the attacks' random draws: the
+            same block size gives the same results on every backend.
     """
     if episodes < 1:
         raise ConfigError(f"episodes must be at least 1, got {episodes}")
@@ -87,7 +94,7 @@ def run_attacks(
     with few_threads_for(policy):
         t_start = time.perf_counter()
         swept = table is None
-        table = action_table(policy, strategy, table, progress)
+        table = action_table(policy, strategy, table, progress, executor=executor)
         timing = {"sweep": table.seconds} if swept and table is not None else {}
         return _run(
             policy,
@@ -101,11 +108,26 @@ def run_attacks(
             env=env,
             progress=progress,
             strict=strict,
+            executor=executor,
+            block=block,
         )
 
 
 def _run(
-    policy, specs, *, threat, table, timing, t_start, episodes, seed, env, progress, strict
+    policy,
+    specs,
+    *,
+    threat,
+    table,
+    timing,
+    t_start,
+    episodes,
+    seed,
+    env,
+    progress,
+    strict,
+    executor,
+    block,
 ) -> AttackReport:
     """The rows of one run (``timing`` already holds the sweep's seconds when it swept)."""
     ctx = AttackContext(policy, threat, table, env_factory(policy, env), progress)
@@ -127,6 +149,8 @@ def _run(
             np.random.default_rng(seed),
             progress=progress,
             description="clean",
+            executor=executor,
+            block=block,
         )
         timing["clean"] = time.perf_counter() - t0
         clean = RunResult("clean", None, clean_stats, None, False, (seed,))
@@ -144,6 +168,8 @@ def _run(
                 check=check,
                 progress=progress,
                 description=label,
+                executor=executor,
+                block=block,
             )
             rows.append(
                 RunResult(

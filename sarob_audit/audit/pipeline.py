@@ -25,6 +25,7 @@ from sarob_audit.attacks.document import AttackRecord
 from sarob_audit.audit.maps import build_maps
 from sarob_audit.audit.results import DEFAULT_EPS, AuditResult, Note
 from sarob_audit.audit.states import visited_states
+from sarob_audit.backends import Executor
 from sarob_audit.certify.certificate import action_table, certify
 from sarob_audit.certify.document import CertifyRecord
 from sarob_audit.certify.strategy import CertifyOptions
@@ -117,6 +118,7 @@ def run_certification(
     threat: ThreatModel,
     table: ActionTable | None,
     progress: Progress,
+    executor: Executor | None = None,
 ) -> tuple[CertifyRecord, np.ndarray]:
     """Certificates of the visited states (what ``certify --json`` would print), and the states."""
     states, source = visited_states(
@@ -126,8 +128,11 @@ def run_certification(
         table=table,
         strategy=config.options.strategy,
         no_env_hint="pass --certify-json with certificates of given states",
+        executor=executor,
     )
-    certs = certify(policy, states, threat, config.options, table=table, progress=progress)
+    certs = certify(
+        policy, states, threat, config.options, table=table, executor=executor, progress=progress
+    )
     record = CertifyRecord.from_certificates(
         policy, certs, eps=config.all_eps, source=source, top=config.top
     )
@@ -140,11 +145,12 @@ def run_attack_suite(
     threat: ThreatModel,
     table: ActionTable | None,
     progress: Progress,
+    executor: Executor | None = None,
 ) -> AttackRecord:
     """The suite's attack results (what ``attack --json`` would print)."""
     from sarob_audit.audit.suite import run_suite
 
-    return run_suite(policy, config, threat, table, progress)
+    return run_suite(policy, config, threat, table, progress, executor)
 
 
 def _out_of_bounds_note(policy: AbstractPolicy, states: np.ndarray) -> Note | None:
@@ -167,6 +173,7 @@ def run_audit(
     certificates: CertifyRecord | None = None,
     attacks: AttackRecord | None = None,
     progress: Progress | None = None,
+    executor: Executor | None = None,
 ) -> AuditResult:
     """Certify, draw the maps and attack, in that order, sweeping the policy at most once.
 
@@ -176,6 +183,8 @@ def run_audit(
         certificates: saved certificates (``certify --json``) to use instead of certifying.
         attacks: saved attack results (``attack --json``) to use instead of attacking.
         progress: optional progress reporter.
+        executor: where the units of work run (default: this process); the results are the
+            same on every backend.
     """
     progress = progress or null_progress()
     t0 = time.perf_counter()
@@ -183,13 +192,13 @@ def run_audit(
     threat = config.threat_for(policy)
     timing: dict[str, float] = {}
     notes: list[Note] = []
-    table = action_table(policy, config.options.strategy, progress=progress)
+    table = action_table(policy, config.options.strategy, progress=progress, executor=executor)
     if table is not None:
         timing["sweep_s"] = table.seconds
 
     if certificates is None:
         t = time.perf_counter()
-        certificates, states = run_certification(policy, config, threat, table, progress)
+        certificates, states = run_certification(policy, config, threat, table, progress, executor)
         timing["certify_s"] = time.perf_counter() - t
         note = _out_of_bounds_note(policy, states)
         if note:
@@ -204,7 +213,7 @@ def run_audit(
 
     if attacks is None and config.attacks:
         t = time.perf_counter()
-        attacks = run_attack_suite(policy, config, threat, table, progress)
+        attacks = run_attack_suite(policy, config, threat, table, progress, executor)
         timing["attacks_s"] = time.perf_counter() - t
 
     timing["total_s"] = time.perf_counter() - t0

@@ -72,13 +72,15 @@ def visited_states(
     table=None,
     strategy="auto",
     no_env_hint: str = "pass --states FILE to certify given states",
+    executor=None,
 ) -> tuple[np.ndarray, StatesSource]:
     """States the policy acts on in ``episodes`` seeded episodes of its own environment.
 
     Returns the ``(B, n)`` states and where they came from.
     ``table`` / ``strategy``: the run's action table, as for
     :func:`~sarob_audit.envs.rollout.collect_states`. ``no_env_hint`` says what to do instead
-    when the model names no environment.
+    when the model names no environment. ``executor``: where the episodes run, one episode per
+    unit (any block size gives the same states).
     """
     from sarob_audit.envs.rollout import collect_states
 
@@ -89,7 +91,14 @@ def visited_states(
     if episodes < 1:
         raise ConfigError(f"--episodes must be at least 1, got {episodes}")
     roll = collect_states(
-        policy, policy.env_id, episodes=episodes, seed=seed, table=table, strategy=strategy
+        policy,
+        policy.env_id,
+        episodes=episodes,
+        seed=seed,
+        table=table,
+        strategy=strategy,
+        executor=executor,
+        block=None if executor is None else 1,
     )
     source = StatesSource(
         "episodes",

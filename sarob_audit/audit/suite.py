@@ -72,8 +72,12 @@ def run_suite(
     threat: ThreatModel,
     table: ActionTable | None,
     progress: Progress,
+    executor=None,
 ) -> AttackRecord:
-    """Run the report's attacks and return their record, with the suite's name added."""
+    """Run the report's attacks and return their record, with the suite's name added.
+
+    ``executor``: where the episodes run (default: this process).
+    """
     from sarob_audit.attacks.report import attack_record
     from sarob_audit.attacks.run import run_attacks
 
@@ -88,5 +92,6 @@ def run_suite(
         strict=False,  # a violation is shown in the report and fails its verdict
         options=config.options,
         table=table,  # the report's own sweep: the policy is swept once per report
+        executor=executor,
     )
     return replace(attack_record(result), suite=name)

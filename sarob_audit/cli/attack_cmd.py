@@ -15,15 +15,19 @@ from rich.table import Table
 
 from sarob_audit.attacks.catalog import CATALOG, AttackDecl
 from sarob_audit.attacks.settings import describe_settings
+from sarob_audit.backends import Backend
 from sarob_audit.certify.strategy import CertifyOptions, Strategy
 from sarob_audit.cli.common import (
     SUITE_DEFAULTS,
+    backend_option,
     err,
     fail,
     handle_errors,
     load_model,
+    open_executor,
     out,
     parse_weights,
+    ray_address_option,
     settle,
     threat_model,
 )
@@ -116,6 +120,8 @@ def attack(
         False, "--json", help="Print one sarob-audit/attack JSON document on stdout."
     ),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bars."),
+    backend: Backend = backend_option(),
+    ray_address: str = ray_address_option(),
     **given: list[str],
 ) -> None:
     """Attack a policy in seeded episodes; action changes are checked against certificates.
@@ -139,16 +145,19 @@ def attack(
         loaded.check_model(policy.env_id)
     chosen = {"norm": norm, "weights": choice, "episodes": episodes, "seed": seed}
     run = settle(chosen, loaded, SUITE_DEFAULTS)
-    report = run_attacks(
-        policy,
-        specs,
-        episodes=run["episodes"],
-        seed=run["seed"],
-        threat=threat_model(policy, run["norm"], run["weights"], tau),
-        progress=cli_progress(quiet),
-        strict=False,
-        options=options,
-    )
+    threat = threat_model(policy, run["norm"], run["weights"], tau)
+    with open_executor(backend, ray_address) as executor:
+        report = run_attacks(
+            policy,
+            specs,
+            episodes=run["episodes"],
+            seed=run["seed"],
+            threat=threat,
+            progress=cli_progress(quiet),
+            strict=False,
+            options=options,
+            executor=executor,
+        )
     if json:
         out.print(dumps(attack_document(report)), markup=False, highlight=False)
     else:

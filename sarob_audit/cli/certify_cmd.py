@@ -8,14 +8,18 @@ import numpy as np
 import typer
 from rich.table import Table
 
+from sarob_audit.backends import Backend
 from sarob_audit.certify.strategy import DEFAULT_CELL_BUDGET, CertifyOptions, Strategy
 from sarob_audit.cli.common import (
+    backend_option,
     err,
     handle_errors,
     load_model,
+    open_executor,
     out,
     parse_floats,
     parse_weights,
+    ray_address_option,
     threat_model,
 )
 from sarob_audit.core.threat import Norm
@@ -61,6 +65,8 @@ def certify(
     top: int = typer.Option(5, "--top", help="How many smallest-certificate states to list."),
     json: bool = typer.Option(False, "--json", help="Print one JSON document on stdout."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bars."),
+    backend: Backend = backend_option(),
+    ray_address: str = ray_address_option(),
 ) -> None:
     """Compute exact robustness certificates (largest safe perturbation) with witnesses."""
     from sarob_audit.audit.states import file_source, load_states, visited_states
@@ -80,11 +86,16 @@ def certify(
     progress = cli_progress(quiet)
     if states is not None:
         batch, source = load_states(states), file_source(states)
-    table = action_table(policy, options.strategy, progress=progress)
-    if states is None:
-        batch, source = visited_states(policy, episodes, seed, table=table, strategy=strategy)
     threat = threat_model(policy, norm, choice, tau)
-    certs = run_certify(policy, batch, threat, options, table=table, progress=progress)
+    with open_executor(backend, ray_address) as executor:
+        table = action_table(policy, options.strategy, progress=progress, executor=executor)
+        if states is None:
+            batch, source = visited_states(
+                policy, episodes, seed, table=table, strategy=strategy, executor=executor
+            )
+        certs = run_certify(
+            policy, batch, threat, options, table=table, executor=executor, progress=progress
+        )
     regions = action_regions(table) if table is not None and policy.action.is_discrete else None
     record = CertifyRecord.from_certificates(
         policy, certs, eps=eps_list, source=source, top=top, regions=regions

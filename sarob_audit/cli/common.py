@@ -27,6 +27,7 @@ import typer
 from rich.console import Console
 from rich.markup import escape
 
+from sarob_audit.backends import Backend, Executor
 from sarob_audit.core.threat import Norm, ThreatModel, Weights
 from sarob_audit.errors import ConfigError, SarobError, UsageError
 from sarob_audit.models import resolve_model
@@ -76,6 +77,33 @@ def check_output_file(path: Path, option: str = "--out") -> None:
         raise UsageError(f"{option} {path}: {parent} {what}")
     if not os.access(parent, os.W_OK | os.X_OK):
         raise UsageError(f"{option} {path}: folder {parent} is not writable")
+
+
+def backend_option():
+    """``--backend local|ray``, the same on every command that computes."""
+    return typer.Option(
+        Backend.LOCAL,
+        "--backend",
+        help="Where the work runs: local (this process) or ray (Ray tasks; the ray extra).",
+    )
+
+
+def ray_address_option():
+    """``--ray-address HOST:PORT`` (with ``--backend ray``)."""
+    return typer.Option(
+        None,
+        "--ray-address",
+        help="Ray cluster HOST:PORT for --backend ray (default: RAY_ADDRESS, else a new local instance).",
+    )
+
+
+def open_executor(backend: Backend, ray_address: str | None) -> Executor:
+    """The executor of ``--backend`` (use it in a ``with`` block: it disconnects at the end)."""
+    from sarob_audit.backends import executor_for
+
+    if ray_address is not None and backend is not Backend.RAY:
+        raise UsageError("--ray-address needs --backend ray")
+    return executor_for(backend, address=ray_address)
 
 
 def load_model(model: str | None) -> AbstractPolicy:

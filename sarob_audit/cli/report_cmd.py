@@ -10,14 +10,18 @@ from typing import TYPE_CHECKING
 import typer
 from rich.markup import escape
 
+from sarob_audit.backends import Backend
 from sarob_audit.certify.strategy import DEFAULT_CELL_BUDGET, CertifyOptions, Strategy
 from sarob_audit.cli.common import (
     SUITE_DEFAULTS,
+    backend_option,
     handle_errors,
     load_model,
+    open_executor,
     out,
     parse_floats,
     parse_weights,
+    ray_address_option,
     settle,
     threat_model,
 )
@@ -92,6 +96,8 @@ _COMPUTING = {
     "strategy": "--strategy",
     "tau": "--tau",
     "cell_budget": "--cell-budget",
+    "backend": "--backend",
+    "ray_address": "--ray-address",
 }
 
 
@@ -167,8 +173,11 @@ def _check_gate_rows(policy, config: AuditConfig, gates, attacks) -> None:
         check_planned_rows(gates, planned_rows(policy, config))
 
 
-def _audit(ctx, model: str | None, gates, opts: dict, saved, progress) -> AuditReport:
-    """Load the model, run the audit (or read saved results) and assemble the report."""
+def _audit(ctx, model: str | None, gates, opts: dict, saved, progress, where) -> AuditReport:
+    """Load the model, run the audit (or read saved results) and assemble the report.
+
+    ``where``: ``(--backend, --ray-address)``, opened once every input has been checked.
+    """
     from sarob_audit.audit.pipeline import check_saved, run_audit
     from sarob_audit.reports.assemble import assemble
 
@@ -178,9 +187,15 @@ def _audit(ctx, model: str | None, gates, opts: dict, saved, progress) -> AuditR
     certificates, attacks = _saved(*saved)
     check_saved(policy, certificates, attacks)
     _check_gate_rows(policy, config, gates, attacks)
-    result = run_audit(
-        policy, config, certificates=certificates, attacks=attacks, progress=progress
-    )
+    with open_executor(*where) as executor:
+        result = run_audit(
+            policy,
+            config,
+            certificates=certificates,
+            attacks=attacks,
+            progress=progress,
+            executor=executor,
+        )
     return assemble(
         result, checkpoint=model or DEFAULT_MODEL, command=command_line(ctx), gates=gates
     )
@@ -271,6 +286,8 @@ def report(
         None, "--attack-json", help="Use this 'attack --json' output instead of attacking."
     ),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bars."),
+    backend: Backend = backend_option(),
+    ray_address: str = ray_address_option(),
 ) -> None:
     """Certify and attack a model, then write index.html, report.md and results.json.
 
@@ -298,7 +315,8 @@ def report(
             no_attacks=no_attacks,
         )
         saved = (certify_json, attack_json)
-        result = _audit(ctx, model, gates, opts, saved, cli_progress(quiet))
+        where = (backend, ray_address)
+        result = _audit(ctx, model, gates, opts, saved, cli_progress(quiet), where)
         folder = out_dir or DEFAULT_FOLDER / result.title
     from sarob_audit.reports.output import append_step_summary, write_report
 

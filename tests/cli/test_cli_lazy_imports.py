@@ -23,7 +23,7 @@ import json, sys
 from typer.testing import CliRunner
 from sarob_audit.cli.app import app
 result = CliRunner().invoke(app, sys.argv[1:])
-heavy = sorted(m for m in ("torch", "gymnasium", "matplotlib", "scipy") if m in sys.modules)
+heavy = sorted(m for m in ("torch", "gymnasium", "matplotlib", "scipy", "ray") if m in sys.modules)
 print(json.dumps({"exit_code": result.exit_code, "heavy": heavy, "output": result.output}))
 """
 
