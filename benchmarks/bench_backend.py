@@ -8,7 +8,14 @@
    * CPU-bound numpy units (sorting, single-threaded in numpy);
    * CPU-bound torch units (MLP forward passes; the local process keeps torch's default
      threads, as a local run does);
-3. from what job size Ray pays off, derived from the measured fixed costs and speedup.
+   * per-state certificates of the bundled model (local strategy: shards of states searched
+     outwards; branch and bound does not exist yet);
+   * a 20-episode PGD attack of the bundled model (with its random baseline row), in blocks of
+     10 episodes on both backends (the block size, not the backend, fixes the random draws),
+     and against the default single lockstep block of 20, which is a different sample;
+3. from what job size Ray pays off, derived from the measured fixed costs and speedup;
+4. the peak memory of the calling process during a sweep on each backend, at two grid sizes,
+   each in a fresh interpreter (``--memory``).
 
 Speedups need the cores to themselves: the load average is printed before and after.
 
@@ -102,8 +109,103 @@ def row_torch_mlp(local, ray_ex, repeats, units) -> float:
     )  # fmt: skip
 
 
+def row_certificates(local, ray_ex, repeats, units) -> float:
+    from sarob_audit.certify.certificate import certify
+    from sarob_audit.certify.strategy import CertifyOptions, Strategy
+
+    policy = load(resolve_model(None))
+    grid = policy.grid
+    rng = np.random.default_rng(0)
+    states = rng.uniform(grid.low_array, grid.high_array, size=(100 * units, grid.n))
+    options = CertifyOptions(Strategy.LOCAL)
+    ray_ex.map(empty_unit, list(range(4 * WORKERS)), shared=policy.clone())  # workers load torch
+
+    def run(ex):
+        return certify(policy, states, options=options, executor=ex).radius
+
+    return _timed_rows(
+        "per-state certificates", local, ray_ex, run, repeats,
+        f"{len(states):,} states of the bundled model, local strategy",
+    )  # fmt: skip
+
+
+def row_pgd_attack(local, ray_ex, repeats, units) -> float:
+    from sarob_audit.attacks.catalog import parse
+    from sarob_audit.attacks.report import attack_document
+    from sarob_audit.attacks.run import run_attacks
+    from sarob_audit.serialize import dumps
+
+    policy = load(resolve_model(None))
+    specs = parse("pgd", "eps=0.05")
+
+    def run(ex, block=10):
+        report = run_attacks(policy, specs, episodes=20, seed=0, executor=ex, block=block)
+        doc = attack_document(report)
+        doc.pop("timing")
+        return dumps(doc)
+
+    speedup = _timed_rows(
+        "20-episode PGD attack", local, ray_ex, run, repeats,
+        "pgd eps=0.05 and its random baseline, blocks of 10 episodes",
+    )  # fmt: skip
+    t_lockstep = statistics.median(timed(lambda: run(local, None))[0] for _ in range(repeats))
+    print(f"  local, one lockstep block of 20 (the default; another sample): {t_lockstep:.2f} s")
+    return speedup
+
+
+def _timed_rows(name, local, ray_ex, run, repeats, note) -> float:
+    """Like :func:`side_by_side`, for a whole library call ``run(executor)``."""
+    t_local, t_ray = [], []
+    for _ in range(repeats):
+        tl, want = timed(lambda: run(local))
+        tr, got = timed(lambda: run(ray_ex))
+        if not np.array_equal(np.asarray(want), np.asarray(got)):
+            raise AssertionError(f"{name}: Ray results differ from local")
+        t_local.append(tl)
+        t_ray.append(tr)
+    ratios = [a / b for a, b in zip(t_local, t_ray)]
+    print(f"[{name}] {note}; results identical on both backends")
+    print(
+        f"  local {statistics.median(t_local):.2f} s, ray ({WORKERS} workers) "
+        f"{statistics.median(t_ray):.2f} s; local/ray median {statistics.median(ratios):.2f}x "
+        f"(runs {', '.join(f'{r:.2f}' for r in ratios)})"
+    )
+    return statistics.median(ratios)
+
+
 #: Workload rows, in the order they print.
-ROWS = [row_numpy_sort, row_torch_mlp]
+ROWS = [row_numpy_sort, row_torch_mlp, row_certificates, row_pgd_attack]
+
+#: One sweep in a fresh interpreter: prints the table's bytes and the peak RSS of the process.
+SWEEP_CHILD = """
+import resource, sys
+from sarob_audit import AbstractPolicy, Grid
+from sarob_audit.backends import executor_for
+from sarob_audit.certify.sweep import sweep
+k = int(sys.argv[2])
+policy = AbstractPolicy.mlp(Grid([0.0] * 3, [1.0] * 3, 1.0 / k), (32,), 3, seed=0)
+settings = {"num_cpus": 2} if sys.argv[1] == "ray" else {}
+with executor_for(sys.argv[1], **settings) as ex:
+    table = sweep(policy, executor=ex)
+print(table.actions.nbytes, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024)
+"""
+
+
+def sweep_memory() -> None:
+    import subprocess
+    import sys
+
+    print("[sweep memory] peak RSS of the calling process, 3-D grid, int8 table")
+    for k in (128, 256):
+        row = []
+        for backend in ("local", "ray"):
+            done = subprocess.run(
+                [sys.executable, "-c", SWEEP_CHILD, backend, str(k)],
+                capture_output=True, text=True, check=True,
+            )  # fmt: skip
+            table, peak = (int(v) for v in done.stdout.split()[-2:])
+            row.append(f"{backend} {peak / 2**20:.0f} MB")
+        print(f"  {k**3:>10,} cells (table {table / 2**20:.0f} MB): {', '.join(row)}")
 
 
 def fixed_costs() -> tuple[RayExecutor, dict[str, float]]:
@@ -155,6 +257,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--units", type=int, default=16)
+    parser.add_argument("--memory", action="store_true", help="Also measure a sweep's memory.")
     args = parser.parse_args()
     print(f"load average before: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     ray_ex, costs = fixed_costs()
@@ -164,6 +267,8 @@ def main() -> None:
         pays_off(costs, min(speedups))
         t_close, _ = timed(ray_ex.close)
     print(f"[fixed costs] shutdown of the local instance: {t_close:.2f} s")
+    if args.memory:
+        sweep_memory()
     print(f"load average after: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
 
 
