@@ -205,7 +205,9 @@ class EpisodeBlock:
     """The block's random stream (the attack's noise, restarts)."""
 
 
-def episode_block(job: EpisodeJob, unit: EpisodeBlock) -> tuple[EpisodeStats, Any]:
+def episode_block(
+    job: EpisodeJob, unit: EpisodeBlock
+) -> tuple[EpisodeStats, ConsistencyCheck | None]:
     """The episodes of one block, in lockstep: one batched attack call per time step.
 
     Returns the block's statistics and its own consistency check (``None`` without one), which
