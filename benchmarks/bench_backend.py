@@ -241,11 +241,11 @@ def fixed_costs() -> tuple[RayExecutor, dict[str, float]]:
 def pays_off(costs: dict[str, float], speedup: float) -> None:
     """Work ``W`` (local seconds) pays off on Ray when ``W > W / speedup + overhead``."""
     if speedup <= 1:
-        print(f"[pays off] never at the measured speedup {speedup:.2f}x")
+        print(f"pays off: never at the measured speedup {speedup:.2f}x")
         return
     gain = 1 - 1 / speedup
     cold = (costs["start"] + costs["first"]) / gain
-    print(f"[pays off] at the measured speedup {speedup:.2f}x:")
+    print(f"pays off, at the measured speedup {speedup:.2f}x:")
     print(f"  starting Ray for the job: from about {cold:.1f} s of local work")
     print(
         f"  Ray already running: from about {1e3 * costs['single'] / gain:.0f} ms of local work, "
@@ -263,8 +263,10 @@ def main() -> None:
     ray_ex, costs = fixed_costs()
     local = LocalExecutor()
     with ray_ex:
-        speedups = [row(local, ray_ex, args.repeats, args.units) for row in ROWS]
-        pays_off(costs, min(speedups))
+        speedups = {row.__name__: row(local, ray_ex, args.repeats, args.units) for row in ROWS}
+        for name, speedup in speedups.items():
+            print(f"[{name}]", end=" ")
+            pays_off(costs, speedup)
         t_close, _ = timed(ray_ex.close)
     print(f"[fixed costs] shutdown of the local instance: {t_close:.2f} s")
     if args.memory:
