@@ -33,6 +33,10 @@ from sarob_audit.core.grid import Grid
 from sarob_audit.core.layer import AbstractionLayer
 from sarob_audit.errors import CheckpointError, ConfigError
 
+#: The dtype every network is built and run in, whatever ``torch.get_default_dtype()`` is: the
+#: layer emits float32 features and checkpoints store float32 tensors.
+NETWORK_DTYPE = torch.float32
+
 
 class ActionKind(str, Enum):
     """Whether a policy picks one of finitely many actions or a real vector."""
@@ -176,7 +180,7 @@ def _build_mlp(arch: dict) -> nn.Module:
         raise CheckpointError(f"MLP sizes must be at least [in, out] and positive, got {sizes}")
     layers: list[nn.Module] = []
     for i, (a, b) in enumerate(zip(sizes[:-1], sizes[1:])):
-        layers.append(nn.Linear(a, b))
+        layers.append(nn.Linear(a, b, dtype=NETWORK_DTYPE))
         if i < len(sizes) - 2:
             layers.append(act.module())
     return nn.Sequential(*layers)

@@ -267,7 +267,9 @@ def make_networks(config: PPOConfig, seed: int) -> tuple[AbstractPolicy, Network
         actor[-1].bias.zero_()
     log_std = None
     if not action.is_discrete:
-        log_std = torch.nn.Parameter(torch.full((action.size,), float(config.init_log_std)))
+        log_std = torch.nn.Parameter(
+            torch.full((action.size,), float(config.init_log_std), dtype=torch.float32)
+        )
     policy = AbstractPolicy(grid, actor, action, env_id=config.env_id)
     return policy, Networks(actor, value, log_std, action)
 

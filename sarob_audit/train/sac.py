@@ -203,7 +203,9 @@ def make_networks(config: SACConfig, seed: int) -> tuple[AbstractPolicy, Network
     sizes = [2 * grid.n + m, *config.hidden, 1]
     critic1 = normalized_mlp(grid, sizes, config.activation, seed + 1, extra=extra)
     critic2 = normalized_mlp(grid, sizes, config.activation, seed + 2, extra=extra)
-    log_alpha = torch.tensor(math.log(config.alpha), requires_grad=config.autotune)
+    log_alpha = torch.tensor(
+        math.log(config.alpha), dtype=torch.float32, requires_grad=config.autotune
+    )
     nets = Networks(
         actor, critic1, critic2, copy.deepcopy(critic1), copy.deepcopy(critic2), log_alpha, action
     )
@@ -232,7 +234,7 @@ def export_policy(nets: Networks, policy: AbstractPolicy, config: SACConfig) -> 
     critic_arch = mlp_arch([2 * n + m, *config.hidden, 1], config.activation)
     mean_only = copy.deepcopy(nets.actor)
     last = nets.actor[-1]
-    mean_only[-1] = torch.nn.Linear(last.in_features, m)
+    mean_only[-1] = torch.nn.Linear(last.in_features, m, dtype=torch.float32)
     with torch.no_grad():
         mean_only[-1].weight.copy_(last.weight[:m])
         mean_only[-1].bias.copy_(last.bias[:m])

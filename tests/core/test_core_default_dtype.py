@@ -18,13 +18,6 @@ from sarob_audit.models import resolve_model
 GRID = Grid([-1.2, -0.07], [0.6, 0.07], [0.1, 0.01])
 STATES = np.array([[-0.5, 0.0], [0.3, -0.05], [-1.3, 0.08], [0.59, 0.069]])
 
-#: Where the dtype comes from today, and the one-line fix (it lands with the core change).
-CORE_FIX = (
-    "core/policy.py build_network creates nn.Linear(a, b) in torch's default dtype, so under "
-    "set_default_dtype(float64) load() copies the float32 tensors into float64 weights while "
-    "the layer feeds float32: fix is nn.Linear(a, b, dtype=torch.float32) there"
-)
-
 
 @pytest.fixture
 def float64_default():
@@ -45,7 +38,6 @@ def bundled_reference():
     )
 
 
-@pytest.mark.xfail(strict=True, raises=RuntimeError, reason=CORE_FIX)
 def test_load_then_sweep_under_a_float64_default(bundled_reference, float64_default):
     reference, ref_acts, ref_table = bundled_reference
     policy = load(resolve_model(None))
@@ -56,7 +48,6 @@ def test_load_then_sweep_under_a_float64_default(bundled_reference, float64_defa
     assert all(p.dtype == torch.float32 for p in policy.net.parameters())
 
 
-@pytest.mark.xfail(strict=True, raises=RuntimeError, reason=CORE_FIX)
 def test_a_new_mlp_policy_under_a_float64_default(float64_default):
     policy = AbstractPolicy.mlp(GRID, (8,), 3, seed=0)
     assert policy.act(STATES).shape == (4,)  # the layer's float32 features through the network
@@ -70,3 +61,13 @@ def test_the_usual_default_keeps_float32_end_to_end(tmp_path):
     again = load(tmp_path / "m.pt")
     assert all(p.dtype == torch.float32 for p in again.net.parameters())
     assert np.array_equal(again.act(STATES), policy.act(STATES))
+
+
+def test_trainer_networks_under_a_float64_default(float64_default):
+    """The trainers' own networks (normalised MLPs, SAC's export head) are float32 too."""
+    from sarob_audit.train.common import normalized_mlp
+
+    net = normalized_mlp(GRID, [4, 8, 3], "relu", seed=0)
+    assert all(p.dtype == torch.float32 for p in net.parameters())
+    feats = torch.from_numpy(GRID.features(GRID.cell_index(STATES)))
+    assert net(feats).dtype == torch.float32
