@@ -4,7 +4,19 @@ Every problem a user can cause (a bad file, a bad option, a state of the wrong s
 a :class:`SarobError`. The command line turns it into a single red line and the error's
 ``exit_code``; library callers catch the base class.
 
-Exit codes follow common CI practice: 0 pass, 1 a gate failed, 2 usage error, 3 bad input.
+Exit codes follow common CI practice, so a CI job can tell a failing gate from a broken run:
+
+==== ====================================================================================
+code meaning
+==== ====================================================================================
+0    success (every gate passed)
+1    a gate failed (``report --fail-under``, or the report's consistency check)
+2    usage error: an unknown or malformed option, or a value outside its range
+3    bad input: a checkpoint, grid, state file, suite or configuration that cannot be used
+4    consistency error: an attack beat a certificate (a bug; never expected)
+5    a file or folder could not be read or written (an OS error: permissions, disk, path)
+130  interrupted (Ctrl-C)
+==== ====================================================================================
 """
 
 from __future__ import annotations
@@ -20,6 +32,12 @@ class UsageError(SarobError):
     """The command line or an option string is malformed."""
 
     exit_code = 2
+
+
+class FileAccessError(SarobError):
+    """A file or folder could not be read or written (permissions, a full disk, a bad path)."""
+
+    exit_code = 5
 
 
 class CheckpointError(SarobError):

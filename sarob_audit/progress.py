@@ -1,7 +1,8 @@
 """Progress reporting for long work, decoupled from rich so the library stays quiet by default.
 
 Library functions take an optional :class:`Progress`; the command line passes a rich-backed one
-that draws bars on stderr, and only when stderr is a terminal and ``--quiet`` is not given.
+that draws bars on stderr when stderr is a terminal, and a :class:`LogProgress` that prints a
+plain line every few seconds when it is not (CI logs, files); ``--quiet`` shows nothing.
 
 >>> with null_progress().task("work", total=3) as bar:
 ...     bar.advance(3)
@@ -11,8 +12,10 @@ from __future__ import annotations
 
 import contextlib
 import sys
-from collections.abc import Iterator
-from typing import Protocol
+import threading
+import time
+from collections.abc import Callable, Iterator
+from typing import Protocol, TextIO
 
 
 class Bar(Protocol):
@@ -77,8 +80,69 @@ class RichProgress:
             yield _RichBar(prog, prog.add_task(description, total=total))
 
 
+class _LogBar:
+    """Counts work done and prints a line when ``every`` seconds passed since the last one."""
+
+    def __init__(self, owner: LogProgress, description: str, total: int | None) -> None:
+        self._owner, self._description, self._total = owner, description, total
+        self._done, self._lines = 0, 0
+        self._start = self._last = owner.clock()
+        self._lock = threading.Lock()  # executors may advance from worker threads
+
+    def advance(self, amount: int = 1) -> None:
+        with self._lock:
+            self._done += amount
+            now = self._owner.clock()
+            if now - self._last >= self._owner.every:
+                self._last = now
+                self._print(now)
+
+    def finish(self) -> None:
+        """A closing line, only for work that already printed one (short work stays silent)."""
+        if self._lines:
+            self._print(self._owner.clock(), " (done)")
+
+    def _print(self, now: float, end: str = "") -> None:
+        count = f"{self._done}/{self._total}" if self._total is not None else f"{self._done}"
+        self._owner.stream.write(f"{self._description}: {count}, {now - self._start:.0f} s{end}\n")
+        self._owner.stream.flush()
+        self._lines += 1
+
+
+class LogProgress:
+    """Plain progress lines for logs, at most one every ``every`` seconds per task.
+
+    >>> import io
+    >>> ticks = iter([0.0, 1.0, 6.0, 7.0, 8.0])
+    >>> log = LogProgress(io.StringIO(), every=5.0, clock=lambda: next(ticks))
+    >>> with log.task("certifying (global, l_inf)", total=3) as bar:
+    ...     bar.advance(); bar.advance(); bar.advance()
+    >>> print(log.stream.getvalue(), end="")
+    certifying (global, l_inf): 2/3, 6 s
+    certifying (global, l_inf): 3/3, 8 s (done)
+    """
+
+    def __init__(
+        self,
+        stream: TextIO | None = None,
+        *,
+        every: float = 5.0,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        self.stream = stream if stream is not None else sys.stderr
+        self.every, self.clock = every, clock
+
+    @contextlib.contextmanager
+    def task(self, description: str, total: int | None) -> Iterator[Bar]:
+        bar = _LogBar(self, description, total)
+        yield bar
+        bar.finish()
+
+
 def cli_progress(quiet: bool) -> Progress:
-    """Rich bars when stderr is a terminal and not ``quiet``; otherwise nothing."""
-    if quiet or not sys.stderr.isatty():
+    """Nothing when ``quiet``; rich bars when stderr is a terminal; plain lines otherwise."""
+    if quiet:
         return null_progress()
+    if not sys.stderr.isatty():
+        return LogProgress()
     return RichProgress()

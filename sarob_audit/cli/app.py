@@ -58,10 +58,41 @@ def load_command(name: str):
     return getattr(importlib.import_module(f"sarob_audit.cli.{module}"), func)
 
 
+#: Words a user may write after a flag as if it took a value (``--json true``).
+_BOOL_WORDS = frozenset({"true", "false", "yes", "no", "on", "off", "1", "0"})
+
+
+def _hide_flag_types(params) -> None:
+    """Flags take no value: show no ``<bool>`` type beside them in the help."""
+    for param in params:
+        if getattr(param, "is_flag", False) and param.metavar is None:
+            param.metavar = ""
+
+
+class FlagCommand(TyperCommand):
+    """A command whose flags show no value type and refuse a value written after them."""
+
+    def get_params(self, ctx):
+        params = super().get_params(ctx)
+        _hide_flag_types(params)
+        return params
+
+    def parse_args(self, ctx, args: list[str]) -> list[str]:
+        flags = {
+            opt for p in self.get_params(ctx) if getattr(p, "is_flag", False) for opt in p.opts
+        }
+        for flag, word in zip(args, args[1:]):
+            if flag in flags and word.lower() in _BOOL_WORDS:
+                raise UsageError(
+                    f"{flag} is a flag and takes no value: write {flag}, not {flag} {word}", ctx
+                )
+        return super().parse_args(ctx, args)
+
+
 def build_command(name: str) -> TyperCommand:
     """The click command of ``name``, its options built by typer from the function's signature."""
     single = typer.Typer(add_completion=False, pretty_exceptions_enable=False)
-    single.command(name)(load_command(name))
+    single.command(name, cls=FlagCommand)(load_command(name))
     return typer.main.get_command(single)
 
 
@@ -70,7 +101,16 @@ _CLICK_ERRORS = {c.__name__: c for c in typer.BadParameter.__mro__}
 ClickException, UsageError = _CLICK_ERRORS["ClickException"], _CLICK_ERRORS["UsageError"]
 
 
-class LazyGroup(TyperGroup):
+class FlagGroup(TyperGroup):
+    """A group whose flags (``--help``, ``--version``) show no value type in the help."""
+
+    def get_params(self, ctx):
+        params = super().get_params(ctx)
+        _hide_flag_types(params)
+        return params
+
+
+class LazyGroup(FlagGroup):
     """A group that imports a command's module only when the command is used.
 
     Listing the commands (``sarob-audit --help``) shows each one's help line from
@@ -131,8 +171,25 @@ app = typer.Typer(
 )
 
 
+def _print_version(value: bool) -> None:
+    if value:
+        from sarob_audit import __version__  # the package's own version; imports no torch
+
+        typer.echo(f"sarob-audit {__version__}")
+        raise typer.Exit(0)
+
+
 @app.callback()
-def _group() -> None:
+def _group(
+    version: bool = typer.Option(
+        False,
+        "--version",
+        callback=_print_version,
+        is_eager=True,
+        expose_value=False,
+        help="Print the version and exit.",
+    ),
+) -> None:
     # Makes ``app`` a group; the commands come from LazyGroup.
     pass
 

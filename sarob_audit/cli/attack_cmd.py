@@ -18,6 +18,7 @@ from sarob_audit.attacks.settings import describe_settings
 from sarob_audit.certify.strategy import CertifyOptions, Strategy
 from sarob_audit.cli.common import (
     SUITE_DEFAULTS,
+    at_least,
     err,
     fail,
     handle_errors,
@@ -130,6 +131,7 @@ def attack(
     from sarob_audit.attacks import attack_document, load_suite, run_attacks
     from sarob_audit.attacks.run import consistency_message
 
+    at_least(episodes, "--episodes")
     choice = parse_weights(weights)
     options = CertifyOptions(strategy)
     loaded = load_suite(suite) if suite is not None else None

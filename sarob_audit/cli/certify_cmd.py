@@ -10,6 +10,8 @@ from rich.table import Table
 
 from sarob_audit.certify.strategy import DEFAULT_CELL_BUDGET, CertifyOptions, Strategy
 from sarob_audit.cli.common import (
+    DEFAULT_EPISODES,
+    at_least,
     err,
     handle_errors,
     load_model,
@@ -40,7 +42,7 @@ def certify(
         DEFAULT_EPS, "--eps", help="Comma-separated budgets for the certified fraction."
     ),
     episodes: int = typer.Option(
-        10, "--episodes", help="Seeded episodes whose visited states are certified."
+        DEFAULT_EPISODES, "--episodes", help="Seeded episodes whose visited states are certified."
     ),
     seed: int = typer.Option(0, "--seed", help="Episode i is reset with seed + i."),
     states: Path = typer.Option(
@@ -70,6 +72,7 @@ def certify(
     from sarob_audit.certify.maps import action_regions
 
     eps_list = parse_floats(eps, "--eps", minimum=0.0)
+    at_least(episodes, "--episodes")
     if top < 0:
         raise UsageError(f"--top must be 0 or more, got {top}")
     if cell_budget < 1:

@@ -28,7 +28,7 @@ from rich.console import Console
 from rich.markup import escape
 
 from sarob_audit.core.threat import Norm, ThreatModel, Weights
-from sarob_audit.errors import ConfigError, SarobError, UsageError
+from sarob_audit.errors import ConfigError, FileAccessError, SarobError, UsageError
 from sarob_audit.models import resolve_model
 
 if TYPE_CHECKING:
@@ -61,21 +61,40 @@ def handle_errors(func):
             raise fail("interrupted", 130) from None
         except OSError as exc:  # a file that could not be read or written
             where = f": {exc.filename}" if exc.filename else ""
-            raise fail(f"{exc.strerror or exc}{where}", 1) from None
+            raise fail(f"{exc.strerror or exc}{where}", FileAccessError.exit_code) from None
 
     return wrapper
 
 
-def check_output_file(path: Path, option: str = "--out") -> None:
-    """Refuse an output file that cannot be written, before any work is spent on it."""
+def check_output_folder(folder: Path, target: Path, option: str = "--out") -> None:
+    """Refuse an output ``target`` whose ``folder`` cannot be made or written, before any
+    work is spent on it.
+
+    Missing folders are fine (they are created when the output is written, as ``mkdir -p``
+    would); the nearest existing one must be a writable folder.
+    """
+    existing = folder
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent
+    if not existing.is_dir():
+        raise UsageError(f"{option} {target}: {existing} is not a folder")
+    if not os.access(existing, os.W_OK | os.X_OK):
+        raise FileAccessError(f"{option} {target}: folder {existing} is not writable")
+
+
+def check_output_file(path: Path, option: str = "--out", *, force: bool = False) -> None:
+    """Refuse an output file that cannot be written, or one that exists without ``--force``."""
     if path.is_dir():
         raise UsageError(f"{option} {path} is a directory: give a file name such as model.pt")
-    parent = path.parent
-    if not parent.is_dir():
-        what = "is not a folder" if parent.exists() else "does not exist"
-        raise UsageError(f"{option} {path}: {parent} {what}")
-    if not os.access(parent, os.W_OK | os.X_OK):
-        raise UsageError(f"{option} {path}: folder {parent} is not writable")
+    if path.exists() and not force:
+        raise UsageError(f"{option} {path} already exists: pass --force to overwrite it")
+    check_output_folder(path.parent, path, option)
+
+
+def at_least(value: int | None, option: str, minimum: int = 1) -> None:
+    """A command-line count below ``minimum`` is a usage error (exit 2)."""
+    if value is not None and value < minimum:
+        raise UsageError(f"{option} must be at least {minimum}, got {value}")
 
 
 def load_model(model: str | None) -> AbstractPolicy:
@@ -108,8 +127,16 @@ def parse_floats(text: str, name: str, *, minimum: float | None = None) -> list[
     return values
 
 
+#: Seeded episodes of ``certify``, ``attack`` and ``report`` unless told otherwise.
+DEFAULT_EPISODES = 20
+
 #: The options a suite file may set (``[suite]`` keys), with every command's default.
-SUITE_DEFAULTS: dict[str, Any] = {"norm": Norm.INF, "weights": None, "episodes": 20, "seed": 0}
+SUITE_DEFAULTS: dict[str, Any] = {
+    "norm": Norm.INF,
+    "weights": None,
+    "episodes": DEFAULT_EPISODES,
+    "seed": 0,
+}
 
 
 def settle(given: Mapping[str, Any], suite, defaults: Mapping[str, Any]) -> dict[str, Any]:
@@ -124,8 +151,14 @@ def settle(given: Mapping[str, Any], suite, defaults: Mapping[str, Any]) -> dict
 
 
 def parse_weights(text: str | None) -> Weights | None:
-    """``--weights`` text (``range`` or comma-separated numbers) as :class:`Weights`."""
-    return None if text is None else Weights.parse(text)
+    """``--weights`` text (``range`` or comma-separated numbers) as :class:`Weights`; a bad
+    value is a usage error."""
+    if text is None:
+        return None
+    try:
+        return Weights.parse(text)
+    except ConfigError as exc:
+        raise UsageError(f"--weights {text}: {exc}") from None
 
 
 def threat_model(policy, norm, weights: Weights | None, tau: float | None) -> ThreatModel:

@@ -88,6 +88,7 @@ def import_model(
     out_path: Path = typer.Option(
         ..., "--out", "-o", help="Where to write the sarob-audit checkpoint (.pt)."
     ),
+    force: bool = typer.Option(False, "--force", help="Overwrite an existing --out file."),
 ) -> None:
     """Import a model trained on AbstractionWrapper observations (never unpickles anything)."""
     from sarob_audit.core.checkpoint import save
@@ -95,7 +96,7 @@ def import_model(
     from sarob_audit.integrations.state_dict import import_state_dict
     from sarob_audit.integrations.wrapper import resolve_grid
 
-    check_output_file(out_path)
+    check_output_file(out_path, force=force)
     if granularity is not None and cells is not None:
         raise UsageError("give --granularity or --cells, not both")
     gran = _floats(granularity, "--granularity")
@@ -124,6 +125,7 @@ def import_model(
             activation=activation,
             command=command,
         )
+    out_path.parent.mkdir(parents=True, exist_ok=True)
     save(policy, out_path)
     _print_summary(policy, model, out_path)
 

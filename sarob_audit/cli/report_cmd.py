@@ -12,7 +12,10 @@ from rich.markup import escape
 
 from sarob_audit.certify.strategy import DEFAULT_CELL_BUDGET, CertifyOptions, Strategy
 from sarob_audit.cli.common import (
+    DEFAULT_EPISODES,
     SUITE_DEFAULTS,
+    at_least,
+    check_output_folder,
     handle_errors,
     load_model,
     out,
@@ -239,7 +242,9 @@ def report(
         ",".join(f"{e:g}" for e in DEFAULT_EPS), "--eps", help="Budgets for the certified fraction."
     ),
     episodes: int = typer.Option(
-        20, "--episodes", help="Seeded episodes (certified states and every attack row)."
+        DEFAULT_EPISODES,
+        "--episodes",
+        help="Seeded episodes (certified states and every attack row).",
     ),
     seed: int = typer.Option(0, "--seed", help="Episode i is reset with seed + i."),
     dims: str = typer.Option(
@@ -275,10 +280,13 @@ def report(
     """Certify and attack a model, then write index.html, report.md and results.json.
 
     Exit codes: 0 every gate passed, 1 a gate or the consistency check failed, 2 usage error,
-    3 bad input.
+    3 bad input, 5 a file or folder could not be read or written.
     """
     gates = parse_gates(fail_under)
     dims_pair = parse_dims(dims)
+    at_least(episodes, "--episodes")
+    if out_dir is not None:
+        check_output_folder(out_dir.parent, out_dir)
     if from_results is not None:
         result, folder = _rerender(ctx, from_results, out_dir, gates)
     else:

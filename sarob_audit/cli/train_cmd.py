@@ -9,7 +9,15 @@ import typer
 from rich.table import Table
 
 from sarob_audit.certify.norms import Norm
-from sarob_audit.cli.common import check_output_file, err, handle_errors, out, parse_floats
+from sarob_audit.cli.common import (
+    at_least,
+    check_output_file,
+    err,
+    handle_errors,
+    out,
+    parse_floats,
+    parse_weights,
+)
 from sarob_audit.errors import ConfigError, UsageError
 from sarob_audit.progress import cli_progress
 from sarob_audit.serialize import dumps
@@ -164,6 +172,7 @@ def train(
     json: bool = typer.Option(
         False, "--json", help="Print the recorded provenance as JSON on stdout."
     ),
+    force: bool = typer.Option(False, "--force", help="Overwrite an existing --out file."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
 ) -> None:
     """Train a policy with an abstraction layer (nominal, or certificate-guided with --robust-k < 1)."""
@@ -172,7 +181,9 @@ def train(
     from sarob_audit.train.algorithms import TrainRequest, build_config, run
     from sarob_audit.train.provenance import evaluate, provenance
 
-    check_output_file(out_path)
+    check_output_file(out_path, force=force)
+    at_least(steps, "--steps")
+    parse_weights(weights)  # a malformed value is a usage error before any work
     _check_trainable(env)
     if eval_episodes < 0:
         raise UsageError(f"--eval-episodes must be >= 0, got {eval_episodes}")
@@ -210,6 +221,7 @@ def train(
     policy.info = provenance(
         command=recorded_command(ctx), config=config, result=result, evaluation=evaluation
     )
+    out_path.parent.mkdir(parents=True, exist_ok=True)
     save(policy, out_path)
     if json:
         out.print(dumps(policy.info), markup=False, highlight=False)

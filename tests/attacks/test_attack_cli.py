@@ -112,8 +112,8 @@ def test_suite_option(model, tmp_path):
         (["--pgd", "eps=nan"], "--pgd: eps must be a positive finite number, got 'nan'", 2),
         (["--pgd", "eps=0.1,foo=1"], "--pgd: unknown setting 'foo'", 2),
         ([], "no attacks given", 2),
-        (["--gaussian", "sigma=0.1", "--episodes", "0"], "episodes must be at least 1", 3),
-        (["--gaussian", "sigma=0.1", "--weights", "a,b"], "weights 'a,b' are neither", 3),
+        (["--gaussian", "sigma=0.1", "--episodes", "0"], "--episodes must be at least 1", 2),
+        (["--gaussian", "sigma=0.1", "--weights", "a,b"], "--weights a,b: weights 'a,b' are", 2),
     ],
 )
 def test_bad_input_gives_one_line_and_nonzero_exit(model, args, message, code):

@@ -122,10 +122,10 @@ def test_bad_states_get_one_line_errors(saved_model, tmp_path, states, message):
         (["--norm", "3"], 2, "Invalid value for '--norm'"),
         (["--eps", "0.1,abc"], 2, "--eps expects comma-separated numbers"),
         (["--weights", "1,2,3"], 3, "got 3 norm weights for a 2-dimensional grid"),
-        (["--weights", "0,1"], 3, "must be finite and positive"),
+        (["--weights", "0,1"], 2, "--weights 0,1: norm weights must be finite and positive"),
         (["--strategy", "fast"], 2, "Invalid value for '--strategy'"),
         (["--states", "nope.npy"], 3, "states file not found"),
-        (["--episodes", "0"], 3, "--episodes must be at least 1"),
+        (["--episodes", "0"], 2, "--episodes must be at least 1"),
     ],
 )
 def test_bad_options(saved_model, args, code, message):

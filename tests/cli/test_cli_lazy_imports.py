@@ -15,7 +15,7 @@ import pytest
 import typer
 from typer.testing import CliRunner
 
-from sarob_audit.cli.app import COMMANDS, app, load_command
+from sarob_audit.cli.app import COMMANDS, FlagCommand, FlagGroup, app, load_command
 
 #: Runs the CLI on argv[1:] and prints its exit code, its output and the heavy libraries loaded.
 CHILD = r"""
@@ -76,13 +76,15 @@ def _eager_app() -> typer.Typer:
     """Every command registered up front, as a plain typer app would."""
     eager = typer.Typer(
         name="sarob-audit",
+        cls=FlagGroup,
         help=app.info.help,
         no_args_is_help=True,
         pretty_exceptions_enable=False,
         add_completion=False,
     )
+    eager.callback()(app.registered_callback.callback)  # --version
     for name in COMMANDS:
-        eager.command(name)(load_command(name))
+        eager.command(name, cls=FlagCommand)(load_command(name))
     return eager
 
 

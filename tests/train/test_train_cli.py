@@ -93,7 +93,7 @@ def test_json_prints_the_provenance(tmp_path):
             2,
             "--hidden expects positive whole numbers",
         ),
-        (["--env", "MountainCar-v0", "--steps", "0"], 3, "steps must be positive"),
+        (["--env", "MountainCar-v0", "--steps", "0"], 2, "--steps must be at least 1, got 0"),
         (
             ["--env", "MountainCar-v0", "--target-radius", "-1", "--robust-k", "0.5"],
             3,
@@ -162,7 +162,7 @@ def test_out_directory_is_refused(tmp_path):
     assert "is a directory" in result.output
 
 
-@pytest.mark.parametrize("where", ["missing", "a file"])
+@pytest.mark.parametrize("where", ["a file", "a file's child"])
 def test_out_folder_is_checked_before_training(tmp_path, monkeypatch, where):
     import sarob_audit.train.algorithms as algorithms
 
@@ -170,15 +170,12 @@ def test_out_folder_is_checked_before_training(tmp_path, monkeypatch, where):
         raise AssertionError("training started although --out cannot be written")
 
     monkeypatch.setattr(algorithms, "run", never)
-    folder = tmp_path / "folder"
-    if where == "a file":
-        folder.write_text("")
-    result = run("train", "--env", "MountainCar-v0", "--out", folder / "m.pt", "-q")
+    file = tmp_path / "folder"
+    file.write_text("")
+    target = file / "m.pt" if where == "a file" else file / "sub" / "m.pt"
+    result = run("train", "--env", "MountainCar-v0", "--out", target, "-q")
     assert result.exit_code == 2
-    message = "is not a folder" if where == "a file" else "does not exist"
-    assert result.output.strip().splitlines() == [
-        f"error: --out {folder / 'm.pt'}: {folder} {message}"
-    ]
+    assert result.output.strip().splitlines() == [f"error: --out {target}: {file} is not a folder"]
 
 
 def test_a_failed_write_is_one_line(tmp_path, monkeypatch):
@@ -189,7 +186,7 @@ def test_a_failed_write_is_one_line(tmp_path, monkeypatch):
 
     monkeypatch.setattr(checkpoint, "save", full)
     result = run("train", "--env", "MountainCar-v0", *FAST, "--out", tmp_path / "m.pt", "-q")
-    assert result.exit_code == 1
+    assert result.exit_code == 5  # an OS error, told apart from a failing gate (1)
     assert result.output.strip().splitlines() == [
         f"error: No space left on device: {tmp_path / 'm.pt'}"
     ]
