@@ -15,7 +15,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1] / "sarob_audit"
 
 #: Top-level modules every package may use.
-GROUND = {"errors", "lazy", "serialize", "progress", "models"}
+GROUND = {"errors", "lazy", "serialize", "progress", "models", "numbers"}
 
 #: Package -> the packages (besides the ground) it may import, as docs/architecture.md states.
 ALLOWED = {

@@ -22,8 +22,9 @@ def file_source(path: str | Path) -> StatesSource:
 def load_states(path: str | Path) -> np.ndarray:
     """A ``(B, n)`` float64 array from a ``.npy`` file or a comma-separated ``.csv`` file.
 
-    A ``.csv`` may start with one header line of non-numbers. ``.npy`` files are read with
-    ``allow_pickle=False``.
+    A ``.csv`` holds one state a line, its numbers separated by commas, semicolons or spaces
+    (:func:`read_csv`), and may start with one header line of non-numbers. ``.npy`` files are
+    read with ``allow_pickle=False``.
     """
     path = Path(path)
     if not path.is_file():
@@ -33,10 +34,7 @@ def load_states(path: str | Path) -> np.ndarray:
         if suffix == ".npy":
             arr = np.load(path, allow_pickle=False)
         elif suffix == ".csv":
-            with path.open(encoding="utf-8") as fh:
-                first = fh.readline()
-            skip = 0 if _is_numeric_row(first) else 1
-            arr = np.loadtxt(path, delimiter=",", skiprows=skip, ndmin=2, dtype=np.float64)
+            arr = read_csv(path)
         else:
             raise StateError(
                 f"states file {path} must end in .npy or .csv, not {suffix or '(none)'}"
@@ -56,12 +54,58 @@ def load_states(path: str | Path) -> np.ndarray:
     return arr
 
 
-def _is_numeric_row(line: str) -> bool:
+def _split(line: str) -> list[str]:
+    """A line's fields: split at semicolons, else at commas, else at white space."""
+    for sep in (";", ","):
+        if sep in line:
+            return [v.strip() for v in line.split(sep)]
+    return line.split()
+
+
+def _numbers(fields: list[str]) -> list[float] | None:
     try:
-        [float(v) for v in line.split(",")]
+        return [float(v) for v in fields]
     except ValueError:
-        return False
-    return bool(line.strip())
+        return None
+
+
+def read_csv(path: Path) -> np.ndarray:
+    """The ``(B, n)`` states of a text table; every error names the file line it is on.
+
+    Blank lines are skipped; the first non-blank line may be a header (words, not numbers). Every other line must hold ``n`` finite numbers.
+    """
+    rows: list[list[float]] = []
+    width_line = 0
+    with path.open(encoding="utf-8") as fh:
+        for number, line in enumerate(fh, start=1):
+            if not line.strip():
+                continue
+            fields = _split(line)
+            values = _numbers(fields)
+            if values is None:
+                if not rows and not width_line and any(c.isalpha() for c in line):
+                    width_line = -number  # a header: remembered so a second one is an error
+                    continue
+                bad = next(v for v in fields if _numbers([v]) is None)
+                hint = " (write decimals with a point)" if "," in bad else ""
+                raise StateError(f"states file {path} line {number}: {bad!r} is not a number{hint}")
+            bad_dims = [j for j, v in enumerate(values) if not np.isfinite(v)]
+            if bad_dims:
+                raise StateError(
+                    f"states file {path} line {number}: dimension {bad_dims[0]} is "
+                    f"{values[bad_dims[0]]} (states must be finite)"
+                )
+            if rows and len(values) != len(rows[0]):
+                raise StateError(
+                    f"states file {path} line {number} has {len(values)} numbers, "
+                    f"line {width_line} has {len(rows[0])}"
+                )
+            if not rows:
+                width_line = number
+            rows.append(values)
+    if not rows:
+        raise StateError(f"states file {path} holds no states (one state a line, e.g. -0.5,0.0)")
+    return np.array(rows, dtype=np.float64)
 
 
 def visited_states(

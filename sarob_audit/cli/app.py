@@ -44,6 +44,11 @@ COMMANDS: dict[str, tuple[str, str, str]] = {
         "inspect",
         "Show a checkpoint's environment, grid, actions, architecture, provenance and SHA-256.",
     ),
+    "models": (
+        "models_cmd",
+        "models",
+        "List the bundled models: environment, algorithm, recorded return and median certificate.",
+    ),
     "import": (
         "import_cmd",
         "import_model",

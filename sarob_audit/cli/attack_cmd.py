@@ -30,6 +30,7 @@ from sarob_audit.cli.common import (
 )
 from sarob_audit.core.threat import Norm
 from sarob_audit.errors import ConsistencyError, UsageError
+from sarob_audit.numbers import number
 from sarob_audit.progress import cli_progress
 from sarob_audit.serialize import dumps
 
@@ -178,8 +179,7 @@ def _requested(suite, given: dict[str, list[str]]) -> list:
     return specs
 
 
-def _fmt(x: float) -> str:
-    return f"{x:.4g}"
+_fmt = number
 
 
 def render(report: AttackReport) -> None:

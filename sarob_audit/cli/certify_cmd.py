@@ -4,7 +4,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import numpy as np
 import typer
 from rich.table import Table
 
@@ -22,14 +21,14 @@ from sarob_audit.cli.common import (
 )
 from sarob_audit.core.threat import Norm
 from sarob_audit.errors import UsageError
+from sarob_audit.numbers import number, vector
 from sarob_audit.progress import cli_progress
 from sarob_audit.serialize import dumps
 
 DEFAULT_EPS = "0.01,0.03,0.05"
 
 
-def _fmt(x: float) -> str:
-    return "inf" if np.isinf(x) else f"{x:.6g}"
+_fmt = number
 
 
 @handle_errors
@@ -111,9 +110,7 @@ def _print_summary(policy, certs, rec, top: int) -> None:
     out.print(
         f"[bold]grid[/]    {policy.grid.describe()}, granularity {list(policy.grid.granularity)}"
     )
-    out.print(
-        f"[bold]norm[/]    {tm.norm.label}, weights {tm.weights_kind.value} {np.round(tm.w, 6).tolist()}"
-    )
+    out.print(f"[bold]norm[/]    {tm.norm.label}, weights {tm.weights_kind.value} {vector(tm.w)}")
     where = (
         f"{src.episodes} episodes of {src.env_id} (seed {src.seed})"
         if src.is_episodes
@@ -146,7 +143,7 @@ def _print_summary(policy, certs, rec, top: int) -> None:
         low.add_column(col)
     for i in smallest(certs, top):
         low.add_row(
-            np.array2string(certs.states[i], precision=5),
+            vector(certs.states[i]),
             str(certs.actions[i]),
             *_witness_cells(certs, i),
         )
@@ -161,6 +158,6 @@ def _witness_cells(certs, i: int) -> tuple[str, str, str]:
         return _fmt(certs.radius[i]), "none (no cell differs)", "-"
     return (
         _fmt(certs.radius[i]),
-        np.array2string(certs.witness[i], precision=5),
+        vector(certs.witness[i]),
         str(certs.witness_action[i]),
     )

@@ -19,6 +19,7 @@ from sarob_audit.cli.common import (
     parse_weights,
 )
 from sarob_audit.errors import ConfigError, UsageError
+from sarob_audit.numbers import number
 from sarob_audit.progress import cli_progress
 from sarob_audit.serialize import dumps
 from sarob_audit.train.settings import Algorithm, RobustConfig
@@ -230,6 +231,11 @@ def train(
     err.print(f"wrote {out_path}")
 
 
+def _shown(value) -> str:
+    """A logged number without float noise (``None`` when nothing was logged)."""
+    return "-" if value is None else number(value)
+
+
 def _print_summary(path: Path, info: dict) -> None:
     table = Table(title=f"trained {info['algo']} on {info['env_id']}", show_header=False)
     table.add_column("field", style="bold")
@@ -242,14 +248,14 @@ def _print_summary(path: Path, info: dict) -> None:
     table.add_row("training time", f"{info['training_seconds']:.1f} s")
     final = info["final_metrics"]
     if final:
-        table.add_row("recent return", f"{final['recent_return']}")
-        table.add_row("eq. 6 (last batch, logged)", f"{final['eq6']}")
-        table.add_row("surrogate (last update, trained)", f"{final['loss_surrogate']}")
+        table.add_row("recent return", _shown(final["recent_return"]))
+        table.add_row("eq. 6 (last batch, logged)", _shown(final["eq6"]))
+        table.add_row("surrogate (last update, trained)", _shown(final["loss_surrogate"]))
     ev = info.get("evaluation")
     if ev:
         table.add_row(
             "eval return",
             f"{ev['mean_return']:.1f} ± {ev['std_return']:.1f} ({ev['episodes']} episodes)",
         )
-        table.add_row("median l_inf certificate", f"{ev['median_certificate']}")
+        table.add_row("median l_inf certificate", _shown(ev["median_certificate"]))
     out.print(table)

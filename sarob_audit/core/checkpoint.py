@@ -27,6 +27,7 @@ import torch
 from sarob_audit.core.grid import Grid
 from sarob_audit.core.policy import AbstractPolicy, ActionSpec, Extra, build_network
 from sarob_audit.errors import CheckpointError, GridError
+from sarob_audit.models import bundled_models
 from sarob_audit.serialize import atomic_path
 
 FORMAT = "sarob-audit/checkpoint"
@@ -202,7 +203,11 @@ def _load_module(
 
 
 def load(path: str | os.PathLike) -> AbstractPolicy:
-    """Load a checkpoint written by :func:`save`; raises :class:`CheckpointError` on any problem."""
+    """Load a checkpoint written by :func:`save`, or a bundled model by name (as the command
+    line's ``MODEL`` does: ``load("mountaincar-dqn-robust")``); raises
+    :class:`CheckpointError` on any problem."""
+    if isinstance(path, str) and path in bundled_models() and not Path(path).exists():
+        path = bundled_models()[path]
     meta, tensors = load_meta(path)
     try:
         grid = Grid.from_dict(meta["grid"])

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sarob_audit.core.threat import NORM_LABELS
+from sarob_audit.numbers import number
 from sarob_audit.reports.figures import action_name, curve_key, slice_title
 from sarob_audit.reports.model import AuditReport, MapSlice
 
@@ -88,12 +89,11 @@ class Section:
 
 # ------------------------------------------------------------------- formatting
 def num(x: float | None, digits: int = 4) -> str:
-    """Four significant digits; ``inf``; ``-`` for a missing value."""
+    """Four significant digits without float noise (:func:`~sarob_audit.numbers.number`);
+    ``-`` for a missing value."""
     if x is None or (isinstance(x, float) and math.isnan(x)):
         return "-"
-    if math.isinf(x):
-        return "inf" if x > 0 else "-inf"
-    return f"{x:.{digits}g}"
+    return number(x, digits)
 
 
 def pct(x: float | None) -> str:

@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from sarob_audit.numbers import number, vector
 from sarob_audit.reports.model import (
     AttackRow,
     Attacks,
@@ -110,7 +111,7 @@ def action_colours(n: int) -> list[str]:
 def action_name(action, labels) -> str:
     """``2 (right)`` for a named discrete action, the vector for a continuous one."""
     if isinstance(action, tuple):
-        return "[" + ", ".join(f"{v:.4g}" for v in action) + "]"
+        return vector(action)
     if labels and 0 <= action < len(labels):
         return f"{action} ({labels[action]})"
     return str(action)
@@ -127,7 +128,7 @@ def _axis_labels(ax, s: MapSlice, card: ModelCard) -> None:
 
 def slice_title(s: MapSlice) -> str:
     """``velocity in [0.01, 0.02)`` for each fixed dimension; empty for a 2-D grid."""
-    return ", ".join(f"{f.label} in [{f.low:.4g}, {f.high:.4g})" for f in s.fixed)
+    return ", ".join(f"{f.label} in [{number(f.low)}, {number(f.high)})" for f in s.fixed)
 
 
 def _region_borders(s: MapSlice) -> LineCollection:
@@ -267,7 +268,7 @@ def ball_figure(b: BallView, s: MapSlice, card: ModelCard, *, discrete: bool) ->
                 fill=False,
                 edgecolor=blue,
                 linewidth=1.6,
-                label=f"l_inf ball, r = {b.radius_inf:.4g}",
+                label=f"l_inf ball, r = {number(b.radius_inf)}",
             )
         )
     if np.isfinite(b.radius_2):
@@ -280,7 +281,7 @@ def ball_figure(b: BallView, s: MapSlice, card: ModelCard, *, discrete: bool) ->
                 edgecolor=vermilion,
                 linewidth=1.6,
                 linestyle="--",
-                label=f"l_2 ball, r = {b.radius_2:.4g}",
+                label=f"l_2 ball, r = {number(b.radius_2)}",
             )
         )
     ax.plot(

@@ -1,0 +1,38 @@
+"""``sarob-audit models``: the bundled models, one line each."""
+
+from __future__ import annotations
+
+from rich.markup import escape
+
+from sarob_audit.cli.common import handle_errors, out
+from sarob_audit.models import DEFAULT_MODEL, bundled_models
+from sarob_audit.numbers import number
+
+
+def model_line(name: str, meta: dict) -> str:
+    """``name  env  algo  return ...  median certificate ...`` from a checkpoint's recorded
+    evaluation (the one its training wrote: seeded episodes, the states they visited)."""
+    info = meta.get("info", {})
+    ev = info.get("evaluation") or {}
+    algo = info.get("algo", "?")
+    if ev:
+        ret = f"return {ev['mean_return']:.1f} ± {ev['std_return']:.1f}"
+        norm = "l_inf" if ev.get("norm", "inf") == "inf" else f"l_{ev['norm']}"
+        cert = (
+            f"median {norm} certificate {number(ev['median_certificate'])} "
+            f"({ev.get('weights', 'unit')} weights, {ev['episodes']} episodes)"
+        )
+    else:
+        ret, cert = "return not recorded", "certificate not recorded"
+    default = "  (default)" if name == DEFAULT_MODEL else ""
+    return f"{name:<26} {meta.get('env_id', '?'):<20} {algo:<5} {ret:<22} {cert}{default}"
+
+
+@handle_errors
+def models() -> None:
+    """List the bundled models: environment, algorithm, recorded return and median certificate."""
+    from sarob_audit.core.checkpoint import load_meta  # torch: reads each checkpoint safely
+
+    for name, path in bundled_models().items():
+        meta, _ = load_meta(path)
+        out.print(escape(model_line(name, meta)), highlight=False)
