@@ -9,6 +9,7 @@
 # Measured results: docs/results.md (and docs/seeds.md for seeds 1-4, scripts/seed_study.py).
 set -euo pipefail
 cd "$(dirname "$0")/.."
+rm -f sarob_audit/data/*.pt  # train refuses to overwrite a checkpoint
 
 # Mountain Car, DQN (the robust model is the product's default model).
 sarob-audit train --env MountainCar-v0 --algo dqn --steps 120000 --seed 0 --out sarob_audit/data/mountaincar-dqn-nominal.pt
@@ -25,3 +26,8 @@ sarob-audit train --env Pendulum-v1 --algo ddpg --robust-k 0.3 --target-radius 0
 # B1, PPO (continuous control u; controls within 0.1 of each other count as the same).
 sarob-audit train --env sarob_audit/B1-v0 --algo ppo --action-tau 0.1 --lr 0.001 --steps 200000 --seed 0 --out sarob_audit/data/b1-ppo-nominal.pt
 sarob-audit train --env sarob_audit/B1-v0 --algo ppo --robust-k 0.5 --target-radius 0.2 --ramp 0.25,0.5 --action-tau 0.1 --lr 0.001 --steps 200000 --seed 0 --out sarob_audit/data/b1-ppo-robust.pt
+
+# Every bundled model's default threat model: l_inf with range weights (U - L), the weights of
+# the suites and the example report. Only the JSON description is rewritten; the recorded
+# evaluations above were measured with unit weights and say so.
+python scripts/set_default_threat.py --norm inf --weights range sarob_audit/data/*.pt

@@ -9,7 +9,6 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-import numpy as np
 import typer
 from rich.table import Table
 
@@ -23,14 +22,16 @@ from sarob_audit.cli.common import (
     fail,
     handle_errors,
     load_model,
+    model_defaults,
     out,
     parse_weights,
     settle,
     threat_model,
+    threat_origin,
 )
 from sarob_audit.core.threat import Norm
 from sarob_audit.errors import ConsistencyError, UsageError
-from sarob_audit.numbers import number
+from sarob_audit.numbers import number, vector
 from sarob_audit.progress import cli_progress
 from sarob_audit.serialize import dumps
 
@@ -99,12 +100,15 @@ def attack(
         None, "--seed", help="Episode i is reset with seed + i (default 0, or the suite's)."
     ),
     norm: Norm = typer.Option(
-        None, "--norm", help="Perturbation norm: inf, 2 or 1 (default inf, or the suite's)."
+        None,
+        "--norm",
+        help="Perturbation norm: inf, 2 or 1 (default: the suite's, else the model's, else inf).",
     ),
     weights: str = typer.Option(
         None,
         "--weights",
-        help="Norm weights: 'range' (U - L) or comma-separated numbers (default 1).",
+        help="Norm weights: 'range' (U - L) or comma-separated numbers (default: the suite's, "
+        "else the model's, else 1).",
     ),
     tau: float = typer.Option(
         None, "--tau", help="Continuous actions: same action within this l_inf distance."
@@ -141,7 +145,7 @@ def attack(
     if loaded:
         loaded.check_model(policy.env_id)
     chosen = {"norm": norm, "weights": choice, "episodes": episodes, "seed": seed}
-    run = settle(chosen, loaded, SUITE_DEFAULTS)
+    run = settle(chosen, loaded, SUITE_DEFAULTS, model_defaults(policy))
     report = run_attacks(
         policy,
         specs,
@@ -155,7 +159,7 @@ def attack(
     if json:
         out.print(dumps(attack_document(report)), markup=False, highlight=False)
     else:
-        render(report)
+        render(report, threat_origin(chosen, loaded, policy))
     for note in report.notes:
         err.print(f"[dim]note:[/] {note}", highlight=False)
     for warning in report.warnings:
@@ -182,7 +186,7 @@ def _requested(suite, given: dict[str, list[str]]) -> list:
 _fmt = number
 
 
-def render(report: AttackReport) -> None:
+def render(report: AttackReport, origin: str = "") -> None:
     """Header lines and one table: the clean run first, then each attack and budget."""
     from sarob_audit.attacks.document import BPDA_NOTE
 
@@ -191,7 +195,8 @@ def render(report: AttackReport) -> None:
         f"[bold]model[/]     {m['path'] or '(in memory)'}  ({report.env_id})  sha256 {m['sha256'][:12]}"
     )
     out.print(
-        f"[bold]threat[/]    {t.norm.label}, weights {t.weights_kind.value} {np.round(t.weights, 6).tolist()}: eps is the {t.units}"
+        f"[bold]threat[/]    {t.norm.label}, weights {t.weights_kind.value} {vector(t.weights)}: eps is the {t.units}"
+        + (f"  ({origin})" if origin else "")
     )
     out.print(
         f"[bold]episodes[/]  {report.episodes} per row, episode i reset with seed {report.seed} + i (clean and attacked alike)"

@@ -14,10 +14,13 @@ from sarob_audit.cli.common import (
     err,
     handle_errors,
     load_model,
+    model_defaults,
     out,
     parse_floats,
     parse_weights,
+    settle,
     threat_model,
+    threat_origin,
 )
 from sarob_audit.core.threat import Norm
 from sarob_audit.errors import UsageError
@@ -36,7 +39,9 @@ def certify(
     model: str = typer.Argument(
         None, help="Checkpoint path or bundled model name (default: the bundled default)."
     ),
-    norm: Norm = typer.Option(Norm.INF, "--norm", help="Perturbation norm: inf, 2 or 1."),
+    norm: Norm = typer.Option(
+        None, "--norm", help="Perturbation norm: inf, 2 or 1 (default: the model's, else inf)."
+    ),
     eps: str = typer.Option(
         DEFAULT_EPS, "--eps", help="Comma-separated budgets for the certified fraction."
     ),
@@ -51,7 +56,9 @@ def certify(
         Strategy.AUTO, "--strategy", help="auto, global (sweep) or local (search)."
     ),
     weights: str = typer.Option(
-        None, "--weights", help="Norm weights: 'range' (U - L) or comma-separated numbers."
+        None,
+        "--weights",
+        help="Norm weights: 'range' (U - L) or comma-separated numbers (default: the model's, else 1).",
     ),
     tau: float = typer.Option(
         None, "--tau", help="Continuous actions: same action within this l_inf distance."
@@ -85,7 +92,13 @@ def certify(
     table = action_table(policy, options.strategy, progress=progress)
     if states is None:
         batch, source = visited_states(policy, episodes, seed, table=table, strategy=strategy)
-    threat = threat_model(policy, norm, choice, tau)
+    run = settle(
+        {"norm": norm, "weights": choice},
+        None,
+        {"norm": Norm.INF, "weights": None},
+        model_defaults(policy),
+    )
+    threat = threat_model(policy, run["norm"], run["weights"], tau)
     certs = run_certify(policy, batch, threat, options, table=table, progress=progress)
     regions = action_regions(table) if table is not None and policy.action.is_discrete else None
     record = CertifyRecord.from_certificates(
@@ -94,7 +107,8 @@ def certify(
     if json:
         out.print(dumps(record.to_document()), markup=False, highlight=False)
     else:
-        _print_summary(policy, certs, record, top)
+        origin = threat_origin({"norm": norm, "weights": choice}, None, policy)
+        _print_summary(policy, certs, record, top, origin)
     if not certs.all_exact:
         err.print(
             f"[yellow]note:[/] {record.not_exact} certificates are lower bounds "
@@ -102,7 +116,7 @@ def certify(
         )
 
 
-def _print_summary(policy, certs, rec, top: int) -> None:
+def _print_summary(policy, certs, rec, top: int, origin: str) -> None:
     from sarob_audit.certify.document import smallest
 
     tm, src = rec.threat, rec.states_source
@@ -110,7 +124,8 @@ def _print_summary(policy, certs, rec, top: int) -> None:
     out.print(
         f"[bold]grid[/]    {policy.grid.describe()}, granularity {list(policy.grid.granularity)}"
     )
-    out.print(f"[bold]norm[/]    {tm.norm.label}, weights {tm.weights_kind.value} {vector(tm.w)}")
+    weights = f"weights {tm.weights_kind.value} {vector(tm.w)}"
+    out.print(f"[bold]norm[/]    {tm.norm.label}, {weights}  ({origin})")
     where = (
         f"{src.episodes} episodes of {src.env_id} (seed {src.seed})"
         if src.is_episodes

@@ -3,14 +3,16 @@
 Data goes to stdout (``out``); progress bars, messages and errors go to stderr (``err``).
 Every :class:`~sarob_audit.errors.SarobError` becomes one red line and the error's exit code.
 
-Options are parsed here, once, at the edge, and merged with a suite's defaults by one
-precedence rule: a value given on the command line wins, then the suite's, then the command's
-default (:func:`settle`). ``--weights`` becomes :class:`~sarob_audit.core.threat.Weights`, and
+Options are parsed here, once, at the edge, and merged by one precedence rule: a value given
+on the command line wins, then the suite's, then the checkpoint's own (its default threat
+model: norm and weights), then the command's built-in default (:func:`settle`). ``--weights`` becomes :class:`~sarob_audit.core.threat.Weights`, and
 :func:`threat_model` resolves it against the policy's grid into the run's one
 :class:`~sarob_audit.core.threat.ThreatModel`.
 
 >>> settle({"seed": None, "episodes": 5}, None, {"seed": 0, "episodes": 20})
 {'seed': 0, 'episodes': 5}
+>>> settle({"norm": None}, None, {"norm": "inf"}, {"norm": "2"})
+{'norm': '2'}
 """
 
 from __future__ import annotations
@@ -139,15 +141,43 @@ SUITE_DEFAULTS: dict[str, Any] = {
 }
 
 
-def settle(given: Mapping[str, Any], suite, defaults: Mapping[str, Any]) -> dict[str, Any]:
+def settle(
+    given: Mapping[str, Any],
+    suite,
+    defaults: Mapping[str, Any],
+    model: Mapping[str, Any] | None = None,
+) -> dict[str, Any]:
     """Each option of ``defaults``: from ``given`` (the command line) unless it is None, else
-    from ``suite`` (an attack :class:`~sarob_audit.attacks.suite.Suite` or None), else the
-    default."""
+    from ``suite`` (an attack :class:`~sarob_audit.attacks.suite.Suite` or None), else from
+    ``model`` (the checkpoint's defaults, :func:`model_defaults`), else the default."""
     settled = {}
+    model = model or {}
     for key, default in defaults.items():
-        values = (given.get(key), getattr(suite, key, None) if suite is not None else None)
+        values = (
+            given.get(key),
+            getattr(suite, key, None) if suite is not None else None,
+            model.get(key),
+        )
         settled[key] = next((v for v in values if v is not None), default)
     return settled
+
+
+def model_defaults(policy) -> dict[str, Any]:
+    """The options a checkpoint sets for itself: its default threat model's norm and weights."""
+    threat = getattr(policy, "default_threat", None)
+    return {} if threat is None else {"norm": threat.norm, "weights": threat.weights}
+
+
+def threat_origin(given: Mapping[str, Any], suite, policy) -> str:
+    """Where the run's norm and weights came from, as a summary shows it."""
+    keys = ("norm", "weights")
+    if all(given.get(k) is not None for k in keys):
+        return "command line"
+    if suite is not None and any(getattr(suite, k, None) is not None for k in keys):
+        return "the suite"
+    if getattr(policy, "default_threat", None) is not None:
+        return "the model's default"
+    return "built-in default" if all(given.get(k) is None for k in keys) else "command line"
 
 
 def parse_weights(text: str | None) -> Weights | None:

@@ -19,7 +19,8 @@ def inspect(
     """Show a checkpoint's environment, grid, actions, architecture, provenance and SHA-256."""
     from sarob_audit.core.card import model_card
 
-    card = model_card(load_model(model))
+    policy = load_model(model)
+    card = model_card(policy)
     if json:
         out.print(dumps(card), markup=False, highlight=False)
         return
@@ -36,6 +37,10 @@ def inspect(
     table.add_row("layer", card["layer"])
     table.add_row("actions", card["action"]["semantics"])
     table.add_row("architecture", str(card["arch"]))
+    threat = policy.default_threat
+    table.add_row(
+        "default threat", threat.describe if threat else "none recorded (l_inf, unit weights)"
+    )
     for name, extra in card["extras"].items():
         table.add_row(f"extra: {name}", str(extra))
     for key, value in card["provenance"].items():

@@ -18,6 +18,7 @@ from sarob_audit.cli.common import (
     check_output_folder,
     handle_errors,
     load_model,
+    model_defaults,
     out,
     parse_floats,
     parse_weights,
@@ -128,7 +129,8 @@ def _config(ctx, policy, gates, **opts) -> AuditConfig:
         loaded = load_suite(suite)
         loaded.check_model(policy.env_id)
     given = {k: opts[k] if _from_command_line(ctx, k) else None for k in SUITE_DEFAULTS}
-    run = settle(given, loaded, {**SUITE_DEFAULTS, **{k: opts[k] for k in SUITE_DEFAULTS}})
+    defaults = {**SUITE_DEFAULTS, **{k: opts[k] for k in SUITE_DEFAULTS}}
+    run = settle(given, loaded, defaults, model_defaults(policy))
     return AuditConfig(
         threat=threat_model(policy, run["norm"], run["weights"], opts["tau"]),
         options=CertifyOptions(opts["strategy"], opts["cell_budget"]),
@@ -233,10 +235,16 @@ def report(
         False, "--no-attacks", help="Certify and map only; run no attack."
     ),
     norm: Norm = typer.Option(
-        Norm.INF, "--norm", help="Perturbation norm of certificates and attacks: inf, 2 or 1."
+        Norm.INF,
+        "--norm",
+        help="Perturbation norm of certificates and attacks: inf, 2 or 1 (default: the suite's, "
+        "else the model's, else inf).",
     ),
     weights: str = typer.Option(
-        None, "--weights", help="Norm weights: 'range' (U - L) or comma-separated numbers."
+        None,
+        "--weights",
+        help="Norm weights: 'range' (U - L) or comma-separated numbers (default: the suite's, "
+        "else the model's, else 1).",
     ),
     eps: str = typer.Option(
         ",".join(f"{e:g}" for e in DEFAULT_EPS), "--eps", help="Budgets for the certified fraction."

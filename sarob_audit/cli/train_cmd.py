@@ -37,6 +37,9 @@ _RECORDED = (
     ("weights", "--weights"),
     ("action_tau", "--action-tau"),
     ("granularity", "--granularity"),
+    ("cells", "--cells"),
+    ("low", "--low"),
+    ("high", "--high"),
     ("hidden", "--hidden"),
     ("lr", "--lr"),
     ("exploring_starts", "--exploring-starts"),
@@ -61,28 +64,29 @@ def recorded_command(ctx: typer.Context) -> str:
     return shlex.join(words)
 
 
-def _check_trainable(env_id: str) -> None:
-    """Training needs the environment's default grid; say so, and what to do instead."""
+def _check_trainable(env_id: str, bounded: bool) -> None:
+    """Training needs a grid: the environment's default one, or explicit bounds."""
     from sarob_audit.envs.defaults import DEFAULTS, has_defaults
 
-    if has_defaults(env_id):  # an unknown id raises its own error, with a suggestion
+    if bounded or has_defaults(env_id):  # an unknown id raises its own error, with a suggestion
         return
     known = ", ".join(sorted(DEFAULTS))
     raise ConfigError(
-        f"sarob-audit train needs an environment with a default grid and {env_id!r} has none "
-        f"(defaults exist for {known}); to use it, train with any library on AbstractionWrapper "
-        "observations (explicit bounds) and bring the model in with `sarob-audit import`"
+        f"{env_id!r} has no default grid (defaults exist for {known}): give its grid with "
+        "--low, --high and --granularity (or --cells), and --algo"
     )
 
 
 def _default_algo(env_id: str) -> Algorithm:
-    from sarob_audit.envs.defaults import env_defaults
+    from sarob_audit.envs.defaults import DEFAULTS, env_defaults
 
+    known = ", ".join(a.value for a in Algorithm)
+    if env_id not in DEFAULTS:
+        raise UsageError(f"{env_id!r} has no default algorithm: pass --algo ({known})")
     name = env_defaults(env_id).algorithm
     try:
         return Algorithm(name)
     except ValueError:
-        known = ", ".join(a.value for a in Algorithm)
         raise ConfigError(
             f"{env_id!r} defaults to {name!r}, which this version cannot train: pass --algo ({known})"
         ) from None
@@ -153,6 +157,17 @@ def train(
         "--granularity",
         help="Grid cell widths: one number or one per dimension (default: the env's grid).",
     ),
+    cells: str = typer.Option(
+        None,
+        "--cells",
+        help="Cells per dimension instead of --granularity: one count or one per dimension.",
+    ),
+    low: str = typer.Option(
+        None, "--low", help="Grid lower bounds, comma-separated (default: the env's)."
+    ),
+    high: str = typer.Option(
+        None, "--high", help="Grid upper bounds, comma-separated (default: the env's)."
+    ),
     hidden: str = typer.Option(None, "--hidden", help="Hidden layer widths, e.g. 64,64."),
     lr: float = typer.Option(None, "--lr", help="Learning rate (default: the preset)."),
     exploring_starts: float = typer.Option(
@@ -185,7 +200,9 @@ def train(
     check_output_file(out_path, force=force)
     at_least(steps, "--steps")
     parse_weights(weights)  # a malformed value is a usage error before any work
-    _check_trainable(env)
+    _check_trainable(env, low is not None and high is not None)
+    if granularity is not None and cells is not None:
+        raise UsageError("give --granularity or --cells, not both")
     if eval_episodes < 0:
         raise UsageError(f"--eval-episodes must be >= 0, got {eval_episodes}")
     start, end = _ramp(ramp)
@@ -206,6 +223,9 @@ def train(
         algo=algo or _default_algo(env),
         steps=steps,
         granularity=tuple(parse_floats(granularity, "--granularity")) if granularity else None,
+        low=tuple(parse_floats(low, "--low")) if low else None,
+        high=tuple(parse_floats(high, "--high")) if high else None,
+        cells=_ints(cells, "--cells") if cells else None,
         hidden=_ints(hidden, "--hidden") if hidden else None,
         learning_rate=lr,
         action_tau=action_tau,

@@ -26,7 +26,8 @@ import torch
 
 from sarob_audit.core.grid import Grid
 from sarob_audit.core.policy import AbstractPolicy, ActionSpec, Extra, build_network
-from sarob_audit.errors import CheckpointError, GridError
+from sarob_audit.core.threat import DefaultThreat
+from sarob_audit.errors import CheckpointError, ConfigError, GridError
 from sarob_audit.models import bundled_models
 from sarob_audit.serialize import atomic_path
 
@@ -82,6 +83,8 @@ def save(policy: AbstractPolicy, path: str | os.PathLike) -> Path:
         "info": policy.info,
         "extras": {name: {"arch": e.arch, "info": e.info} for name, e in policy.extras.items()},
     }
+    if policy.default_threat is not None:
+        meta["threat"] = policy.default_threat.to_dict()
     payload = {
         "format": FORMAT,
         "schema_version": SCHEMA_VERSION,
@@ -238,4 +241,9 @@ def load(path: str | os.PathLike) -> AbstractPolicy:
         extras=extras,
     )
     policy.source = CheckpointSource(Path(path), tensor_sha256(tensors))
+    if "threat" in meta:
+        try:
+            policy.default_threat = DefaultThreat.from_dict(meta["threat"])
+        except ConfigError as exc:
+            raise CheckpointError(f"{path}: invalid default threat model: {exc}") from None
     return policy.eval()

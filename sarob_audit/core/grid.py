@@ -241,6 +241,40 @@ class Grid:
         }
 
     @classmethod
+    def from_cells(cls, low, high, cells) -> Grid:
+        """The grid of ``K_i`` cells per dimension over ``[L, U]``: ``g_i = (U_i - L_i) / K_i``.
+
+        A specification often gives cell counts, and ``(U - L) / K`` is not always the decimal
+        one would type (``(0.6 - -1.2) / 18`` is ``0.09999999999999999`` in float64, not
+        ``0.1``): computing ``g`` here gives exactly ``K`` cells, with the edges ``L + j g``
+        every other part uses. Train and import with the same counts so the edges agree.
+
+        >>> Grid.from_cells([-1.2, -0.07], [0.6, 0.07], [18, 14]).shape
+        (18, 14)
+
+        Raises:
+            GridError: If a count is not a whole number >= 1, or the bounds are invalid.
+        """
+        lo = np.atleast_1d(np.asarray(low, dtype=np.float64))
+        hi = np.atleast_1d(np.asarray(high, dtype=np.float64))
+        raw = np.atleast_1d(np.asarray(cells, dtype=object))
+        counts = []
+        for i, k in enumerate(raw):
+            if isinstance(k, bool) or not isinstance(k, (int, np.integer, float, np.floating)):
+                raise GridError(f"cells of dimension {i} must be a whole number >= 1, got {k!r}")
+            if not (np.isfinite(k) and float(k) == int(k) and int(k) >= 1):
+                raise GridError(f"cells of dimension {i} must be a whole number >= 1, got {k!r}")
+            counts.append(int(k))
+        if len(counts) == 1:
+            counts *= lo.size
+        if len(counts) != lo.size or hi.size != lo.size:
+            raise GridError(
+                f"cells has {len(counts)} values but the grid has {lo.size} dimensions "
+                f"({hi.size} upper bounds)"
+            )
+        return cls(lo, hi, (hi - lo) / np.asarray(counts, dtype=np.float64))
+
+    @classmethod
     def from_dict(cls, data: dict) -> Grid:
         try:
             return cls(data["low"], data["high"], data["granularity"])

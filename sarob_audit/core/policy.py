@@ -31,6 +31,7 @@ from torch import nn
 
 from sarob_audit.core.grid import Grid
 from sarob_audit.core.layer import AbstractionLayer
+from sarob_audit.core.threat import DefaultThreat
 from sarob_audit.errors import CheckpointError, ConfigError
 
 #: The dtype every network is built and run in, whatever ``torch.get_default_dtype()`` is: the
@@ -251,6 +252,9 @@ class AbstractPolicy(nn.Module):
         self.extras: dict[str, Extra] = dict(extras or {})
         #: Set by :func:`sarob_audit.load`: the file and tensor hash this policy came from.
         self.source = None
+        #: The threat model this policy's checkpoint records as its default (None: the
+        #: commands' built-in default, l_inf with unit weights).
+        self.default_threat: DefaultThreat | None = None
         for name, extra in self.extras.items():
             self.add_module(f"extra_{name}", extra.module)
 

@@ -146,6 +146,37 @@ class Weights:
 
 
 @dataclass(frozen=True)
+class DefaultThreat:
+    """The threat model a checkpoint records for itself: what a command uses when neither its
+    command line nor a suite names a norm or weights.
+
+    >>> DefaultThreat.from_dict({"norm": "inf", "weights": "range"}).to_dict()
+    {'norm': 'inf', 'weights': 'range'}
+    """
+
+    norm: Norm = Norm.INF
+    """The norm of certificates and attack budgets."""
+    weights: Weights = Weights()
+    """The norm weights, before they are resolved against the grid."""
+
+    def to_dict(self) -> dict:
+        w = self.weights
+        text = w.kind.value if w.values is None else ",".join(repr(v) for v in w.values)
+        return {"norm": self.norm.value, "weights": text}
+
+    @classmethod
+    def from_dict(cls, doc: dict) -> DefaultThreat:
+        if not isinstance(doc, dict) or set(doc) - {"norm", "weights"}:
+            raise ConfigError(f"a default threat model has a norm and weights, got {doc!r}")
+        return cls(Norm.parse(doc.get("norm", "inf")), Weights.parse(doc.get("weights")))
+
+    @property
+    def describe(self) -> str:
+        """``l_inf, range weights``."""
+        return f"{self.norm.label}, {self.to_dict()['weights']} weights"
+
+
+@dataclass(frozen=True)
 class ThreatModel:
     """What an adversary may do to a state, and how its perturbation is measured."""
 

@@ -176,6 +176,11 @@ def env_defaults(env_id: str) -> EnvDefaults:
     return DEFAULTS[env_id]
 
 
+def action_labels(env_id: str) -> tuple[str, ...] | None:
+    """The names of ``env_id``'s discrete actions, where its defaults give them."""
+    return DEFAULTS[env_id].action_labels if env_id in DEFAULTS else None
+
+
 def default_grid(env_id: str, granularity: float | Sequence[float] | None = None) -> Grid:
     """The default grid of ``env_id``, optionally with another granularity.
 

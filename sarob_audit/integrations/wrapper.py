@@ -27,7 +27,7 @@ import gymnasium
 import numpy as np
 
 from sarob_audit.core.grid import Grid
-from sarob_audit.errors import ConfigError, GridError
+from sarob_audit.errors import ConfigError
 
 
 def abstract_observation_bounds(grid: Grid) -> tuple[np.ndarray, np.ndarray]:
@@ -43,37 +43,12 @@ def abstract_observation_bounds(grid: Grid) -> tuple[np.ndarray, np.ndarray]:
 
 
 def grid_from_cells(low, high, cells: int | Sequence[int]) -> Grid:
-    """The grid of ``K_i`` cells per dimension over ``[L, U]``: ``g_i = (U_i - L_i) / K_i``.
-
-    A specification often gives cell counts, and ``(U - L) / K`` is not always the decimal one
-    would type (``(0.6 - -1.2) / 18`` is ``0.09999999999999999`` in float64, not ``0.1``):
-    computing ``g`` here gives exactly ``K`` cells, with the edges ``L + j g`` every other part
-    uses. Train and import with the same helper (or the same ``--cells``) so the edges agree.
+    """The grid of ``K_i`` cells per dimension over ``[L, U]``: :meth:`Grid.from_cells`.
 
     >>> grid_from_cells([-1.2, -0.07], [0.6, 0.07], [18, 14]).shape
     (18, 14)
-
-    Raises:
-        GridError: If a count is not a whole number >= 1, or the bounds are invalid.
     """
-    lo = np.atleast_1d(np.asarray(low, dtype=np.float64))
-    hi = np.atleast_1d(np.asarray(high, dtype=np.float64))
-    raw = np.atleast_1d(np.asarray(cells, dtype=object))
-    counts = []
-    for i, k in enumerate(raw):
-        if isinstance(k, bool) or not isinstance(k, (int, np.integer, float, np.floating)):
-            raise GridError(f"cells of dimension {i} must be a whole number >= 1, got {k!r}")
-        if not (np.isfinite(k) and float(k) == int(k) and int(k) >= 1):
-            raise GridError(f"cells of dimension {i} must be a whole number >= 1, got {k!r}")
-        counts.append(int(k))
-    if len(counts) == 1:
-        counts *= lo.size
-    if len(counts) != lo.size or hi.size != lo.size:
-        raise GridError(
-            f"cells has {len(counts)} values but the grid has {lo.size} dimensions "
-            f"({hi.size} upper bounds)"
-        )
-    return Grid(lo, hi, (hi - lo) / np.asarray(counts, dtype=np.float64))
+    return Grid.from_cells(low, high, cells)
 
 
 def resolve_grid(

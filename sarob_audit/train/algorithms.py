@@ -79,6 +79,12 @@ class TrainRequest:
     """Environment steps."""
     granularity: tuple[float, ...] | None = None
     """Grid cell widths (one per dimension, or one for all)."""
+    low: tuple[float, ...] | None = None
+    """Grid lower bounds (with ``high``: any registered ``Box`` environment)."""
+    high: tuple[float, ...] | None = None
+    """Grid upper bounds."""
+    cells: tuple[int, ...] | None = None
+    """Cells per dimension instead of ``granularity``."""
     hidden: tuple[int, ...] | None = None
     """Hidden layer widths."""
     learning_rate: float | None = None
@@ -103,6 +109,9 @@ def build_config(request: TrainRequest):
     for name in (
         "steps",
         "granularity",
+        "low",
+        "high",
+        "cells",
         "hidden",
         "learning_rate",
         "action_tau",
@@ -126,7 +135,9 @@ def build_config(request: TrainRequest):
         config = _CONFIGS[algo](**fields)
     except TypeError as exc:
         raise ConfigError(f"invalid {algo.value} options: {exc}") from None
-    return replace(config, robust=request.robust).validate()
+    config = replace(config, robust=request.robust).validate()
+    config.grid  # noqa: B018 -- a grid that cannot be built is refused before training
+    return config
 
 
 def run(config, *, seed: int, progress: Progress | None = None) -> TrainResult:

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
 
+from sarob_audit.core.grid import Grid
 from sarob_audit.errors import ConfigError
 from sarob_audit.train.settings import RobustConfig
 
@@ -42,6 +43,12 @@ class TrainConfig:
     """Environment steps to train for."""
     granularity: float | tuple[float, ...] | None = None
     """Grid cell widths; None uses the environment's default grid."""
+    low: tuple[float, ...] | None = None
+    """Grid lower bounds (with ``high``); None uses the environment's default bounds."""
+    high: tuple[float, ...] | None = None
+    """Grid upper bounds (with ``low``)."""
+    cells: tuple[int, ...] | None = None
+    """Cells per dimension instead of ``granularity`` (:meth:`Grid.from_cells`)."""
     hidden: tuple[int, ...] = (64, 64)
     """Hidden layer widths of the networks after the abstraction layer."""
     activation: str = "relu"
@@ -64,6 +71,30 @@ class TrainConfig:
     step always logs."""
     threads: int = 1
     """Torch threads during training (restored afterwards)."""
+
+    @property
+    def grid(self) -> Grid:
+        """The abstraction grid: ``low``/``high`` with ``granularity`` or ``cells`` when given
+        (any registered environment with a ``Box`` observation space), else the
+        environment's default grid with any of its parts replaced."""
+        from sarob_audit.envs.defaults import env_defaults
+
+        if self.granularity is not None and self.cells is not None:
+            raise ConfigError("give granularity or cells, not both")
+        if (self.low is None) != (self.high is None):
+            raise ConfigError("give both grid bounds (--low and --high), or neither")
+        sized = self.granularity is not None or self.cells is not None
+        if self.low is not None and not sized:
+            raise ConfigError("grid bounds need a cell size too: add --granularity or --cells")
+        if self.low is None or not sized:
+            d = env_defaults(self.env_id)  # raises, naming the fix, when there is none
+            low, high = d.low, d.high
+            width = d.granularity if self.granularity is None else self.granularity
+        else:
+            low, high, width = self.low, self.high, self.granularity
+        if self.cells is not None:
+            return Grid.from_cells(low, high, self.cells)
+        return Grid(low, high, width)
 
     def with_robust(self, **changes):
         """A copy with some robust settings changed, e.g. ``cfg.with_robust(k=0.5)``."""

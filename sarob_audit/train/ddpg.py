@@ -34,7 +34,7 @@ import torch
 import torch.nn.functional as F
 
 from sarob_audit.core.policy import AbstractPolicy, ActionSpec, Extra, mlp_arch
-from sarob_audit.envs.defaults import default_grid, make_env
+from sarob_audit.envs.defaults import make_env
 from sarob_audit.errors import ConfigError
 from sarob_audit.progress import Progress, null_progress
 from sarob_audit.train.common import (
@@ -137,7 +137,7 @@ def make_networks(config: DDPGConfig, seed: int) -> tuple[AbstractPolicy, Networ
         low, high = np.asarray(space.low, np.float64), np.asarray(space.high, np.float64)
     finally:
         env.close()
-    grid = default_grid(config.env_id, config.granularity)
+    grid = config.grid
     action = ActionSpec.continuous(low, high, config.action_tau)
     m = action.size
     actor = normalized_mlp(grid, [2 * grid.n, *config.hidden, m], config.activation, seed)

@@ -33,7 +33,7 @@ import torch
 import torch.nn.functional as F
 
 from sarob_audit.core.policy import AbstractPolicy, ActionSpec, mlp_arch
-from sarob_audit.envs.defaults import default_grid, env_defaults, make_env
+from sarob_audit.envs.defaults import action_labels, make_env
 from sarob_audit.errors import ConfigError
 from sarob_audit.progress import Progress, null_progress
 from sarob_audit.train.common import (
@@ -144,8 +144,8 @@ def make_policy(config: DQNConfig, seed: int) -> AbstractPolicy:
         n_actions = int(env.action_space.n)
     finally:
         env.close()
-    grid = default_grid(config.env_id, config.granularity)
-    action = ActionSpec.discrete(n_actions, env_defaults(config.env_id).action_labels)
+    grid = config.grid
+    action = ActionSpec.discrete(n_actions, action_labels(config.env_id))
     sizes = [2 * grid.n, *config.hidden, n_actions]
     arch = mlp_arch(sizes, config.activation)
     if config.normalize_inputs:

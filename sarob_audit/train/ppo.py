@@ -51,7 +51,7 @@ import torch.nn.functional as F
 from torch.distributions import Categorical, Normal
 
 from sarob_audit.core.policy import AbstractPolicy, ActionSpec, mlp_arch
-from sarob_audit.envs.defaults import default_grid, env_defaults, make_env
+from sarob_audit.envs.defaults import action_labels, make_env
 from sarob_audit.errors import ConfigError
 from sarob_audit.progress import Progress, null_progress
 from sarob_audit.train.common import (
@@ -246,7 +246,7 @@ def make_networks(config: PPOConfig, seed: int) -> tuple[AbstractPolicy, Network
     try:
         space = env.action_space
         if isinstance(space, gymnasium.spaces.Discrete):
-            action = ActionSpec.discrete(int(space.n), env_defaults(config.env_id).action_labels)
+            action = ActionSpec.discrete(int(space.n), action_labels(config.env_id))
         elif isinstance(space, gymnasium.spaces.Box):
             action = ActionSpec.continuous(space.low, space.high, config.action_tau)
         else:
@@ -259,7 +259,7 @@ def make_networks(config: PPOConfig, seed: int) -> tuple[AbstractPolicy, Network
         raise ConfigError(
             f"action_tau applies to continuous actions, but {config.env_id!r} has discrete ones"
         )
-    grid = default_grid(config.env_id, config.granularity)
+    grid = config.grid
     actor = normalized_mlp(grid, [2 * grid.n, *config.hidden, action.size], config.activation, seed)
     value = normalized_mlp(grid, [2 * grid.n, *config.hidden, 1], config.activation, seed + 1)
     with torch.no_grad():  # a near-uniform (discrete) or centred (continuous) initial policy

@@ -80,9 +80,11 @@ def test_recorded_evaluation_is_what_the_current_code_measures(name):
     roll = collect_states(
         policy, policy.env_id, episodes=recorded["episodes"], seed=recorded["seed"], table=table
     )
-    radius = certify(
-        policy, roll.states, ThreatModel.for_policy(policy, recorded["norm"]), table=table
-    ).radius
+    # The evaluation was measured with the weights it records (unit), not the checkpoint's
+    # default threat model (range weights), which only the commands fall back on.
+    assert recorded["weights"] == "unit"
+    threat = ThreatModel.for_policy(policy, recorded["norm"], recorded["weights"])
+    radius = certify(policy, roll.states, threat, table=table).radius
     exact = policy.action.is_discrete
     rel_return = 1e-12 if exact else CROSS_MACHINE["return"]
     rel_cert = 1e-12 if exact else CROSS_MACHINE["certificate"]
@@ -101,4 +103,13 @@ def test_training_b1_with_defaults_is_the_bundled_nominal_run():
     env = "sarob_audit/B1-v0"
     config = build_config(TrainRequest(env, _default_algo(env)))
     recorded = load(bundled_models()["b1-ppo-nominal"]).info["config"]
-    assert _jsonable(config) == recorded
+    # The bundled runs predate the explicit-bounds fields (low, high, cells), all None here.
+    fresh = _jsonable(config)
+    assert all(fresh.pop(k) is None for k in ("low", "high", "cells"))
+    assert fresh == recorded
+
+
+@pytest.mark.parametrize("name", sorted(script_commands()))
+def test_bundled_models_default_to_range_weights(name):
+    threat = load(bundled_models()[name]).default_threat
+    assert threat is not None and threat.to_dict() == {"norm": "inf", "weights": "range"}

@@ -79,7 +79,28 @@ def test_json_prints_the_provenance(tmp_path):
     "args,code,message",
     [
         (["--env", "NoSuchEnv-v0"], 3, "unknown environment 'NoSuchEnv-v0'"),
-        (["--env", "Acrobot-v1"], 3, "sarob-audit train needs an environment with a default grid"),
+        (
+            ["--env", "Acrobot-v1"],
+            3,
+            "'Acrobot-v1' has no default grid (defaults exist for CartPole-v1, MountainCar-v0, "
+            "MountainCarContinuous-v0, Pendulum-v1, sarob_audit/ACC-v0, sarob_audit/B1-v0): give "
+            "its grid with --low, --high and --granularity (or --cells), and --algo",
+        ),
+        (
+            ["--env", "Acrobot-v1", "--low", "-1", "--high", "1", "--cells", "4"],
+            2,
+            "'Acrobot-v1' has no default algorithm: pass --algo (dqn, ppo, ddpg, sac)",
+        ),
+        (
+            ["--env", "Acrobot-v1", "--algo", "dqn", "--low", "-1", "--high", "1"],
+            3,
+            "grid bounds need a cell size too: add --granularity or --cells",
+        ),
+        (
+            ["--env", "MountainCar-v0", "--granularity", "0.1", "--cells", "4"],
+            2,
+            "give --granularity or --cells, not both",
+        ),
         (["--env", "Pendulum-v1", "--algo", "dqn"], 3, "DQN needs discrete actions"),
         (["--env", "MountainCar-v0", "--robust-k", "1.5"], 3, "robust k must lie in [0, 1]"),
         (
@@ -191,3 +212,21 @@ def test_a_failed_write_is_one_line(tmp_path, monkeypatch):
         f"error: No space left on device: {tmp_path / 'm.pt'}"
     ]
     assert not (tmp_path / "m.pt").exists()
+
+
+ACROBOT_HIGH = "1,1,1,1,12.567,28.275"  # the observation box: cos, sin of two angles, two speeds
+
+
+def test_train_any_bounded_box_environment(tmp_path):
+    """Acrobot-v1 has no default grid; its bounds and cell counts on the command line do."""
+    out = tmp_path / "acrobot.pt"
+    low = ",".join(f"-{v}" for v in ACROBOT_HIGH.split(","))
+    result = run(
+        "train", "--env", "Acrobot-v1", "--algo", "dqn", f"--low={low}", "--high", ACROBOT_HIGH,
+        "--cells", "4", *FAST, "--out", out, "-q",
+    )  # fmt: skip
+    assert result.exit_code == 0, result.output
+    policy = load(out)
+    assert policy.env_id == "Acrobot-v1" and policy.grid.shape == (4,) * 6
+    assert policy.grid.high[5] == 28.275 and policy.grid.low[0] == -1.0
+    assert "--cells 4" in policy.info["command"] and policy.info["config"]["cells"] == [4]
