@@ -2,7 +2,10 @@
 
 The public API::
 
-    from sarob_audit import Grid, AbstractPolicy, certify, sweep, save, load
+    from sarob_audit import Grid, AbstractPolicy, certify, sweep, save, load, attack, report
+
+``attack`` and ``report`` (:mod:`sarob_audit.api`) take a policy, a path or a bundled model's
+name and return the typed results the command line prints; ``load`` accepts a bundled name.
 
 ``sarob_audit.certify`` is both the sub-package of that name and, called, the function
 :func:`sarob_audit.certify.certificate.certify`; ``sarob_audit.sweep`` is
@@ -22,6 +25,9 @@ _HOMES = {
     "ActionSpec": "sarob_audit.core",
     "Grid": "sarob_audit.core",
     "Policy": "sarob_audit.core",
+    "attack": "sarob_audit.api",
+    "default_threat": "sarob_audit.api",
+    "report": "sarob_audit.api",
     "load": "sarob_audit.core",
     "save": "sarob_audit.core",
     "sweep": "sarob_audit.certify",
@@ -37,8 +43,11 @@ __all__ = [
     "Policy",
     "SarobError",
     "__version__",
+    "attack",
     "certify",
+    "default_threat",
     "load",
+    "report",
     "save",
     "sweep",
 ]
