@@ -70,7 +70,17 @@ class FigureSlot:
     """The data behind the figure, or a summary of it."""
 
 
-Block = Text | Table | Bullets | FigureSlot
+@dataclass(frozen=True)
+class Raw:
+    """Raw text (JSON) behind a summary line, folded away until opened."""
+
+    summary: str
+    """The line shown while folded."""
+    text: str
+    """The raw text."""
+
+
+Block = Text | Table | Bullets | FigureSlot | Raw
 
 
 @dataclass(frozen=True)
@@ -198,6 +208,73 @@ def _threat(r: AuditReport) -> Section:
     return Section(2, "Threat model", "threat-model", (Table(("", ""), rows),))
 
 
+#: Provenance entries whose value is a JSON object shown as its own table, with its title.
+_PROVENANCE_TABLES = {
+    "config": "training configuration",
+    "robust": "certificate-guided term",
+    "evaluation": "evaluation recorded at training",
+    "final_metrics": "last logged training metrics",
+}
+
+
+def _json_value(text: str):
+    """A provenance value: the JSON it holds, or the text itself."""
+    import json
+
+    if text[:1] in "{[":
+        try:
+            return json.loads(text)
+        except ValueError:
+            pass
+    return text
+
+
+def _cell(value) -> str:
+    """A provenance value as a table cell: numbers without float noise, lists shortened."""
+    import json
+
+    if isinstance(value, bool) or value is None:
+        return json.dumps(value)
+    if isinstance(value, (int, float)):
+        return num(value) if isinstance(value, float) else str(value)
+    if isinstance(value, (list, tuple)):
+        if all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
+            return "[" + ", ".join(_cell(v) for v in value) + "]"
+        return f"{len(value)} entries (see the raw provenance)"
+    if isinstance(value, dict):
+        return ", ".join(f"{k} {_cell(v)}" for k, v in value.items())
+    return str(value)
+
+
+def _provenance(m) -> tuple[Block, ...]:
+    """The training provenance as tables: plain entries first, then one table per recorded
+    object (configuration, robust term, evaluation, metrics), then the raw JSON, folded."""
+    import json
+
+    if not m.provenance:
+        return (Text("No training provenance recorded."),)
+    values = {k: _json_value(v) for k, v in m.provenance.items()}
+    plain = tuple(
+        (k, _cell(v))
+        for k, v in values.items()
+        if k not in _PROVENANCE_TABLES and k not in ("command", "versions")
+    )
+    blocks: list[Block] = [Table(("", ""), plain, caption="training")] if plain else []
+    if "command" in values:
+        blocks += [Text("Training command:"), Text(str(values["command"]), "code")]
+    for key, caption in _PROVENANCE_TABLES.items():
+        v = values.get(key)
+        if isinstance(v, dict) and v:
+            rows = tuple(
+                (str(k), f"see {_PROVENANCE_TABLES[k]}" if k in _PROVENANCE_TABLES else _cell(x))
+                for k, x in v.items()
+            )
+            blocks.append(Table(("setting", "value"), rows, "ll", caption))
+    raw = json.dumps(values, indent=2, sort_keys=True)
+    blocks.append(Raw("Raw provenance (JSON, as the checkpoint records it)", raw))
+    return tuple(blocks)
+
+
 def _card(r: AuditReport) -> Section:
     m = r.model
     g = m.grid
@@ -226,13 +303,10 @@ def _card(r: AuditReport) -> Section:
         ("network", m.architecture),
         ("checkpoint SHA-256 (file)", m.file_sha256 or "not loaded from a file"),
         ("checkpoint SHA-256 (tensors)", m.tensor_sha256),
+        ("versions", ", ".join(f"{k} {v}" for k, v in m.versions.items())),
     ]
-    rows += [(f"training: {k}", v) for k, v in m.provenance.items()] or [
-        ("training", "no provenance recorded")
-    ]
-    rows += [("versions", ", ".join(f"{k} {v}" for k, v in m.versions.items()))]
     return Section(
-        3,
+        6,
         "Model card",
         "model-card",
         (
@@ -240,6 +314,7 @@ def _card(r: AuditReport) -> Section:
             dims,
             Text("Command that produced this report:"),
             Text(m.command, "code"),
+            *_provenance(m),
         ),
     )
 
@@ -305,7 +380,7 @@ def _certification(r: AuditReport) -> Section:
         "rlrrll",
         f"smallest certificates ({len(c.smallest)} of {c.states:,} states)",
     )
-    return Section(4, "Certification", "certification", (intro, fractions, cdf, low))
+    return Section(3, "Certification", "certification", (intro, fractions, cdf, low))
 
 
 def _cert_summary(s: MapSlice) -> Table:
@@ -349,7 +424,7 @@ def _maps(r: AuditReport) -> Section:
     mp = r.maps
     if mp is None:
         why = [n.text for n in r.notes if n.text.startswith("Maps were not drawn")]
-        return Section(5, "Maps", "maps", (Text(why[0] if why else "Maps were not drawn."),))
+        return Section(4, "Maps", "maps", (Text(why[0] if why else "Maps were not drawn."),))
     card = r.model
     discrete = r.threat_model.action_kind == "discrete"
     label = norm_label(r.threat_model.norm)
@@ -434,13 +509,13 @@ def _maps(r: AuditReport) -> Section:
                 f"largest same-action regions ({mp.region_count:,} in the whole grid)",
             )
         )
-    return Section(5, "Maps", "maps", tuple(blocks))
+    return Section(4, "Maps", "maps", tuple(blocks))
 
 
 def _attacks(r: AuditReport) -> Section:
     a = r.attacks
     if a is None:
-        return Section(6, "Attacks", "attacks", (Text("No attack was run."),))
+        return Section(5, "Attacks", "attacks", (Text("No attack was run."),))
     rows = tuple(
         (
             row.label,
@@ -489,7 +564,7 @@ def _attacks(r: AuditReport) -> Section:
             "pass" if a.consistency.passed else "fail",
         )
     )
-    return Section(6, "Attacks", "attacks", tuple(blocks))
+    return Section(5, "Attacks", "attacks", tuple(blocks))
 
 
 def _notes(r: AuditReport) -> Section:
@@ -498,13 +573,14 @@ def _notes(r: AuditReport) -> Section:
 
 
 def layout(report: AuditReport) -> tuple[Section, ...]:
-    """The seven sections of a report, in order."""
+    """The seven sections of a report, in order: the results (verdict, threat model,
+    certification, maps, attacks) before the model card and the notes."""
     return (
         _verdict(report),
         _threat(report),
-        _card(report),
         _certification(report),
         _maps(report),
         _attacks(report),
+        _card(report),
         _notes(report),
     )

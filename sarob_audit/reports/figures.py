@@ -234,30 +234,96 @@ def certificate_heatmap(s: MapSlice, card: ModelCard, norm_label: str) -> Figure
     return fig
 
 
+def ball_window(b: BallView, s: MapSlice) -> tuple[tuple[float, float], tuple[float, float]]:
+    """The close-up's limits: three certificate radii around the state, so the balls and the
+    witnesses are visible at any radius; two and a half cells where no radius is finite or
+    positive."""
+    i, j = b.dims
+    x, y = b.state[i], b.state[j]
+    wx, wy = b.weights[i], b.weights[j]
+    finite = [r for r in (b.radius_inf, b.radius_2) if np.isfinite(r) and r > 0]
+    if finite:
+        r = max(finite)
+        hx, hy = 3 * r * wx, 3 * r * wy
+    else:
+        hx, hy = 2.5 * (s.x_edges[1] - s.x_edges[0]), 2.5 * (s.y_edges[1] - s.y_edges[0])
+    return (x - hx, x + hx), (y - hy, y + hy)
+
+
+def _cell_lines(ax, s: MapSlice, far: float, **style) -> None:
+    from matplotlib.collections import LineCollection
+
+    inner_x, inner_y = s.x_edges[1:-1], s.y_edges[1:-1]  # edge cells extend outwards
+    lines = [[(e, -far), (e, far)] for e in inner_x] + [[(-far, e), (far, e)] for e in inner_y]
+    ax.add_collection(LineCollection(lines, **style))
+
+
+def _scale_bar(ax, b: BallView, window, label: str) -> None:
+    """A bar of one l_inf radius along the x axis, labelled with its length in x's units."""
+    from matplotlib.offsetbox import AnchoredOffsetbox, AuxTransformBox, TextArea, VPacker
+    from matplotlib.patches import Rectangle
+
+    r = b.radius_inf if np.isfinite(b.radius_inf) and b.radius_inf > 0 else b.radius_2
+    if not (np.isfinite(r) and r > 0):
+        return
+    length = r * b.weights[b.dims[0]]
+    height = 0.012 * (window[1][1] - window[1][0])
+    bar = AuxTransformBox(ax.transData)
+    bar.add_artist(Rectangle((0, 0), length, height, color="black"))
+    text = TextArea(f"r = {number(r)}: {number(length)} in {label}", textprops={"fontsize": 7})
+    box = VPacker(children=[bar, text], align="center", pad=0, sep=3)
+    ax.add_artist(AnchoredOffsetbox("lower left", child=box, pad=0.4, frameon=True, borderpad=0.5))
+
+
+def _context_inset(ax, b: BallView, s: MapSlice, card: ModelCard, discrete: bool, window):
+    """Where the close-up sits among the cells around the state (when it is smaller than one
+    cell): an inset two and a half cells wide, the close-up marked on it."""
+    from matplotlib.patches import Rectangle
+
+    i, j = b.dims
+    x, y = b.state[i], b.state[j]
+    gx, gy = s.x_edges[1] - s.x_edges[0], s.y_edges[1] - s.y_edges[0]
+    (x0, x1), (y0, y1) = window
+    if x1 - x0 >= gx and y1 - y0 >= gy:
+        return
+    around = ((x - 2.5 * gx, x + 2.5 * gx), (y - 2.5 * gy, y + 2.5 * gy))
+    inset = ax.inset_axes((0.69, 0.69, 0.3, 0.3))  # clear of the balls (within 1/6 of centre)
+    _draw_actions(inset, s, card, discrete, alpha=0.6, window=around)
+    _cell_lines(inset, s, 1e6 * (gx + gy + abs(x) + abs(y)), colors="white", linewidths=0.4)
+    inset.set_xlim(*around[0])
+    inset.set_ylim(*around[1])
+    inset.add_patch(
+        Rectangle((x0, y0), x1 - x0, y1 - y0, fill=False, edgecolor="black", linewidth=1.2)
+    )
+    inset.plot(x, y, marker="X", color="white", markeredgecolor="black", markersize=5)
+    inset.set_xticks([])
+    inset.set_yticks([])
+    inset.set_xlabel("around the state", fontsize=7, labelpad=1)
+
+
 @_styled
 def ball_figure(b: BallView, s: MapSlice, card: ModelCard, *, discrete: bool) -> Figure:
-    """A state, its l_inf and l_2 certificate balls, and the witness of each."""
-    from matplotlib.collections import LineCollection
+    """A state, its l_inf and l_2 certificate balls, and the witness of each.
+
+    The view spans three radii around the state (:func:`ball_window`), with a scale bar of one
+    radius; when that is smaller than a cell, an inset shows the cells around it.
+    """
     from matplotlib.patches import Ellipse, Rectangle
+    from matplotlib.ticker import MaxNLocator
 
     fig = _figure()
     ax = _main_axes(fig)
     i, j = b.dims
     x, y = b.state[i], b.state[j]
     wx, wy = b.weights[i], b.weights[j]
-    gx = s.x_edges[1] - s.x_edges[0]
-    gy = s.y_edges[1] - s.y_edges[0]
-    finite = [r for r in (b.radius_inf, b.radius_2) if np.isfinite(r)]
-    r = max(finite) if finite else 0.0
-    hx, hy = max(3 * r * wx, 2.5 * gx), max(3 * r * wy, 2.5 * gy)
-    window = ((x - hx, x + hx), (y - hy, y + hy))
+    window = ball_window(b, s)
     handles, _ = _draw_actions(ax, s, card, discrete, alpha=0.45, window=window)
     ax.set_xlim(*window[0])
     ax.set_ylim(*window[1])
-    far = 1e6 * (hx + hy + abs(x) + abs(y))
-    inner_x, inner_y = s.x_edges[1:-1], s.y_edges[1:-1]  # edge cells extend outwards
-    lines = [[(e, -far), (e, far)] for e in inner_x] + [[(-far, e), (far, e)] for e in inner_y]
-    ax.add_collection(LineCollection(lines, colors="white", linewidths=0.5))
+    for axis in (ax.xaxis, ax.yaxis):  # long tick labels at small radii: few of them
+        axis.set_major_locator(MaxNLocator(nbins=4))
+    hx, hy = window[0][1] - x, window[1][1] - y
+    _cell_lines(ax, s, 1e6 * (hx + hy + abs(x) + abs(y)), colors="white", linewidths=0.5)
     blue, vermilion = OKABE_ITO[4], OKABE_ITO[5]
     if np.isfinite(b.radius_inf):
         ax.add_patch(
@@ -294,9 +360,11 @@ def ball_figure(b: BallView, s: MapSlice, card: ModelCard, *, discrete: bool) ->
         linestyle="none",
         label="state",
     )
-    for w, colour, marker, name in (
-        (b.witness_inf, blue, "s", "l_inf witness"),
-        (b.witness_2, vermilion, "o", "l_2 witness"),
+    # The l_2 witness is drawn smaller, on top: where both witnesses are the same point, both
+    # stay visible.
+    for w, colour, marker, size, name in (
+        (b.witness_inf, blue, "s", 10, "l_inf witness"),
+        (b.witness_2, vermilion, "o", 5, "l_2 witness"),
     ):
         if w is not None:
             ax.plot([x, w[i]], [y, w[j]], color=colour, linewidth=0.8, linestyle=":")
@@ -304,13 +372,16 @@ def ball_figure(b: BallView, s: MapSlice, card: ModelCard, *, discrete: bool) ->
                 w[i],
                 w[j],
                 marker=marker,
+                markersize=size,
                 color=colour,
                 markeredgecolor="black",
                 linestyle="none",
                 label=name,
             )
     _axis_labels(ax, s, card)
-    ax.set_title(f"state #{b.index}: certificate balls and witnesses")
+    _scale_bar(ax, b, window, ax.get_xlabel() or f"dimension {i}")
+    _context_inset(ax, b, s, card, discrete, window)
+    ax.set_title(f"state #{b.index}: certificate balls and witnesses (close-up)")
     shapes, names = ax.get_legend_handles_labels()
     _legend_right(ax, handles=handles + shapes, labels=[h.get_label() for h in handles] + names)
     return fig
@@ -361,6 +432,12 @@ def curve_key(row: AttackRow) -> str:
     return " ".join(w for w in row.label.split() if not w.startswith(f"{row.budget_name}="))
 
 
+def _dodge(k: int, n: int, budgets) -> float:
+    """Sideways shift of curve ``k`` of ``n``: 1% of the budget range per curve, centred."""
+    span = (max(budgets) - min(budgets)) if len(budgets) else 0.0
+    return (k - (n - 1) / 2) * 0.01 * (span or 1.0) if n > 1 else 0.0
+
+
 @_styled
 def returns_curves(att: Attacks) -> Figure:
     """Mean return (± one standard deviation) against the budget, one curve per attack."""
@@ -373,6 +450,7 @@ def returns_curves(att: Attacks) -> Figure:
     )
     axes = fig.subplots(1, len(budgets), squeeze=False, sharey=True)[0]
     markers = "osD^vP*X"
+    styles = ("-", "--", "-.", ":")
     keys = list(dict.fromkeys(curve_key(r) for r in rows))
     for ax, name in zip(axes, budgets):
         for nom in nominal:
@@ -385,20 +463,30 @@ def returns_curves(att: Attacks) -> Figure:
             )
             if not pts:
                 continue
+            # Curves that coincide (PGD and the cell attack both at the floor, say) stay
+            # visible: each later curve is thinner, with a smaller marker and its own dash,
+            # drawn on top, and shifted sideways by a small share of the budget range.
+            xs = np.array([r.budget for r in pts], dtype=float)
             ax.errorbar(
-                [r.budget for r in pts],
+                xs + _dodge(k, len(keys), [r.budget for r in rows if r.budget_name == name]),
                 [r.mean for r in pts],
                 yerr=[r.std for r in pts],
                 color=OKABE_ITO[k % 7],
                 marker=markers[k % len(markers)],
+                markersize=max(8 - 1.5 * k, 3.5),
+                linestyle=styles[k % len(styles)],
                 capsize=3,
-                linewidth=1.3,
+                linewidth=max(2.4 - 0.4 * k, 1.0),
+                zorder=3 + k,
                 label=key,
             )
         ax.set_xlabel(name)
         ax.legend(fontsize=8, frameon=False)
     axes[0].set_ylabel("accumulated reward (mean ± std)")
-    fig.suptitle("return under attack against the budget", fontsize=10)
+    fig.suptitle(
+        "return under attack against the budget (curves shifted slightly sideways to stay visible)",
+        fontsize=10,
+    )
     return fig
 
 

@@ -23,6 +23,7 @@ from sarob_audit.reports import figures
 from sarob_audit.reports.content import (
     Bullets,
     FigureSlot,
+    Raw,
     Section,
     Table,
     Text,
@@ -97,6 +98,8 @@ def html_page(report: AuditReport, svgs: Mapping[str, str]) -> str:
             return blocks.bullets(b)
         if isinstance(b, FigureSlot):
             return blocks.figure(b, Markup(svgs[b.key]))  # noqa: S704 - SVG that this package drew
+        if isinstance(b, Raw):
+            return blocks.raw(b)
         raise TypeError(f"unknown block {b!r}")
 
     from sarob_audit import __version__

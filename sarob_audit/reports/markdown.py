@@ -7,7 +7,7 @@ line) is escaped so it can neither break a table nor inject HTML.
 
 from __future__ import annotations
 
-from sarob_audit.reports.content import Bullets, FigureSlot, Section, Table, Text, layout
+from sarob_audit.reports.content import Bullets, FigureSlot, Raw, Section, Table, Text, layout
 from sarob_audit.reports.model import AuditReport
 
 #: GitHub's limit on one step's job summary.
@@ -52,6 +52,12 @@ def _block(b) -> str:
         if b.table is not None:
             parts.append(table(b.table))
         return "\n\n".join(parts)
+    if isinstance(b, Raw):
+        fence = "````" if "```" in b.text else "```"
+        return (
+            f"<details><summary>{escape(b.summary)}</summary>\n\n"
+            f"{fence}json\n{b.text}\n{fence}\n\n</details>"
+        )
     raise TypeError(f"unknown block {b!r}")
 
 

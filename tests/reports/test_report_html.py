@@ -68,10 +68,10 @@ def test_generated_report_is_one_self_contained_file(full_report):
         for a in (
             "verdict",
             "threat-model",
-            "model-card",
             "certification",
             "maps",
             "attacks",
+            "model-card",
             "notes",
         )
     ]

@@ -35,36 +35,7 @@ EXPECTED = """\
 | episodes | 2 (seeds 0, 1; episode i is reset with seed 0 + i) |
 | certified states | 16 states visited in 2 seeded episodes of Tiny-v0 (seeds 0, 1) |
 
-## 3. Model card
-
-|  |  |
-| --- | --- |
-| checkpoint | tiny.pt |
-| environment | Tiny-v0 |
-| algorithm | dqn |
-| grid | 2x2 = 4 cells |
-| actions | discrete, 2 actions (left, right), argmax (ties to the lowest index) |
-| network | MLP 4-2, relu |
-| checkpoint SHA-256 (file) | cdcdcdcdcdcdcdcdcdcdcdcdcdcdcdcdcdcdcdcdcdcdcdcdcdcdcdcdcdcdcdcd |
-| checkpoint SHA-256 (tensors) | abababababababababababababababababababababababababababababababab |
-| training: steps | 1000 |
-| training: note | a \\| b &lt;i&gt; |
-| versions | sarob-audit 0.1.0, torch 2.13 |
-
-**grid**
-
-| dim | name | low | high | granularity | cells |
-| --- | --- | ---: | ---: | ---: | ---: |
-| 0 | x | 0 | 1 | 0.5 | 2 |
-| 1 | y | 0 | 1 | 0.5 | 2 |
-
-Command that produced this report:
-
-```
-sarob-audit report tiny.pt --fail-under 'certified@0.01>=0.9'
-```
-
-## 4. Certification
+## 3. Certification
 
 16 visited states certified exactly with the global strategy (l_inf). Smallest certificate 0.0625, median 0.25, mean inf. A state is certified at eps when its certificate exceeds eps: then no perturbation with \\|\\|delta\\|\\| &lt;= eps changes its action.
 
@@ -94,7 +65,7 @@ sarob-audit report tiny.pt --fail-under 'certified@0.01>=0.9'
 | ---: | --- | ---: | ---: | --- | --- |
 | 3 | [0.4375, 0.25] | 0 (left) | 0.0625 | [0.5, 0.25] | 1 (right) |
 
-## 5. Maps
+## 4. Maps
 
 Shown: the grid is two-dimensional, so the map shows all of it.
 
@@ -135,7 +106,7 @@ Shown: the grid is two-dimensional, so the map shows all of it.
 | 0 | 0 (left) | 2 |
 | 1 | 1 (right) | 2 |
 
-## 6. Attacks
+## 5. Attacks
 
 **2 seeded episodes per row; suite: tiny suite**
 
@@ -147,6 +118,51 @@ Shown: the grid is two-dimensional, so the map shows all of it.
 *Figure: Return against the budget.* Mean accumulated reward with one-standard-deviation error bars against the attack budget for pgd; the black line and band are the unperturbed return. The numbers are in the attack table above.
 
 **Consistency check passed: no violation.**
+
+## 6. Model card
+
+|  |  |
+| --- | --- |
+| checkpoint | tiny.pt |
+| environment | Tiny-v0 |
+| algorithm | dqn |
+| grid | 2x2 = 4 cells |
+| actions | discrete, 2 actions (left, right), argmax (ties to the lowest index) |
+| network | MLP 4-2, relu |
+| checkpoint SHA-256 (file) | cdcdcdcdcdcdcdcdcdcdcdcdcdcdcdcdcdcdcdcdcdcdcdcdcdcdcdcdcdcdcdcd |
+| checkpoint SHA-256 (tensors) | abababababababababababababababababababababababababababababababab |
+| versions | sarob-audit 0.1.0, torch 2.13 |
+
+**grid**
+
+| dim | name | low | high | granularity | cells |
+| --- | --- | ---: | ---: | ---: | ---: |
+| 0 | x | 0 | 1 | 0.5 | 2 |
+| 1 | y | 0 | 1 | 0.5 | 2 |
+
+Command that produced this report:
+
+```
+sarob-audit report tiny.pt --fail-under 'certified@0.01>=0.9'
+```
+
+**training**
+
+|  |  |
+| --- | --- |
+| steps | 1000 |
+| note | a \\| b &lt;i&gt; |
+
+<details><summary>Raw provenance (JSON, as the checkpoint records it)</summary>
+
+```json
+{
+  "note": "a | b <i>",
+  "steps": "1000"
+}
+```
+
+</details>
 
 ## 7. Notes
 
@@ -182,7 +198,7 @@ def test_a_failing_check_comes_before_passing_gates(tiny):
 
 def test_sections_are_in_the_fixed_order(tiny):
     text = render_markdown(tiny)
-    titles = ["Verdict", "Threat model", "Model card", "Certification", "Maps", "Attacks", "Notes"]
+    titles = ["Verdict", "Threat model", "Certification", "Maps", "Attacks", "Model card", "Notes"]
     where = [text.index(f"## {i}. {t}") for i, t in enumerate(titles, 1)]
     assert where == sorted(where)
 
@@ -193,7 +209,7 @@ def _gfm():
 
 def test_renders_as_gfm_tables_with_escaped_cells(tiny):
     html = _gfm().render(render_markdown(tiny))
-    assert html.count("<table>") == EXPECTED.count("\n| ---") == 12
+    assert html.count("<table>") == EXPECTED.count("\n| ---") == 13
     # The pipe inside a provenance value stays inside its cell, and markup is shown, not run.
     assert "<td>a | b &lt;i&gt;</td>" in html
     assert "<i>" not in html
@@ -213,10 +229,10 @@ def test_summary_is_the_report_when_it_fits(tiny):
 
 def test_summary_is_cut_at_a_section_to_fit_the_limit(tiny):
     full = render_markdown(tiny)
-    limit = full.index("## 4. Certification") + 100
+    limit = full.index("## 4. Maps") + 100
     cut = render_summary(tiny, limit=limit)
     assert len(cut.encode()) <= limit
-    assert "## 3. Model card" in cut and "## 4. Certification" not in cut
+    assert "## 3. Certification" in cut and "## 4. Maps" not in cut
     assert cut.endswith("*The rest of this report is in report.md and index.html.*\n")
 
 
