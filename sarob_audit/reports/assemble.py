@@ -57,7 +57,8 @@ def model_card(card: dict, *, checkpoint: str, command: str, file_sha: str | Non
     """The report's model card from a document's ``model`` entry."""
     grid = card["grid"]
     n = len(grid["low"])
-    provenance = {str(k): _text(v) for k, v in (card.get("provenance") or {}).items()}
+    recorded = card.get("provenance") or {}
+    provenance = {str(k): _text(v) for k, v in recorded.items()}
     arch = describe_arch(card.get("arch"))
     extras = card.get("extras") or {}
     if extras:
@@ -66,9 +67,7 @@ def model_card(card: dict, *, checkpoint: str, command: str, file_sha: str | Non
         )
     action = card.get("action") or {}
     labels = action.get("labels") or action_labels(card.get("env_id"))
-    algorithm = (card.get("provenance") or {}).get("algorithm") or (
-        card.get("provenance") or {}
-    ).get("algo")
+    algorithm = recorded.get("algorithm") or recorded.get("algo")
     return ModelCard(
         checkpoint=checkpoint,
         env_id=card.get("env_id"),
@@ -93,41 +92,23 @@ def model_card(card: dict, *, checkpoint: str, command: str, file_sha: str | Non
 
 
 # ---------------------------------------------------------------- certification
+def _copy(section, record, **others):
+    """A ``section`` whose fields are ``record``'s attributes of the same names, except ``others``."""
+    names = [f.name for f in dataclasses.fields(section) if f.name not in others]
+    return section(**{name: getattr(record, name) for name in names}, **others)
+
+
 def certification(rec: CertifyRecord) -> Certification:
     """The certification section: the certify record's numbers, unchanged."""
-    return Certification(
-        strategy=rec.strategy,
-        exact=rec.exact,
-        not_exact=rec.not_exact,
-        states=rec.states,
-        min=rec.min,
-        median=rec.median,
-        mean=rec.mean,
-        certified=rec.certified,
-        radii=rec.radius,
-        smallest=rec.smallest,
-    )
+    return _copy(Certification, rec, radii=rec.radius)
 
 
 # ---------------------------------------------------------------------- attacks
 def _attack_row(r: AttackRowRecord) -> AttackRow:
     clean = r.attack == "clean"
     key = None if clean else AttackKind(r.attack).budget_key
-    return AttackRow(
-        attack=r.attack,
-        label=r.label,
-        params=r.numeric_settings,
-        budget_name=key,
-        budget=None if clean else r.budget,
-        mean=r.mean,
-        std=r.std,
-        min=r.min,
-        returns=r.returns,
-        action_change_rate=r.action_change_rate,
-        mean_perturbation=r.mean_perturbation,
-        bpda=r.bpda,
-        violations=r.violations,
-    )
+    budget = None if clean else r.budget
+    return _copy(AttackRow, r, params=r.numeric_settings, budget_name=key, budget=budget)
 
 
 def attacks(rec: AttackRecord) -> Attacks:
@@ -193,9 +174,14 @@ def threat_section(cert: CertifyRecord, att: AttackRecord | None) -> ThreatSecti
     if att is not None:
         episodes, seed, seeds = att.episodes, att.seed, att.seeds
     discrete = (cert.model.get("action") or {}).get("kind") == "discrete"
-    return ThreatSection.of(
-        cert.threat,
-        discrete=discrete,
+    tm = cert.threat
+    return ThreatSection(
+        norm=tm.norm.value,
+        weights=tm.weights,
+        weights_kind=tm.weights_kind.value,
+        units=tm.eps_meaning,
+        action_kind="discrete" if discrete else "continuous",
+        tau=None if discrete else tm.tau,  # shown for continuous actions only
         out_of_bounds=OUT_OF_BOUNDS,
         bpda_attacks=att.bpda_attacks if att is not None else (),
         episodes=episodes,
