@@ -4,34 +4,38 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import numpy as np
 import typer
 from rich.table import Table
 
 from sarob_audit.backends import Backend
 from sarob_audit.certify.strategy import DEFAULT_CELL_BUDGET, CertifyOptions, Strategy
 from sarob_audit.cli.common import (
+    DEFAULT_EPISODES,
+    at_least,
     backend_option,
     err,
     handle_errors,
     load_model,
+    model_defaults,
     open_executor,
     out,
     parse_floats,
     parse_weights,
     ray_address_option,
+    settle,
     threat_model,
+    threat_origin,
 )
 from sarob_audit.core.threat import Norm
 from sarob_audit.errors import UsageError
+from sarob_audit.numbers import number, vector
 from sarob_audit.progress import cli_progress
 from sarob_audit.serialize import dumps
 
 DEFAULT_EPS = "0.01,0.03,0.05"
 
 
-def _fmt(x: float) -> str:
-    return "inf" if np.isinf(x) else f"{x:.6g}"
+_fmt = number
 
 
 @handle_errors
@@ -39,12 +43,14 @@ def certify(
     model: str = typer.Argument(
         None, help="Checkpoint path or bundled model name (default: the bundled default)."
     ),
-    norm: Norm = typer.Option(Norm.INF, "--norm", help="Perturbation norm: inf, 2 or 1."),
+    norm: Norm = typer.Option(
+        None, "--norm", help="Perturbation norm: inf, 2 or 1 (default: the model's, else inf)."
+    ),
     eps: str = typer.Option(
         DEFAULT_EPS, "--eps", help="Comma-separated budgets for the certified fraction."
     ),
     episodes: int = typer.Option(
-        10, "--episodes", help="Seeded episodes whose visited states are certified."
+        DEFAULT_EPISODES, "--episodes", help="Seeded episodes whose visited states are certified."
     ),
     seed: int = typer.Option(0, "--seed", help="Episode i is reset with seed + i."),
     states: Path = typer.Option(
@@ -54,7 +60,9 @@ def certify(
         Strategy.AUTO, "--strategy", help="auto, global (sweep) or local (search)."
     ),
     weights: str = typer.Option(
-        None, "--weights", help="Norm weights: 'range' (U - L) or comma-separated numbers."
+        None,
+        "--weights",
+        help="Norm weights: 'range' (U - L) or comma-separated numbers (default: the model's, else 1).",
     ),
     tau: float = typer.Option(
         None, "--tau", help="Continuous actions: same action within this l_inf distance."
@@ -76,6 +84,7 @@ def certify(
     from sarob_audit.certify.maps import action_regions
 
     eps_list = parse_floats(eps, "--eps", minimum=0.0)
+    at_least(episodes, "--episodes")
     if top < 0:
         raise UsageError(f"--top must be 0 or more, got {top}")
     if cell_budget < 1:
@@ -86,7 +95,13 @@ def certify(
     progress = cli_progress(quiet)
     if states is not None:
         batch, source = load_states(states), file_source(states)
-    threat = threat_model(policy, norm, choice, tau)
+    run = settle(
+        {"norm": norm, "weights": choice},
+        None,
+        {"norm": Norm.INF, "weights": None},
+        model_defaults(policy),
+    )
+    threat = threat_model(policy, run["norm"], run["weights"], tau)
     with open_executor(backend, ray_address) as executor:
         table = action_table(policy, options.strategy, progress=progress, executor=executor)
         if states is None:
@@ -103,7 +118,8 @@ def certify(
     if json:
         out.print(dumps(record.to_document()), markup=False, highlight=False)
     else:
-        _print_summary(policy, certs, record, top)
+        origin = threat_origin({"norm": norm, "weights": choice}, None, policy)
+        _print_summary(policy, certs, record, top, origin)
     if not certs.all_exact:
         err.print(
             f"[yellow]note:[/] {record.not_exact} certificates are lower bounds "
@@ -111,7 +127,7 @@ def certify(
         )
 
 
-def _print_summary(policy, certs, rec, top: int) -> None:
+def _print_summary(policy, certs, rec, top: int, origin: str) -> None:
     from sarob_audit.certify.document import smallest
 
     tm, src = rec.threat, rec.states_source
@@ -119,9 +135,8 @@ def _print_summary(policy, certs, rec, top: int) -> None:
     out.print(
         f"[bold]grid[/]    {policy.grid.describe()}, granularity {list(policy.grid.granularity)}"
     )
-    out.print(
-        f"[bold]norm[/]    {tm.norm.label}, weights {tm.weights_kind.value} {np.round(tm.w, 6).tolist()}"
-    )
+    weights = f"weights {tm.weights_kind.value} {vector(tm.w)}"
+    out.print(f"[bold]norm[/]    {tm.norm.label}, {weights}  ({origin})")
     where = (
         f"{src.episodes} episodes of {src.env_id} (seed {src.seed})"
         if src.is_episodes
@@ -154,7 +169,7 @@ def _print_summary(policy, certs, rec, top: int) -> None:
         low.add_column(col)
     for i in smallest(certs, top):
         low.add_row(
-            np.array2string(certs.states[i], precision=5),
+            vector(certs.states[i]),
             str(certs.actions[i]),
             *_witness_cells(certs, i),
         )
@@ -169,6 +184,6 @@ def _witness_cells(certs, i: int) -> tuple[str, str, str]:
         return _fmt(certs.radius[i]), "none (no cell differs)", "-"
     return (
         _fmt(certs.radius[i]),
-        np.array2string(certs.witness[i], precision=5),
+        vector(certs.witness[i]),
         str(certs.witness_action[i]),
     )

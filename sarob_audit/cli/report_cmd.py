@@ -13,10 +13,14 @@ from rich.markup import escape
 from sarob_audit.backends import Backend
 from sarob_audit.certify.strategy import DEFAULT_CELL_BUDGET, CertifyOptions, Strategy
 from sarob_audit.cli.common import (
+    DEFAULT_EPISODES,
     SUITE_DEFAULTS,
+    at_least,
     backend_option,
+    check_output_folder,
     handle_errors,
     load_model,
+    model_defaults,
     open_executor,
     out,
     parse_floats,
@@ -131,7 +135,8 @@ def _config(ctx, policy, gates, **opts) -> AuditConfig:
         loaded = load_suite(suite)
         loaded.check_model(policy.env_id)
     given = {k: opts[k] if _from_command_line(ctx, k) else None for k in SUITE_DEFAULTS}
-    run = settle(given, loaded, {**SUITE_DEFAULTS, **{k: opts[k] for k in SUITE_DEFAULTS}})
+    defaults = {**SUITE_DEFAULTS, **{k: opts[k] for k in SUITE_DEFAULTS}}
+    run = settle(given, loaded, defaults, model_defaults(policy))
     return AuditConfig(
         threat=threat_model(policy, run["norm"], run["weights"], opts["tau"]),
         options=CertifyOptions(opts["strategy"], opts["cell_budget"]),
@@ -245,16 +250,24 @@ def report(
         False, "--no-attacks", help="Certify and map only; run no attack."
     ),
     norm: Norm = typer.Option(
-        Norm.INF, "--norm", help="Perturbation norm of certificates and attacks: inf, 2 or 1."
+        Norm.INF,
+        "--norm",
+        help="Perturbation norm of certificates and attacks: inf, 2 or 1 (default: the suite's, "
+        "else the model's, else inf).",
     ),
     weights: str = typer.Option(
-        None, "--weights", help="Norm weights: 'range' (U - L) or comma-separated numbers."
+        None,
+        "--weights",
+        help="Norm weights: 'range' (U - L) or comma-separated numbers (default: the suite's, "
+        "else the model's, else 1).",
     ),
     eps: str = typer.Option(
         ",".join(f"{e:g}" for e in DEFAULT_EPS), "--eps", help="Budgets for the certified fraction."
     ),
     episodes: int = typer.Option(
-        20, "--episodes", help="Seeded episodes (certified states and every attack row)."
+        DEFAULT_EPISODES,
+        "--episodes",
+        help="Seeded episodes (certified states and every attack row).",
     ),
     seed: int = typer.Option(0, "--seed", help="Episode i is reset with seed + i."),
     dims: str = typer.Option(
@@ -292,10 +305,13 @@ def report(
     """Certify and attack a model, then write index.html, report.md and results.json.
 
     Exit codes: 0 every gate passed, 1 a gate or the consistency check failed, 2 usage error,
-    3 bad input.
+    3 bad input, 5 a file or folder could not be read or written.
     """
     gates = parse_gates(fail_under)
     dims_pair = parse_dims(dims)
+    at_least(episodes, "--episodes")
+    if out_dir is not None:
+        check_output_folder(out_dir.parent, out_dir)
     if from_results is not None:
         result, folder = _rerender(ctx, from_results, out_dir, gates)
     else:

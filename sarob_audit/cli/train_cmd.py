@@ -9,8 +9,17 @@ import typer
 from rich.table import Table
 
 from sarob_audit.certify.norms import Norm
-from sarob_audit.cli.common import check_output_file, err, handle_errors, out, parse_floats
+from sarob_audit.cli.common import (
+    at_least,
+    check_output_file,
+    err,
+    handle_errors,
+    out,
+    parse_floats,
+    parse_weights,
+)
 from sarob_audit.errors import ConfigError, UsageError
+from sarob_audit.numbers import number
 from sarob_audit.progress import cli_progress
 from sarob_audit.serialize import dumps
 from sarob_audit.train.settings import Algorithm, RobustConfig
@@ -28,6 +37,9 @@ _RECORDED = (
     ("weights", "--weights"),
     ("action_tau", "--action-tau"),
     ("granularity", "--granularity"),
+    ("cells", "--cells"),
+    ("low", "--low"),
+    ("high", "--high"),
     ("hidden", "--hidden"),
     ("lr", "--lr"),
     ("exploring_starts", "--exploring-starts"),
@@ -52,28 +64,29 @@ def recorded_command(ctx: typer.Context) -> str:
     return shlex.join(words)
 
 
-def _check_trainable(env_id: str) -> None:
-    """Training needs the environment's default grid; say so, and what to do instead."""
+def _check_trainable(env_id: str, bounded: bool) -> None:
+    """Training needs a grid: the environment's default one, or explicit bounds."""
     from sarob_audit.envs.defaults import DEFAULTS, has_defaults
 
-    if has_defaults(env_id):  # an unknown id raises its own error, with a suggestion
+    if bounded or has_defaults(env_id):  # an unknown id raises its own error, with a suggestion
         return
     known = ", ".join(sorted(DEFAULTS))
     raise ConfigError(
-        f"sarob-audit train needs an environment with a default grid and {env_id!r} has none "
-        f"(defaults exist for {known}); to use it, train with any library on AbstractionWrapper "
-        "observations (explicit bounds) and bring the model in with `sarob-audit import`"
+        f"{env_id!r} has no default grid (defaults exist for {known}): give its grid with "
+        "--low, --high and --granularity (or --cells), and --algo"
     )
 
 
 def _default_algo(env_id: str) -> Algorithm:
-    from sarob_audit.envs.defaults import env_defaults
+    from sarob_audit.envs.defaults import DEFAULTS, env_defaults
 
+    known = ", ".join(a.value for a in Algorithm)
+    if env_id not in DEFAULTS:
+        raise UsageError(f"{env_id!r} has no default algorithm: pass --algo ({known})")
     name = env_defaults(env_id).algorithm
     try:
         return Algorithm(name)
     except ValueError:
-        known = ", ".join(a.value for a in Algorithm)
         raise ConfigError(
             f"{env_id!r} defaults to {name!r}, which this version cannot train: pass --algo ({known})"
         ) from None
@@ -144,6 +157,17 @@ def train(
         "--granularity",
         help="Grid cell widths: one number or one per dimension (default: the env's grid).",
     ),
+    cells: str = typer.Option(
+        None,
+        "--cells",
+        help="Cells per dimension instead of --granularity: one count or one per dimension.",
+    ),
+    low: str = typer.Option(
+        None, "--low", help="Grid lower bounds, comma-separated (default: the env's)."
+    ),
+    high: str = typer.Option(
+        None, "--high", help="Grid upper bounds, comma-separated (default: the env's)."
+    ),
     hidden: str = typer.Option(None, "--hidden", help="Hidden layer widths, e.g. 64,64."),
     lr: float = typer.Option(None, "--lr", help="Learning rate (default: the preset)."),
     exploring_starts: float = typer.Option(
@@ -164,6 +188,7 @@ def train(
     json: bool = typer.Option(
         False, "--json", help="Print the recorded provenance as JSON on stdout."
     ),
+    force: bool = typer.Option(False, "--force", help="Overwrite an existing --out file."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
 ) -> None:
     """Train a policy with an abstraction layer (nominal, or certificate-guided with --robust-k < 1)."""
@@ -172,8 +197,12 @@ def train(
     from sarob_audit.train.algorithms import TrainRequest, build_config, run
     from sarob_audit.train.provenance import evaluate, provenance
 
-    check_output_file(out_path)
-    _check_trainable(env)
+    check_output_file(out_path, force=force)
+    at_least(steps, "--steps")
+    parse_weights(weights)  # a malformed value is a usage error before any work
+    _check_trainable(env, low is not None and high is not None)
+    if granularity is not None and cells is not None:
+        raise UsageError("give --granularity or --cells, not both")
     if eval_episodes < 0:
         raise UsageError(f"--eval-episodes must be >= 0, got {eval_episodes}")
     start, end = _ramp(ramp)
@@ -194,6 +223,9 @@ def train(
         algo=algo or _default_algo(env),
         steps=steps,
         granularity=tuple(parse_floats(granularity, "--granularity")) if granularity else None,
+        low=tuple(parse_floats(low, "--low")) if low else None,
+        high=tuple(parse_floats(high, "--high")) if high else None,
+        cells=_ints(cells, "--cells") if cells else None,
         hidden=_ints(hidden, "--hidden") if hidden else None,
         learning_rate=lr,
         action_tau=action_tau,
@@ -210,12 +242,18 @@ def train(
     policy.info = provenance(
         command=recorded_command(ctx), config=config, result=result, evaluation=evaluation
     )
+    out_path.parent.mkdir(parents=True, exist_ok=True)
     save(policy, out_path)
     if json:
         out.print(dumps(policy.info), markup=False, highlight=False)
         return
     _print_summary(out_path, policy.info)
     err.print(f"wrote {out_path}")
+
+
+def _shown(value) -> str:
+    """A logged number without float noise (``None`` when nothing was logged)."""
+    return "-" if value is None else number(value)
 
 
 def _print_summary(path: Path, info: dict) -> None:
@@ -230,14 +268,14 @@ def _print_summary(path: Path, info: dict) -> None:
     table.add_row("training time", f"{info['training_seconds']:.1f} s")
     final = info["final_metrics"]
     if final:
-        table.add_row("recent return", f"{final['recent_return']}")
-        table.add_row("eq. 6 (last batch, logged)", f"{final['eq6']}")
-        table.add_row("surrogate (last update, trained)", f"{final['loss_surrogate']}")
+        table.add_row("recent return", _shown(final["recent_return"]))
+        table.add_row("eq. 6 (last batch, logged)", _shown(final["eq6"]))
+        table.add_row("surrogate (last update, trained)", _shown(final["loss_surrogate"]))
     ev = info.get("evaluation")
     if ev:
         table.add_row(
             "eval return",
             f"{ev['mean_return']:.1f} ± {ev['std_return']:.1f} ({ev['episodes']} episodes)",
         )
-        table.add_row("median l_inf certificate", f"{ev['median_certificate']}")
+        table.add_row("median l_inf certificate", _shown(ev["median_certificate"]))
     out.print(table)

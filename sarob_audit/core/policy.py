@@ -31,7 +31,12 @@ from torch import nn
 
 from sarob_audit.core.grid import Grid
 from sarob_audit.core.layer import AbstractionLayer
+from sarob_audit.core.threat import DefaultThreat
 from sarob_audit.errors import CheckpointError, ConfigError
+
+#: The dtype every network is built and run in, whatever ``torch.get_default_dtype()`` is: the
+#: layer emits float32 features and checkpoints store float32 tensors.
+NETWORK_DTYPE = torch.float32
 
 
 class ActionKind(str, Enum):
@@ -176,7 +181,7 @@ def _build_mlp(arch: dict) -> nn.Module:
         raise CheckpointError(f"MLP sizes must be at least [in, out] and positive, got {sizes}")
     layers: list[nn.Module] = []
     for i, (a, b) in enumerate(zip(sizes[:-1], sizes[1:])):
-        layers.append(nn.Linear(a, b))
+        layers.append(nn.Linear(a, b, dtype=NETWORK_DTYPE))
         if i < len(sizes) - 2:
             layers.append(act.module())
     return nn.Sequential(*layers)
@@ -247,6 +252,9 @@ class AbstractPolicy(nn.Module):
         self.extras: dict[str, Extra] = dict(extras or {})
         #: Set by :func:`sarob_audit.load`: the file and tensor hash this policy came from.
         self.source = None
+        #: The threat model this policy's checkpoint records as its default (None: the
+        #: commands' built-in default, l_inf with unit weights).
+        self.default_threat: DefaultThreat | None = None
         for name, extra in self.extras.items():
             self.add_module(f"extra_{name}", extra.module)
 

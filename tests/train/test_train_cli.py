@@ -79,7 +79,28 @@ def test_json_prints_the_provenance(tmp_path):
     "args,code,message",
     [
         (["--env", "NoSuchEnv-v0"], 3, "unknown environment 'NoSuchEnv-v0'"),
-        (["--env", "Acrobot-v1"], 3, "sarob-audit train needs an environment with a default grid"),
+        (
+            ["--env", "Acrobot-v1"],
+            3,
+            "'Acrobot-v1' has no default grid (defaults exist for CartPole-v1, MountainCar-v0, "
+            "MountainCarContinuous-v0, Pendulum-v1, sarob_audit/ACC-v0, sarob_audit/B1-v0): give "
+            "its grid with --low, --high and --granularity (or --cells), and --algo",
+        ),
+        (
+            ["--env", "Acrobot-v1", "--low", "-1", "--high", "1", "--cells", "4"],
+            2,
+            "'Acrobot-v1' has no default algorithm: pass --algo (dqn, ppo, ddpg, sac)",
+        ),
+        (
+            ["--env", "Acrobot-v1", "--algo", "dqn", "--low", "-1", "--high", "1"],
+            3,
+            "grid bounds need a cell size too: add --granularity or --cells",
+        ),
+        (
+            ["--env", "MountainCar-v0", "--granularity", "0.1", "--cells", "4"],
+            2,
+            "give --granularity or --cells, not both",
+        ),
         (["--env", "Pendulum-v1", "--algo", "dqn"], 3, "DQN needs discrete actions"),
         (["--env", "MountainCar-v0", "--robust-k", "1.5"], 3, "robust k must lie in [0, 1]"),
         (
@@ -93,7 +114,7 @@ def test_json_prints_the_provenance(tmp_path):
             2,
             "--hidden expects positive whole numbers",
         ),
-        (["--env", "MountainCar-v0", "--steps", "0"], 3, "steps must be positive"),
+        (["--env", "MountainCar-v0", "--steps", "0"], 2, "--steps must be at least 1, got 0"),
         (
             ["--env", "MountainCar-v0", "--target-radius", "-1", "--robust-k", "0.5"],
             3,
@@ -162,7 +183,7 @@ def test_out_directory_is_refused(tmp_path):
     assert "is a directory" in result.output
 
 
-@pytest.mark.parametrize("where", ["missing", "a file"])
+@pytest.mark.parametrize("where", ["a file", "a file's child"])
 def test_out_folder_is_checked_before_training(tmp_path, monkeypatch, where):
     import sarob_audit.train.algorithms as algorithms
 
@@ -170,15 +191,12 @@ def test_out_folder_is_checked_before_training(tmp_path, monkeypatch, where):
         raise AssertionError("training started although --out cannot be written")
 
     monkeypatch.setattr(algorithms, "run", never)
-    folder = tmp_path / "folder"
-    if where == "a file":
-        folder.write_text("")
-    result = run("train", "--env", "MountainCar-v0", "--out", folder / "m.pt", "-q")
+    file = tmp_path / "folder"
+    file.write_text("")
+    target = file / "m.pt" if where == "a file" else file / "sub" / "m.pt"
+    result = run("train", "--env", "MountainCar-v0", "--out", target, "-q")
     assert result.exit_code == 2
-    message = "is not a folder" if where == "a file" else "does not exist"
-    assert result.output.strip().splitlines() == [
-        f"error: --out {folder / 'm.pt'}: {folder} {message}"
-    ]
+    assert result.output.strip().splitlines() == [f"error: --out {target}: {file} is not a folder"]
 
 
 def test_a_failed_write_is_one_line(tmp_path, monkeypatch):
@@ -189,8 +207,26 @@ def test_a_failed_write_is_one_line(tmp_path, monkeypatch):
 
     monkeypatch.setattr(checkpoint, "save", full)
     result = run("train", "--env", "MountainCar-v0", *FAST, "--out", tmp_path / "m.pt", "-q")
-    assert result.exit_code == 1
+    assert result.exit_code == 5  # an OS error, told apart from a failing gate (1)
     assert result.output.strip().splitlines() == [
         f"error: No space left on device: {tmp_path / 'm.pt'}"
     ]
     assert not (tmp_path / "m.pt").exists()
+
+
+ACROBOT_HIGH = "1,1,1,1,12.567,28.275"  # the observation box: cos, sin of two angles, two speeds
+
+
+def test_train_any_bounded_box_environment(tmp_path):
+    """Acrobot-v1 has no default grid; its bounds and cell counts on the command line do."""
+    out = tmp_path / "acrobot.pt"
+    low = ",".join(f"-{v}" for v in ACROBOT_HIGH.split(","))
+    result = run(
+        "train", "--env", "Acrobot-v1", "--algo", "dqn", f"--low={low}", "--high", ACROBOT_HIGH,
+        "--cells", "4", *FAST, "--out", out, "-q",
+    )  # fmt: skip
+    assert result.exit_code == 0, result.output
+    policy = load(out)
+    assert policy.env_id == "Acrobot-v1" and policy.grid.shape == (4,) * 6
+    assert policy.grid.high[5] == 28.275 and policy.grid.low[0] == -1.0
+    assert "--cells 4" in policy.info["command"] and policy.info["config"]["cells"] == [4]
