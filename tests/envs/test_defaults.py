@@ -11,6 +11,9 @@ from sarob_audit.envs import DEFAULTS, default_grid, env_defaults, make_env
 from sarob_audit.errors import ConfigError, GridError
 
 IDS = sorted(DEFAULTS)
+#: The MuJoCo systems (the [mujoco] extra): 4-D InvertedPendulum sweeps, the others do not.
+MUJOCO = ("InvertedPendulum-v5", "Reacher-v5", "Hopper-v5", "Ant-v5")
+HIGH_DIM = {"Reacher-v5": 10, "Hopper-v5": 11, "Ant-v5": 27}
 
 
 def test_table_has_the_expected_environments():
@@ -21,15 +24,64 @@ def test_table_has_the_expected_environments():
         "Pendulum-v1",
         "sarob_audit/B1-v0",
         "sarob_audit/ACC-v0",
+        *MUJOCO,
     }
 
 
-@pytest.mark.parametrize("env_id", IDS)
+@pytest.mark.parametrize("env_id", [i for i in IDS if i not in HIGH_DIM])
 def test_default_grid_builds_with_a_sweepable_size(env_id):
     grid = default_grid(env_id)
     assert isinstance(grid, Grid)
-    assert 500 <= grid.n_cells <= 100_000
+    assert 500 <= grid.n_cells <= 200_000
     assert env_defaults(env_id).grid == grid
+
+
+@pytest.mark.parametrize("env_id", sorted(HIGH_DIM))
+def test_high_dimensional_grids_have_16_cells_a_dimension_and_go_local(env_id):
+    from sarob_audit.certify.certificate import Strategy, resolve_strategy
+
+    grid = default_grid(env_id)
+    assert grid.n == HIGH_DIM[env_id] and set(grid.shape) == {16}
+    assert resolve_strategy(grid, Strategy.AUTO) is not Strategy.GLOBAL
+
+
+def test_ant_is_made_with_its_27_dimensional_observation_by_default():
+    assert env_defaults("Ant-v5").make_kwargs == (("include_cfrc_ext_in_observation", False),)
+    assert make_env("Ant-v5").observation_space.shape == (27,)
+    # an explicit option still wins over the default one
+    assert make_env("Ant-v5", include_cfrc_ext_in_observation=True).observation_space.shape == (
+        105,
+    )
+
+
+@pytest.mark.parametrize("env_id", MUJOCO)
+def test_mujoco_bounds_cover_random_rollouts(env_id):
+    """At least 99.5% of the states of a few seeded random episodes lie inside the grid."""
+    grid = default_grid(env_id)
+    env = make_env(env_id)
+    env.action_space.seed(0)
+    seen = []
+    for seed in range(10 if env_id != "InvertedPendulum-v5" else 30):
+        obs, _ = env.reset(seed=seed)
+        for _ in range(300):
+            seen.append(obs)
+            obs, _, terminated, truncated, _ = env.step(env.action_space.sample())
+            if terminated or truncated:
+                break
+    seen = np.array(seen, dtype=np.float64)
+    inside = np.all((seen >= grid.low_array) & (seen <= grid.high_array), axis=1)
+    assert len(seen) >= 100 and inside.mean() >= 0.995, (len(seen), inside.mean())
+
+
+def test_a_missing_mujoco_extra_is_one_line_naming_the_install_command(monkeypatch):
+    def missing(*args, **kwargs):
+        raise gymnasium.error.DependencyNotInstalled("No module named 'mujoco'")
+
+    monkeypatch.setattr(gymnasium, "make", missing)
+    with pytest.raises(ConfigError) as info:
+        make_env("Hopper-v5")
+    message = str(info.value)
+    assert 'pip install -e ".[mujoco]"' in message and "\n" not in message
 
 
 @pytest.mark.parametrize("env_id", IDS)
