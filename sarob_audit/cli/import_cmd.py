@@ -85,17 +85,26 @@ def import_model(
         "--activation",
         help="cleanrl: relu, tanh, elu, gelu or silu (default: that of CleanRL's layout).",
     ),
+    std_episodes: int = typer.Option(
+        10,
+        "--std-episodes",
+        help="Seeded greedy episodes whose states' per-dimension std is recorded for "
+        "--weights std (0: record none).",
+    ),
     out_path: Path = typer.Option(
         ..., "--out", "-o", help="Where to write the sarob-audit checkpoint (.pt)."
     ),
 ) -> None:
     """Import a model trained on AbstractionWrapper observations (never unpickles anything)."""
     from sarob_audit.core.checkpoint import save
+    from sarob_audit.integrations.common import record_state_std
     from sarob_audit.integrations.sb3 import import_sb3
     from sarob_audit.integrations.state_dict import import_state_dict
     from sarob_audit.integrations.wrapper import resolve_grid
 
     check_output_file(out_path)
+    if std_episodes < 0:
+        raise UsageError(f"--std-episodes must be >= 0, got {std_episodes}")
     if granularity is not None and cells is not None:
         raise UsageError("give --granularity or --cells, not both")
     gran = _floats(granularity, "--granularity")
@@ -124,6 +133,9 @@ def import_model(
             activation=activation,
             command=command,
         )
+    std = record_state_std(policy, env, episodes=std_episodes)
+    if std is not None:
+        policy.info = {**policy.info, "state_std": std}
     save(policy, out_path)
     _print_summary(policy, model, out_path)
 

@@ -5,6 +5,10 @@ l_1) and per-dimension weights ``w > 0``. The weights are chosen by kind:
 
 * ``unit``: ``w = 1``, so ``eps`` is in the state's own units;
 * ``range``: ``w = U - L`` of the grid, so ``eps`` is a fraction of each dimension's range;
+* ``std``: ``w`` = the per-dimension standard deviation of the states the policy visits, as
+  recorded in its checkpoint (``policy.info["state_std"]``: by ``train`` from its training
+  rollouts, by ``import`` from seeded rollouts), so ``eps`` is in units of each dimension's
+  state std, SA-DDPG's convention for MuJoCo budgets;
 * ``custom``: numbers given by the user.
 
 :class:`Weights` is the user's choice as parsed from an option (``None``, ``"range"``,
@@ -94,7 +98,28 @@ class WeightsKind(str, Enum):
 
     UNIT = "unit"
     RANGE = "range"
+    STD = "std"
     CUSTOM = "custom"
+
+
+#: Smallest weight a recorded state std resolves to (a dimension that never moved).
+STD_FLOOR = 1e-8
+
+#: How to record a state std, for the error when a checkpoint has none.
+STD_HINT = (
+    "train it with `sarob-audit train` (which records the std of its training states) or "
+    "re-import it with `sarob-audit import` (which records it from seeded rollouts)"
+)
+
+
+def recorded_std(policy) -> tuple[float, ...] | None:
+    """The per-dimension state std a checkpoint records (``policy.info["state_std"]``), or
+    ``None`` when it records none."""
+    info = getattr(policy, "info", None) or {}
+    entry = info.get("state_std")
+    if not isinstance(entry, dict) or "values" not in entry:
+        return None
+    return tuple(float(v) for v in entry["values"])
 
 
 @dataclass(frozen=True)
@@ -102,26 +127,29 @@ class Weights:
     """The norm weights as a user chose them, before they are resolved against a grid."""
 
     kind: WeightsKind = WeightsKind.UNIT
-    """``unit``, ``range`` or ``custom``."""
+    """``unit``, ``range``, ``std`` or ``custom``."""
     values: tuple[float, ...] | None = None
-    """The numbers of a ``custom`` choice (one, applied to every dimension, or one each)."""
+    """The numbers of a ``custom`` choice (one, applied to every dimension, or one each); for
+    ``std`` the recorded std once a policy supplied it (``None`` before)."""
 
     @classmethod
     def parse(cls, value) -> Weights:
-        """Accept ``None`` (unit), ``"unit"``, ``"range"``, ``"1,2"``, numbers or a :class:`Weights`."""
+        """Accept ``None`` (unit), ``"unit"``, ``"range"``, ``"std"``, ``"1,2"``, numbers or a
+        :class:`Weights`."""
         if isinstance(value, Weights):
             return value
         if value is None:
             return cls()
         if isinstance(value, str):
             text = value.strip().lower()
-            if text in (WeightsKind.UNIT.value, WeightsKind.RANGE.value):
+            if text in (WeightsKind.UNIT.value, WeightsKind.RANGE.value, WeightsKind.STD.value):
                 return cls(WeightsKind(text))
             try:
                 value = [float(v) for v in text.split(",")]
             except ValueError:
                 raise ConfigError(
-                    f"weights {value!r} are neither 'range' nor a comma-separated list of numbers"
+                    f"weights {value!r} are neither 'range', 'std' nor a comma-separated list "
+                    "of numbers"
                 ) from None
         values = tuple(float(v) for v in np.atleast_1d(np.asarray(value, dtype=np.float64)))
         if not values or not all(np.isfinite(v) and v > 0 for v in values):
@@ -137,12 +165,32 @@ class Weights:
             return np.ones(n)
         if self.kind is WeightsKind.RANGE:
             return high - low
+        if self.kind is WeightsKind.STD and self.values is None:
+            raise ConfigError(
+                f"--weights std needs a checkpoint that records its state std: {STD_HINT}"
+            )
         w = np.asarray(self.values, dtype=np.float64)
+        if self.kind is WeightsKind.STD:
+            w = np.maximum(w, STD_FLOOR)
         if w.size == 1:
             w = np.full(n, w[0])
         if w.shape != (n,):
-            raise ConfigError(f"got {w.size} norm weights for a {n}-dimensional grid")
+            what = "recorded state stds" if self.kind is WeightsKind.STD else "norm weights"
+            raise ConfigError(f"got {w.size} {what} for a {n}-dimensional grid")
         return w
+
+    def for_policy(self, policy) -> Weights:
+        """This choice with a ``std`` resolved from ``policy``'s recorded state std.
+
+        Raises:
+            ConfigError: For ``std`` when the checkpoint records none (naming how to record it).
+        """
+        if self.kind is not WeightsKind.STD or self.values is not None:
+            return self
+        std = recorded_std(policy)
+        if std is None:
+            raise ConfigError(f"--weights std: this checkpoint records no state std; {STD_HINT}")
+        return Weights(WeightsKind.STD, std)
 
 
 @dataclass(frozen=True)
@@ -182,7 +230,7 @@ class ThreatModel:
             t = 0.0
         else:
             t = spec.tau if tau is None else float(tau)
-        return cls.build(policy.grid, norm, weights, t)
+        return cls.build(policy.grid, norm, Weights.parse(weights).for_policy(policy), t)
 
     @property
     def w(self) -> np.ndarray:
@@ -196,6 +244,11 @@ class ThreatModel:
             return f"{self.norm.label} norm of delta in state units (weights 1)"
         if self.weights_kind is WeightsKind.RANGE:
             return f"{self.norm.label} norm of delta / (U - L): a fraction of each grid range"
+        if self.weights_kind is WeightsKind.STD:
+            return (
+                f"{self.norm.label} norm of delta / std: in units of each dimension's state std "
+                "(SA-DDPG's convention)"
+            )
         return f"{self.norm.label} norm of delta / w with w = {np.round(self.w, 6).tolist()}"
 
     @property
@@ -206,6 +259,11 @@ class ThreatModel:
             return f"eps is the {label} norm of delta in the state's own units (w = 1)"
         if self.weights_kind is WeightsKind.RANGE:
             return f"eps is the {label} norm of delta / (U - L): a fraction of each dimension's grid range"
+        if self.weights_kind is WeightsKind.STD:
+            return (
+                f"eps is the {label} norm of delta / std, in units of each dimension's state std "
+                f"(SA-DDPG's convention), std = {[round(float(w), 6) for w in self.weights]}"
+            )
         return f"eps is the {label} norm of delta / w with w = {[round(float(w), 6) for w in self.weights]}"
 
     def to_document(self) -> dict:

@@ -164,3 +164,25 @@ def check_input_width(width: int, grid: Grid, source: str) -> None:
             f"{source}: the network takes {width} inputs but the grid's abstraction "
             f"layer gives 2n = {2 * n} (n = {n}){hint}"
         )
+
+
+def record_state_std(policy, env_id: str, *, episodes: int = 10, seed: int = 0) -> dict | None:
+    """The ``policy.info["state_std"]`` entry from seeded greedy rollouts of ``policy``.
+
+    Episode ``i`` is reset with ``seed + i``; the std is per dimension over every visited
+    state (what ``--weights std`` measures in). ``None`` for ``episodes = 0``.
+    """
+    import numpy as np
+
+    from sarob_audit.envs.rollout import collect_states
+
+    if episodes <= 0:
+        return None
+    roll = collect_states(policy, env_id, episodes=episodes, seed=seed)
+    states = np.asarray(roll.states, dtype=np.float64).reshape(len(roll.states), -1)
+    return {
+        "values": [float(v) for v in states.std(axis=0)],
+        "states": int(len(states)),
+        "source": f"seeded greedy rollouts at import: {episodes} episodes, seeds {seed}-"
+        f"{seed + episodes - 1}",
+    }

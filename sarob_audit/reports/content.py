@@ -170,6 +170,8 @@ def _threat(r: AuditReport) -> Section:
         weights = "unit: w = 1 in every dimension"
     elif t.weights_kind == "range":
         weights = f"range: w = U - L = {vec(t.weights)}"
+    elif t.weights_kind == "std":
+        weights = f"std: w = the state std the checkpoint records = {vec(t.weights)}"
     else:
         weights = f"custom: w = {vec(t.weights)}"
     actions = (

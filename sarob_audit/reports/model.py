@@ -112,7 +112,8 @@ class ThreatSection:
     weights: tuple[float, ...]
     """Per-dimension weights ``w``; a perturbation's size is ``||delta / w||_p``."""
     weights_kind: str
-    """``unit`` (all 1), ``range`` (``U - L``, so eps is a fraction of each range) or ``custom``."""
+    """``unit`` (all 1), ``range`` (``U - L``, so eps is a fraction of each range), ``std`` (the
+    recorded state std, SA-DDPG's units) or ``custom``."""
     units: str
     """One sentence saying what a number ``eps`` means."""
     action_kind: str

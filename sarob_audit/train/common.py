@@ -69,11 +69,45 @@ class TrainResult:
     """The step whose weights were returned (the last step unless validation picked another)."""
     validation: tuple[tuple[int, float], ...] = ()
     """(step, mean validation return) of each validation check, if any."""
+    state_std: tuple[float, ...] | None = None
+    """Per-dimension std of every state the training episodes visited (exploration included);
+    recorded in the checkpoint, it is what ``--weights std`` measures in."""
+    state_count: int = 0
+    """How many states ``state_std`` summarises."""
 
     @property
     def final(self) -> dict:
         """The last log row as a JSON-safe dict (empty when nothing was logged)."""
         return self.history[-1].to_dict() if self.history else {}
+
+
+class StateStats:
+    """Running per-dimension mean and std of states (float64 sums; Chan et al.'s merge)."""
+
+    def __init__(self, n: int) -> None:
+        self.count = 0
+        self.mean = np.zeros(n)
+        self.m2 = np.zeros(n)
+
+    def add(self, states) -> None:
+        """Add one state ``(n,)`` or a block ``(B, n)``."""
+        x = np.atleast_2d(np.asarray(states, dtype=np.float64))
+        k = len(x)
+        if k == 0:
+            return
+        mean = x.mean(axis=0)
+        m2 = ((x - mean) ** 2).sum(axis=0)
+        total = self.count + k
+        delta = mean - self.mean
+        self.m2 = self.m2 + m2 + delta**2 * self.count * k / total
+        self.mean = self.mean + delta * k / total
+        self.count = total
+
+    def std(self) -> tuple[float, ...] | None:
+        """Population std per dimension (``None`` before any state)."""
+        if self.count == 0:
+            return None
+        return tuple(float(v) for v in np.sqrt(self.m2 / self.count))
 
 
 def _json_float(v):
@@ -316,6 +350,7 @@ class ReplayBuffer:
 
     def __init__(self, capacity: int, n: int, action_size: int | None = None) -> None:
         self.capacity, self.size, self.pos = capacity, 0, 0
+        self.stats = StateStats(n)  # of every state ever added, not only those kept
         self.states = np.zeros((capacity, n), dtype=np.float64)
         self.cells = np.zeros((capacity, n), dtype=np.int64)
         self.feats = np.zeros((capacity, 2 * n), dtype=np.float32)
@@ -329,6 +364,7 @@ class ReplayBuffer:
 
     def add(self, state, cell, feats, action, reward, next_feats, terminated) -> None:
         i = self.pos
+        self.stats.add(state)
         self.states[i], self.cells[i] = state, cell
         self.feats[i], self.next_feats[i] = feats, next_feats
         self.actions[i], self.rewards[i], self.dones[i] = action, reward, float(terminated)

@@ -279,4 +279,6 @@ def _train(config: DQNConfig, seed: int, bar) -> TrainResult:
         seconds=time.perf_counter() - t0,
         selected_step=selected,
         validation=tuple(selection.scores),
+        state_std=buffer.stats.std(),
+        state_count=buffer.stats.count,
     )

@@ -56,6 +56,7 @@ from sarob_audit.errors import ConfigError
 from sarob_audit.progress import Progress, null_progress
 from sarob_audit.train.common import (
     BestWeights,
+    StateStats,
     TrainLog,
     TrainResult,
     fold_normalizer,
@@ -321,6 +322,7 @@ def _train(config: PPOConfig, seed: int, bar) -> TrainResult:
     selection = BestWeights(policy, config, actor=nets.actor, log_std=nets.log_std)
     batch_states = None
     buf = Rollout(config.num_steps, grid.n, spec)
+    stats = StateStats(grid.n)  # of every visited state, for --weights std
     step = 0
 
     while step < config.steps:
@@ -367,6 +369,7 @@ def _train(config: PPOConfig, seed: int, bar) -> TrainResult:
             next_value = float(nets.value(torch.from_numpy(feats)[None])[0, 0])
         adv = buf.advantages(length, next_value, config.gamma, config.gae_lambda)  # (T,)
         ret = adv + buf.values[:length]  # (T,) value targets
+        stats.add(buf.states[:length])
 
         # --- learn: update_epochs passes of shuffled minibatches ----------------------------
         radius = rc.radius_at(step / config.steps)  # 0 until the robust term switches on
@@ -394,6 +397,8 @@ def _train(config: PPOConfig, seed: int, bar) -> TrainResult:
         seconds=time.perf_counter() - t0,
         selected_step=selected,
         validation=tuple(selection.scores),
+        state_std=stats.std(),
+        state_count=stats.count,
     )
 
 

@@ -89,6 +89,17 @@ def provenance(
         "selected_step": result.selected_step,
         "validation_returns": [[step, value] for step, value in result.validation],
     }
+    if result.state_std is not None:
+        info["state_std"] = state_std_entry(
+            result.state_std,
+            result.state_count,
+            "training rollouts: every state the training episodes visited, exploration included",
+        )
     if evaluation is not None:
         info["evaluation"] = evaluation
     return info
+
+
+def state_std_entry(std, count: int, source: str) -> dict:
+    """The ``policy.info["state_std"]`` entry that ``--weights std`` reads."""
+    return {"values": [float(v) for v in std], "states": int(count), "source": source}

@@ -352,6 +352,8 @@ def _train(config: SACConfig, seed: int, bar) -> TrainResult:
         seconds=time.perf_counter() - t0,
         selected_step=selected,
         validation=tuple(selection.scores),
+        state_std=buffer.stats.std(),
+        state_count=buffer.stats.count,
     )
 
 
