@@ -31,6 +31,7 @@ _RECORDED = (
     ("hidden", "--hidden"),
     ("lr", "--lr"),
     ("exploring_starts", "--exploring-starts"),
+    ("td3", "--td3"),
     ("steps", "--steps"),
     ("seed", "--seed"),
     ("out_path", "--out"),
@@ -48,6 +49,9 @@ def recorded_command(ctx: typer.Context) -> str:
         source = ctx.get_parameter_source(name)
         if source is not None and source.name == "COMMANDLINE":
             value = ctx.params[name]
+            if isinstance(value, bool):  # a flag: recorded when given
+                words += [flag] if value else []
+                continue
             words += [flag, str(getattr(value, "value", value))]
     return shlex.join(words)
 
@@ -151,6 +155,11 @@ def train(
         "--exploring-starts",
         help="DDPG/SAC: share of training episodes that start anywhere in the observation box (needs reset(options={'state': ...})).",
     ),
+    td3: bool = typer.Option(
+        False,
+        "--td3",
+        help="ddpg: TD3's twin critics, delayed actor updates (every 2) and target policy smoothing (noise 0.2, clip 0.5).",
+    ),
     steps: int = typer.Option(None, "--steps", help="Environment steps (default: the preset)."),
     seed: int = typer.Option(
         0, "--seed", help="Seeds the network, exploration, replay and environment."
@@ -198,6 +207,7 @@ def train(
         learning_rate=lr,
         action_tau=action_tau,
         exploring_starts=exploring_starts,
+        td3=td3,
         robust=robust,
     )
     config = build_config(request)

@@ -89,6 +89,8 @@ class TrainRequest:
     """DDPG and SAC: share of training episodes that start anywhere in the observation box."""
     robust: RobustConfig = field(default_factory=RobustConfig)
     """The certificate-guided term (``k = 1``: nominal)."""
+    td3: bool = False
+    """DDPG: TD3's twin critics, delayed actor updates and target policy smoothing."""
 
 
 def preset(algo: Algorithm, env_id: str) -> dict:
@@ -122,10 +124,14 @@ def build_config(request: TrainRequest):
         raise ConfigError(f"--exploring-starts applies to ddpg and sac, not to {algo.value}")
     if request.granularity is not None and len(request.granularity) == 1:
         fields["granularity"] = request.granularity[0]  # one width for every dimension
+    if request.td3 and algo is not Algorithm.DDPG:
+        raise ConfigError(f"--td3 applies to ddpg, not to {algo.value}")
     try:
         config = _CONFIGS[algo](**fields)
     except TypeError as exc:
         raise ConfigError(f"invalid {algo.value} options: {exc}") from None
+    if request.td3:
+        config = config.as_td3()
     return replace(config, robust=request.robust).validate()
 
 

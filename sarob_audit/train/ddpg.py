@@ -7,6 +7,13 @@ networks with Polyak averaging, and the two DDPG losses
     L_critic = mean_i (y_i - Q(s_i, a_i))^2
     L_actor  = -mean_i Q(s_i, mu(s_i))                 (the nominal loss of Eq. 5)
 
+TD3's three changes are options (``--td3`` turns all three on, TD3's own settings):
+``twin_critics`` learns two critics and bootstraps from the smaller target value,
+``policy_delay`` updates the actor and the target networks once every that many critic
+steps, and ``target_noise`` (with ``target_noise_clip``) smooths the target policy with
+clipped Gaussian noise, both as shares of each action's half-range. The actor loss uses the
+first critic, which is the one the checkpoint carries.
+
 The certificate-guided term of :mod:`sarob_audit.train.robust` joins the actor loss as
 ``k * L_actor + (1 - k) * L_surrogate``, where the surrogate pulls the actions of nearby
 cells whose action differs by more than ``action_tau`` towards the state's own action
@@ -26,7 +33,7 @@ from __future__ import annotations
 
 import copy
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 
 import gymnasium
 import numpy as np
@@ -65,12 +72,29 @@ class DDPGConfig(ActorCriticConfig):
     gradient_steps: int = 2
     exploration_noise: float = 0.1
     """Std of the Gaussian action noise, as a share of each action's half-range."""
+    twin_critics: bool = False
+    """TD3: learn two critics and bootstrap from the smaller of their target values."""
+    policy_delay: int = 1
+    """TD3: update the actor and the target networks once every this many critic updates."""
+    target_noise: float = 0.0
+    """TD3: std of the Gaussian noise added to the target policy's action (target policy
+    smoothing), as a share of each action's half-range; 0 turns it off."""
+    target_noise_clip: float = 0.5
+    """TD3: the target noise is clipped to this share of each action's half-range."""
 
     def validate(self) -> DDPGConfig:
         """Return ``self``, or raise :class:`ConfigError` naming the first bad value."""
-        self._check(non_negative=("exploration_noise",))
+        self._check(
+            positive=("policy_delay",),
+            non_negative=("exploration_noise", "target_noise", "target_noise_clip"),
+        )
         self.robust.validate()
         return self
+
+    def as_td3(self) -> DDPGConfig:
+        """This config with TD3's three changes at TD3's settings (twin critics, actor and
+        targets every 2 critic steps, target noise 0.2 clipped at 0.5)."""
+        return replace(self, twin_critics=True, policy_delay=2, target_noise=0.2)
 
 
 @dataclass
@@ -82,6 +106,15 @@ class Networks:
     actor_target: torch.nn.Module
     critic_target: torch.nn.Module
     action: ActionSpec
+    critic2: torch.nn.Module | None = None
+    """TD3's second critic (``None`` without twin critics)."""
+    critic2_target: torch.nn.Module | None = None
+    noise: torch.Generator = field(default_factory=torch.Generator)
+    """Draws the target policy smoothing noise."""
+
+    def critics(self) -> list[torch.nn.Module]:
+        """The online critics (one, or TD3's two)."""
+        return [self.critic] if self.critic2 is None else [self.critic, self.critic2]
 
 
 def critic_value(critic: torch.nn.Module, x: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
@@ -90,12 +123,20 @@ def critic_value(critic: torch.nn.Module, x: torch.Tensor, a: torch.Tensor) -> t
 
 
 def critic_loss(nets: Networks, batch: Batch, config: DDPGConfig) -> torch.Tensor:
-    """The TD loss of the critic."""
+    """The TD loss of the critic (TD3: of both critics, from the smaller target value)."""
     with torch.no_grad():
         next_a = nets.action.to_actions(nets.actor_target(batch.next_x))  # (B, m)
+        if config.target_noise > 0:
+            low = torch.as_tensor(nets.action.low, dtype=next_a.dtype)
+            high = torch.as_tensor(nets.action.high, dtype=next_a.dtype)
+            eps = torch.randn(next_a.shape, generator=nets.noise) * config.target_noise
+            eps = eps.clamp(-config.target_noise_clip, config.target_noise_clip) * (high - low) / 2
+            next_a = torch.maximum(torch.minimum(next_a + eps, high), low)
         next_q = critic_value(nets.critic_target, batch.next_x, next_a)  # (B,)
+        if nets.critic2 is not None:
+            next_q = torch.min(next_q, critic_value(nets.critic2_target, batch.next_x, next_a))
         y = batch.rewards + config.gamma * (1.0 - batch.dones) * next_q
-    return F.mse_loss(critic_value(nets.critic, batch.x, batch.actions), y)
+    return sum(F.mse_loss(critic_value(c, batch.x, batch.actions), y) for c in nets.critics())
 
 
 def actor_loss(
@@ -148,8 +189,26 @@ def make_networks(config: DDPGConfig, seed: int) -> tuple[AbstractPolicy, Networ
         seed + 1,
         extra=((low + high) / 2, (high - low) / 2),
     )
+    critic2 = None
+    if config.twin_critics:
+        critic2 = normalized_mlp(
+            grid,
+            [2 * grid.n + m, *config.hidden, 1],
+            config.activation,
+            seed + 2,
+            extra=((low + high) / 2, (high - low) / 2),
+        )
     policy = AbstractPolicy(grid, actor, action, env_id=config.env_id)
-    nets = Networks(actor, critic, copy.deepcopy(actor), copy.deepcopy(critic), action)
+    nets = Networks(
+        actor,
+        critic,
+        copy.deepcopy(actor),
+        copy.deepcopy(critic),
+        action,
+        critic2,
+        copy.deepcopy(critic2),
+        torch.Generator().manual_seed(seed + 3),
+    )
     return policy, nets
 
 
@@ -202,7 +261,8 @@ def _train(config: DDPGConfig, seed: int, bar) -> TrainResult:
     low, high = np.asarray(spec.low), np.asarray(spec.high)
     noise_std = config.exploration_noise * (high - low) / 2
     actor_opt = torch.optim.Adam(nets.actor.parameters(), lr=config.learning_rate)
-    critic_opt = torch.optim.Adam(nets.critic.parameters(), lr=config.critic_learning_rate)
+    critic_params = [p for c in nets.critics() for p in c.parameters()]
+    critic_opt = torch.optim.Adam(critic_params, lr=config.critic_learning_rate)
     buffer = ReplayBuffer(config.buffer_size, grid.n, spec.size)
     guide = CertificateGuide(policy, rc)
     rng = np.random.default_rng(seed)
@@ -216,6 +276,7 @@ def _train(config: DDPGConfig, seed: int, bar) -> TrainResult:
     last = {"nominal": float("nan"), "surrogate": 0.0, "pairs": 0, "updates": 0}
     selection = BestWeights(policy, config, actor=nets.actor, critic=nets.critic)
     batch_states = None
+    updates = 0  # critic updates so far (TD3 updates the actor every policy_delay of them)
 
     for step in range(config.steps):
         # --- act: uniform at first, then the actor's action plus Gaussian noise -------------
@@ -244,11 +305,15 @@ def _train(config: DDPGConfig, seed: int, bar) -> TrainResult:
             batch_states = rnd.states
             for j in range(config.gradient_steps):
                 batch = rnd.batch(buffer, j, config.batch_size)
-                pairs = rnd.pair_block(j, last)
-                nominal, surrogate = _update(nets, (critic_opt, actor_opt), batch, pairs, config)
-                last["updates"] += 1
-            last["nominal"] = float(nominal.detach())
-            last["surrogate"] = float(surrogate.detach()) if surrogate is not None else 0.0
+                actor_due = updates % config.policy_delay == 0
+                pairs = rnd.pair_block(j, last) if actor_due else None
+                out = _update(nets, (critic_opt, actor_opt), batch, pairs, config, actor_due)
+                updates += 1
+                if out is not None:
+                    nominal, surrogate = out
+                    last["updates"] += 1
+                    last["nominal"] = float(nominal.detach())
+                    last["surrogate"] = float(surrogate.detach()) if surrogate is not None else 0.0
 
         # --- log: exact certificates (and Eq. 6) on the last batch --------------------------
         if (step + 1) % config.log_every == 0 or step + 1 == config.steps:
@@ -272,17 +337,22 @@ def _train(config: DDPGConfig, seed: int, bar) -> TrainResult:
         seconds=time.perf_counter() - t0,
         selected_step=selected,
         validation=tuple(selection.scores),
+        state_std=buffer.stats.std(),
+        state_count=buffer.stats.count,
     )
 
 
-def _update(nets, opts, batch, pairs, config):
-    """One gradient step of the critic, then the actor (+ the surrogate on ``pairs``), then the
-    target networks; returns the actor's nominal loss and surrogate."""
+def _update(nets, opts, batch, pairs, config, actor_due: bool = True):
+    """One gradient step of the critic(s); when ``actor_due``, then the actor (+ the surrogate
+    on ``pairs``) and the target networks. Returns the actor's nominal loss and surrogate, or
+    ``None`` when the actor was not due (TD3's delayed updates)."""
     critic_opt, actor_opt = opts
     loss_c = critic_loss(nets, batch, config)
     critic_opt.zero_grad()
     loss_c.backward()
     critic_opt.step()
+    if not actor_due:
+        return None
     pair_x, pair_rows = (None, None) if pairs is None else (pairs.x, pairs.rows)  # (M, 2n), (M,)
     loss_a, nominal, surrogate = actor_loss(nets, batch, config, pair_x, pair_rows)
     actor_opt.zero_grad()
@@ -290,4 +360,6 @@ def _update(nets, opts, batch, pairs, config):
     actor_opt.step()
     _polyak(nets.actor_target, nets.actor, config.polyak)
     _polyak(nets.critic_target, nets.critic, config.polyak)
+    if nets.critic2 is not None:
+        _polyak(nets.critic2_target, nets.critic2, config.polyak)
     return nominal, surrogate

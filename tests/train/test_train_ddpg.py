@@ -1,6 +1,8 @@
 """The DDPG trainer: a short in-process run with its critic attached, determinism, and what the
 robust term does to the actor's gradient (nothing at k = 1, something at k < 1)."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 import torch
@@ -115,3 +117,57 @@ def test_bad_options_are_named(changes, message):
 
     with pytest.raises(ConfigError, match=message):
         train(replace(SHORT, **changes), seed=0)
+
+
+def test_td3_options_twin_critics_delayed_actor_and_smoothed_targets(monkeypatch):
+    from sarob_audit.train import ddpg as ddpg_mod
+
+    td3 = SHORT.as_td3()
+    assert (td3.twin_critics, td3.policy_delay, td3.target_noise) == (True, 2, 0.2)
+    _, nets = make_networks(td3, seed=0)
+    assert len(nets.critics()) == 2 and nets.critic2_target is not None
+    calls = {"actor": 0, "critic": 0}
+    actor_loss_fn, critic_loss_fn = ddpg_mod.actor_loss, ddpg_mod.critic_loss
+
+    def count(name, fn):
+        def wrapped(*a, **k):
+            calls[name] += 1
+            return fn(*a, **k)
+
+        return wrapped
+
+    monkeypatch.setattr(ddpg_mod, "actor_loss", count("actor", actor_loss_fn))
+    monkeypatch.setattr(ddpg_mod, "critic_loss", count("critic", critic_loss_fn))
+    result = train(td3, seed=1)
+    # updates every train_frequency = 2 steps, gradient_steps = 2 each, from step 60
+    assert calls["critic"] == 140 and calls["actor"] == 70
+    assert policy_sha256(result.policy) == policy_sha256(train(td3, seed=1).policy)
+    assert policy_sha256(result.policy) != policy_sha256(train(SHORT, seed=1).policy)
+
+
+def test_td3_target_is_the_smaller_critic_at_the_clipped_noisy_target_action():
+    from sarob_audit.train.ddpg import critic_loss, critic_value
+
+    cfg = replace(SHORT.as_td3(), target_noise=0.0)
+    _, nets = make_networks(cfg, seed=0)
+    buffer = ReplayBuffer(8, 2, 1)
+    rng = np.random.default_rng(0)
+    grid = make_networks(cfg, seed=0)[0].grid
+    for _ in range(8):
+        s = rng.uniform(-2, 2, 2)
+        cell = grid.cell_index(s)[0]
+        feats = grid.features(cell[None])[0]
+        buffer.add(s, cell, feats, rng.uniform(-1, 1, 1), 1.0, feats, False)
+    batch = buffer.batch(np.arange(8))
+    with torch.no_grad():
+        a = nets.action.to_actions(nets.actor_target(batch.next_x))
+        q = torch.min(
+            critic_value(nets.critic_target, batch.next_x, a),
+            critic_value(nets.critic2_target, batch.next_x, a),
+        )
+        y = batch.rewards + cfg.gamma * q
+        want = sum(
+            torch.nn.functional.mse_loss(critic_value(c, batch.x, batch.actions), y)
+            for c in (nets.critic, nets.critic2)
+        )
+    assert torch.allclose(critic_loss(nets, batch, cfg), want)
