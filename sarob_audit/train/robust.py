@@ -125,8 +125,14 @@ class CertificateGuide:
     state is compared with is its cell's action in the same table, so "differs" is judged
     against one consistent snapshot of the policy.
 
-    Grids larger than :data:`TABLE_LIMIT` are not swept: there the actions of every stencil
-    cell are computed with one batched forward pass per query instead.
+    Grids larger than :data:`TABLE_LIMIT` are not swept: there the distance from each state to
+    each stencil cell is computed first, and the actions of the states' own cells and of the
+    stencil cells closer than the radius come from one batched forward pass per query. Where
+    the box stencil would exceed :data:`MAX_STENCIL` cells (an 11-D grid has ``3^11`` even at
+    reach 1), such grids use the *axis stencil*: the cells ``k e_i``, ``1 <= |k| <= reach_i``,
+    along each axis. Its pairs are real differing cells within the radius, but cells off the
+    axes are not examined, so there a zero surrogate no longer proves that every batch
+    certificate reaches the radius (:attr:`axis_only` says which stencil is in use).
 
     Args:
         policy: the policy being trained (its network is read, never modified).
@@ -147,13 +153,28 @@ class CertificateGuide:
         reach = np.floor(config.target_radius * self.weights / g).astype(np.int64) + 1
         reach = np.minimum(reach, np.asarray(grid.shape) - 1)  # (n,)
         size = int(np.prod(2 * reach + 1))
-        if size > MAX_STENCIL:
+        self.uses_table = grid.n_cells <= TABLE_LIMIT
+        self.axis_only = size > MAX_STENCIL and not self.uses_table
+        if size > MAX_STENCIL and not self.axis_only:
             raise ConfigError(
                 f"target radius {config.target_radius} spans {size} cells around each state "
                 f"(limit {MAX_STENCIL}): use a smaller target radius or a coarser granularity"
             )
-        axes = np.meshgrid(*[np.arange(-r, r + 1) for r in reach], indexing="ij")
-        self.offsets = np.stack([a.reshape(-1) for a in axes], axis=1)  # (S, n)
+        if self.axis_only:
+            # High-dimensional grids (11-D Hopper: 3^11 box cells even at reach 1): only the
+            # cells along each axis, o = k e_i with 1 <= |k| <= reach_i, after the own cell.
+            rows = [np.zeros(grid.n, dtype=np.int64)]
+            for i, r in enumerate(reach):
+                for k in (*range(-int(r), 0), *range(1, int(r) + 1)):
+                    o = np.zeros(grid.n, dtype=np.int64)
+                    o[i] = k
+                    rows.append(o)
+            self.offsets = np.stack(rows)  # (S, n), the own cell first
+            self._centre = 0
+        else:
+            axes = np.meshgrid(*[np.arange(-r, r + 1) for r in reach], indexing="ij")
+            self.offsets = np.stack([a.reshape(-1) for a in axes], axis=1)  # (S, n)
+            self._centre = len(self.offsets) // 2
         # Per dimension, measured from the state's own cell in weighted units, the cell o steps
         # away is the interval [o g / w, (o + 1) g / w), and the gap to it is the box distance's
         # axis_gap(f, lo_o, hi_o), f = (s - (L + k g)) / w (the offset inside its own cell). Only
@@ -165,7 +186,6 @@ class CertificateGuide:
         self._lo = np.ascontiguousarray(np.where(o > 0, o * g / self.weights, -np.inf).T)
         self._hi = np.ascontiguousarray(np.where(o < 0, (o + 1) * g / self.weights, np.inf).T)
         self._strides = np.array([int(np.prod(grid.shape[i + 1 :])) for i in range(grid.n)])
-        self.uses_table = grid.n_cells <= TABLE_LIMIT
         self.table: ActionTable | None = None
         self._lists: np.ndarray | None = None  # (N, C) stencil positions, -1 padded
         self._counts: np.ndarray | None = None  # (N,) entries per list
@@ -230,17 +250,24 @@ class CertificateGuide:
             pos = self._lists[here[active]]  # (A, C), -1 where there is no entry
             own = self.table.flat[here]  # (B,) or (B, m)
         else:
-            flat, inside = self._neighbours(cells)
-            neigh = self.policy.cell_actions(grid.unravel(flat.reshape(-1)))
-            neigh = neigh.reshape(flat.shape + neigh.shape[1:])  # (B, S[, m])
-            own = neigh[:, self.stencil_size // 2]
-            pos = np.where(
-                inside & self.policy.action.differs(neigh, own[:, None]),
-                np.arange(flat.shape[1]),
-                -1,
-            )
+            # No table: distances first (they need no actions), then one batched forward pass
+            # over the states' own cells and only the stencil cells closer than the radius.
+            _, inside = self._neighbours(cells)  # (B, S)
+            frac = (s - (grid.low_array + cells * grid.granularity_array)) / self.weights
+            gap = axis_gap(frac.T[:, :, None], self._lo[:, None, :], self._hi[:, None, :])
+            close = inside & (self.norm.of(gap, axis=0) < radius)  # (B, S)
+            close[:, self._centre] = False
+            crow, ccol = np.nonzero(close)  # (K,) candidate (state, stencil position)
+            b = len(s)
+            acts = self.policy.cell_actions(
+                np.concatenate([cells, cells[crow] + self.offsets[ccol]])
+            )  # (B + K[, m])
+            own = acts[:b]
+            differs = self.policy.action.differs(acts[b:], own[crow])  # (K,)
+            pos = np.full(close.shape, -1, dtype=np.int64)
+            pos[crow[differs], ccol[differs]] = ccol[differs]
             # Only states with some differing stencil cell need distances.
-            active = np.flatnonzero(pos.max(axis=1) >= 0)  # (A,)
+            active = np.flatnonzero(pos.max(axis=1, initial=-1) >= 0)  # (A,)
             pos = pos[active]
         cells_a = cells[active]
         # Exact weighted distance from each active state to each of its listed cells. The lists

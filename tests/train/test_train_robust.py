@@ -254,3 +254,36 @@ def test_smaller_radius_finds_a_subset():
     full, part = guide.targets(states), guide.targets(states, radius=0.01)
     assert 0 < len(part) < len(full)
     assert np.all(part.distance < 0.01)
+
+
+@pytest.mark.parametrize("norm", [Norm.INF, Norm.L2])
+def test_axis_stencil_finds_exactly_the_differing_axis_cells_within_the_radius(norm, monkeypatch):
+    """Grids too large for a table and a box stencil (11-D and up) search along the axes: every
+    pair is a differing cell within the radius, and every such cell on an axis is found."""
+    monkeypatch.setattr(robust_mod, "TABLE_LIMIT", 0)
+    monkeypatch.setattr(robust_mod, "MAX_STENCIL", 20)
+    policy = random_policy(4, seed=11, n_actions=3)
+    radius = 0.9
+    cfg = RobustConfig(k=0.5, target_radius=radius, norm=norm, cells_per_state=1000)
+    guide = CertificateGuide(policy, cfg)
+    assert guide.axis_only and not guide.uses_table
+    states = _states(policy.grid, 150, seed=5)
+    got = guide.targets(states)
+    grid = policy.grid
+    own = grid.cell_index(states)
+    found = 0
+    for i, pairs in enumerate(_brute_pairs(policy, states, norm, None, radius)):
+        on_axis = [
+            (d, c)
+            for d, c in pairs
+            if np.count_nonzero(grid.unravel(np.array([c]))[0] - own[i]) == 1
+        ]
+        mine = got.rows == i
+        np.testing.assert_array_equal(
+            np.sort(grid.ravel(got.cells[mine])), np.sort([c for _, c in on_axis])
+        )
+        np.testing.assert_allclose(
+            np.sort(got.distance[mine]), [d for d, _ in on_axis], rtol=0, atol=1e-12
+        )
+        found += len(on_axis)
+    assert found > 0
