@@ -1,0 +1,168 @@
+"""MuJoCo-size training, measured side by side in one run: speed against stable-baselines3, and
+the certificate-guided term's overhead on a grid too large to sweep.
+
+``--against-sb3`` (default): our SAC and stable-baselines3's SAC on the same environment, the
+same 256x256 networks, batch 256, one gradient step per environment step after the same
+number of random steps, one torch thread each, alternating which runs first in each
+repetition. Prints environment steps per second of each and the median ratio ours / SB3
+(target >= 1.0). Our run logs once (its final row, which certifies the last batch) and runs no
+validation episodes; SB3 logs nothing. Both include their setup (networks, buffer).
+
+``--overhead``: nominal DDPG (``k = 1``) against certificate-guided DDPG on the same
+environment, seed and steps (default Hopper-v5, whose 16^11 grid has no action table: the
+robust term's pairs come from the axis stencil and one batched forward pass per round), and
+prints the median wall-time ratio robust / nominal (target <= 1.3). Logging is off except for
+the final row, whose exact certificates of the last batch (a local search in 11-D) are timed
+and taken out of both runs' wall time: they are logging, not training.
+
+Run: ``python benchmarks/bench_train_mujoco.py [--env InvertedPendulum-v5] [--steps 3000]
+[--repeats 3] [--overhead]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+from dataclasses import replace
+
+import torch
+
+from sarob_audit.envs.defaults import make_env
+from sarob_audit.train import ddpg, sac
+from sarob_audit.train.settings import RobustConfig
+
+#: Random steps before learning starts, in both libraries.
+LEARNING_STARTS = 1_000
+
+
+def ours_sac(env_id: str, steps: int, seed: int) -> float:
+    """Wall seconds of our SAC for ``steps`` environment steps."""
+    cfg = sac.SACConfig(
+        env_id=env_id,
+        steps=steps,
+        hidden=(256, 256),
+        batch_size=256,
+        learning_starts=LEARNING_STARTS,
+        train_frequency=1,
+        gradient_steps=1,
+        learning_rate=3e-4,
+        critic_learning_rate=3e-4,
+        log_every=10**12,
+        eval_every=0,
+    )
+    t0 = time.perf_counter()
+    sac.train(cfg, seed=seed)
+    return time.perf_counter() - t0
+
+
+def sb3_sac(env_id: str, steps: int, seed: int) -> float:
+    """Wall seconds of stable-baselines3's SAC for ``steps`` environment steps."""
+    from stable_baselines3 import SAC
+
+    t0 = time.perf_counter()
+    model = SAC(
+        "MlpPolicy",
+        make_env(env_id),
+        policy_kwargs={"net_arch": [256, 256]},
+        batch_size=256,
+        learning_starts=LEARNING_STARTS,
+        train_freq=1,
+        gradient_steps=1,
+        learning_rate=3e-4,
+        seed=seed,
+        device="cpu",
+        verbose=0,
+    )
+    model.learn(total_timesteps=steps)
+    return time.perf_counter() - t0
+
+
+def against_sb3(args) -> None:
+    print(
+        f"{args.env}, SAC, {args.steps:,} steps ({LEARNING_STARTS:,} random first), 256x256, "
+        f"batch 256, 1 gradient step per env step, 1 torch thread, seed {args.seed}"
+    )
+    ratios = []
+    for rep in range(args.repeats):
+        order = [("ours", ours_sac), ("sb3", sb3_sac)]
+        if rep % 2:
+            order.reverse()
+        seconds = {name: fn(args.env, args.steps, args.seed) for name, fn in order}
+        rate = {name: args.steps / s for name, s in seconds.items()}
+        ratios.append(rate["ours"] / rate["sb3"])
+        print(
+            f"  repetition {rep + 1}: ours {rate['ours']:.0f} steps/s ({seconds['ours']:.1f} s), "
+            f"sb3 {rate['sb3']:.0f} steps/s ({seconds['sb3']:.1f} s), ratio {ratios[-1]:.3f}"
+        )
+    print(f"median steps/s ratio ours / sb3: {statistics.median(ratios):.3f} (target >= 1.0)")
+
+
+def overhead(args) -> None:
+    base = ddpg.DDPGConfig(
+        env_id=args.env,
+        steps=args.steps,
+        hidden=(256, 256),
+        batch_size=256,
+        learning_starts=LEARNING_STARTS,
+        log_every=10**12,
+        eval_every=0,
+    )
+    # The robust term from the first step at its full radius: the worst case for its cost.
+    robust = RobustConfig(k=0.5, target_radius=args.radius, cells_per_state=4)
+    nominal, guided = base, replace(base, robust=robust)
+    ratios = []
+    logged: list[float] = []
+    original = ddpg.log_row
+
+    def timed_log_row(*a, **k):
+        t0 = time.perf_counter()
+        try:
+            return original(*a, **k)
+        finally:
+            logged.append(time.perf_counter() - t0)
+
+    ddpg.log_row = timed_log_row
+    print(
+        f"{args.env}, DDPG, {args.steps:,} steps ({LEARNING_STARTS:,} random first), 256x256, "
+        f"batch 256, seed {args.seed}; robust {robust}"
+    )
+    for rep in range(args.repeats):
+        order = [("nominal", nominal), ("robust", guided)]
+        if rep % 2:
+            order.reverse()
+        seconds, pairs = {}, 0.0
+        for name, cfg in order:
+            logged.clear()
+            result = ddpg.train(cfg, seed=args.seed)
+            seconds[name] = result.seconds - sum(logged)
+            if name == "robust":
+                pairs = result.history[-1].robust_pairs / cfg.batch_size
+        ratios.append(seconds["robust"] / seconds["nominal"])
+        print(
+            f"  repetition {rep + 1}: nominal {seconds['nominal']:.2f} s, robust "
+            f"{seconds['robust']:.2f} s, ratio {ratios[-1]:.3f}, {pairs:.2f} pairs per batch state"
+        )
+    print(f"median robust/nominal wall-time ratio: {statistics.median(ratios):.3f} (target <= 1.3)")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--env", default=None)
+    parser.add_argument("--steps", type=int, default=3_000)
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--overhead", action="store_true", help="robust vs nominal DDPG")
+    parser.add_argument("--radius", type=float, default=0.05, help="--overhead: target radius")
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    if args.overhead:
+        args.env = args.env or "Hopper-v5"
+        overhead(args)
+    else:
+        args.env = args.env or "InvertedPendulum-v5"
+        against_sb3(args)
+
+
+if __name__ == "__main__":
+    main()
