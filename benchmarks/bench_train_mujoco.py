@@ -16,7 +16,7 @@ the final row, whose exact certificates of the last batch (a local search in 11-
 and taken out of both runs' wall time: they are logging, not training.
 
 Run: ``python benchmarks/bench_train_mujoco.py [--env InvertedPendulum-v5] [--steps 3000]
-[--repeats 3] [--overhead]``.
+[--repeats 3] [--overhead [--radius 0.05] [--cells-per-state 1]]``.
 """
 
 from __future__ import annotations
@@ -109,7 +109,7 @@ def overhead(args) -> None:
         eval_every=0,
     )
     # The robust term from the first step at its full radius: the worst case for its cost.
-    robust = RobustConfig(k=0.5, target_radius=args.radius, cells_per_state=4)
+    robust = RobustConfig(k=0.5, target_radius=args.radius, cells_per_state=args.cells_per_state)
     nominal, guided = base, replace(base, robust=robust)
     ratios = []
     logged: list[float] = []
@@ -154,6 +154,9 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--overhead", action="store_true", help="robust vs nominal DDPG")
     parser.add_argument("--radius", type=float, default=0.05, help="--overhead: target radius")
+    parser.add_argument(
+        "--cells-per-state", type=int, default=1, help="--overhead: pairs per state at most"
+    )
     args = parser.parse_args()
     torch.set_num_threads(1)
     if args.overhead:

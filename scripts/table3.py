@@ -188,6 +188,26 @@ def run_model(path: Path, prefix: str, *, episodes: int, seed: int, rs_training,
     )
 
 
+#: Training commands of the systems with no bundled models yet (not run: each needs hours of
+#: CPU here). Robust and nominal share seed, steps and network, as the bundled pairs do.
+_ROBUST = "--robust-k 0.5 --target-radius 0.05 --cells-per-state 1 --ramp 0.25,0.5"
+PLANNED = {
+    prefix: {
+        suffix: (
+            f"sarob-audit train --env {env_id} --algo ddpg --td3 --hidden 256,256 "
+            + (f"{_ROBUST} " if suffix == "ddpg-robust" else "")
+            + f"--steps {steps} --seed 0 --out {prefix}-{suffix}.pt"
+        )
+        for suffix in ("ddpg-nominal", "ddpg-robust")
+    }
+    for env_id, prefix, steps in (
+        ("Ant-v5", "ant", 1_000_000),
+        ("Hopper-v5", "hopper", 1_000_000),
+        ("Reacher-v5", "reacher", 200_000),
+    )
+}
+
+
 # ------------------------------------------------------------------ the page
 def _cell(value: tuple[float, float] | None) -> str:
     if value is None:
@@ -264,9 +284,12 @@ def render(results: dict, args, command: str) -> str:
                     "with no abstraction layer), which this version does not train yet."
                 )
             elif cmd is not None:
-                out.append(f"- `{prefix}-{suffix}`: `{cmd}`")
-            else:
-                out.append(f"- `{prefix}-{suffix}`: not trained yet; see docs/table3.md's notes.")
+                out.append(f"- `{prefix}-{suffix}`: `{cmd}` (scripts/train_bundled.sh)")
+            elif suffix in PLANNED.get(prefix, {}):
+                out.append(
+                    f"- `{prefix}-{suffix}`: not trained yet; the command (not run here, hours "
+                    f"of CPU): `{PLANNED[prefix][suffix]}`"
+                )
         out.append("")
     return "\n".join(out) + "\n"
 
