@@ -102,7 +102,7 @@ def attack(
     weights: str = typer.Option(
         None,
         "--weights",
-        help="Norm weights: 'range' (U - L) or comma-separated numbers (default 1).",
+        help="Norm weights: 'range' (U - L), 'std' (the state std the checkpoint records) or comma-separated numbers (default 1).",
     ),
     tau: float = typer.Option(
         None, "--tau", help="Continuous actions: same action within this l_inf distance."

@@ -50,7 +50,9 @@ def certify(
         Strategy.AUTO, "--strategy", help="auto, global (sweep) or local (search)."
     ),
     weights: str = typer.Option(
-        None, "--weights", help="Norm weights: 'range' (U - L) or comma-separated numbers."
+        None,
+        "--weights",
+        help="Norm weights: 'range' (U - L), 'std' (the state std the checkpoint records) or comma-separated numbers.",
     ),
     tau: float = typer.Option(
         None, "--tau", help="Continuous actions: same action within this l_inf distance."

@@ -233,7 +233,9 @@ def report(
         Norm.INF, "--norm", help="Perturbation norm of certificates and attacks: inf, 2 or 1."
     ),
     weights: str = typer.Option(
-        None, "--weights", help="Norm weights: 'range' (U - L) or comma-separated numbers."
+        None,
+        "--weights",
+        help="Norm weights: 'range' (U - L), 'std' (the state std the checkpoint records) or comma-separated numbers.",
     ),
     eps: str = typer.Option(
         ",".join(f"{e:g}" for e in DEFAULT_EPS), "--eps", help="Budgets for the certified fraction."
