@@ -36,6 +36,13 @@ PRESETS: dict[Algorithm, dict[str, dict]] = {
             eval_every=5_000,
         ),
     },
+    Algorithm.DDPG: {
+        # InvertedPendulum: validation every 2,000 steps keeps the best actor (a balancing
+        # policy can be unlearnt again between checks).
+        "InvertedPendulum-v5": dict(
+            steps=20_000, eval_every=2_000, eval_episodes=5, log_every=5_000, action_tau=0.5
+        ),
+    },
     Algorithm.PPO: {
         # PPOConfig's defaults are tuned on CartPole; 50k steps is enough for it.
         "CartPole-v1": dict(steps=50_000),
