@@ -10,6 +10,10 @@ taken, and the smallest low and the largest high over the policies are printed::
 
     python scripts/mujoco_bounds.py --episodes 30
 
+``--pd-on-grid`` instead runs the InvertedPendulum PD balancer on the cell-centre values of the
+default grid (what a policy behind the abstraction layer sees) for 5 seeded episodes, and
+prints their returns: the grid is fine enough to balance on.
+
 A trained policy can reach states no simple policy does (a running Hopper or Ant moves faster
 than a random one): such states are clamped into the edge cells by the abstraction layer.
 """
@@ -100,12 +104,38 @@ def observed(env_id: str, policy, episodes: int, max_steps: int) -> np.ndarray:
     return np.asarray(out, dtype=np.float64)
 
 
+def pd_on_grid(episodes: int = 5) -> list[float]:
+    """Returns of the PD balancer acting on the cell centres of InvertedPendulum's default grid."""
+    from sarob_audit.envs.defaults import default_grid
+
+    grid = default_grid("InvertedPendulum-v5")
+    env = make_env("InvertedPendulum-v5")
+    returns = []
+    for i in range(episodes):
+        obs, _ = env.reset(seed=i)
+        total, done = 0.0, False
+        while not done:
+            cell = grid.cell_index(obs)[0]
+            centre = grid.low_array + (cell + 0.5) * grid.granularity_array
+            action = np.asarray(_pendulum_pd(env, None, centre, 0, {}), dtype=np.float32)
+            obs, reward, term, trunc, _ = env.step(action)
+            total += float(reward)
+            done = term or trunc
+        returns.append(total)
+    env.close()
+    return returns
+
+
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--episodes", type=int, default=30)
     parser.add_argument("--max-steps", type=int, default=1000)
     parser.add_argument("--env", action="append", help="environment ids (default: all four)")
+    parser.add_argument("--pd-on-grid", action="store_true", help="PD balancer on cell centres")
     args = parser.parse_args(argv)
+    if args.pd_on_grid:
+        print("InvertedPendulum PD balancer on cell centres:", pd_on_grid())
+        return
     for env_id in args.env or ENVS:
         lows, highs = [], []
         for name, policy in {**POLICIES, **EXTRA.get(env_id, {})}.items():

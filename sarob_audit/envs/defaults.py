@@ -216,7 +216,8 @@ _ENTRIES = _ENTRIES + (
             "30 seeded episodes each of random, small-noise and held-random actions, a PD "
             "balancer and the balancer with a random action 30% of the time, whose largest "
             "99.9th percentiles (|x_dot| 1.99, |theta_dot| 4.41) were rounded up, x_dot to 2.5 "
-            "because 100 random episodes reached 2.12 (scripts/mujoco_bounds.py)"
+            "rather than 2.0 because single states of random episodes go beyond 2.0 "
+            "(scripts/mujoco_bounds.py)"
         ),
         algorithm="ddpg",
         state_labels=("cart_x", "pole_angle", "cart_velocity", "pole_angular_velocity"),
