@@ -185,6 +185,11 @@ def train(
     _check_trainable(env)
     if eval_episodes < 0:
         raise UsageError(f"--eval-episodes must be >= 0, got {eval_episodes}")
+    if weights is not None and weights.strip().lower() == "std":
+        raise UsageError(
+            "--weights std needs the state std of the policy's visited states, which training "
+            "records only when it ends: give the robust term unit, range or numeric weights"
+        )
     start, end = _ramp(ramp)
     robust = RobustConfig(
         k=robust_k,

@@ -118,3 +118,28 @@ def test_import_records_the_std_of_seeded_rollouts():
     np.testing.assert_allclose(entry["values"], np.std(states, axis=0))
     assert entry["states"] == len(states) and "seeds 3-4" in entry["source"]
     assert record_state_std(policy, "MountainCar-v0", episodes=0) is None
+
+
+def test_train_refuses_weights_std_for_the_robust_term_in_one_line(tmp_path):
+    result = runner.invoke(
+        app,
+        [
+            "train",
+            "--env",
+            "Pendulum-v1",
+            "--algo",
+            "ddpg",
+            "--robust-k",
+            "0.5",
+            "--target-radius",
+            "0.1",
+            "--weights",
+            "std",
+            "--steps",
+            "10",
+            "--out",
+            str(tmp_path / "p.pt"),
+        ],
+    )
+    assert result.exit_code != 0 and "--weights std needs the state std" in result.output
+    assert "Traceback" not in result.output and not (tmp_path / "p.pt").exists()
