@@ -15,6 +15,10 @@ prints the median wall-time ratio robust / nominal (target <= 1.3). Logging is o
 the final row, whose exact certificates of the last batch (a local search in 11-D) are timed
 and taken out of both runs' wall time: they are logging, not training.
 
+``--overhead --breakdown`` instead times, in CPU seconds, the two pieces a round consists of:
+one nominal DDPG update on a batch of 256 (``gradient_steps`` of them make a round) against the
+robust term's pair search for the round's 512 states (uniform in the grid), median of 10 each.
+
 Run: ``python benchmarks/bench_train_mujoco.py [--env InvertedPendulum-v5] [--steps 3000]
 [--repeats 3] [--overhead [--radius 0.05] [--cells-per-state 1]]``.
 """
@@ -146,6 +150,47 @@ def overhead(args) -> None:
     print(f"median robust/nominal wall-time ratio: {statistics.median(ratios):.3f} (target <= 1.3)")
 
 
+def breakdown(args) -> None:
+    import numpy as np
+
+    from sarob_audit.train.common import ReplayBuffer
+    from sarob_audit.train.robust import CertificateGuide
+
+    robust = RobustConfig(k=0.5, target_radius=args.radius, cells_per_state=args.cells_per_state)
+    cfg = ddpg.DDPGConfig(env_id=args.env, hidden=(256, 256), batch_size=256, robust=robust)
+    policy, nets = ddpg.make_networks(cfg, args.seed)
+    grid, rng = policy.grid, np.random.default_rng(args.seed)
+    buffer = ReplayBuffer(1_000, grid.n, policy.action.size)
+    for _ in range(1_000):
+        s = rng.uniform(grid.low_array, grid.high_array)
+        cell = grid.cell_index(s)[0]
+        feats = grid.features(cell[None])[0]
+        action = rng.uniform(policy.action.low, policy.action.high)
+        buffer.add(s, cell, feats, action, 1.0, feats, False)
+    opts = (torch.optim.Adam(nets.critic.parameters()), torch.optim.Adam(nets.actor.parameters()))
+    batch = buffer.batch(np.arange(256))
+    guide = CertificateGuide(policy, robust)
+    states = buffer.states[:512]
+
+    def cpu(fn) -> float:
+        times = []
+        for _ in range(10):
+            t0 = time.process_time()
+            fn()
+            times.append(time.process_time() - t0)
+        return statistics.median(times)
+
+    update = cpu(lambda: ddpg._update(nets, opts, batch, None, cfg))
+    search = cpu(lambda: guide.targets(states))
+    print(
+        f"{args.env}: one nominal update (batch 256) {update * 1e3:.1f} ms CPU; pair search for "
+        f"512 states {search * 1e3:.1f} ms CPU ({guide.stencil_size} stencil cells, axis "
+        f"stencil: {guide.axis_only}); a round of {cfg.gradient_steps} updates plus its search: "
+        f"{(cfg.gradient_steps * update + search) / (cfg.gradient_steps * update):.2f}x the "
+        "updates alone (pairs' rows in the actor update not included)"
+    )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--env", default=None)
@@ -157,11 +202,12 @@ def main() -> None:
     parser.add_argument(
         "--cells-per-state", type=int, default=1, help="--overhead: pairs per state at most"
     )
+    parser.add_argument("--breakdown", action="store_true", help="--overhead: time the pieces")
     args = parser.parse_args()
     torch.set_num_threads(1)
     if args.overhead:
         args.env = args.env or "Hopper-v5"
-        overhead(args)
+        breakdown(args) if args.breakdown else overhead(args)
     else:
         args.env = args.env or "InvertedPendulum-v5"
         against_sb3(args)
