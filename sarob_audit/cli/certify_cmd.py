@@ -62,7 +62,8 @@ def certify(
     weights: str = typer.Option(
         None,
         "--weights",
-        help="Norm weights: 'range' (U - L) or comma-separated numbers (default: the model's, else 1).",
+        help="Norm weights: 'range' (U - L), 'std' (the state std the checkpoint records) or "
+        "comma-separated numbers (default: the model's, else 1).",
     ),
     tau: float = typer.Option(
         None, "--tau", help="Continuous actions: same action within this l_inf distance."

@@ -258,8 +258,8 @@ def report(
     weights: str = typer.Option(
         None,
         "--weights",
-        help="Norm weights: 'range' (U - L) or comma-separated numbers (default: the suite's, "
-        "else the model's, else 1).",
+        help="Norm weights: 'range' (U - L), 'std' (the state std the checkpoint records) or "
+        "comma-separated numbers (default: the suite's, else the model's, else 1).",
     ),
     eps: str = typer.Option(
         ",".join(f"{e:g}" for e in DEFAULT_EPS), "--eps", help="Budgets for the certified fraction."

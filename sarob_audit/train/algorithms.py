@@ -36,6 +36,13 @@ PRESETS: dict[Algorithm, dict[str, dict]] = {
             eval_every=5_000,
         ),
     },
+    Algorithm.DDPG: {
+        # InvertedPendulum: validation every 2,000 steps keeps the best actor (a balancing
+        # policy can be unlearnt again between checks).
+        "InvertedPendulum-v5": dict(
+            steps=20_000, eval_every=2_000, eval_episodes=5, log_every=5_000, action_tau=0.5
+        ),
+    },
     Algorithm.PPO: {
         # PPOConfig's defaults are tuned on CartPole; 50k steps is enough for it.
         "CartPole-v1": dict(steps=50_000),
@@ -95,6 +102,8 @@ class TrainRequest:
     """DDPG and SAC: share of training episodes that start anywhere in the observation box."""
     robust: RobustConfig = field(default_factory=RobustConfig)
     """The certificate-guided term (``k = 1``: nominal)."""
+    td3: bool = False
+    """DDPG: TD3's twin critics, delayed actor updates and target policy smoothing."""
 
 
 def preset(algo: Algorithm, env_id: str) -> dict:
@@ -131,10 +140,14 @@ def build_config(request: TrainRequest):
         raise ConfigError(f"--exploring-starts applies to ddpg and sac, not to {algo.value}")
     if request.granularity is not None and len(request.granularity) == 1:
         fields["granularity"] = request.granularity[0]  # one width for every dimension
+    if request.td3 and algo is not Algorithm.DDPG:
+        raise ConfigError(f"--td3 applies to ddpg, not to {algo.value}")
     try:
         config = _CONFIGS[algo](**fields)
     except TypeError as exc:
         raise ConfigError(f"invalid {algo.value} options: {exc}") from None
+    if request.td3:
+        config = config.as_td3()
     config = replace(config, robust=request.robust).validate()
     config.grid  # noqa: B018 -- a grid that cannot be built is refused before training
     return config

@@ -354,6 +354,8 @@ def _train(config: SACConfig, seed: int, bar) -> TrainResult:
         seconds=time.perf_counter() - t0,
         selected_step=selected,
         validation=tuple(selection.scores),
+        state_std=buffer.stats.std(),
+        state_count=buffer.stats.count,
     )
 
 
