@@ -82,8 +82,9 @@ def test_json_prints_the_provenance(tmp_path):
         (
             ["--env", "Acrobot-v1"],
             3,
-            "'Acrobot-v1' has no default grid (defaults exist for CartPole-v1, MountainCar-v0, "
-            "MountainCarContinuous-v0, Pendulum-v1, sarob_audit/ACC-v0, sarob_audit/B1-v0): give "
+            "'Acrobot-v1' has no default grid (defaults exist for Ant-v5, CartPole-v1, Hopper-v5, "
+            "InvertedPendulum-v5, MountainCar-v0, MountainCarContinuous-v0, Pendulum-v1, "
+            "Reacher-v5, sarob_audit/ACC-v0, sarob_audit/B1-v0): give "
             "its grid with --low, --high and --granularity (or --cells), and --algo",
         ),
         (
