@@ -53,3 +53,8 @@ class GridTooLargeError(GridError):
 
 class BoundsError(ConfigError):
     """A network has a layer that the bound propagation does not support."""
+
+
+class NeedsGridError(ConfigError):
+    """An option that works on cells (a grid strategy, maps, a granularity) was given a policy
+    without an abstraction layer."""

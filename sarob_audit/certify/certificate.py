@@ -24,6 +24,11 @@ registered in :data:`CERTIFIERS` for its :class:`Strategy` member; :func:`certif
 * ``local`` (:mod:`.local_certifier`) runs an outward search from each state's cell and
   evaluates the network on the cells it reaches, in batches, with a per-state cell budget; when
   the budget runs out it returns a sound lower bound marked ``exact=False``.
+
+A policy without an abstraction layer (:class:`~sarob_audit.core.policy.PlainPolicy`) has no
+cells: ``auto`` becomes ``plain`` (:mod:`.plain_certifier`), a certified interval per state
+(lower bound from bounds over the input box, upper bound from a verified adversarial example,
+never exact), and ``global`` or ``local`` are refused with a one-line error.
 """
 
 from __future__ import annotations
@@ -37,7 +42,7 @@ from sarob_audit.certify.global_certifier import GlobalCertifier
 from sarob_audit.certify.local_certifier import LocalCertifier
 from sarob_audit.certify.strategy import CertifyOptions, Strategy
 from sarob_audit.certify.sweep import MAX_SWEEP_CELLS, ActionTable, check_sweepable, sweep
-from sarob_audit.core.policy import AbstractPolicy
+from sarob_audit.core.policy import AbstractPolicy, PlainPolicy, is_plain, require_grid
 from sarob_audit.core.threat import ThreatModel
 from sarob_audit.errors import ConfigError
 from sarob_audit.progress import Progress, null_progress
@@ -49,6 +54,11 @@ AUTO_GLOBAL_LIMIT = 20_000_000
 def resolve_strategy(grid, strategy: Strategy | str) -> Strategy:
     """``auto`` becomes ``global`` up to :data:`AUTO_GLOBAL_LIMIT` cells, ``local`` above."""
     strategy = Strategy.parse(strategy)
+    if strategy is Strategy.PLAIN:
+        raise ConfigError(
+            "--strategy plain is for policies without an abstraction layer; this policy has a "
+            "grid: use auto, global or local"
+        )
     if strategy is Strategy.AUTO:
         return Strategy.GLOBAL if grid.n_cells <= AUTO_GLOBAL_LIMIT else Strategy.LOCAL
     return strategy
@@ -68,6 +78,10 @@ def action_table(
     Certification, attack episodes and greedy rollouts all take their actions from it, so one
     run sweeps once and every part of it sees the same actions.
     """
+    if is_plain(policy):
+        if table is not None or Strategy.parse(strategy) not in (Strategy.AUTO, Strategy.PLAIN):
+            require_grid(policy, "an action table (--strategy global/local)")
+        return None
     if table is not None:
         _check_table(table, policy.grid, policy.action)
         return table
@@ -85,7 +99,7 @@ def _check_table(table: ActionTable, grid, spec) -> None:
 
 
 def certify(
-    policy: AbstractPolicy,
+    policy: AbstractPolicy | PlainPolicy,
     states,
     threat: ThreatModel | None = None,
     options: CertifyOptions | None = None,
@@ -117,6 +131,8 @@ def certify(
     """
     options = options or CertifyOptions()
     threat = _policy_threat(policy, threat)
+    if is_plain(policy):
+        return _certify_plain(policy, states, threat, options, table, executor, progress)
     s = policy.grid.check_states(states)
     strategy = (
         Strategy.GLOBAL
@@ -130,14 +146,29 @@ def certify(
     return certifier.certify(s, executor=executor, progress=progress)
 
 
+def _certify_plain(policy, states, threat, options, table, executor, progress) -> Certificates:
+    """A plain policy's certified intervals (``auto`` or ``plain``; a grid strategy is refused)."""
+    if table is not None:
+        require_grid(policy, "an action table")
+    if options.strategy not in (Strategy.AUTO, Strategy.PLAIN):
+        require_grid(policy, f"--strategy {options.strategy.value}")
+    s = policy.observation.check_states(states)
+    progress = progress or null_progress()
+    executor = executor or LocalExecutor()
+    build = CERTIFIERS[Strategy.PLAIN]
+    certifier = build(policy, threat, options, table=None, executor=executor, progress=progress)
+    return certifier.certify(s, executor=executor, progress=progress)
+
+
 def _policy_threat(policy, threat: ThreatModel | None) -> ThreatModel:
     """``threat`` (default: :meth:`ThreatModel.for_policy`), with ``tau = 0`` for discrete
-    actions, checked against the policy's grid."""
+    actions, checked against the policy's grid (or observation box)."""
     if threat is None:
         return ThreatModel.for_policy(policy)
-    if len(threat.weights) != policy.grid.n:
+    n = policy.observation.n
+    if len(threat.weights) != n:
         raise ConfigError(
-            f"the threat model has {len(threat.weights)} weights for a {policy.grid.n}-dimensional grid"
+            f"the threat model has {len(threat.weights)} weights for a {n}-dimensional grid"
         )
     if policy.action.is_discrete and threat.tau != 0.0:
         return replace(threat, tau=0.0)
@@ -153,9 +184,16 @@ def _local(policy, threat, options, *, table, executor, progress) -> LocalCertif
     return LocalCertifier(policy, policy.action.with_tau(threat.tau), threat, options.cell_budget)
 
 
+def _plain(policy, threat, options, *, table, executor, progress):
+    from sarob_audit.certify.plain_certifier import PlainCertifier
+
+    return PlainCertifier(policy, threat)
+
+
 #: The certifier of each strategy (``auto`` is resolved first): ``build(policy, threat, options,
 #: *, table, executor, progress) -> Certifier``. A new strategy registers its builder here.
 CERTIFIERS: dict[Strategy, Callable[..., Certifier]] = {
     Strategy.GLOBAL: _global,
     Strategy.LOCAL: _local,
+    Strategy.PLAIN: _plain,
 }

@@ -67,6 +67,15 @@ class Certificates:
     this call swept or was handed the table (global strategy)."""
     sweep_seconds: float = 0.0
     """Wall time of that sweep (part of ``seconds``; 0 for the local strategy)."""
+    upper: np.ndarray | None = None
+    """Upper bound of ``eps_bar(s)`` per state ``(B,)``: the distance of a verified witness
+    (``inf`` when none was found), so ``radius <= eps_bar(s) <= upper``. Equal to ``radius``
+    where ``exact``. Left ``None``, it is filled in: ``radius`` where exact, else the
+    witness's distance from the state (rounded up), else ``inf``."""
+
+    def __post_init__(self) -> None:
+        if self.upper is None:
+            object.__setattr__(self, "upper", _witness_upper(self))
 
     def __len__(self) -> int:
         return len(self.radius)
@@ -94,9 +103,20 @@ class Certificates:
         """Fraction of states whose certificate exceeds ``eps`` (no ``||delta|| <= eps`` flips them)."""
         return float(np.mean(self.radius > eps)) if len(self) else float("nan")
 
+    def acr(self, eps: float) -> float:
+        """Certified action rate ACR@eps: the share of states whose certificate's lower bound
+        (``radius``) exceeds ``eps`` (SA-DQN, RADIAL-RL). The same number as
+        :meth:`certified_fraction`."""
+        return self.certified_fraction(eps)
+
     @property
     def has_witness(self) -> np.ndarray:
-        return self.witness_cell[:, 0] >= 0
+        """Whether each state has a witness (plain policies have no cells, so by the point)."""
+        return (
+            ~np.isnan(self.witness).any(axis=1)
+            if self.witness.shape[1]
+            else self.witness_cell[:, 0] >= 0
+        )
 
     def summary(self) -> dict:
         r = self.radius
@@ -107,6 +127,21 @@ class Certificates:
             "mean": float(np.mean(r)) if len(r) else None,
             "exact": self.all_exact,
         }
+
+
+def _witness_upper(certs: Certificates) -> np.ndarray:
+    radius = np.asarray(certs.radius, dtype=np.float64)
+    upper = np.full(radius.shape, np.inf)
+    if not len(radius):
+        return upper
+    has = ~np.isnan(certs.witness).any(axis=1)
+    if has.any():
+        d = certs.threat.norm.of((certs.witness[has] - certs.states[has]) / certs.threat.w, axis=1)
+        upper[has] = d * (1 + 8 * certs.states.shape[1] * np.finfo(np.float64).eps)
+    upper = np.maximum(upper, radius)  # the witness distance is never below a sound radius
+    exact = np.asarray(certs.exact, dtype=bool)
+    upper[exact] = radius[exact]
+    return upper
 
 
 class Certifier(Protocol):

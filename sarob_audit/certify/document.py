@@ -30,6 +30,21 @@ OUT_OF_BOUNDS = "clamped into the edge cells; edge-cell regions extend to infini
 #: The document's one-line reading of ``eps``.
 UNITS = "eps is measured as ||delta / w||_p"
 
+#: The definition of the certified action rate, stated once in every document that reports it.
+ACR_DEFINITION = (
+    "ACR@eps (certified action rate, as in SA-DQN and RADIAL-RL): the share of visited states "
+    "whose certificate's lower bound exceeds eps; for exact certificates the lower bound is the "
+    "certificate itself"
+)
+
+#: What the interval of a plain policy's certificate means, in words.
+PLAIN_INTERVAL = (
+    "certified interval: lower bound (sound, from bound propagation over the input box with "
+    "input splitting; for l_2 and l_1 the ball's bounding box, sound but loose) <= eps_bar(s) "
+    "<= upper bound (the distance of a verified adversarial example; inf if none was found); "
+    "never exact"
+)
+
 #: A discrete action (its index) or a continuous one (its vector).
 Action = int | tuple[float, ...]
 
@@ -64,6 +79,16 @@ class CertifiedAt:
 
 
 @dataclass(frozen=True)
+class AcrAt:
+    """Certified action rate at one budget."""
+
+    eps: float
+    """The budget."""
+    rate: float
+    """Share of the states whose certificate's lower bound exceeds ``eps``."""
+
+
+@dataclass(frozen=True)
 class CertifiedState:
     """One state with a small certificate, and the witness that sets it."""
 
@@ -83,9 +108,12 @@ class CertifiedState:
     """The nearest state whose action differs; None when there is none."""
     witness_action: Action | None
     """The action at the witness."""
+    upper: float = float("inf")
+    """Upper bound of the certificate: the witness's distance (``radius`` when exact)."""
 
     def to_document(self) -> dict:
         return {
+            "upper": self.upper,
             "index": self.index,
             "state": list(self.state),
             "cell": list(self.cell),
@@ -111,6 +139,9 @@ class CertifiedState:
             witness_action=None
             if r.get("witness_action") is None
             else _action(r["witness_action"]),
+            upper=from_json_number(r["upper"])
+            if "upper" in r
+            else (from_json_number(r["radius"]) if r["exact"] else float("inf")),
         )
 
 
@@ -216,6 +247,16 @@ class CertifyRecord:
     """Wall time of the certificates (volatile)."""
     sweep_seconds: float | None = None
     """Wall time of the sweep (volatile)."""
+    upper: np.ndarray | None = None
+    """Every state's upper bound ``(B,)``: a verified witness's distance (``radius`` when
+    exact, ``inf`` when none was found)."""
+    acr: tuple[AcrAt, ...] = ()
+    """Certified action rate at each requested budget (from the lower bounds)."""
+    kind: str = "layer"
+    """The policy's kind: ``layer`` (exact certificates where ``exact``) or ``plain``
+    (certified intervals, never exact)."""
+    tight: int = 0
+    """Plain policies: how many intervals meet within the stated tolerance."""
 
     @property
     def chosen(self) -> tuple[CertifiedState, ...]:
@@ -234,9 +275,11 @@ class CertifyRecord:
         regions=None,
     ) -> CertifyRecord:
         """The record of ``certs`` with the certified fraction at each budget of ``eps``."""
+        from sarob_audit.certify.plain_certifier import is_tight
         from sarob_audit.core.card import model_card
 
         summary = certs.summary()
+        upper = np.asarray(certs.upper, dtype=np.float64)
         rows = tuple(
             CertifiedState(
                 index=i,
@@ -247,10 +290,16 @@ class CertifyRecord:
                 exact=bool(certs.exact[i]),
                 witness=tuple(float(v) for v in certs.witness[i]) if certs.has_witness[i] else None,
                 witness_action=_action(certs.witness_action[i]) if certs.has_witness[i] else None,
+                upper=float(upper[i]),
             )
             for i in smallest(certs, top)
         )
+        plain = certs.strategy.value == "plain"
         return cls(
+            upper=upper,
+            acr=tuple(AcrAt(float(e), certs.acr(e)) for e in eps),
+            kind="plain" if plain else "layer",
+            tight=int(is_tight(certs.radius, upper).sum()) if plain else 0,
             model=model_card(policy),
             threat=certs.threat,
             states_source=source,
@@ -302,10 +351,18 @@ class CertifyRecord:
                 "exact": self.exact,
                 "not_exact": self.not_exact,
                 "certified": [{"eps": c.eps, "fraction": c.fraction} for c in self.certified],
+                "acr": {
+                    "definition": ACR_DEFINITION,
+                    "at": [{"eps": a.eps, "rate": a.rate} for a in self.acr],
+                },
+                **self._interval_summary(),
             },
             "smallest": [r.to_document() for r in self.smallest],
+            "kind": self.kind,
             "per_state": {
                 "radius": self.radius,
+                "lower": self.radius,
+                "upper": self.radius if self.upper is None else self.upper,
                 "action": self.actions,
                 "exact": self.exact_per_state,
                 "cells_evaluated": self.cells_evaluated,
@@ -314,6 +371,18 @@ class CertifyRecord:
             if self.regions is None
             else {"count": self.regions.count, "largest": [list(r) for r in self.regions.largest]},
             "timing": {"seconds": self.seconds, "sweep_seconds": self.sweep_seconds},
+        }
+
+    def _interval_summary(self) -> dict:
+        """Plain policies: what the intervals mean, in words, and how many meet."""
+        if self.kind != "plain":
+            return {}
+        from sarob_audit.certify.plain_certifier import TIGHT_RTOL
+
+        return {
+            "interval": PLAIN_INTERVAL,
+            "tight": self.tight,
+            "tight_rule": f"upper bound - lower bound <= {TIGHT_RTOL:g} * upper bound",
         }
 
     @classmethod
@@ -356,4 +425,13 @@ class CertifyRecord:
             ),
             seconds=_optional(timing.get("seconds")),
             sweep_seconds=_optional(timing.get("sweep_seconds")),
+            upper=np.asarray([from_json_number(v) for v in per["upper"]], dtype=np.float64)
+            if "upper" in per
+            else None,
+            acr=tuple(
+                AcrAt(from_json_number(a["eps"]), from_json_number(a["rate"]))
+                for a in (s.get("acr") or {}).get("at", [])
+            ),
+            kind=str(doc.get("kind", "layer")),
+            tight=int(s.get("tight", 0)),
         )

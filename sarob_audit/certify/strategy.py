@@ -21,13 +21,16 @@ class Strategy(str, Enum):
     AUTO = "auto"
     GLOBAL = "global"
     LOCAL = "local"
+    PLAIN = "plain"
+    """A policy without an abstraction layer: a certified interval from bounds and an attack
+    (what ``auto`` becomes for such a policy; global and local need a grid)."""
 
     @classmethod
     def parse(cls, value) -> Strategy:
         try:
             return cls(str(getattr(value, "value", value)).lower())
         except ValueError:
-            raise ConfigError(f"unknown strategy {value!r}: use auto, global or local") from None
+            raise ConfigError(f"unknown strategy {value!r}: use auto, global or local (plain for policies without a layer)") from None
 
 
 @dataclass(frozen=True)

@@ -1,4 +1,5 @@
-"""``sarob-audit certify [MODEL]``: exact certificates of visited or given states."""
+"""``sarob-audit certify [MODEL]``: exact certificates of visited or given states (certified
+intervals for a policy without an abstraction layer)."""
 
 from __future__ import annotations
 
@@ -37,7 +38,7 @@ def certify(
     ),
     norm: Norm = typer.Option(Norm.INF, "--norm", help="Perturbation norm: inf, 2 or 1."),
     eps: str = typer.Option(
-        DEFAULT_EPS, "--eps", help="Comma-separated budgets for the certified fraction."
+        DEFAULT_EPS, "--eps", help="Comma-separated budgets for the certified fraction (ACR)."
     ),
     episodes: int = typer.Option(
         10, "--episodes", help="Seeded episodes whose visited states are certified."
@@ -93,7 +94,13 @@ def certify(
         out.print(dumps(record.to_document()), markup=False, highlight=False)
     else:
         _print_summary(policy, certs, record, top)
-    if not certs.all_exact:
+    if record.kind == "plain":
+        err.print(
+            f"[yellow]note:[/] a policy without an abstraction layer gets certified intervals "
+            f"(lower bound <= eps_bar <= upper bound), never exact certificates; "
+            f"{record.tight} of {record.states} intervals meet within the tolerance"
+        )
+    elif not certs.all_exact:
         err.print(
             f"[yellow]note:[/] {record.not_exact} certificates are lower bounds "
             "(local cell budget reached): raise --cell-budget for exact values"
@@ -104,10 +111,16 @@ def _print_summary(policy, certs, rec, top: int) -> None:
     from sarob_audit.certify.document import smallest
 
     tm, src = rec.threat, rec.states_source
+    from sarob_audit.certify.document import ACR_DEFINITION, PLAIN_INTERVAL
+
+    plain = rec.kind == "plain"
     out.print(f"[bold]model[/]   {rec.model['path']}  ({policy.env_id})")
-    out.print(
-        f"[bold]grid[/]    {policy.grid.describe()}, granularity {list(policy.grid.granularity)}"
-    )
+    if plain:
+        out.print(f"[bold]layer[/]   none: {policy.observation.describe()}")
+    else:
+        out.print(
+            f"[bold]grid[/]    {policy.grid.describe()}, granularity {list(policy.grid.granularity)}"
+        )
     out.print(
         f"[bold]norm[/]    {tm.norm.label}, weights {tm.weights_kind.value} {np.round(tm.w, 6).tolist()}"
     )
@@ -118,6 +131,8 @@ def _print_summary(policy, certs, rec, top: int) -> None:
     )
     out.print(f"[bold]states[/]  {rec.states} from {where}")
     exact = "exact" if certs.all_exact else f"{rec.not_exact} lower bounds"
+    if plain:
+        exact = f"certified intervals, {rec.tight} of {rec.states} tight"
     took = f"{certs.seconds:.2f} s"
     if certs.sweep_seconds:
         took += f" (sweep {certs.sweep_seconds:.2f} s)"
@@ -126,20 +141,26 @@ def _print_summary(policy, certs, rec, top: int) -> None:
         r = rec.regions
         biggest = ", ".join(f"action {a}: {size} cells" for _, a, size in r.largest[:3])
         out.print(f"[bold]regions[/] {r.count} same-action regions (largest: {biggest})")
-    stats = Table(title="certificates")
+    if plain:
+        out.print(f"[bold]interval[/] {PLAIN_INTERVAL}")
+    stats = Table(title="certificates (lower bounds)" if plain else "certificates")
     for col in ("min", "median", "mean"):
         stats.add_column(col, justify="right")
-    for row in rec.certified:
-        stats.add_column(f"certified @ {row.eps:g}", justify="right")
+    for row in rec.acr:
+        stats.add_column(f"ACR @ {row.eps:g}", justify="right")
     stats.add_row(
         _fmt(rec.min),
         _fmt(rec.median),
         _fmt(rec.mean),
-        *[f"{r.fraction:.1%}" for r in rec.certified],
+        *[f"{r.rate:.1%}" for r in rec.acr],
     )
     out.print(stats)
+    out.print(f"[dim]{ACR_DEFINITION}[/]")
     low = Table(title=f"smallest {min(top, len(certs))} certificates")
-    for col in ("state", "action", "radius", "witness", "witness action"):
+    cols = ("state", "action", "radius", "upper", "witness", "witness action")
+    if plain:
+        cols = ("state", "action", "lower bound", "upper bound", "witness", "witness action")
+    for col in cols:
         low.add_column(col)
     for i in smallest(certs, top):
         low.add_row(
@@ -150,14 +171,19 @@ def _print_summary(policy, certs, rec, top: int) -> None:
     out.print(low)
 
 
-def _witness_cells(certs, i: int) -> tuple[str, str, str]:
-    """Radius, witness and witness action of state ``i`` as the table shows them."""
-    if not certs.exact[i]:  # the local search ran out of budget: the radius is a lower bound
-        return f">= {_fmt(certs.radius[i])}", "not found within --cell-budget", "-"
-    if not certs.has_witness[i]:
-        return _fmt(certs.radius[i]), "none (no cell differs)", "-"
+def _witness_cells(certs, i: int) -> tuple[str, str, str, str]:
+    """Radius, upper bound, witness and witness action of state ``i`` as the table shows them."""
+    upper = _fmt(certs.upper[i])
+    if certs.strategy is Strategy.PLAIN:
+        if not certs.has_witness[i]:
+            return _fmt(certs.radius[i]), upper, "none found by the attack", "-"
+    elif not certs.exact[i]:  # the local search ran out of budget: the radius is a lower bound
+        return f">= {_fmt(certs.radius[i])}", upper, "not found within --cell-budget", "-"
+    elif not certs.has_witness[i]:
+        return _fmt(certs.radius[i]), upper, "none (no cell differs)", "-"
     return (
         _fmt(certs.radius[i]),
+        upper,
         np.array2string(certs.witness[i], precision=5),
         str(certs.witness_action[i]),
     )

@@ -28,11 +28,17 @@ def inspect(
     table.add_column("value")
     grid = card["grid"]
     table.add_row("checkpoint", str(card["path"]))
+    table.add_row("kind", "plain (no abstraction layer)" if card["kind"] == "plain" else "layer")
     table.add_row("sha256", card["sha256"])
     table.add_row("environment", str(card["env_id"]))
-    table.add_row("grid", f"{'x'.join(map(str, grid['shape']))} = {grid['n_cells']:,} cells")
-    table.add_row("bounds", f"low {grid['low']}  high {grid['high']}")
-    table.add_row("granularity", str(grid["granularity"]))
+    if grid is None:
+        obs = card["observation"]
+        table.add_row("observations", f"{obs['shape']} (no grid)")
+        table.add_row("bounds", f"low {obs['low']}  high {obs['high']} (None: unbounded)")
+    else:
+        table.add_row("grid", f"{'x'.join(map(str, grid['shape']))} = {grid['n_cells']:,} cells")
+        table.add_row("bounds", f"low {grid['low']}  high {grid['high']}")
+        table.add_row("granularity", str(grid["granularity"]))
     table.add_row("layer", card["layer"])
     table.add_row("actions", card["action"]["semantics"])
     table.add_row("architecture", str(card["arch"]))

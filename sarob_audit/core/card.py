@@ -7,19 +7,31 @@ the exact model it is about (by the SHA-256 of its tensors).
 from __future__ import annotations
 
 from sarob_audit.core.checkpoint import policy_sha256
-from sarob_audit.core.policy import AbstractPolicy
+from sarob_audit.core.policy import AbstractPolicy, PlainPolicy, is_plain
+
+#: The card's ``layer`` line of a plain policy.
+NO_LAYER = "none: the network reads the n raw observation values (a plain policy)"
 
 
-def model_card(policy: AbstractPolicy) -> dict:
-    """Environment, grid, action semantics, architecture, provenance and tensor hash."""
-    grid = policy.grid
+def model_card(policy: AbstractPolicy | PlainPolicy) -> dict:
+    """Kind, environment, grid (or observation box), action semantics, architecture,
+    provenance and tensor hash. A plain policy's card has ``"grid": None`` and its
+    ``"observation"``."""
     source = policy.source
+    if is_plain(policy):
+        where = {"grid": None, "observation": policy.observation.to_dict(), "layer": NO_LAYER}
+    else:
+        grid = policy.grid
+        where = {
+            "grid": {**grid.to_dict(), "shape": list(grid.shape), "n_cells": grid.n_cells},
+            "layer": "2n inputs: the n cell lower bounds, then the n cell upper bounds",
+        }
     return {
+        "kind": policy.kind,
         "path": str(source.path) if source else None,
         "sha256": source.sha256 if source else policy_sha256(policy),
         "env_id": policy.env_id,
-        "grid": {**grid.to_dict(), "shape": list(grid.shape), "n_cells": grid.n_cells},
-        "layer": "2n inputs: the n cell lower bounds, then the n cell upper bounds",
+        **where,
         "action": {**policy.action.to_dict(), "semantics": policy.action.describe()},
         "arch": policy.arch,
         "extras": {name: {"arch": e.arch, **e.info} for name, e in policy.extras.items()},

@@ -3,12 +3,19 @@
 A checkpoint is a ``torch.save`` file holding one plain dict::
 
     {"format": "sarob-audit/checkpoint", "schema_version": 1,
-     "meta": "<JSON: grid, action spec, architecture, environment, provenance>",
+     "meta": "<JSON: kind, grid or observation box, action spec, architecture, environment,
+              provenance>",
      "tensors": {"net.0.weight": Tensor, ..., "extra.critic.0.weight": Tensor, ...}}
 
 It is read back with ``torch.load(weights_only=True)``, whose restricted unpickler accepts only
 tensors and plain containers, so a file that smuggles in a Python object is refused rather than
 executed. The network is rebuilt from its architecture spec, then the tensors are loaded into it.
+
+The description's ``"kind"`` says which policy it holds: ``"layer"`` (an
+:class:`~sarob_audit.core.policy.AbstractPolicy`: ``"grid"``, a network on the layer's ``2n``
+values; a description without ``"kind"`` is one) or ``"plain"`` (a
+:class:`~sarob_audit.core.policy.PlainPolicy`: ``"observation"``, a network on the raw ``n``
+values).
 """
 
 from __future__ import annotations
@@ -25,7 +32,15 @@ from pathlib import Path
 import torch
 
 from sarob_audit.core.grid import Grid
-from sarob_audit.core.policy import AbstractPolicy, ActionSpec, Extra, build_network
+from sarob_audit.core.observation import ObservationBox
+from sarob_audit.core.policy import (
+    AbstractPolicy,
+    ActionSpec,
+    Extra,
+    PlainPolicy,
+    build_network,
+    is_plain,
+)
 from sarob_audit.errors import CheckpointError, GridError
 from sarob_audit.serialize import atomic_path
 
@@ -73,8 +88,13 @@ def save(policy: AbstractPolicy, path: str | os.PathLike) -> Path:
             "this policy's network has no architecture spec, so it cannot be rebuilt on load: "
             "build it with AbstractPolicy.mlp or pass arch= to AbstractPolicy.from_network"
         )
+    where = (
+        {"kind": "plain", "observation": policy.observation.to_dict()}
+        if is_plain(policy)
+        else {"kind": "layer", "grid": policy.grid.to_dict()}
+    )
     meta = {
-        "grid": policy.grid.to_dict(),
+        **where,
         "action": policy.action.to_dict(),
         "arch": policy.arch,
         "env_id": policy.env_id,
@@ -169,15 +189,21 @@ def _check_extras(extras, path) -> dict:
     return extras
 
 
-def _check_arch_fits(arch: dict, grid: Grid, action: ActionSpec, path) -> None:
-    """The policy network reads the layer's ``2n`` values and writes one value per action."""
+def _check_arch_fits(arch: dict, grid, action: ActionSpec, path) -> None:
+    """The policy network reads the layer's ``2n`` values (a plain one the ``n`` raw values)
+    and writes one value per action."""
     try:
         sizes = [int(v) for v in arch["sizes"]]
     except (KeyError, TypeError, ValueError):
         return  # build_network names what is wrong with the spec itself
     if len(sizes) < 2:
         return
-    if sizes[0] != 2 * grid.n:
+    if isinstance(grid, ObservationBox) and sizes[0] != grid.n:
+        raise CheckpointError(
+            f"{path}: the network takes {sizes[0]} inputs but the observations have {grid.n} "
+            "dimensions"
+        )
+    if isinstance(grid, Grid) and sizes[0] != 2 * grid.n:
         raise CheckpointError(
             f"{path}: the network takes {sizes[0]} inputs but the {grid.n}-D grid's layer "
             f"gives 2n = {2 * grid.n}"
@@ -201,11 +227,18 @@ def _load_module(
     return module.eval()
 
 
-def load(path: str | os.PathLike) -> AbstractPolicy:
+def load(path: str | os.PathLike) -> AbstractPolicy | PlainPolicy:
     """Load a checkpoint written by :func:`save`; raises :class:`CheckpointError` on any problem."""
     meta, tensors = load_meta(path)
+    kind = meta.get("kind", "layer")
+    if kind not in ("layer", "plain"):
+        raise CheckpointError(f"{path}: unknown policy kind {kind!r} (known: layer, plain)")
     try:
-        grid = Grid.from_dict(meta["grid"])
+        grid = (
+            ObservationBox.from_dict(meta["observation"])
+            if kind == "plain"
+            else Grid.from_dict(meta["grid"])
+        )
         action = ActionSpec.from_dict(meta["action"])
         arch = meta["arch"]
         extra_specs = _check_extras(meta.get("extras", {}), path)
@@ -223,7 +256,8 @@ def load(path: str | os.PathLike) -> AbstractPolicy:
         )
         for name, spec in extra_specs.items()
     }
-    policy = AbstractPolicy(
+    build = PlainPolicy if kind == "plain" else AbstractPolicy
+    policy = build(
         grid,
         net,
         action,

@@ -9,7 +9,15 @@ Action semantics:
 
 * discrete: ``action = argmax_j output_j``; ties go to the lowest index (``torch.argmax``).
 * continuous: ``action = low + (tanh(output) + 1) / 2 * (high - low)``, one value per action
-  dimension. Two actions count as the same when ``||a' - a||_inf <= tau``.
+  dimension (``squash="tanh"``), or ``clip(output, low, high)`` (``squash="clip"``: the
+  deterministic action of stable-baselines3's PPO without ``squash_output``, imported as a plain
+  policy). Two actions count as the same when ``||a' - a||_inf <= tau``.
+
+:class:`PlainPolicy` is a network with no abstraction layer (an SB3 or CleanRL policy as
+trained); it reads raw observations and has an
+:class:`~sarob_audit.core.observation.ObservationBox` instead of a grid. Both kinds expose
+``observation`` (the grid itself for a layer policy) and ``kind`` (``"layer"`` or ``"plain"``);
+code that needs cells calls :func:`require_grid`.
 
 >>> from sarob_audit.core.grid import Grid
 >>> pol = AbstractPolicy.mlp(Grid([0, 0], [1, 1], 0.25), hidden=(8,), n_actions=3, seed=0)
@@ -31,7 +39,11 @@ from torch import nn
 
 from sarob_audit.core.grid import Grid
 from sarob_audit.core.layer import AbstractionLayer
-from sarob_audit.errors import CheckpointError, ConfigError
+from sarob_audit.core.observation import ObservationBox
+from sarob_audit.errors import CheckpointError, ConfigError, NeedsGridError
+
+#: How a continuous action is made from the network output.
+SQUASHES = ("tanh", "clip")
 
 
 class ActionKind(str, Enum):
@@ -57,13 +69,16 @@ class ActionSpec:
     """Continuous only: actions within this l_inf distance are the same action."""
     labels: tuple[str, ...] | None = None
     """Optional names of the discrete actions, for reports."""
+    squash: str = "tanh"
+    """Continuous only: ``"tanh"`` (``low + (tanh(out) + 1) / 2 (high - low)``) or ``"clip"``
+    (``clip(out, low, high)``)."""
 
     @classmethod
     def discrete(cls, n: int, labels=None) -> ActionSpec:
         return cls(ActionKind.DISCRETE, int(n), labels=tuple(labels) if labels else None)
 
     @classmethod
-    def continuous(cls, low, high, tau: float = 0.0) -> ActionSpec:
+    def continuous(cls, low, high, tau: float = 0.0, squash: str = "tanh") -> ActionSpec:
         lo = tuple(float(v) for v in np.atleast_1d(low))
         hi = tuple(float(v) for v in np.atleast_1d(high))
         if len(lo) != len(hi) or not all(a < b for a, b in zip(lo, hi)):
@@ -72,7 +87,9 @@ class ActionSpec:
             )
         if not tau >= 0:
             raise ConfigError(f"tau must be >= 0, got {tau}")
-        return cls(ActionKind.CONTINUOUS, len(lo), lo, hi, float(tau))
+        if squash not in SQUASHES:
+            raise ConfigError(f"unknown action squash {squash!r}: use one of {SQUASHES}")
+        return cls(ActionKind.CONTINUOUS, len(lo), lo, hi, float(tau), squash=squash)
 
     @property
     def is_discrete(self) -> bool:
@@ -81,7 +98,7 @@ class ActionSpec:
     def with_tau(self, tau: float) -> ActionSpec:
         if self.is_discrete:
             return self
-        return ActionSpec.continuous(self.low, self.high, tau)
+        return ActionSpec.continuous(self.low, self.high, tau, self.squash)
 
     def to_actions(self, outputs: torch.Tensor) -> torch.Tensor:
         """Map network outputs ``(B, m)`` to actions: ``(B,)`` int64 or ``(B, m)`` float."""
@@ -89,6 +106,8 @@ class ActionSpec:
             return outputs.argmax(dim=1)
         lo = torch.as_tensor(self.low, dtype=outputs.dtype)
         hi = torch.as_tensor(self.high, dtype=outputs.dtype)
+        if self.squash == "clip":
+            return torch.minimum(torch.maximum(outputs, lo), hi)
         return lo + (torch.tanh(outputs) + 1) / 2 * (hi - lo)
 
     def differs(self, actions: np.ndarray, reference: np.ndarray) -> np.ndarray:
@@ -106,13 +125,16 @@ class ActionSpec:
         if self.is_discrete:
             names = f" ({', '.join(self.labels)})" if self.labels else ""
             return f"discrete, {self.size} actions{names}, argmax (ties to the lowest index)"
+        how = "clipped to the bounds" if self.squash == "clip" else "tanh-squashed"
         return (
             f"continuous, {self.size}-D in [{list(self.low)}, {list(self.high)}], "
-            f"tanh-squashed; same action within tau={self.tau:g} (l_inf)"
+            f"{how}; same action within tau={self.tau:g} (l_inf)"
         )
 
     def to_dict(self) -> dict:
+        extra = {"squash": self.squash} if self.squash != "tanh" else {}
         return {
+            **extra,
             "kind": self.kind.value,
             "size": self.size,
             "low": list(self.low) if self.low else None,
@@ -127,22 +149,49 @@ class ActionSpec:
             kind = ActionKind(data["kind"])
             if kind is ActionKind.DISCRETE:
                 return cls.discrete(data["size"], data.get("labels"))
-            return cls.continuous(data["low"], data["high"], data.get("tau", 0.0))
-        except (KeyError, ValueError, TypeError) as exc:
+            return cls.continuous(
+                data["low"], data["high"], data.get("tau", 0.0), data.get("squash", "tanh")
+            )
+        except (KeyError, ValueError, TypeError, ConfigError) as exc:
             raise CheckpointError(f"invalid action description {data!r}: {exc}") from None
 
 
 @runtime_checkable
 class Policy(Protocol):
-    """What attacks, certificates and reports need from a policy."""
+    """What attacks, certificates and reports need from a policy.
 
-    grid: Grid
+    ``observation`` is the grid of a layer policy or the observation box of a plain one; a
+    layer policy also has ``grid`` (see :func:`require_grid`).
+    """
+
+    observation: Grid | ObservationBox
     action: ActionSpec
 
     def act(self, states) -> np.ndarray:
-        """Actions of ``(B, *grid.obs_shape)`` states (``(B, n)`` for vectors): ``(B,)`` ints
-        or ``(B, m)`` floats."""
+        """Actions of ``(B, *observation.obs_shape)`` states (``(B, n)`` for vectors): ``(B,)``
+        ints or ``(B, m)`` floats."""
         ...
+
+
+def is_plain(policy) -> bool:
+    """Whether ``policy`` has no abstraction layer (no grid, no cells)."""
+    return getattr(policy, "kind", "layer") == "plain"
+
+
+def require_grid(policy, what: str) -> Grid:
+    """The policy's grid, or a one-line :class:`NeedsGridError` saying that ``what`` needs one.
+
+    >>> require_grid(PlainPolicy.mlp(ObservationBox.vector(2), (4,), 2, seed=0), "--granularity")
+    Traceback (most recent call last):
+    ...
+    sarob_audit.errors.NeedsGridError: --granularity needs a policy with an abstraction layer (a grid); this is a plain policy (no layer): its certificates are certified intervals from bounds and attacks
+    """
+    if is_plain(policy):
+        raise NeedsGridError(
+            f"{what} needs a policy with an abstraction layer (a grid); this is a plain policy "
+            "(no layer): its certificates are certified intervals from bounds and attacks"
+        )
+    return policy.grid
 
 
 class Activation(str, Enum):
@@ -250,6 +299,14 @@ class AbstractPolicy(nn.Module):
         for name, extra in self.extras.items():
             self.add_module(f"extra_{name}", extra.module)
 
+    #: The checkpoint kind: a network behind the abstraction layer.
+    kind = "layer"
+
+    @property
+    def observation(self) -> Grid:
+        """The observations' shape and bounds: for a layer policy, its grid."""
+        return self.grid
+
     # ------------------------------------------------------------ builders
     @classmethod
     def mlp(
@@ -323,3 +380,86 @@ class AbstractPolicy(nn.Module):
         s = self.grid.check_states(states)
         idx = torch.as_tensor(self.grid.cell_index(s))
         return self.cell_outputs(idx).numpy()
+
+
+class PlainPolicy(nn.Module):
+    """A network that reads raw observations (no abstraction layer) + action semantics.
+
+    It has the :class:`Policy` surface (``observation``, ``action``, ``act``) and, like
+    :class:`AbstractPolicy`, ``forward(states, straight_through=False)`` for gradient attacks;
+    ``straight_through`` changes nothing (there is no floor to see through). The network runs in
+    float32 on ``float32(state)``.
+
+    >>> pol = PlainPolicy.mlp(ObservationBox.vector(2), hidden=(8,), n_actions=3, seed=0)
+    >>> pol.act([[0.1, 0.9], [0.6, 0.2]]).shape, pol.kind
+    ((2,), 'plain')
+    """
+
+    #: The checkpoint kind: a network on raw observations.
+    kind = "plain"
+
+    def __init__(
+        self,
+        observation: ObservationBox,
+        net: nn.Module,
+        action: ActionSpec,
+        *,
+        arch: dict | None = None,
+        env_id: str | None = None,
+        info: dict[str, Any] | None = None,
+        extras: dict[str, Extra] | None = None,
+    ) -> None:
+        super().__init__()
+        self.observation = observation
+        self.net = net
+        self.action = action
+        self.arch = arch
+        self.env_id = env_id
+        self.info: dict[str, Any] = dict(info or {})
+        self.extras: dict[str, Extra] = dict(extras or {})
+        self.source = None
+        for name, extra in self.extras.items():
+            self.add_module(f"extra_{name}", extra.module)
+
+    @classmethod
+    def mlp(
+        cls,
+        observation: ObservationBox,
+        hidden=(64, 64),
+        n_actions: int | None = None,
+        activation: str = "relu",
+        *,
+        action: ActionSpec | None = None,
+        env_id: str | None = None,
+        seed: int | None = None,
+    ) -> PlainPolicy:
+        """A fresh MLP on raw observations; give ``n_actions`` (discrete) or ``action``."""
+        if action is None:
+            if n_actions is None:
+                raise ConfigError("give n_actions (discrete) or an ActionSpec")
+            action = ActionSpec.discrete(n_actions)
+        arch = mlp_arch([observation.n, *hidden, action.size], activation)
+        with torch.random.fork_rng(devices=[]):
+            if seed is not None:
+                torch.manual_seed(seed)
+            net = build_network(arch)
+        return cls(observation, net, action, arch=arch, env_id=env_id)
+
+    def clone(self) -> PlainPolicy:
+        return copy.deepcopy(self)
+
+    def forward(self, states: torch.Tensor, straight_through: bool = False) -> torch.Tensor:
+        """Network outputs ``(B, m)`` of states ``(B, n)`` (run in float32)."""
+        return self.net(states.to(torch.float32))
+
+    @torch.inference_mode()
+    def act(self, states) -> np.ndarray:
+        """Actions of ``(B, n)`` states: ``(B,)`` int64 or ``(B, m)`` float32."""
+        s = self.observation.check_states(states)
+        return self.action.to_actions(self.net(torch.as_tensor(s, dtype=torch.float32))).numpy()
+
+    @torch.inference_mode()
+    def q_values(self, states) -> np.ndarray:
+        """Raw network outputs ``(B, m)`` (Q values for a DQN)."""
+        s = self.observation.check_states(states)
+        return self.net(torch.as_tensor(s, dtype=torch.float32)).numpy()

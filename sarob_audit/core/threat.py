@@ -166,13 +166,19 @@ class ThreatModel:
             raise ConfigError(f"tau must be a finite number >= 0, got {tau}")
         choice = Weights.parse(weights)
         w = choice.resolve(grid.low_array, grid.high_array)
+        if not np.isfinite(w).all():
+            dims = [int(i) for i in np.flatnonzero(~np.isfinite(w))]
+            raise ConfigError(
+                f"--weights range needs finite observation bounds, but dimensions {dims} are "
+                "unbounded: give the weights as numbers (--weights 1,2,...) or use unit weights"
+            )
         return cls(Norm.parse(norm), tuple(float(v) for v in w), choice.kind, float(tau))
 
     @classmethod
     def for_policy(
         cls, policy, norm=Norm.INF, weights=None, tau: float | None = None
     ) -> ThreatModel:
-        """:meth:`build` against ``policy.grid``, with ``tau`` read as a command line reads it.
+        """:meth:`build` against ``policy.observation`` (the grid of a layer policy), with ``tau`` read as a command line reads it.
 
         Discrete actions always get ``tau = 0``; continuous actions get ``tau``, or the policy's
         own tolerance when ``tau`` is ``None``.
@@ -182,7 +188,7 @@ class ThreatModel:
             t = 0.0
         else:
             t = spec.tau if tau is None else float(tau)
-        return cls.build(policy.grid, norm, weights, t)
+        return cls.build(policy.observation, norm, weights, t)
 
     @property
     def w(self) -> np.ndarray:
