@@ -89,7 +89,8 @@ def import_model(
         ..., "--out", "-o", help="Where to write the sarob-audit checkpoint (.pt)."
     ),
 ) -> None:
-    """Import a model trained on AbstractionWrapper observations (never unpickles anything)."""
+    """Import a model trained on AbstractionWrapper observations, or on raw observations as a
+    plain policy (no abstraction layer); never unpickles anything."""
     from sarob_audit.core.checkpoint import save
     from sarob_audit.integrations.sb3 import import_sb3
     from sarob_audit.integrations.state_dict import import_state_dict
@@ -99,12 +100,19 @@ def import_model(
     if granularity is not None and cells is not None:
         raise UsageError("give --granularity or --cells, not both")
     gran = _floats(granularity, "--granularity")
-    grid = resolve_grid(
-        env,
-        gran[0] if gran is not None and len(gran) == 1 else gran,
-        _floats(low, "--low"),
-        _floats(high, "--high"),
-        cells=_counts(cells),
+    grid_given = any(v is not None for v in (granularity, cells, low, high))
+    # no grid options: the import picks the env's default grid for a model of abstract
+    # observations, and none for one of raw observations (a plain policy)
+    grid = (
+        resolve_grid(
+            env,
+            gran[0] if gran is not None and len(gran) == 1 else gran,
+            _floats(low, "--low"),
+            _floats(high, "--high"),
+            cells=_counts(cells),
+        )
+        if grid_given
+        else None
     )
     extra = {"--prefix": prefix, "--hidden": hidden, "--activation": activation}
     given = [flag for flag, value in extra.items() if value is not None]
@@ -137,7 +145,7 @@ def _layer_order(stem: str) -> tuple[int, str]:
 def _print_summary(policy, model: Path, out_path: Path) -> None:
     from sarob_audit.core.checkpoint import policy_sha256
 
-    info, arch, grid = policy.info, policy.arch, policy.grid
+    info, arch, grid = policy.info, policy.arch, policy.observation
     if info["imported_from"] == "stable-baselines3":
         source = f"{info['algorithm']} (stable-baselines3 {info['sb3_version']}) from {model}"
         rule = ("sb3 rule", info["action_rule"])
@@ -153,7 +161,9 @@ def _print_summary(policy, model: Path, out_path: Path) -> None:
         ("network", f"mlp {arch['sizes']}, {arch['activation']}: {info['activation_source']}"),
         ("actions", policy.action.describe()),
         rule,
-        ("grid", f"{grid.describe()}, granularity {list(grid.granularity)}"),
+        ("layer", f"none (a plain policy): {grid.describe()}")
+        if policy.kind == "plain"
+        else ("grid", f"{grid.describe()}, granularity {list(grid.granularity)}"),
         ("wrote", f"{out_path} (tensors sha256 {policy_sha256(policy)})"),
     )
     for label, text in rows:

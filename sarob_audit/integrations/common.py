@@ -16,9 +16,11 @@ import warnings
 from pathlib import Path
 
 import gymnasium
+import numpy as np
 import torch
 
 from sarob_audit.core.grid import Grid
+from sarob_audit.core.observation import ObservationBox
 from sarob_audit.core.policy import ActionSpec
 from sarob_audit.errors import CheckpointError, ConfigError
 
@@ -122,6 +124,45 @@ def sequential_state(layers: Layers) -> dict[str, torch.Tensor]:
     return state
 
 
+#: Observation bounds at or beyond this magnitude count as unbounded (gymnasium writes
+#: ``finfo(float32).max`` for "no bound", as CartPole's velocities do).
+UNBOUNDED = 1e30
+
+
+def raw_spaces(env_id: str) -> tuple[gymnasium.spaces.Box, gymnasium.Space]:
+    """The observation and action space of ``env_id``; the observations must be a 1-D Box."""
+    from sarob_audit.envs.defaults import make_env
+
+    env = make_env(env_id)
+    try:
+        obs_space, action_space = env.observation_space, env.action_space
+    finally:
+        env.close()
+    if not isinstance(obs_space, gymnasium.spaces.Box) or len(obs_space.shape) != 1:
+        raise ConfigError(f"{env_id} observes {obs_space}: only 1-D Box observations are supported")
+    return obs_space, action_space
+
+
+def observation_box(obs_space: gymnasium.spaces.Box) -> ObservationBox:
+    """The :class:`ObservationBox` of a 1-D Box space (``None`` where it sets no bound)."""
+    low = [None if abs(v) >= UNBOUNDED else float(v) for v in np.asarray(obs_space.low, float)]
+    high = [None if abs(v) >= UNBOUNDED else float(v) for v in np.asarray(obs_space.high, float)]
+    return ObservationBox.vector(obs_space.shape[0], low, high)
+
+
+def input_kind(width: int, n: int, grid, source: str) -> str:
+    """``"plain"`` for a network on the ``n`` raw observation values, ``"layer"`` for one on the
+    abstraction layer's ``2n``; refuses a grid given for a raw-observation network."""
+    if width == n:
+        if grid is not None:
+            raise ConfigError(
+                f"{source} reads the {n} raw observation values, so it is imported as a plain "
+                "policy (no abstraction layer): drop --granularity, --cells, --low and --high"
+            )
+        return "plain"
+    return "layer"
+
+
 def env_spaces(env_id: str, grid: Grid) -> tuple[gymnasium.spaces.Box, gymnasium.Space]:
     """The observation and action space of ``env_id``, its observations checked against ``grid``.
 
@@ -156,7 +197,7 @@ def check_input_width(width: int, grid: Grid, source: str) -> None:
     n = grid.n
     if width != 2 * n:
         hint = (
-            ": it was trained on raw observations, train it on AbstractionWrapper observations"
+            ": it was trained on raw observations, import it without a grid (a plain policy)"
             if width == n
             else ""
         )

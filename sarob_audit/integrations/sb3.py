@@ -25,8 +25,16 @@ PPO, Box, gSDE with    ``mlp_extractor.policy_net.*, action_net``   ``low + (tan
 =====================  ===========================================  ==========================
 
 PPO on a Box action space *without* ``squash_output`` acts with its Gaussian mean clipped to
-the action bounds; sarob-audit's continuous actions are tanh-squashed, which cannot represent a
-clip exactly, so such a model is refused rather than imported approximately. Architectures are
+the action bounds; an abstraction-layer policy's continuous actions are tanh-squashed, which
+cannot represent a clip exactly, so such a model on abstract observations is refused rather than
+imported approximately.
+
+A model trained on the **raw** observations (its network reads the ``n`` observation values, not
+the layer's ``2n``) becomes a :class:`~sarob_audit.core.policy.PlainPolicy` (no abstraction
+layer, no grid) with the same action rules, plus the clipped mean: PPO on a Box without
+``squash_output`` acts with ``clip(mean, low, high)`` (``ActionSpec.squash == "clip"``), as
+``model.predict(obs, deterministic=True)`` does. Its observation box is the environment's
+(unbounded where it sets none). Architectures are
 read from the tensor shapes (and checked against a readable ``net_arch``); the activation comes
 from sb3's readable copy of ``policy_kwargs["activation_fn"]`` or, when none is recorded, from
 the algorithm's default (ReLU for DQN, Tanh for PPO), and the provenance says which.
@@ -49,14 +57,24 @@ import numpy as np
 import torch
 
 from sarob_audit.core.grid import Grid
-from sarob_audit.core.policy import AbstractPolicy, ActionSpec, Activation, build_network, mlp_arch
+from sarob_audit.core.policy import (
+    AbstractPolicy,
+    ActionSpec,
+    Activation,
+    PlainPolicy,
+    build_network,
+    mlp_arch,
+)
 from sarob_audit.errors import CheckpointError, ConfigError
 from sarob_audit.integrations.common import (
     check_input_width,
     check_widths,
     discrete_action_spec,
     env_spaces,
+    input_kind,
     linear_chain,
+    observation_box,
+    raw_spaces,
     read_tensor_file,
     sequential_state,
 )
@@ -267,9 +285,11 @@ class Sb3Network:
     layers: tuple[tuple[torch.Tensor, torch.Tensor], ...]
     """``(weight, bias)`` of each linear layer, first to last."""
     continuous: bool
-    """Whether the output is a tanh-squashed continuous action (PPO with ``squash_output``)."""
+    """Whether the output is a continuous action (PPO on a Box)."""
     action_rule: str
     """How an output becomes the action, in words."""
+    squashed: bool = True
+    """Continuous: tanh-squashed (gSDE with ``squash_output``) rather than clipped."""
 
     def state_dict(self) -> dict[str, torch.Tensor]:
         """The layers as the state dict of :func:`build_network` of :attr:`arch`."""
@@ -336,8 +356,13 @@ def _setting(archive: Sb3Archive, kwargs: dict, key: str):
     return value if isinstance(value, bool) else None
 
 
-def extract_network(archive: Sb3Archive, action_space: gymnasium.Space) -> Sb3Network:
+def extract_network(
+    archive: Sb3Archive, action_space: gymnasium.Space, *, allow_clip: bool = False
+) -> Sb3Network:
     """The deterministic policy network of a DQN or PPO archive acting in ``action_space``.
+
+    ``allow_clip`` accepts a continuous PPO without ``squash_output`` (its action is the clipped
+    mean), which only a plain policy can represent.
 
     Raises:
         ConfigError: For an unsupported algorithm, policy, action space or activation.
@@ -356,26 +381,37 @@ def extract_network(archive: Sb3Archive, action_space: gymnasium.Space) -> Sb3Ne
         layers = linear_chain(t, "mlp_extractor.policy_net.", path)
         layers.append(_single_linear(t, "action_net.", path))
         continuous = isinstance(action_space, gymnasium.spaces.Box)
-        if continuous:
-            _check_squashed(archive, path)
+        if continuous and _is_squashed(archive):
             rule = "low + (tanh(mean) + 1) / 2 * (high - low) (gSDE with squash_output)"
+        elif continuous:
+            if not allow_clip:
+                _check_squashed(archive, path)
+            rule = "clip(mean, low, high) (sb3's deterministic action without squash_output)"
         else:
             rule = "argmax of the action logits (sb3: argmax of their softmax)"
     sizes = check_widths(layers, path)
     _check_kwargs(archive, algorithm, sizes[1:-1])
     _check_outputs(algorithm, sizes[-1], action_space, continuous, "log_std" in t, path)
     activation, source = _activation(archive, algorithm)
-    return Sb3Network(algorithm, tuple(sizes), activation, source, tuple(layers), continuous, rule)
+    squashed = not continuous or _is_squashed(archive)
+    return Sb3Network(
+        algorithm, tuple(sizes), activation, source, tuple(layers), continuous, rule, squashed
+    )
+
+
+def _is_squashed(archive: Sb3Archive) -> bool:
+    kwargs, _ = _policy_kwargs(archive)
+    return bool(_setting(archive, kwargs, "use_sde") and _setting(archive, kwargs, "squash_output"))
 
 
 def _check_squashed(archive: Sb3Archive, path: Path) -> None:
-    kwargs, _ = _policy_kwargs(archive)
-    if _setting(archive, kwargs, "use_sde") and _setting(archive, kwargs, "squash_output"):
+    if _is_squashed(archive):
         return
     raise ConfigError(
         f"{path.name}: PPO on a continuous action space acts with its Gaussian mean clipped to "
-        "the action bounds, which sarob-audit's tanh-squashed actions cannot represent exactly: "
-        "train with use_sde=True and policy_kwargs=dict(squash_output=True) (imported exactly)"
+        "the action bounds, which an abstraction-layer policy's tanh-squashed actions cannot "
+        "represent exactly: train with use_sde=True and policy_kwargs=dict(squash_output=True) "
+        "(imported exactly), or on raw observations (imported as a plain policy)"
     )
 
 
@@ -449,13 +485,14 @@ def import_sb3(
     grid: Grid | None = None,
     *,
     command: str | None = None,
-) -> AbstractPolicy:
-    """Turn a stable-baselines3 DQN or PPO model zip into an :class:`AbstractPolicy`.
+) -> AbstractPolicy | PlainPolicy:
+    """Turn a stable-baselines3 DQN or PPO model zip into a sarob-audit policy.
 
     Args:
-        path: The ``.zip`` written by ``model.save``; the model must have been trained on
-            :class:`~sarob_audit.integrations.wrapper.AbstractionWrapper` observations of
-            ``grid`` with the default ``MlpPolicy``.
+        path: The ``.zip`` written by ``model.save``, of a default ``MlpPolicy``. A model
+            trained on :class:`~sarob_audit.integrations.wrapper.AbstractionWrapper`
+            observations of ``grid`` becomes an :class:`AbstractPolicy`; one trained on the raw
+            observations becomes a :class:`PlainPolicy` (give no ``grid`` then).
         env_id: The gymnasium id it was trained on (gives the action space and default grid).
         grid: The abstraction grid of training; default ``default_grid(env_id)``.
         command: The command line to record in the provenance.
@@ -465,9 +502,14 @@ def import_sb3(
         ConfigError: If the model is not an importable DQN/PPO MLP for this env and grid.
     """
     archive = read_archive(path)
+    obs_space, action_space = raw_spaces(env_id)
+    network = extract_network(archive, action_space, allow_clip=True)
+    if input_kind(network.sizes[0], obs_space.shape[0], grid, archive.path.name) == "plain":
+        return _import_plain(archive, env_id, obs_space, action_space, network, command)
+    if not network.squashed:
+        _check_squashed(archive, archive.path)
     grid = grid if grid is not None else resolve_grid(env_id)
     _, action_space = env_spaces(env_id, grid)
-    network = extract_network(archive, action_space)
     bounds_check = _check_observations(archive, grid, network.sizes[0])
     # float32 whatever torch's default dtype: the abstraction layer emits float32 features.
     net = build_network(network.arch).to(torch.float32)
@@ -484,9 +526,35 @@ def import_sb3(
     return policy.eval()
 
 
+def _import_plain(archive, env_id, obs_space, action_space, network, command) -> PlainPolicy:
+    """A model of raw observations as a plain policy (no abstraction layer)."""
+    kind = archive.type_name("observation_space")
+    if kind is not None and kind != "Box":
+        raise ConfigError(
+            f"{archive.path.name} was trained on a {kind} observation space, not a Box"
+        )
+    net = build_network(network.arch).to(torch.float32)
+    net.load_state_dict(network.state_dict(), strict=True)
+    bounds = "the environment's observation space (unbounded where it sets none); used only by --weights range"
+    info = {
+        **_provenance(archive, network, bounds, command),
+        "observations": "raw (no abstraction layer)",
+    }
+    policy = PlainPolicy(
+        observation_box(obs_space),
+        net.eval(),
+        _action_spec(env_id, action_space, network),
+        arch=network.arch,
+        env_id=env_id,
+        info=info,
+    )
+    return policy.eval()
+
+
 def _action_spec(env_id: str, action_space, network: Sb3Network) -> ActionSpec:
     if network.continuous:
-        return ActionSpec.continuous(action_space.low, action_space.high)
+        squash = "tanh" if network.squashed else "clip"
+        return ActionSpec.continuous(action_space.low, action_space.high, squash=squash)
     return discrete_action_spec(env_id, int(action_space.n))
 
 

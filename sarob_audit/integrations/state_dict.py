@@ -1,5 +1,9 @@
 """Import a torch ``state_dict`` of an MLP trained on abstract observations (CleanRL and others).
 
+An MLP that reads the ``n`` raw observation values (not the layer's ``2n``) and is imported
+without a grid becomes a :class:`~sarob_audit.core.policy.PlainPolicy` (no abstraction layer)
+whose observation box is the environment's.
+
 A state dict records tensors, not the architecture, so the import reads the layer widths from
 the tensor shapes and takes the activation from the caller (or from the layout CleanRL's scripts
 use). The file is read with ``torch.load(weights_only=True)``.
@@ -41,6 +45,7 @@ from sarob_audit.core.policy import (
     AbstractPolicy,
     ActionSpec,
     Activation,
+    PlainPolicy,
     build_network,
     mlp_arch,
 )
@@ -50,8 +55,11 @@ from sarob_audit.integrations.common import (
     check_widths,
     discrete_action_spec,
     env_spaces,
+    input_kind,
     is_state_dict,
     linear_chain,
+    observation_box,
+    raw_spaces,
     read_weights_only,
     sequential_state,
 )
@@ -222,8 +230,9 @@ def import_state_dict(
     hidden: list[int] | None = None,
     activation: str | Activation | None = None,
     command: str | None = None,
-) -> AbstractPolicy:
-    """Turn a torch ``state_dict`` of an MLP (or CleanRL's DDPG/TD3 actor) into a policy.
+) -> AbstractPolicy | PlainPolicy:
+    """Turn a torch ``state_dict`` of an MLP (or CleanRL's DDPG/TD3 actor) into a policy (a
+    :class:`PlainPolicy` when it reads raw observations and no ``grid`` is given).
 
     Args:
         path: The ``torch.save`` file of the state dict (for CleanRL, ``*.cleanrl_model``).
@@ -245,12 +254,16 @@ def import_state_dict(
         raise CheckpointError(f"state dict not found: {path}")
     raw = path.read_bytes()
     tensors, picked = _read_state(raw, path)
-    grid = grid if grid is not None else resolve_grid(env_id)
-    _, action_space = env_spaces(env_id, grid)
+    obs_space, action_space = raw_spaces(env_id)
     actor = prefix is None and "fc_mu.weight" in tensors
     network = find_actor(tensors, path) if actor else find_network(tensors, path, prefix)
+    plain = input_kind(network.sizes[0], obs_space.shape[0], grid, path.name) == "plain"
+    if not plain:
+        grid = grid if grid is not None else resolve_grid(env_id)
+        _, action_space = env_spaces(env_id, grid)
     action = _action_spec(env_id, action_space, network, tensors, path)
-    check_input_width(network.sizes[0], grid, path.name)
+    if not plain:
+        check_input_width(network.sizes[0], grid, path.name)
     if hidden is not None and list(hidden) != list(network.sizes[1:-1]):
         raise ConfigError(
             f"{path.name}: --hidden is {list(hidden)} but the tensors have hidden widths "
@@ -280,8 +293,15 @@ def import_state_dict(
         ),
         "observation_bounds": "not checked (a state dict records no observation space)",
     }
-    policy = AbstractPolicy(
-        grid,
+    if plain:
+        info["observations"] = "raw (no abstraction layer)"
+        info["observation_bounds"] = (
+            "the environment's observation space (unbounded where it sets none); used only by "
+            "--weights range"
+        )
+    build = PlainPolicy if plain else AbstractPolicy
+    policy = build(
+        observation_box(obs_space) if plain else grid,
         net.eval(),
         action,
         arch=arch,
