@@ -19,7 +19,7 @@ from sarob_audit.attacks.ball import Ball
 from sarob_audit.certify.certificate import Strategy, certify
 from sarob_audit.certify.strategy import CertifyOptions
 from sarob_audit.certify.sweep import ActionTable
-from sarob_audit.core.policy import AbstractPolicy
+from sarob_audit.core.policy import AbstractPolicy, is_plain
 from sarob_audit.core.threat import ThreatModel
 
 #: Violations kept in full per attack (all are counted).
@@ -79,7 +79,10 @@ class ConsistencyResult:
 
 
 def certificate_radii(policy: AbstractPolicy, threat: ThreatModel, table: ActionTable | None):
-    """``states (B, n) -> radius (B,)``: exact certificates with the run's threat model."""
+    """``states (B, n) -> radius (B,)``: exact certificates with the run's threat model (for a
+    plain policy the sound lower bounds of its certified intervals)."""
+    if is_plain(policy):
+        return PlainRadii(policy, threat)
     strategy = Strategy.GLOBAL if table is not None else Strategy.LOCAL
 
     def radii(states: np.ndarray) -> np.ndarray:
@@ -87,6 +90,29 @@ def certificate_radii(policy: AbstractPolicy, threat: ThreatModel, table: Action
         return certs.radius
 
     return radii
+
+
+@dataclass(frozen=True)
+class PlainRadii:
+    """Lower bounds of a plain policy's certified intervals, for the consistency check.
+
+    ``within(states, sizes)`` answers the check's question directly and cheaply: it bounds the
+    network on the ball of radius ``size`` around each state (the perturbation that changed the
+    action lies in it); a proof there would be a bug, and is returned as a radius just above
+    ``size``. Otherwise it returns the largest radius in ``[0, size]`` the bisection proves.
+    """
+
+    policy: object
+    threat: ThreatModel
+
+    def __call__(self, states: np.ndarray) -> np.ndarray:
+        certs = certify(self.policy, states, self.threat, CertifyOptions(Strategy.PLAIN))
+        return certs.radius
+
+    def within(self, states: np.ndarray, sizes: np.ndarray) -> np.ndarray:
+        from sarob_audit.certify.plain_certifier import PlainCertifier
+
+        return PlainCertifier(self.policy, self.threat).lower_within(states, sizes)
 
 
 @dataclass
@@ -111,7 +137,10 @@ class ConsistencyCheck:
         if not len(changed):
             return
         size = Ball(self.threat.norm, self.threat.w).size(perturbed[changed] - states[changed])
-        radius = self.radii(states[changed])
+        within = getattr(self.radii, "within", None)
+        radius = (
+            within(states[changed], size) if within is not None else self.radii(states[changed])
+        )
         self.checked += len(changed)
         self.min_margin = min(self.min_margin, float(np.min(size - radius)))
         bad = np.flatnonzero(size < radius)

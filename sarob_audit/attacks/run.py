@@ -32,7 +32,7 @@ from sarob_audit.certify.certificate import action_table
 from sarob_audit.certify.strategy import CertifyOptions
 from sarob_audit.certify.sweep import ActionTable
 from sarob_audit.core.card import model_card
-from sarob_audit.core.policy import AbstractPolicy
+from sarob_audit.core.policy import AbstractPolicy, is_plain
 from sarob_audit.core.threat import ThreatModel
 from sarob_audit.errors import ConfigError, ConsistencyError
 from sarob_audit.progress import Progress, null_progress
@@ -151,7 +151,7 @@ def _run(
                     spec,
                     stats,
                     check.result(),
-                    bool(attack.gradient and _bpda(spec)),
+                    bool(attack.gradient and _bpda(spec) and not is_plain(policy)),
                     rng_seed,
                 )
             )
@@ -177,13 +177,19 @@ def _run(
             *_capped_notes((clean, *results, *baselines)),
             *_exactness_notes(results),
         ),
-        certificate_strategy="global" if table is not None else "local",
+        certificate_strategy=_strategy_name(policy, table),
         artifacts=dict(ctx.artifacts),
         timing=timing,
     )
     if strict and not report.consistent:
         raise ConsistencyError(consistency_message(report))
     return report
+
+
+def _strategy_name(policy, table) -> str:
+    if is_plain(policy):
+        return "plain"
+    return "global" if table is not None else "local"
 
 
 def _bpda(spec: AttackSpec) -> bool:

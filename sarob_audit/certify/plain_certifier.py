@@ -50,6 +50,8 @@ TIGHT_RTOL = 1e-3
 DEFAULT_MAX_BOXES = 128
 #: Bisection steps over the radius, at most.
 RADIUS_STEPS = 40
+#: Bisection steps of the attack consistency check's lower bounds (:meth:`lower_within`).
+CHECK_STEPS = 4
 #: Largest radius tried when no adversarial example bounds it from above.
 MAX_RADIUS = 1e6
 
@@ -211,9 +213,25 @@ class PlainCertifier:
             upper=upper,
         )
 
+    def lower_within(self, states: np.ndarray, sizes: np.ndarray) -> np.ndarray:
+        """``(B,)`` per state: just above ``size`` if the ball of radius ``size`` is proved
+        (which, when a point at that distance changes the action, is a bug), else the largest
+        radius that a short bisection (:data:`CHECK_STEPS` steps) proves in ``[0, size]``.
+        Cheaper than :meth:`certify` (no attack)."""
+        with _few_threads(self.policy.net):
+            s = np.asarray(states, dtype=np.float64)
+            sizes = np.asarray(sizes, dtype=np.float64)
+            actions = self.policy.act(s)
+            priority = self._priority(s, actions) + 1e-12
+            ok, _ = self.prover.proves_split(ball_box(s, sizes, self.threat.w), actions, priority)
+            lower, _ = self.lower_bounds(s[~ok], actions[~ok], sizes[~ok], CHECK_STEPS)
+            out = np.nextafter(sizes, np.inf)
+            out[~ok] = lower
+            return out
+
     # ---------------------------------------------------------------------- the lower bound
     def lower_bounds(
-        self, states: np.ndarray, actions: np.ndarray, upper: np.ndarray
+        self, states: np.ndarray, actions: np.ndarray, upper: np.ndarray, steps: int = RADIUS_STEPS
     ) -> tuple[np.ndarray, np.ndarray]:
         """``(B,)`` the largest radius proved by bisection in ``[0, upper]`` (growing the
         bracket by doubling where ``upper`` is ``inf``), and ``(B,)`` boxes bounded."""
@@ -241,7 +259,7 @@ class PlainCertifier:
             more = ok & (r * 4 <= MAX_RADIUS)
             grow, r = grow[more], r[more] * 4
         active = ok0 & np.isfinite(hi)
-        for _ in range(RADIUS_STEPS):
+        for _ in range(steps):
             active &= ~is_tight(lo, hi) & (hi > lo)
             idx = np.flatnonzero(active)
             if not len(idx):

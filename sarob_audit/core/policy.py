@@ -456,10 +456,10 @@ class PlainPolicy(nn.Module):
     def act(self, states) -> np.ndarray:
         """Actions of ``(B, n)`` states: ``(B,)`` int64 or ``(B, m)`` float32."""
         s = self.observation.check_states(states)
-        return self.action.to_actions(self.net(torch.as_tensor(s, dtype=torch.float32))).numpy()
+        return self.action.to_actions(self.net(torch.tensor(s, dtype=torch.float32))).numpy()
 
     @torch.inference_mode()
     def q_values(self, states) -> np.ndarray:
         """Raw network outputs ``(B, m)`` (Q values for a DQN)."""
         s = self.observation.check_states(states)
-        return self.net(torch.as_tensor(s, dtype=torch.float32)).numpy()
+        return self.net(torch.tensor(s, dtype=torch.float32)).numpy()
