@@ -37,6 +37,7 @@ from sarob_audit.attacks.configs import CellConfig, CellObjective
 from sarob_audit.attacks.interface import AttackContext, Perturbed
 from sarob_audit.attacks.qfunction import QFunction, from_extra
 from sarob_audit.core.grid import Grid
+from sarob_audit.core.policy import require_grid
 from sarob_audit.errors import ConfigError
 
 
@@ -173,4 +174,5 @@ def resolve_objective(by: CellObjective, ctx: AttackContext) -> CellObjective:
 
 
 def build(config: CellConfig, ctx: AttackContext, label: str = "cell") -> CellAttack:
+    require_grid(ctx.policy, "--cell (the exact cell attack)")
     return CellAttack(config, ctx, label)

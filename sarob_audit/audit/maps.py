@@ -22,7 +22,7 @@ from sarob_audit.certify.certificate import certify
 from sarob_audit.certify.document import CertifiedState, CertifyRecord
 from sarob_audit.certify.maps import action_regions, certificate_map
 from sarob_audit.certify.sweep import ActionTable
-from sarob_audit.core.policy import AbstractPolicy
+from sarob_audit.core.policy import AbstractPolicy, is_plain, require_grid
 from sarob_audit.core.threat import Norm, ThreatModel
 from sarob_audit.errors import ConfigError
 
@@ -185,6 +185,16 @@ def build_maps(
     slices: int = 3,
 ) -> tuple[Maps | None, list[Note]]:
     """The maps section for certificates ``rec``, and notes about what was left out."""
+    if is_plain(policy):
+        if dims is not None:
+            require_grid(policy, "--dims (maps of grid cells)")
+        return None, [
+            Note(
+                "info",
+                "Maps were not drawn: they show grid cells, and this policy has no abstraction "
+                "layer (a plain policy).",
+            )
+        ]
     grid = policy.grid
     if grid.n >= 2 and dims is not None:
         dims = check_dims(dims, grid.n)

@@ -29,7 +29,7 @@ from sarob_audit.certify.certificate import action_table, certify
 from sarob_audit.certify.document import CertifyRecord
 from sarob_audit.certify.strategy import CertifyOptions
 from sarob_audit.certify.sweep import ActionTable
-from sarob_audit.core.policy import AbstractPolicy
+from sarob_audit.core.policy import AbstractPolicy, is_plain
 from sarob_audit.core.threat import ThreatModel
 from sarob_audit.errors import ConfigError
 from sarob_audit.progress import Progress, null_progress
@@ -148,6 +148,8 @@ def run_attack_suite(
 
 
 def _out_of_bounds_note(policy: AbstractPolicy, states: np.ndarray) -> Note | None:
+    if is_plain(policy):  # raw observations: nothing is clamped
+        return None
     low, high = policy.grid.low_array, policy.grid.high_array
     outside = np.any((states < low) | (states >= high), axis=1)
     count = int(outside.sum())

@@ -17,7 +17,7 @@ from sarob_audit.attacks.document import AttackRecord, numeric_settings
 from sarob_audit.attacks.settings import AttackSpec
 from sarob_audit.attacks.suite import load_suite
 from sarob_audit.certify.sweep import ActionTable
-from sarob_audit.core.policy import AbstractPolicy
+from sarob_audit.core.policy import AbstractPolicy, is_plain
 from sarob_audit.core.threat import ThreatModel
 from sarob_audit.progress import Progress
 
@@ -31,7 +31,7 @@ def default_specs(policy: AbstractPolicy, eps: tuple[float, ...]) -> list[Attack
     specs = parse("gaussian", f"sigma={budgets}") + parse(
         "pgd", f"eps={budgets},steps={DEFAULT_PGD_STEPS}"
     )
-    if policy.action.is_discrete:
+    if policy.action.is_discrete and not is_plain(policy):  # the cell attack needs a grid
         specs += parse("cell", f"eps={budgets}")
     return specs
 
@@ -39,8 +39,9 @@ def default_specs(policy: AbstractPolicy, eps: tuple[float, ...]) -> list[Attack
 def suite_specs(policy: AbstractPolicy, config) -> tuple[list[AttackSpec], str]:
     """The specs to run and the suite's name as the report shows it."""
     if config.suite is None:
+        cell = policy.action.is_discrete and not is_plain(policy)
         return default_specs(policy, config.eps), "default (gaussian, pgd" + (
-            ", cell)" if policy.action.is_discrete else ")"
+            ", cell)" if cell else ")"
         )
     suite = load_suite(config.suite)
     suite.check_model(policy.env_id)

@@ -272,7 +272,7 @@ class PlainCertifier:
 
     def _priority(self, states: np.ndarray, actions: np.ndarray) -> np.ndarray:
         """``(B, n)`` ``|d score / d x_i|`` at the states (the split heuristic's weights)."""
-        x = torch.as_tensor(states, dtype=torch.float32).requires_grad_(True)
+        x = torch.tensor(states, dtype=torch.float32).requires_grad_(True)
         score = self._score(self.policy(x), actions)
         (grad,) = torch.autograd.grad(score.sum(), x)
         return grad.abs().numpy().astype(np.float64) * self.threat.w[None, :]
@@ -337,7 +337,7 @@ class PlainCertifier:
 
     def _first_order(self, states: np.ndarray, actions: np.ndarray) -> np.ndarray:
         """``(B,)`` the linearised distance to the decision boundary: ``-score / ||g w||_*``."""
-        x = torch.as_tensor(states, dtype=torch.float32).requires_grad_(True)
+        x = torch.tensor(states, dtype=torch.float32).requires_grad_(True)
         score = self._score(self.policy(x), actions)
         (g,) = torch.autograd.grad(score.sum(), x)
         gw = np.abs(g.numpy().astype(np.float64)) * self.threat.w[None, :]
@@ -378,7 +378,7 @@ class PlainCertifier:
         the state and from one random start; returns the points and whether each differs
         (checked with the true forward pass)."""
         w = torch.as_tensor(self.threat.w)
-        s = torch.as_tensor(states)
+        s = torch.tensor(states)
         e = torch.as_tensor(eps)[:, None]
         found = states.copy()
         hit = np.zeros(len(states), dtype=bool)

@@ -30,7 +30,9 @@ class Strategy(str, Enum):
         try:
             return cls(str(getattr(value, "value", value)).lower())
         except ValueError:
-            raise ConfigError(f"unknown strategy {value!r}: use auto, global or local (plain for policies without a layer)") from None
+            raise ConfigError(
+                f"unknown strategy {value!r}: use auto, global or local (plain for policies without a layer)"
+            ) from None
 
 
 @dataclass(frozen=True)

@@ -19,7 +19,13 @@ from sarob_audit.attacks.document import AttackRecord, AttackRowRecord
 from sarob_audit.attacks.kinds import AttackKind
 from sarob_audit.audit.labels import action_labels, state_labels
 from sarob_audit.audit.results import AuditResult, Note
-from sarob_audit.certify.document import OUT_OF_BOUNDS, CertifyRecord
+from sarob_audit.certify.document import (
+    ACR_DEFINITION,
+    OUT_OF_BOUNDS,
+    PLAIN_INTERVAL,
+    AcrAt,
+    CertifyRecord,
+)
 from sarob_audit.core.threat import NORM_LABELS, Norm
 from sarob_audit.errors import ConfigError
 from sarob_audit.reports.gates import Gate, evaluate
@@ -56,7 +62,8 @@ def _text(value) -> str:
 def model_card(card: dict, *, checkpoint: str, command: str, file_sha: str | None) -> ModelCard:
     """The report's model card from a document's ``model`` entry."""
     grid = card["grid"]
-    n = len(grid["low"])
+    plain = grid is None
+    n = len(card["observation"]["low"]) if plain else len(grid["low"])
     provenance = {str(k): _text(v) for k, v in (card.get("provenance") or {}).items()}
     arch = describe_arch(card.get("arch"))
     extras = card.get("extras") or {}
@@ -73,7 +80,9 @@ def model_card(card: dict, *, checkpoint: str, command: str, file_sha: str | Non
         checkpoint=checkpoint,
         env_id=card.get("env_id"),
         algorithm=str(algorithm) if algorithm else None,
-        grid=GridInfo(
+        grid=None
+        if plain
+        else GridInfo(
             low=tuple(float(v) for v in grid["low"]),
             high=tuple(float(v) for v in grid["high"]),
             granularity=tuple(float(v) for v in grid["granularity"]),
@@ -81,6 +90,8 @@ def model_card(card: dict, *, checkpoint: str, command: str, file_sha: str | Non
             n_cells=int(grid["n_cells"]),
             labels=state_labels(card.get("env_id"), n) or tuple(f"s{i}" for i in range(n)),
         ),
+        kind="plain" if plain else "layer",
+        observation=_observation_text(card["observation"]) if plain else None,
         action_semantics=str(action.get("semantics", "not recorded")),
         action_labels=tuple(labels) if labels else None,
         architecture=arch,
@@ -90,6 +101,24 @@ def model_card(card: dict, *, checkpoint: str, command: str, file_sha: str | Non
         versions=library_versions(),
         command=command,
     )
+
+
+#: The report's note on a plain policy's certificates.
+PLAIN_NOTE = (
+    "The policy has no abstraction layer (a plain policy), so each state gets a "
+    + PLAIN_INTERVAL
+    + ". No number here is exact; attacks used plain input gradients (no BPDA), and maps of "
+    "grid cells are not drawn. " + ACR_DEFINITION + "."
+)
+
+
+def _observation_text(obs: dict) -> str:
+    def bound(v, fill):
+        return fill if v is None else f"{float(v):g}"
+
+    low = ", ".join(bound(v, "-inf") for v in obs["low"])
+    high = ", ".join(bound(v, "inf") for v in obs["high"])
+    return f"{obs['shape'][0]}-D raw observations, bounds low [{low}] high [{high}]"
 
 
 # ---------------------------------------------------------------- certification
@@ -106,6 +135,10 @@ def certification(rec: CertifyRecord) -> Certification:
         certified=rec.certified,
         radii=rec.radius,
         smallest=rec.smallest,
+        kind=rec.kind,
+        upper=rec.upper,
+        acr=rec.acr or tuple(AcrAt(c.eps, c.fraction) for c in rec.certified),
+        tight=rec.tight,
     )
 
 
@@ -139,7 +172,12 @@ def attacks(rec: AttackRecord) -> Attacks:
             "no attack changed an action with a perturbation smaller than the state's certificate"
         )
         if checked is not None:
-            detail += f" ({checked:,} action changes checked against exact certificates)"
+            against = (
+                "the lower bounds of certified intervals"
+                if rec.certificate_strategy == "plain"
+                else "exact certificates"
+            )
+            detail += f" ({checked:,} action changes checked against {against})"
     else:
         detail = (
             f"{violations} perturbed steps changed an action with a perturbation smaller than the "
@@ -196,7 +234,11 @@ def threat_section(cert: CertifyRecord, att: AttackRecord | None) -> ThreatSecti
     return ThreatSection.of(
         cert.threat,
         discrete=discrete,
-        out_of_bounds=OUT_OF_BOUNDS,
+        out_of_bounds=(
+            "not applicable: a plain policy reads raw observations (no grid, no clamping)"
+            if cert.kind == "plain"
+            else OUT_OF_BOUNDS
+        ),
         bpda_attacks=att.bpda_attacks if att is not None else (),
         episodes=episodes,
         seed=seed,
@@ -228,7 +270,9 @@ def _notes(
     cert: Certification, tm: ThreatSection, att: Attacks | None, extra: list[Note]
 ) -> tuple[Note, ...]:
     notes = list(extra)
-    if cert.not_exact:
+    if cert.kind == "plain":
+        notes.append(Note("info", PLAIN_NOTE))
+    elif cert.not_exact:
         notes.append(
             Note(
                 "warning",
@@ -236,14 +280,15 @@ def _notes(
                 "(the local strategy's cell budget ran out): raise --cell-budget for exact values.",
             )
         )
-    notes.append(
-        Note(
-            "info",
-            "A witness is the closest point of the nearest cell whose action differs; its distance "
-            "equals the certificate up to one ulp per coordinate, because a cell's upper edge "
-            "belongs to the next cell.",
+    if cert.kind != "plain":
+        notes.append(
+            Note(
+                "info",
+                "A witness is the closest point of the nearest cell whose action differs; its "
+                "distance equals the certificate up to one ulp per coordinate, because a cell's "
+                "upper edge belongs to the next cell.",
+            )
         )
-    )
     if tm.norm != Norm.INF.value:
         notes.append(
             Note(

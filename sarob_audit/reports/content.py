@@ -182,6 +182,8 @@ def _threat(r: AuditReport) -> Section:
         if t.bpda_attacks
         else "none of the attacks run used a gradient"
     )
+    if r.model.kind == "plain":
+        bpda = "not used: the policy has no abstraction layer, gradient attacks use plain gradients"
     rows = (
         ("norm", f"{label}: ||delta|| = ||delta / w||_{'inf' if t.norm == 'inf' else t.norm}"),
         ("weights", weights),
@@ -201,6 +203,8 @@ def _threat(r: AuditReport) -> Section:
 def _card(r: AuditReport) -> Section:
     m = r.model
     g = m.grid
+    if g is None:
+        return _plain_card(r)
     dims = Table(
         ("dim", "name", "low", "high", "granularity", "cells"),
         tuple(
@@ -244,6 +248,36 @@ def _card(r: AuditReport) -> Section:
     )
 
 
+def _plain_card(r: AuditReport) -> Section:
+    """The model card of a policy without an abstraction layer (no grid table)."""
+    m = r.model
+    rows = [
+        ("checkpoint", m.checkpoint),
+        ("kind", "plain: no abstraction layer, the network reads raw observations"),
+        ("environment", m.env_id or "not recorded"),
+        ("algorithm", m.algorithm or "not recorded"),
+        ("observations", m.observation or "not recorded"),
+        ("actions", m.action_semantics),
+        ("network", m.architecture),
+        ("checkpoint SHA-256 (file)", m.file_sha256 or "not loaded from a file"),
+        ("checkpoint SHA-256 (tensors)", m.tensor_sha256),
+    ]
+    rows += [(f"training: {k}", v) for k, v in m.provenance.items()] or [
+        ("training", "no provenance recorded")
+    ]
+    rows += [("versions", ", ".join(f"{k} {v}" for k, v in m.versions.items()))]
+    return Section(
+        3,
+        "Model card",
+        "model-card",
+        (
+            Table(("", ""), tuple(rows)),
+            Text("Command that produced this report:"),
+            Text(m.command, "code"),
+        ),
+    )
+
+
 def _quantiles(radii: np.ndarray) -> Table:
     qs = (0.0, 0.1, 0.25, 0.5, 0.75, 0.9, 1.0)
     rows = []
@@ -256,8 +290,66 @@ def _quantiles(radii: np.ndarray) -> Table:
     return Table(("quantile", "certificate"), tuple(rows), "rr", "certificate quantiles")
 
 
+def _acr_table(c) -> Table:
+    return Table(
+        ("eps", "ACR@eps", "states"),
+        tuple(
+            (num(a.eps), pct(a.rate), f"{round(a.rate * c.states):,} of {c.states:,}")
+            for a in c.acr
+        ),
+        "rrr",
+        "certified action rate (ACR@eps: share of states whose lower bound exceeds eps)",
+    )
+
+
+def _plain_certification(r: AuditReport) -> Section:
+    """Certified intervals of a plain policy: lower and upper bounds in words, never exact."""
+    c = r.certification
+    label = norm_label(r.threat_model.norm)
+    intro = Text(
+        f"{c.states:,} visited states got certified intervals ({label}): a sound lower bound "
+        "from bound propagation over the input box (with input splitting), and an upper bound, "
+        "the distance of a verified adversarial example. No interval is exact; "
+        f"{c.tight:,} of {c.states:,} meet within the stated tolerance (upper bound - lower "
+        "bound <= 0.001 * upper bound). "
+        f"Smallest lower bound {num(c.min)}, median {num(c.median)}, mean {num(c.mean)}."
+        + (
+            " For this norm the lower bound comes from the ball's bounding box: sound, loose."
+            if r.threat_model.norm != "inf"
+            else ""
+        )
+    )
+    labels = r.model.action_labels
+    upper = c.upper if c.upper is not None else np.full(len(c.radii), np.inf)
+    low = Table(
+        ("#", "state", "action", "lower bound", "upper bound", "witness", "witness action"),
+        tuple(
+            (
+                str(s.index),
+                vec(s.state),
+                action_name(s.action, labels),
+                num(s.radius),
+                num(s.upper),
+                vec(s.witness) if s.witness is not None else "none found by the attack",
+                action_name(s.witness_action, labels) if s.witness_action is not None else "-",
+            )
+            for s in c.smallest
+        ),
+        "rlrrrll",
+        f"smallest lower bounds ({len(c.smallest)} of {c.states:,} states)",
+    )
+    finite = upper[np.isfinite(upper)]
+    spread = Text(
+        f"Upper bounds: {len(finite):,} of {c.states:,} states have a verified adversarial "
+        f"example; median upper bound {num(float(np.median(finite)) if len(finite) else None)}."
+    )
+    return Section(4, "Certification", "certification", (intro, _acr_table(c), spread, low))
+
+
 def _certification(r: AuditReport) -> Section:
     c = r.certification
+    if c.kind == "plain":
+        return _plain_certification(r)
     label = norm_label(r.threat_model.norm)
     how = "exactly" if c.exact else f"({c.not_exact} as lower bounds)"
     intro = Text(
@@ -305,7 +397,10 @@ def _certification(r: AuditReport) -> Section:
         "rlrrll",
         f"smallest certificates ({len(c.smallest)} of {c.states:,} states)",
     )
-    return Section(4, "Certification", "certification", (intro, fractions, cdf, low))
+    blocks = [intro, fractions, cdf, low]
+    if c.acr:
+        blocks.insert(2, _acr_table(c))
+    return Section(4, "Certification", "certification", tuple(blocks))
 
 
 def _cert_summary(s: MapSlice) -> Table:

@@ -34,7 +34,12 @@ from sarob_audit.audit.results import (  # noqa: F401
     Note,
     Region,
 )
-from sarob_audit.certify.document import Action, CertifiedAt, CertifiedState  # noqa: F401
+from sarob_audit.certify.document import (  # noqa: F401
+    AcrAt,
+    Action,
+    CertifiedAt,
+    CertifiedState,
+)
 from sarob_audit.serialize import check_schema, decode, to_jsonable
 
 if TYPE_CHECKING:
@@ -191,8 +196,8 @@ class ModelCard:
     """The gymnasium environment id the policy acts in."""
     algorithm: str | None
     """The training algorithm, from the checkpoint's provenance when recorded."""
-    grid: GridInfo
-    """Grid bounds, granularity and size."""
+    grid: GridInfo | None
+    """Grid bounds, granularity and size; None for a plain policy (no abstraction layer)."""
     action_semantics: str
     """How network outputs become actions, in words."""
     action_labels: tuple[str, ...] | None
@@ -209,6 +214,10 @@ class ModelCard:
     """Versions of the tool and the libraries that computed the results."""
     command: str
     """The command line that produced the report."""
+    kind: str = "layer"
+    """``layer`` (a network behind the abstraction layer) or ``plain`` (no layer)."""
+    observation: str | None = None
+    """A plain policy's observations (shape and bounds), in words."""
 
 
 # ---------------------------------------------------------------------- certification
@@ -236,6 +245,17 @@ class Certification:
     """Every state's certificate, in visiting order (float64, may hold ``inf``)."""
     smallest: tuple[CertifiedState, ...]
     """The states with the smallest certificates, smallest first."""
+    kind: str = "layer"
+    """``layer`` (certificates, exact where marked) or ``plain`` (certified intervals: a lower
+    and an upper bound per state, never exact)."""
+    upper: np.ndarray | None = None
+    """Every state's upper bound (a verified witness's distance; ``inf`` if none), in visiting
+    order; None in documents written before upper bounds were recorded."""
+    acr: tuple[AcrAt, ...] = ()
+    """Certified action rate ACR@eps at each budget: the share of states whose lower bound
+    (``radii``) exceeds eps."""
+    tight: int = 0
+    """Plain policies: intervals whose bounds meet within the stated tolerance."""
 
     def fraction_at(self, eps: float) -> float | None:
         """The certified fraction at ``eps`` if it was computed, else None."""
