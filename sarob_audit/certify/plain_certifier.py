@@ -160,7 +160,7 @@ class PlainCertifier:
         *,
         max_boxes: int = DEFAULT_MAX_BOXES,
         relaxation: Relaxation = Relaxation.CROWN,
-        attack_steps: int = 40,
+        attack_steps: int = 20,
         seed: int = 0,
     ) -> None:
         self.policy = policy
@@ -320,7 +320,7 @@ class PlainCertifier:
             eps[idx[left]] *= 4
             idx = idx[left]
         # shrink it: PGD at budgets between 0 and the current upper bound
-        for frac in (0.5, 0.75, 0.875, 0.95, 0.99):
+        for frac in (0.5, 0.8, 0.95):
             idx = np.flatnonzero(np.isfinite(upper))
             if not len(idx):
                 break
