@@ -89,8 +89,11 @@ def import_model(
         ..., "--out", "-o", help="Where to write the sarob-audit checkpoint (.pt)."
     ),
 ) -> None:
-    """Import a model trained on AbstractionWrapper observations, or on raw observations as a
-    plain policy (no abstraction layer); never unpickles anything."""
+    """Import a model trained on AbstractionWrapper observations (never unpickles anything).
+
+    A model trained on raw observations becomes a plain policy (no abstraction layer): give no
+    grid options for it.
+    """
     from sarob_audit.core.checkpoint import save
     from sarob_audit.integrations.sb3 import import_sb3
     from sarob_audit.integrations.state_dict import import_state_dict

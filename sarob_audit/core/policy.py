@@ -173,6 +173,12 @@ class Policy(Protocol):
         ...
 
 
+def observation_of(policy):
+    """``policy.observation``, or the grid of a policy object that only has ``grid``."""
+    obs = getattr(policy, "observation", None)
+    return obs if obs is not None else policy.grid
+
+
 def is_plain(policy) -> bool:
     """Whether ``policy`` has no abstraction layer (no grid, no cells)."""
     return getattr(policy, "kind", "layer") == "plain"

@@ -188,7 +188,7 @@ class ThreatModel:
             t = 0.0
         else:
             t = spec.tau if tau is None else float(tau)
-        return cls.build(policy.observation, norm, weights, t)
+        return cls.build(getattr(policy, "observation", None) or policy.grid, norm, weights, t)
 
     @property
     def w(self) -> np.ndarray:

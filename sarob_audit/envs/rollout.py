@@ -33,7 +33,7 @@ import gymnasium
 import numpy as np
 
 from sarob_audit.backends import Executor, LocalExecutor
-from sarob_audit.core.policy import Policy
+from sarob_audit.core.policy import Policy, observation_of
 from sarob_audit.envs.defaults import make_env
 from sarob_audit.errors import ConfigError
 
@@ -123,7 +123,7 @@ def collect_states(
     units = [tuple(seeds[a : a + block]) for a in range(0, episodes, block)]
     executor = executor or LocalExecutor()
     runs = [run for part in executor.map(rollout_block, units, shared=job) for run in part]
-    obs = policy.observation.obs_shape
+    obs = observation_of(policy).obs_shape
     states = [np.asarray(s, dtype=np.float64).reshape(-1, *obs) for s, _ in runs]
     lengths = np.array([len(s) for s in states], dtype=np.int64)
     return Rollout(
@@ -225,7 +225,7 @@ def _check_counts(episodes: int, max_steps: int | None) -> None:
 
 def _check_compatible(policy: Policy, env: gymnasium.Env, env_id: str) -> None:
     obs_shape = env.observation_space.shape
-    want = policy.observation.obs_shape
+    want = observation_of(policy).obs_shape
     if obs_shape is None or tuple(obs_shape) != want:
         expects = f"{want[0]}-D states" if len(want) == 1 else f"observations shaped {want}"
         raise ConfigError(

@@ -179,15 +179,22 @@ def test_plain_continuous_ppo_is_refused(tmp_path):
     assert len(result.output.strip().splitlines()) == 1
 
 
-def test_model_trained_on_raw_observations_is_refused(tmp_path):
+def test_model_trained_on_raw_observations_is_a_plain_policy_and_refuses_a_grid(tmp_path):
     model = sb3.DQN("MlpPolicy", gymnasium.make("MountainCar-v0"), buffer_size=100, seed=0)
     model.save(tmp_path / "raw.zip")
     result = run(
-        "import", "sb3", tmp_path / "raw.zip", "--env", "MountainCar-v0", "--out", tmp_path / "x.pt"
-    )
+        "import", "sb3", tmp_path / "raw.zip", "--env", "MountainCar-v0", "--cells", "4",
+        "--out", tmp_path / "x.pt",
+    )  # fmt: skip
     assert result.exit_code == 3
-    assert "takes 2 inputs but the grid's abstraction layer gives 2n = 4" in result.output
-    assert "AbstractionWrapper" in result.output
+    assert "reads the 2 raw observation values, so it is imported as a plain policy" in (
+        result.output
+    )
+    assert len(result.output.strip().splitlines()) == 1
+    out = tmp_path / "plain.pt"
+    result = run("import", "sb3", tmp_path / "raw.zip", "--env", "MountainCar-v0", "--out", out)
+    assert result.exit_code == 0 and "none (a plain policy)" in result.output
+    assert load(out).kind == "plain"
 
 
 def test_other_algorithms_are_refused(tmp_path):

@@ -160,7 +160,12 @@ def test_state_dict_refusals(tmp_path):
     refused(q, "has no linear layers under the prefix 'actor.'", prefix="actor")
     refused(q, "unknown activation 'swish'", activation="swish")
     raw = saved(QNetwork(2, 3), tmp_path / "raw.pt")
-    refused(raw, "takes 2 inputs but the grid's abstraction layer gives 2n = 4 .* raw observations")
+    refused(
+        raw,
+        "reads the 2 raw observation values, so it is imported as a plain policy",
+        grid=default_grid(MC),
+    )
+    assert import_state_dict(raw, MC).kind == "plain"  # no grid: a plain policy
     two = tmp_path / "two.pt"
     torch.save({"a.0.weight": torch.zeros(3, 4), "a.0.bias": torch.zeros(3),
                 "b.0.weight": torch.zeros(3, 4), "b.0.bias": torch.zeros(3)}, two)  # fmt: skip
