@@ -6,9 +6,16 @@
 3. per-state certificates from the swept table vs the paper's literal procedure (enumerate
    every cell for each state), 10^4 states at 10^6 cells; target >= 100x. The literal procedure
    is timed on a subset of the states and compared per state;
-4. local-strategy throughput (states per second) on an 11-D grid with 16 cells per dimension.
+4. local-strategy throughput (states per second) on an 11-D grid with 16 cells per dimension;
+5. plain policies (no abstraction layer), a 4-64-64-2 ReLU MLP on raw states: the time per state
+   of one CROWN bound of the margins over the l_inf box ``s +- eps`` (what the certified interval's
+   lower bound is built from) and of the whole certified lower bound (bisection over the radius
+   with input splitting), at batch 1 and batch 256, beside the field's reference figure
+   (auto_LiRPA's CROWN: about 4 ms a state at batch 1, 0.26 ms at batch 256 on this kind of
+   CPU; quoted from issue 12, not measured here).
 
-Run: ``python benchmarks/bench_certify.py [--hidden 64,64] [--repeats 3]``
+Run: ``python benchmarks/bench_certify.py [--hidden 64,64] [--repeats 3]``;
+``--plain-only`` runs only part 5.
 """
 
 from __future__ import annotations
@@ -137,6 +144,43 @@ def bench_local(n_states: int) -> None:
             )
 
 
+#: auto_LiRPA CROWN on a 4-64-64-2 MLP, ms per state (a reference figure, not our measurement).
+LIRPA_REFERENCE_MS = {1: 4.0, 256: 0.26}
+
+
+def bench_plain(repeats: int) -> None:
+    from sarob_audit import ObservationBox, PlainPolicy
+    from sarob_audit.certify.plain_certifier import PlainCertifier, ball_box
+
+    torch.set_num_threads(1)  # as certify() runs networks of this size
+    policy = PlainPolicy.mlp(ObservationBox.vector(4), (64, 64), 2, seed=0)
+    certifier = PlainCertifier(policy, ThreatModel.for_policy(policy, "inf"))
+    rng = np.random.default_rng(0)
+    for batch in (1, 256):
+        states = rng.normal(size=(batch, 4))
+        actions = policy.act(states)
+        box = ball_box(states, np.full(batch, 0.05), certifier.threat.w)
+        one = []
+        for _ in range(repeats):
+            t, _ = timed(lambda box=box, actions=actions: certifier.prover.proves(box, actions))
+            one.append(t)
+        n_lower = batch if batch == 1 else 32  # the whole lower bound on a subset at batch 256
+        sub, sub_actions = states[:n_lower], actions[:n_lower]
+        _, upper = certifier.upper_bounds(sub, sub_actions)  # the bracket, as certify() has it
+        t_lower, (lower, boxes) = timed(
+            lambda sub=sub, acts=sub_actions, upper=upper: certifier.lower_bounds(sub, acts, upper)
+        )
+        ref = LIRPA_REFERENCE_MS[batch]
+        ms = 1e3 * statistics.median(one) / batch
+        print(
+            f"[plain] 4-64-64-2 ReLU, batch {batch}: one CROWN margin bound over the l_inf box "
+            f"{ms:.3f} ms/state (reference, auto_LiRPA CROWN: about {ref:g} ms/state, quoted; "
+            f"ratio ours/reference {ms / ref:.2f}); whole certified lower bound (bisection "
+            f"in [0, upper], input splitting, {n_lower} states) "
+            f"{1e3 * t_lower / n_lower:.1f} ms/state, {np.median(boxes):.0f} boxes/state median"
+        )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -146,6 +190,7 @@ def main() -> None:
     parser.add_argument("--states", type=int, default=10_000)
     parser.add_argument("--literal", type=int, default=50)
     parser.add_argument("--local-states", type=int, default=200)
+    parser.add_argument("--plain-only", action="store_true", help="run only the plain rows")
     parser.add_argument(
         "--clock",
         choices=["wall", "cpu"],
@@ -156,11 +201,15 @@ def main() -> None:
     global CLOCK
     CLOCK = time.perf_counter if args.clock == "wall" else time.process_time
     print(f"clock: {args.clock}, torch threads: {torch.get_num_threads()}")
+    if args.plain_only:
+        bench_plain(args.repeats)
+        return
     hidden = tuple(int(h) for h in args.hidden.split(","))
     policy, table = bench_sweep_and_map(hidden, args.repeats)
     for norm in ("inf", "2", "1"):
         bench_per_state(policy, table, args.states, args.literal, norm)
     bench_local(args.local_states)
+    bench_plain(args.repeats)
 
 
 if __name__ == "__main__":
