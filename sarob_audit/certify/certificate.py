@@ -79,8 +79,11 @@ def action_table(
     run sweeps once and every part of it sees the same actions.
     """
     if is_plain(policy):
-        if table is not None or Strategy.parse(strategy) not in (Strategy.AUTO, Strategy.PLAIN):
-            require_grid(policy, "an action table (--strategy global/local)")
+        chosen = Strategy.parse(strategy)
+        if chosen not in (Strategy.AUTO, Strategy.PLAIN):
+            require_grid(policy, f"--strategy {chosen.value}")
+        if table is not None:
+            require_grid(policy, "an action table")
         return None
     if table is not None:
         _check_table(table, policy.grid, policy.action)
