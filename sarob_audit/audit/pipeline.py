@@ -29,7 +29,7 @@ from sarob_audit.certify.certificate import action_table, certify
 from sarob_audit.certify.document import CertifyRecord
 from sarob_audit.certify.strategy import CertifyOptions
 from sarob_audit.certify.sweep import ActionTable
-from sarob_audit.core.policy import AbstractPolicy, is_plain
+from sarob_audit.core.policy import AbstractPolicy, is_plain, require_grid
 from sarob_audit.core.threat import ThreatModel
 from sarob_audit.errors import ConfigError
 from sarob_audit.progress import Progress, null_progress
@@ -182,6 +182,8 @@ def run_audit(
     progress = progress or null_progress()
     t0 = time.perf_counter()
     check_saved(policy, certificates, attacks)
+    if is_plain(policy) and config.dims is not None:  # fail before any work
+        require_grid(policy, "--dims (maps of grid cells)")
     threat = config.threat_for(policy)
     timing: dict[str, float] = {}
     notes: list[Note] = []

@@ -362,7 +362,8 @@ class CertifyRecord:
             "per_state": {
                 "radius": self.radius,
                 "lower": self.radius,
-                "upper": self.radius if self.upper is None else self.upper,
+                "upper": self.upper_bounds,
+                **self._tight_per_state(),
                 "action": self.actions,
                 "exact": self.exact_per_state,
                 "cells_evaluated": self.cells_evaluated,
@@ -372,6 +373,21 @@ class CertifyRecord:
             else {"count": self.regions.count, "largest": [list(r) for r in self.regions.largest]},
             "timing": {"seconds": self.seconds, "sweep_seconds": self.sweep_seconds},
         }
+
+    @property
+    def upper_bounds(self) -> np.ndarray:
+        """``upper``, or for a document written without it: the radius where exact, else inf."""
+        if self.upper is not None:
+            return self.upper
+        return np.where(self.exact_per_state, self.radius, np.inf)
+
+    def _tight_per_state(self) -> dict:
+        """Plain policies: whether each interval meets (see ``summary.tight_rule``)."""
+        if self.kind != "plain" or self.upper is None:
+            return {}
+        from sarob_audit.certify.plain_certifier import is_tight
+
+        return {"tight": is_tight(self.radius, self.upper)}
 
     def _interval_summary(self) -> dict:
         """Plain policies: what the intervals mean, in words, and how many meet."""

@@ -107,6 +107,7 @@ def test_import_certify_attack_report_end_to_end(tmp_path):
     assert doc["strategy"] == "plain" and doc["kind"] == "plain" and doc["exact"] is False
     assert not any(per["exact"])
     assert all(lo <= up for lo, up in zip(per["lower"], upper))
+    assert sum(per["tight"]) == doc["summary"]["tight"]
     assert "lower bound" in doc["summary"]["interval"]
     assert "upper bound" in doc["summary"]["interval"]
     assert [a["eps"] for a in doc["summary"]["acr"]["at"]] == [0.01, 0.1]
@@ -121,6 +122,8 @@ def test_import_certify_attack_report_end_to_end(tmp_path):
     assert att["consistency"]["ok"] and att["consistency"]["certificate_strategy"] == "plain"
     cell = run("attack", out, "--cell", "eps=0.05", "--episodes", "1", "-q")
     assert cell.exit_code == 3 and "--cell (the exact cell attack) needs a policy" in cell.output
+    dims = run("report", out, "--dims", "0,1", "-q", "--out", tmp_path / "d")
+    assert dims.exit_code == 3 and "--dims (maps of grid cells) needs a policy" in dims.output
     report = run("report", out, "--episodes", "1", "--eps", "0.05", "-q", "--out", tmp_path / "r")
     assert report.exit_code == 0, report.output
     md = (tmp_path / "r" / "report.md").read_text()
