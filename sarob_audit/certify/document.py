@@ -379,6 +379,8 @@ class CertifyRecord:
         """``upper``, or for a document written without it: the radius where exact, else inf."""
         if self.upper is not None:
             return self.upper
+        if len(self.exact_per_state) != len(self.radius):
+            return np.full(len(self.radius), np.inf)
         return np.where(self.exact_per_state, self.radius, np.inf)
 
     def _tight_per_state(self) -> dict:
