@@ -21,7 +21,8 @@ GROUND = {"errors", "lazy", "serialize", "progress", "models"}
 ALLOWED = {
     "core": set(),
     "backends": set(),
-    "certify": {"core", "backends"},
+    "bounds": {"core"},
+    "certify": {"core", "backends", "bounds"},
     "envs": {"core", "certify", "backends"},
     "attacks": {"core", "certify", "envs", "backends"},
     "train": {"core", "certify", "envs", "backends"},

@@ -30,6 +30,17 @@ OUT_OF_BOUNDS = "clamped into the edge cells; edge-cell regions extend to infini
 #: The document's one-line reading of ``eps``.
 UNITS = "eps is measured as ||delta / w||_p"
 
+#: Relative tolerance at which a lower and an upper bound count as meeting ("tight").
+TIGHT_RTOL = 1e-3
+
+
+def is_tight(lower, upper, rtol: float = TIGHT_RTOL) -> np.ndarray:
+    """``(B,)`` whether ``lower`` and ``upper`` meet: ``upper - lower <= rtol * upper``."""
+    lower, upper = np.asarray(lower, dtype=np.float64), np.asarray(upper, dtype=np.float64)
+    with np.errstate(invalid="ignore"):
+        return np.isfinite(upper) & (upper - lower <= rtol * upper)
+
+
 #: The definition of the certified action rate, stated once in every document that reports it.
 ACR_DEFINITION = (
     "ACR@eps (certified action rate, as in SA-DQN and RADIAL-RL): the share of visited states "
@@ -275,7 +286,6 @@ class CertifyRecord:
         regions=None,
     ) -> CertifyRecord:
         """The record of ``certs`` with the certified fraction at each budget of ``eps``."""
-        from sarob_audit.certify.plain_certifier import is_tight
         from sarob_audit.core.card import model_card
 
         summary = certs.summary()
@@ -387,16 +397,12 @@ class CertifyRecord:
         """Plain policies: whether each interval meets (see ``summary.tight_rule``)."""
         if self.kind != "plain" or self.upper is None:
             return {}
-        from sarob_audit.certify.plain_certifier import is_tight
-
         return {"tight": is_tight(self.radius, self.upper)}
 
     def _interval_summary(self) -> dict:
         """Plain policies: what the intervals mean, in words, and how many meet."""
         if self.kind != "plain":
             return {}
-        from sarob_audit.certify.plain_certifier import TIGHT_RTOL
-
         return {
             "interval": PLAIN_INTERVAL,
             "tight": self.tight,

@@ -38,14 +38,13 @@ from sarob_audit.backends import Executor
 from sarob_audit.bounds import Box, NetworkBounds, Relaxation, proves_argmax
 from sarob_audit.bounds.specs import proves_same_action, squash_bounds
 from sarob_audit.certify.certifier import Certificates
+from sarob_audit.certify.document import TIGHT_RTOL, is_tight  # noqa: F401 (re-exported)
 from sarob_audit.certify.strategy import Strategy
 from sarob_audit.core.policy import ActionSpec, PlainPolicy
 from sarob_audit.core.threat import Norm, ThreatModel
 from sarob_audit.errors import ConsistencyError
 from sarob_audit.progress import Progress
 
-#: Relative tolerance at which a lower and an upper bound count as meeting ("tight").
-TIGHT_RTOL = 1e-3
 #: Default most boxes bounded per state and per radius tried (input splitting).
 DEFAULT_MAX_BOXES = 128
 #: Bisection steps over the radius, at most.
@@ -70,13 +69,6 @@ def _few_threads(module: torch.nn.Module):
         yield
     finally:
         torch.set_num_threads(before)
-
-
-def is_tight(lower, upper, rtol: float = TIGHT_RTOL) -> np.ndarray:
-    """``(B,)`` whether ``lower`` and ``upper`` meet: ``upper - lower <= rtol * upper``."""
-    lower, upper = np.asarray(lower, dtype=np.float64), np.asarray(upper, dtype=np.float64)
-    with np.errstate(invalid="ignore"):
-        return np.isfinite(upper) & (upper - lower <= rtol * upper)
 
 
 def ball_box(states: np.ndarray, radius: np.ndarray, w: np.ndarray) -> Box:
