@@ -187,8 +187,8 @@ class PlainCertifier:
             w_action = np.full(actions.shape, -1, dtype=actions.dtype)
         else:
             w_action = np.full(actions.shape, np.nan)
-        if has.any():
-            w_action[has] = self.policy.act(witness[has])
+        for i in np.flatnonzero(has):  # one row at a time, as each witness was verified
+            w_action[i] = self.policy.act(witness[i : i + 1])[0]
         return Certificates(
             threat=self.threat,
             strategy=Strategy.PLAIN,
