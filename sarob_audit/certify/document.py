@@ -30,6 +30,32 @@ OUT_OF_BOUNDS = "clamped into the edge cells; edge-cell regions extend to infini
 #: The document's one-line reading of ``eps``.
 UNITS = "eps is measured as ||delta / w||_p"
 
+#: Relative tolerance at which a lower and an upper bound count as meeting ("tight").
+TIGHT_RTOL = 1e-3
+
+
+def is_tight(lower, upper, rtol: float = TIGHT_RTOL) -> np.ndarray:
+    """``(B,)`` whether ``lower`` and ``upper`` meet: ``upper - lower <= rtol * upper``."""
+    lower, upper = np.asarray(lower, dtype=np.float64), np.asarray(upper, dtype=np.float64)
+    with np.errstate(invalid="ignore"):
+        return np.isfinite(upper) & (upper - lower <= rtol * upper)
+
+
+#: The definition of the certified action rate, stated once in every document that reports it.
+ACR_DEFINITION = (
+    "ACR@eps (certified action rate, as in SA-DQN and RADIAL-RL): the share of visited states "
+    "whose certificate's lower bound exceeds eps; for exact certificates the lower bound is the "
+    "certificate itself"
+)
+
+#: What the interval of a plain policy's certificate means, in words.
+PLAIN_INTERVAL = (
+    "certified interval: lower bound (sound, from bound propagation over the input box with "
+    "input splitting; for l_2 and l_1 the ball's bounding box, sound but loose) <= eps_bar(s) "
+    "<= upper bound (the distance of a verified adversarial example; inf if none was found); "
+    "never exact"
+)
+
 #: A discrete action (its index) or a continuous one (its vector).
 Action = int | tuple[float, ...]
 
@@ -64,6 +90,16 @@ class CertifiedAt:
 
 
 @dataclass(frozen=True)
+class AcrAt:
+    """Certified action rate at one budget."""
+
+    eps: float
+    """The budget."""
+    rate: float
+    """Share of the states whose certificate's lower bound exceeds ``eps``."""
+
+
+@dataclass(frozen=True)
 class CertifiedState:
     """One state with a small certificate, and the witness that sets it."""
 
@@ -83,9 +119,12 @@ class CertifiedState:
     """The nearest state whose action differs; None when there is none."""
     witness_action: Action | None
     """The action at the witness."""
+    upper: float = float("inf")
+    """Upper bound of the certificate: the witness's distance (``radius`` when exact)."""
 
     def to_document(self) -> dict:
         return {
+            "upper": self.upper,
             "index": self.index,
             "state": list(self.state),
             "cell": list(self.cell),
@@ -111,6 +150,9 @@ class CertifiedState:
             witness_action=None
             if r.get("witness_action") is None
             else _action(r["witness_action"]),
+            upper=from_json_number(r["upper"])
+            if "upper" in r
+            else (from_json_number(r["radius"]) if r["exact"] else float("inf")),
         )
 
 
@@ -216,6 +258,16 @@ class CertifyRecord:
     """Wall time of the certificates (volatile)."""
     sweep_seconds: float | None = None
     """Wall time of the sweep (volatile)."""
+    upper: np.ndarray | None = None
+    """Every state's upper bound ``(B,)``: a verified witness's distance (``radius`` when
+    exact, ``inf`` when none was found)."""
+    acr: tuple[AcrAt, ...] = ()
+    """Certified action rate at each requested budget (from the lower bounds)."""
+    kind: str = "layer"
+    """The policy's kind: ``layer`` (exact certificates where ``exact``) or ``plain``
+    (certified intervals, never exact)."""
+    tight: int = 0
+    """Plain policies: how many intervals meet within the stated tolerance."""
 
     @property
     def chosen(self) -> tuple[CertifiedState, ...]:
@@ -237,6 +289,7 @@ class CertifyRecord:
         from sarob_audit.core.card import model_card
 
         summary = certs.summary()
+        upper = np.asarray(certs.upper, dtype=np.float64)
         rows = tuple(
             CertifiedState(
                 index=i,
@@ -247,10 +300,16 @@ class CertifyRecord:
                 exact=bool(certs.exact[i]),
                 witness=tuple(float(v) for v in certs.witness[i]) if certs.has_witness[i] else None,
                 witness_action=_action(certs.witness_action[i]) if certs.has_witness[i] else None,
+                upper=float(upper[i]),
             )
             for i in smallest(certs, top)
         )
+        plain = certs.strategy.value == "plain"
         return cls(
+            upper=upper,
+            acr=tuple(AcrAt(float(e), certs.acr(e)) for e in eps),
+            kind="plain" if plain else "layer",
+            tight=int(is_tight(certs.radius, upper).sum()) if plain else 0,
             model=model_card(policy),
             threat=certs.threat,
             states_source=source,
@@ -302,10 +361,19 @@ class CertifyRecord:
                 "exact": self.exact,
                 "not_exact": self.not_exact,
                 "certified": [{"eps": c.eps, "fraction": c.fraction} for c in self.certified],
+                "acr": {
+                    "definition": ACR_DEFINITION,
+                    "at": [{"eps": a.eps, "rate": a.rate} for a in self.acr],
+                },
+                **self._interval_summary(),
             },
             "smallest": [r.to_document() for r in self.smallest],
+            "kind": self.kind,
             "per_state": {
                 "radius": self.radius,
+                "lower": self.radius,
+                "upper": self.upper_bounds,
+                **self._tight_per_state(),
                 "action": self.actions,
                 "exact": self.exact_per_state,
                 "cells_evaluated": self.cells_evaluated,
@@ -314,6 +382,31 @@ class CertifyRecord:
             if self.regions is None
             else {"count": self.regions.count, "largest": [list(r) for r in self.regions.largest]},
             "timing": {"seconds": self.seconds, "sweep_seconds": self.sweep_seconds},
+        }
+
+    @property
+    def upper_bounds(self) -> np.ndarray:
+        """``upper``, or for a document written without it: the radius where exact, else inf."""
+        if self.upper is not None:
+            return self.upper
+        if len(self.exact_per_state) != len(self.radius):
+            return np.full(len(self.radius), np.inf)
+        return np.where(self.exact_per_state, self.radius, np.inf)
+
+    def _tight_per_state(self) -> dict:
+        """Plain policies: whether each interval meets (see ``summary.tight_rule``)."""
+        if self.kind != "plain" or self.upper is None:
+            return {}
+        return {"tight": is_tight(self.radius, self.upper)}
+
+    def _interval_summary(self) -> dict:
+        """Plain policies: what the intervals mean, in words, and how many meet."""
+        if self.kind != "plain":
+            return {}
+        return {
+            "interval": PLAIN_INTERVAL,
+            "tight": self.tight,
+            "tight_rule": f"upper bound - lower bound <= {TIGHT_RTOL:g} * upper bound",
         }
 
     @classmethod
@@ -356,4 +449,13 @@ class CertifyRecord:
             ),
             seconds=_optional(timing.get("seconds")),
             sweep_seconds=_optional(timing.get("sweep_seconds")),
+            upper=np.asarray([from_json_number(v) for v in per["upper"]], dtype=np.float64)
+            if "upper" in per
+            else None,
+            acr=tuple(
+                AcrAt(from_json_number(a["eps"]), from_json_number(a["rate"]))
+                for a in (s.get("acr") or {}).get("at", [])
+            ),
+            kind=str(doc.get("kind", "layer")),
+            tight=int(s.get("tight", 0)),
         )
