@@ -15,7 +15,7 @@ def test_a_witness_just_below_zero_prints_as_minus_zero(tmp_path):
     assert result.exit_code == 0, result.output
     row = next(line for line in result.stdout.splitlines() if "[-0.5, 0]" in line)
     cells = [c.strip() for c in row.strip("│ ").split("│")]
-    assert cells == ["[-0.5, 0]", "2", "0.02778", "[-0.45, -0]", "0"]
+    assert cells == ["[-0.5, 0]", "2", "0.02778", "0.02778", "[-0.45, -0]", "0"]
     assert "e-324" not in result.stdout
 
 
