@@ -18,10 +18,12 @@ from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 from sarob_audit.bounds.activations import ELU, Activation, PiecewiseLinear, SShaped, Swish
 from sarob_audit.bounds.rounding import exec_tiny, exec_unit, gamma
+from sarob_audit.core.policy import FrameConv2d
 from sarob_audit.errors import BoundsError
 
 
@@ -73,7 +75,7 @@ Op = Affine | Elementwise
 
 SUPPORTED = (
     "Linear, ReLU, LeakyReLU (slope in [0, 1]), ELU (alpha in (0, 1]), Tanh, Sigmoid, SiLU, "
-    "GELU, Identity, Flatten"
+    "GELU, Identity, Flatten, FrameConv2d (a convolution that knows its input size)"
 )
 
 
@@ -120,8 +122,54 @@ def _elu(m: nn.ELU) -> list[Op]:
 
 def _flatten(m: nn.Flatten) -> list[Op]:
     if (m.start_dim, m.end_dim) != (1, -1):
-        raise _unsupported(m, "only Flatten(1, -1), the identity on (B, n) vectors")
+        raise _unsupported(m, "only Flatten(1, -1), the identity on (B, n) vectors and on "
+                           "C-order flattened images")
     return []
+
+
+#: Largest unfolded convolution (entries of its dense matrix) the bounds build: 2^25 float64
+#: entries is 256 MiB. The Nature CNN's first layer on 84x84 frames (12800 x 56448) is far above.
+MAX_CONV_ENTRIES = 2**25
+
+
+def _conv(m: nn.Module) -> list[Op]:
+    """A :class:`~sarob_audit.core.policy.FrameConv2d` as the affine map of its unfolded matrix.
+
+    Column ``j`` of the matrix is the convolution (float64, no bias) of the ``j``-th unit
+    input, so each entry is one weight (times the input scale, a power of two): exact. Inputs
+    and outputs are flattened in C order, as ``Flatten(1, -1)`` and the image boxes are. The
+    executed convolution is a dot product of ``C k k`` terms per output in some order, which the
+    ``Affine`` error model (``gamma`` of the dense width, larger still) covers.
+    """
+    in_hw = getattr(m, "in_hw", None)
+    if in_hw is None:
+        raise _unsupported(m, "a plain Conv2d does not know its input size: use FrameConv2d")
+    if m.groups != 1 or tuple(m.dilation) != (1, 1) or m.padding not in ((0, 0), "valid"):
+        raise _unsupported(m, "only groups=1, dilation 1, no padding")
+    n_in = m.in_channels * in_hw[0] * in_hw[1]
+    n_out = m.out_channels * m.out_hw[0] * m.out_hw[1]
+    if n_in * n_out > MAX_CONV_ENTRIES:
+        raise BoundsError(
+            f"the convolution {m.in_channels}x{in_hw[0]}x{in_hw[1]} -> "
+            f"{m.out_channels}x{m.out_hw[0]}x{m.out_hw[1]} unfolds to {n_out} x {n_in} weights, "
+            f"above the bounds' limit of {MAX_CONV_ENTRIES:,} entries: certify a smaller CNN"
+        )
+    w = m.weight.detach().to(torch.float64) * m.input_scale
+    basis = torch.eye(n_in, dtype=torch.float64).reshape(n_in, m.in_channels, *in_hw)
+    dense = F.conv2d(basis, w, stride=m.stride).reshape(n_in, n_out).T.contiguous()
+    b = m.bias.detach() if m.bias is not None else torch.zeros(m.out_channels)
+    bias = b.to(torch.float64).repeat_interleave(m.out_hw[0] * m.out_hw[1])
+    return [
+        Affine(
+            weight=dense,
+            bias=bias,
+            exec_weight_abs=dense.abs(),
+            exec_bias_abs=bias.abs(),
+            exec_input=None,
+            unit=exec_unit(m.weight.dtype),
+            tiny=exec_tiny(m.weight.dtype),
+        )
+    ]
 
 
 def _gelu(m: nn.GELU) -> list[Op]:
@@ -142,6 +190,7 @@ LAYERS: dict[type[nn.Module], Callable[[nn.Module], list[Op]]] = {
     nn.GELU: _gelu,
     nn.Identity: lambda m: [],
     nn.Flatten: _flatten,
+    FrameConv2d: _conv,
 }
 
 
@@ -166,7 +215,7 @@ def network_ops(net: nn.Module) -> list[Op]:
     ops = [replace(op, unit=unit) if isinstance(op, Elementwise) else op for op in ops]
     if not ops or not isinstance(ops[0], Affine):
         raise BoundsError(
-            "bounds need a network that starts with a Linear layer; "
+            "bounds need a network that starts with a Linear or FrameConv2d layer; "
             "--strategy global still works where the grid can be swept"
         )
     return ops

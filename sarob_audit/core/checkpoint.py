@@ -171,6 +171,20 @@ def _check_extras(extras, path) -> dict:
 
 def _check_arch_fits(arch: dict, grid: Grid, action: ActionSpec, path) -> None:
     """The policy network reads the layer's ``2n`` values and writes one value per action."""
+    if arch.get("type") == "cnn":
+        c, h, w = grid.obs_shape if grid.is_image else (grid.n, 0, 0)
+        shape = [int(v) for v in arch.get("in_shape", [])]
+        if not grid.is_image or shape != [2 * c, h, w]:
+            raise CheckpointError(
+                f"{path}: the CNN takes {shape} inputs but the grid's layer gives "
+                f"{[2 * c, h, w] if grid.is_image else [2 * grid.n]}"
+            )
+        if int(arch.get("n_out", -1)) != action.size:
+            raise CheckpointError(
+                f"{path}: the network has {arch.get('n_out')} outputs but the action space has "
+                f"size {action.size}"
+            )
+        return
     try:
         sizes = [int(v) for v in arch["sizes"]]
     except (KeyError, TypeError, ValueError):

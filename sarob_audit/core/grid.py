@@ -103,6 +103,17 @@ class Grid:
         """
         return (self.n,)
 
+    @property
+    def is_image(self) -> bool:
+        """Whether observations are images (:class:`~sarob_audit.core.image.ImageGrid`)."""
+        return False
+
+    @property
+    def axis_edges(self) -> tuple[np.ndarray, ...]:
+        """The edges of each index along axis 1 of a batch of states: one per dimension here,
+        one per channel for an image grid (the layer reads these)."""
+        return self.edges
+
     @cached_property
     def shape(self) -> tuple[int, ...]:
         """Cells per dimension, ``K_i``."""
@@ -242,6 +253,10 @@ class Grid:
 
     @classmethod
     def from_dict(cls, data: dict) -> Grid:
+        if isinstance(data, dict) and "obs_shape" in data:
+            from sarob_audit.core.image import ImageGrid
+
+            return ImageGrid.from_dict(data)
         try:
             return cls(data["low"], data["high"], data["granularity"])
         except (KeyError, TypeError) as exc:

@@ -27,7 +27,8 @@ class AbstractionLayer(nn.Module):
     def __init__(self, grid: Grid) -> None:
         super().__init__()
         self.grid = grid
-        for i, e in enumerate(grid.edges):
+        self.n_axes = len(grid.axis_edges)
+        for i, e in enumerate(grid.axis_edges):
             self.register_buffer(
                 f"edges_{i}", torch.as_tensor(e, dtype=torch.float64), persistent=False
             )
@@ -36,10 +37,12 @@ class AbstractionLayer(nn.Module):
         return getattr(self, f"edges_{i}")
 
     def cell_index(self, states: torch.Tensor) -> torch.Tensor:
-        """``(B, n)`` int64 cell indices; identical to :meth:`Grid.cell_index`."""
-        s = states.detach().to(torch.float64)  # (B, n)
+        """``(B, n)`` (or ``(B, C, H, W)``) int64 cell indices; identical to
+        :meth:`Grid.cell_index`. Index ``i`` along axis 1 (a dimension, or a channel) is
+        searched in that axis's edges."""
+        s = states.detach().to(torch.float64)  # (B, n) or (B, C, H, W)
         cols = []
-        for i in range(self.grid.n):
+        for i in range(self.n_axes):
             interior = self._edges(i)[1:-1].contiguous()
             cols.append(torch.searchsorted(interior, s[:, i].contiguous(), right=True))
         return torch.stack(cols, dim=1)
@@ -54,6 +57,6 @@ class AbstractionLayer(nn.Module):
         if not straight_through:
             return feats
         x = states.to(torch.float32)
-        x2 = torch.cat([x, x], dim=1)  # (B, 2n), the identity the gradient flows through
+        x2 = torch.cat([x, x], dim=1)  # (B, 2n) or (B, 2C, H, W), the identity the gradient flows through
         # Forward value is exactly `feats` (x2 - x2.detach() is 0.0); backward is identity.
         return feats + (x2 - x2.detach())

@@ -182,17 +182,109 @@ def _build_mlp(arch: dict) -> nn.Module:
     return nn.Sequential(*layers)
 
 
+class FrameConv2d(nn.Conv2d):
+    """A ``Conv2d`` that knows the ``(H, W)`` of its input and may scale it by a power of two.
+
+    The bounds lower a convolution to the affine map of its unfolded matrix, which needs the
+    input size; the scale (``1/256`` maps raw 0-256 cell bounds to ``[0, 1]``) is a power of two
+    so that ``x * scale`` is exact in float32 and the executed map is ``(scale W) x + b``.
+    """
+
+    def __init__(self, in_channels, out_channels, kernel, stride, in_hw, input_scale=1.0):
+        super().__init__(in_channels, out_channels, kernel, stride)
+        scale = float(input_scale)
+        mantissa, _ = np.frexp(scale)
+        if not (scale > 0 and mantissa == 0.5):
+            raise CheckpointError(f"a CNN's input scale must be a power of two, got {scale}")
+        self.in_hw = (int(in_hw[0]), int(in_hw[1]))
+        self.input_scale = scale
+        h, w = self.in_hw
+        k, st = self.kernel_size, self.stride
+        self.out_hw = ((h - k[0]) // st[0] + 1, (w - k[1]) // st[1] + 1)
+        if min(self.out_hw) < 1:
+            raise CheckpointError(
+                f"a {k[0]}x{k[1]} stride-{st[0]} convolution does not fit a {h}x{w} input"
+            )
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if self.input_scale != 1.0:
+            x = x * self.input_scale
+        return super().forward(x)
+
+
+def _build_cnn(arch: dict) -> nn.Module:
+    """``{"type": "cnn", "in_shape": [2C, H, W], "convs": [[out, kernel, stride], ...],
+    "hidden": [512], "n_out": m, "activation": "relu", "input_scale": 1/256}``: convolutions
+    (no padding) with the activation after each, a flatten, then an MLP, on the image layer's
+    ``(B, 2C, H, W)`` features. The Nature CNN is :func:`nature_cnn_arch`."""
+    try:
+        ch, h, w = (int(v) for v in arch["in_shape"])
+        convs = [tuple(int(v) for v in c) for c in arch["convs"]]
+        hidden = [int(v) for v in arch.get("hidden", [])]
+        n_out = int(arch["n_out"])
+        act = Activation(arch.get("activation", "relu"))
+        scale = float(arch.get("input_scale", 1.0))
+    except (KeyError, ValueError, TypeError) as exc:
+        raise CheckpointError(f"invalid CNN architecture {arch!r}: {exc}") from None
+    if not convs or any(len(c) != 3 or min(c) < 1 for c in convs) or n_out < 1:
+        raise CheckpointError(f"a CNN needs convolutions [out, kernel, stride] and n_out >= 1: {arch!r}")
+    layers: list[nn.Module] = []
+    hw = (h, w)
+    for i, (out, kernel, stride) in enumerate(convs):
+        conv = FrameConv2d(ch, out, kernel, stride, hw, scale if i == 0 else 1.0)
+        layers += [conv, act.module()]
+        ch, hw = out, conv.out_hw
+    layers.append(nn.Flatten())
+    sizes = [ch * hw[0] * hw[1], *hidden, n_out]
+    for i, (a, b) in enumerate(zip(sizes[:-1], sizes[1:])):
+        layers.append(nn.Linear(a, b))
+        if i < len(sizes) - 2:
+            layers.append(act.module())
+    return nn.Sequential(*layers)
+
+
+def cnn_arch(
+    in_shape, convs, hidden, n_out: int, activation="relu", input_scale: float = 1 / 256
+) -> dict:
+    """Architecture spec of a CNN on ``(2C, H, W)`` layer features."""
+    return {
+        "type": "cnn",
+        "in_shape": [int(v) for v in in_shape],
+        "convs": [[int(v) for v in c] for c in convs],
+        "hidden": [int(v) for v in hidden],
+        "n_out": int(n_out),
+        "activation": Activation(activation).value,
+        "input_scale": float(input_scale),
+    }
+
+
+#: The Nature CNN's convolutions (Mnih et al. 2015): 32x8x8 s4, 64x4x4 s2, 64x3x3 s1.
+NATURE_CONVS = ((32, 8, 4), (64, 4, 2), (64, 3, 1))
+
+
+def nature_cnn_arch(obs_shape, n_out: int) -> dict:
+    """The Nature CNN (three convolutions, dense 512) on the layer's ``(2C, H, W)`` output."""
+    c, h, w = obs_shape
+    return cnn_arch((2 * c, h, w), NATURE_CONVS, (512,), n_out)
+
+
+def tiny_cnn_arch(obs_shape, n_out: int) -> dict:
+    """A small CNN for tests and quick checks: 4x3x3 s2, 8x3x3 s1, dense 16."""
+    c, h, w = obs_shape
+    return cnn_arch((2 * c, h, w), ((4, 3, 2), (8, 3, 1)), (16,), n_out)
+
+
 #: Architecture type -> builder of a network from its spec. A new kind of network (a CNN for
 #: image observations, say) is one more entry: checkpoints name their type, and
 #: :func:`build_network` is the only code path that turns a spec into a module.
-ARCHITECTURES: dict[str, Callable[[dict], nn.Module]] = {"mlp": _build_mlp}
+ARCHITECTURES: dict[str, Callable[[dict], nn.Module]] = {"mlp": _build_mlp, "cnn": _build_cnn}
 
 
 def build_network(arch: dict) -> nn.Module:
     """Build a network from its architecture spec (the only code path checkpoints use).
 
-    The spec's ``"type"`` picks the builder in :data:`ARCHITECTURES` (today ``"mlp"``: see
-    :func:`mlp_arch`).
+    The spec's ``"type"`` picks the builder in :data:`ARCHITECTURES`: ``"mlp"`` (see
+    :func:`mlp_arch`) or ``"cnn"`` (see :func:`cnn_arch`, :func:`nature_cnn_arch`).
     """
     kind = arch.get("type") if isinstance(arch, dict) else None
     if kind not in ARCHITECTURES:
@@ -276,6 +368,26 @@ class AbstractPolicy(nn.Module):
         else:
             net = build_network(arch)
         return cls(grid, net, action, arch=arch, env_id=env_id)
+
+    @classmethod
+    def cnn(
+        cls,
+        grid: Grid,
+        n_actions: int,
+        *,
+        arch: dict | None = None,
+        env_id: str | None = None,
+        seed: int | None = None,
+    ) -> AbstractPolicy:
+        """A fresh discrete CNN policy on an image grid (the Nature CNN unless ``arch``)."""
+        if not grid.is_image:
+            raise ConfigError("a CNN policy needs an image grid (ImageGrid)")
+        arch = arch or nature_cnn_arch(grid.obs_shape, n_actions)
+        with torch.random.fork_rng(devices=[]):
+            if seed is not None:
+                torch.manual_seed(seed)
+            net = build_network(arch)
+        return cls(grid, net, ActionSpec.discrete(n_actions), arch=arch, env_id=env_id)
 
     @classmethod
     def from_network(
