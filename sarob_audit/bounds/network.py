@@ -122,8 +122,9 @@ def _elu(m: nn.ELU) -> list[Op]:
 
 def _flatten(m: nn.Flatten) -> list[Op]:
     if (m.start_dim, m.end_dim) != (1, -1):
-        raise _unsupported(m, "only Flatten(1, -1), the identity on (B, n) vectors and on "
-                           "C-order flattened images")
+        raise _unsupported(
+            m, "only Flatten(1, -1), the identity on (B, n) vectors and on C-order flattened images"
+        )
     return []
 
 

@@ -53,7 +53,9 @@ class ImageGrid(Grid):
         except (TypeError, ValueError):
             raise GridError(f"an image grid needs a (C, H, W) shape, got {frame!r}") from None
         if len(shape) != 3 or min(shape) < 1:
-            raise GridError(f"an image grid needs a (C, H, W) shape of positive sizes, got {frame!r}")
+            raise GridError(
+                f"an image grid needs a (C, H, W) shape of positive sizes, got {frame!r}"
+            )
         c = shape[0]
         object.__setattr__(self, "frame", shape)
         object.__setattr__(self, "low", _as_vector(low, c, "low"))

@@ -57,6 +57,8 @@ class AbstractionLayer(nn.Module):
         if not straight_through:
             return feats
         x = states.to(torch.float32)
-        x2 = torch.cat([x, x], dim=1)  # (B, 2n) or (B, 2C, H, W), the identity the gradient flows through
+        x2 = torch.cat(
+            [x, x], dim=1
+        )  # (B, 2n) or (B, 2C, H, W), the identity the gradient flows through
         # Forward value is exactly `feats` (x2 - x2.detach() is 0.0); backward is identity.
         return feats + (x2 - x2.detach())

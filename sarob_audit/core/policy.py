@@ -227,7 +227,9 @@ def _build_cnn(arch: dict) -> nn.Module:
     except (KeyError, ValueError, TypeError) as exc:
         raise CheckpointError(f"invalid CNN architecture {arch!r}: {exc}") from None
     if not convs or any(len(c) != 3 or min(c) < 1 for c in convs) or n_out < 1:
-        raise CheckpointError(f"a CNN needs convolutions [out, kernel, stride] and n_out >= 1: {arch!r}")
+        raise CheckpointError(
+            f"a CNN needs convolutions [out, kernel, stride] and n_out >= 1: {arch!r}"
+        )
     layers: list[nn.Module] = []
     hw = (h, w)
     for i, (out, kernel, stride) in enumerate(convs):

@@ -1,0 +1,127 @@
+"""Image certificates: against enumeration of every cell, and by sampled falsification."""
+
+import itertools
+
+import numpy as np
+import pytest
+import torch
+
+from sarob_audit.bounds import Box, NetworkBounds, Relaxation
+from sarob_audit.certify.image import certify_frames, frame_distances, sub_down, sub_up
+from sarob_audit.errors import BoundsError, ConfigError
+
+
+def _exact_radius(policy, frame):
+    """min over every cell combination with another action of its l_inf distance (strict ball:
+    a cell below is at distance x - e_k, approached but not reached)."""
+    grid = policy.grid
+    k0 = grid.cell_index(frame)[0].ravel()
+    e = grid.channel_edges[0]
+    x = frame.ravel()
+    a = int(policy.act(frame[None])[0])
+    combos = np.array(list(itertools.product(range(len(e) - 1), repeat=len(k0))))
+    idx = combos.reshape(-1, *grid.frame)
+    acts = policy.cell_actions(idx)
+    lo, hi = e[combos], e[combos + 1]
+    dist = np.where(combos > k0, lo - x, np.where(combos < k0, x - hi, 0.0)).max(axis=1)
+    other = acts != a
+    return dist[other].min() if other.any() else np.inf
+
+
+def test_interval_contains_the_exact_radius(micro_policy):
+    rng = np.random.default_rng(0)
+    frames = np.concatenate(
+        [rng.integers(0, 256, (12, 1, 3, 3)), rng.uniform(100, 156, (12, 1, 3, 3))]
+    ).astype(np.float64)
+    cert = certify_frames(micro_policy, frames, r_max=300)
+    for i, f in enumerate(frames):
+        exact = _exact_radius(micro_policy, f)
+        assert cert.lower[i] <= exact <= cert.upper[i], (i, cert.lower[i], exact, cert.upper[i])
+    assert cert.exact.any()  # the bounds and the attack meet on some frames
+
+
+@pytest.mark.parametrize("relaxation", [Relaxation.IBP, Relaxation.CROWN])
+def test_no_perturbation_inside_the_lower_bound_changes_the_action(tiny_policy, frames, relaxation):
+    grid = tiny_policy.grid
+    cert = certify_frames(tiny_policy, frames, relaxation=relaxation)
+    rng = np.random.default_rng(1)
+    for i, f in enumerate(frames):
+        r = cert.lower[i]
+        if r == 0:
+            continue
+        d = frame_distances(grid, f, 2 * r + 16)
+        k_lo, k_hi = d.box(r, inclusive=False)
+        # the extreme values of the reachable cells: the lower edge of the highest cell and
+        # one ulp below the upper edge of the lowest
+        lo_top = grid.cell_box(k_lo[None])[1][0]
+        up = grid.cell_box(k_hi[None])[0][0]
+        down = np.where(k_lo < d.cells, np.nextafter(lo_top, -np.inf), f)
+        up = np.where(k_hi > d.cells, up, f)
+        assert (np.maximum(sub_up(up, f), sub_up(f, down)) < r).all()
+        near = np.nextafter(r, 0)
+        samples = [
+            f + rng.uniform(-near, near, (64, *f.shape)),
+            np.where(rng.random((64, *f.shape)) < 0.5, down, up),
+            np.stack([down, up, f + near, f - near]),
+        ]
+        batch = np.concatenate(samples)
+        assert (tiny_policy.act(batch) == cert.actions[i]).all()
+
+
+def test_witness_changes_the_action_at_the_upper_bound(tiny_policy, frames):
+    cert = certify_frames(tiny_policy, frames)
+    found = np.isfinite(cert.upper)
+    assert found.any()
+    for i in np.flatnonzero(found):
+        w, f = cert.witness[i], cert.frames[i]
+        assert tiny_policy.act(w[None])[0] == cert.witness_action[i] != cert.actions[i]
+        assert np.abs(w - f).max() <= cert.upper[i]
+        assert cert.lower[i] <= cert.upper[i]
+
+
+def test_changeable_pixels_count_pixels_near_an_edge(tiny_policy, frames):
+    cert = certify_frames(tiny_policy, frames, attack=False)
+    x = frames % 8  # distance to the lower edge; a pixel on the edge changes at any eps > 0
+    down = np.where(frames >= 8, x, np.inf)  # cell 0 reaches to -inf, cell 31 to +inf
+    up = np.where(frames < 248, 8 - x, np.inf)
+    nearest = np.minimum(down, up).reshape(len(frames), -1)
+    for j, eps in enumerate(cert.budgets):
+        assert (cert.changeable[:, j] == (nearest < eps).sum(axis=1)).all()
+
+
+def test_sub_rounding_is_outward():
+    a = np.array([0.1, 1e16, 3.0])
+    b = np.array([0.3, -1.0, 3.0])
+    lo, hi = sub_down(a, b), sub_up(a, b)
+    from fractions import Fraction
+
+    for x, y, low, high in zip(a, b, lo, hi):
+        exact = Fraction(x) - Fraction(y)
+        assert Fraction(low) <= exact <= Fraction(high)
+
+
+def test_conv_bounds_contain_sampled_outputs(tiny_policy):
+    bounds = NetworkBounds(tiny_policy.net)
+    rng = np.random.default_rng(2)
+    centre = rng.uniform(0, 256, (3, 4 * 12 * 12))
+    lo, hi = centre - 4, centre + 4
+    for relaxation in Relaxation:
+        olo, ohi = bounds.output_bounds(Box(lo, hi), relaxation)
+        x = rng.uniform(lo[:, None], hi[:, None], (3, 200, lo.shape[1])).astype(np.float32)
+        with torch.no_grad():
+            out = tiny_policy.net(torch.as_tensor(x.reshape(-1, 4, 12, 12))).numpy()
+        out = out.reshape(3, 200, -1)
+        assert (olo[:, None] <= out).all() and (out <= ohi[:, None]).all()
+
+
+def test_big_convolutions_and_vector_models_are_refused(tiny_policy):
+    from sarob_audit.core.grid import Grid
+    from sarob_audit.core.image import ImageGrid
+    from sarob_audit.core.policy import AbstractPolicy
+
+    nature = AbstractPolicy.cnn(ImageGrid((4, 84, 84)), 3, seed=0)
+    with pytest.raises(BoundsError, match="limit"):
+        NetworkBounds(nature.net)
+    vector = AbstractPolicy.mlp(Grid([0, 0], [1, 1], 0.25), hidden=(4,), n_actions=2, seed=0)
+    with pytest.raises(ConfigError, match="image model"):
+        certify_frames(vector, np.zeros((1, 2)))
