@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import gymnasium
 
-from sarob_audit.envs import acc, b1
+from sarob_audit.envs import acc, atari, b1
 from sarob_audit.envs.defaults import (
     DEFAULTS,
     EnvDefaults,
@@ -49,6 +49,7 @@ def register_envs() -> None:
 
 
 register_envs()
+atari.register_pixels()
 
 __all__ = [
     "ACC_ID",
