@@ -17,7 +17,8 @@ OpenCV, which ``AtariPreprocessing`` resizes with).
 ``sarob_audit/Pixels-v0`` is a tiny image game for tests (no extra needed): a 12x12 board, a
 block falling one row per step and a 3-wide paddle on the bottom row moving left, staying or
 right; reward +1 for a catch and -1 for a miss, 3 drops per episode; observations are the last 2
-frames, ``(2, 12, 12)`` uint8 with the block and paddle at 255 on 0.
+frames, ``(2, 12, 12)`` uint8 with the block and paddle at 203 on a background of 100 (both off
+the edges of the 8-wide cells, 3 to 5 levels away, so budgets of 1 to 5 move pixels across).
 """
 
 from __future__ import annotations
@@ -99,6 +100,7 @@ class PixelsEnv(gymnasium.Env):
     metadata = {"render_modes": []}
     SIZE = 12
     DROPS = 3
+    BACKGROUND, OBJECT = 100, 203
 
     def __init__(self) -> None:
         self.observation_space = spaces.Box(0, 255, (2, self.SIZE, self.SIZE), dtype=np.uint8)
@@ -106,9 +108,9 @@ class PixelsEnv(gymnasium.Env):
         self._rng = np.random.default_rng(0)
 
     def _frame(self) -> np.ndarray:
-        f = np.zeros((self.SIZE, self.SIZE), dtype=np.uint8)
-        f[self._row, self._col] = 255
-        f[-1, max(0, self._pad - 1) : self._pad + 2] = 255
+        f = np.full((self.SIZE, self.SIZE), self.BACKGROUND, dtype=np.uint8)
+        f[self._row, self._col] = self.OBJECT
+        f[-1, max(0, self._pad - 1) : self._pad + 2] = self.OBJECT
         return f
 
     def _obs(self) -> np.ndarray:

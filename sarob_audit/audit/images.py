@@ -1,0 +1,229 @@
+"""The audit of an image policy: frames, certified intervals, attacks at pixel budgets, episodes.
+
+Budgets are in pixel units (``eps * 255`` on raw frames; the paper's 1/255, 3/255, 5/255 are 1, 3
+and 5). Attacks per budget on the audited frames: PGD with straight-through BPDA through the
+layer (the layer's true gradient is zero almost everywhere), Gaussian noise with ``sigma`` the
+budget, and uniform noise in the ``l_inf`` box. The consistency check is always on: an attack
+that changes an action with a perturbation smaller than the frame's certified lower bound is a
+bug and raises :class:`~sarob_audit.errors.ConsistencyError`.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from sarob_audit.attacks import gradient
+from sarob_audit.attacks.ball import Ball
+from sarob_audit.attacks.configs import PGDConfig
+from sarob_audit.attacks.pgd import action_change_objective
+from sarob_audit.audit.image_results import (
+    AttackRow,
+    BudgetRow,
+    EpisodeRow,
+    FigureFrame,
+    ImageAuditResult,
+)
+from sarob_audit.bounds import Relaxation
+from sarob_audit.certify.image import PIXEL_BUDGETS, certify_frames, frame_distances
+from sarob_audit.certify.norms import Norm
+from sarob_audit.envs.atari import make_image_env
+from sarob_audit.errors import ConfigError, ConsistencyError
+
+ATTACKS = ("pgd", "gaussian", "uniform")
+
+
+@dataclass(frozen=True)
+class ImageAuditConfig:
+    budgets: tuple[float, ...] = PIXEL_BUDGETS
+    pgd_steps: int = 10
+    pgd_restarts: int = 1
+    relaxation: Relaxation = Relaxation.CROWN
+    episodes: int = 0
+    """Seeded episodes per attack and budget (0: frames only)."""
+    max_steps: int | None = None
+    figures: int = 3
+    seed: int = 0
+
+
+def check_image_policy(policy) -> None:
+    if not getattr(policy.grid, "is_image", False):
+        raise ConfigError("this needs an image model (its grid is a vector grid)")
+
+
+def collect_frames(policy, episodes: int, seed: int, max_frames: int, env_id=None) -> np.ndarray:
+    """Frames the policy acts on in seeded greedy episodes (episode ``i`` reset with
+    ``seed + i``), evenly thinned to at most ``max_frames``."""
+    check_image_policy(policy)
+    with gradient.few_threads_for(policy):
+        return _collect_frames(policy, episodes, seed, max_frames, env_id)
+
+
+def _collect_frames(policy, episodes, seed, max_frames, env_id) -> np.ndarray:
+    env_id = env_id or policy.env_id
+    if not env_id:
+        raise ConfigError("the model names no environment: give frames with --states")
+    env = make_image_env(env_id)
+    frames = []
+    for i in range(episodes):
+        obs, _ = env.reset(seed=seed + i)
+        done = False
+        while not done:
+            frames.append(np.asarray(obs))
+            obs, _, term, trunc, _ = env.step(int(policy.act(np.asarray(obs)[None])[0]))
+            done = term or trunc
+    env.close()
+    arr = np.stack(frames).astype(np.float64)
+    keep = np.unique(np.linspace(0, len(arr) - 1, min(max_frames, len(arr))).astype(int))
+    return arr[keep]
+
+
+def _ball(policy) -> Ball:
+    return Ball(Norm.INF, np.ones(policy.grid.obs_shape))
+
+
+def perturb(policy, frames, attack: str, eps: float, config: ImageAuditConfig, rng) -> np.ndarray:
+    """Perturbed frames ``(B, C, H, W)`` within ``eps`` (pixel units, l_inf)."""
+    clean = policy.act(frames)
+    if attack == "pgd":
+        pgd = PGDConfig(eps=eps, steps=config.pgd_steps, restarts=config.pgd_restarts)
+        objective = action_change_objective(policy.action, clean)
+        return gradient.search(policy, _ball(policy), frames, pgd, objective, rng)
+    if attack == "gaussian":
+        return frames + rng.normal(0.0, eps, frames.shape)
+    if attack == "uniform":
+        return frames + rng.uniform(-eps, eps, frames.shape)
+    raise ConfigError(f"unknown image attack {attack!r} (known: {', '.join(ATTACKS)})")
+
+
+def _consistency(lower, clean, actions, sizes) -> int:
+    bad = (actions != clean) & (sizes < lower)
+    return int(bad.sum())
+
+
+def _episodes(policy, attack, eps, config, env_id) -> EpisodeRow:
+    env = make_image_env(env_id)
+    rng = np.random.default_rng(config.seed)
+    returns, steps, changed = [], 0, 0
+    start = time.perf_counter()
+    for i in range(config.episodes):
+        obs, _ = env.reset(seed=config.seed + i)
+        total, done, t = 0.0, False, 0
+        while not done:
+            x = np.asarray(obs, dtype=np.float64)[None]
+            a = int(policy.act(x)[0])
+            if attack != "clean":
+                b = int(policy.act(perturb(policy, x, attack, eps, config, rng))[0])
+                changed += b != a
+                a = b
+            obs, r, term, trunc, _ = env.step(a)
+            total, t = total + float(r), t + 1
+            done = term or trunc or (config.max_steps is not None and t >= config.max_steps)
+        returns.append(total)
+        steps += t
+    seconds = time.perf_counter() - start
+    env.close()
+    return EpisodeRow(
+        attack=attack,
+        eps_pixels=eps,
+        mean_return=float(np.mean(returns)),
+        std_return=float(np.std(returns)),
+        episodes=config.episodes,
+        steps=steps,
+        steps_per_second=steps / seconds if seconds > 0 else float("inf"),
+        action_change_rate=changed / steps if steps else 0.0,
+    )
+
+
+def run_image_audit(
+    policy, frames, config: ImageAuditConfig = ImageAuditConfig(), *, source: str = "", env_id=None
+) -> ImageAuditResult:
+    """Certify, attack and (optionally) play episodes under attack; see the module docstring."""
+    check_image_policy(policy)
+    with gradient.few_threads_for(policy):
+        return _run_image_audit(policy, frames, config, source, env_id)
+
+
+def _run_image_audit(policy, frames, config, source, env_id) -> ImageAuditResult:
+    frames = policy.grid.check_states(frames)
+    certs = certify_frames(policy, frames, budgets=config.budgets, relaxation=config.relaxation)
+    rng = np.random.default_rng(config.seed)
+    rows = [
+        BudgetRow(
+            b,
+            float(certs.certified[:, i].mean()),
+            certs.acr(b),
+            float(certs.changeable[:, i].mean()),
+        )
+        for i, b in enumerate(config.budgets)
+    ]
+    attacks, violations, pgd_top = [], 0, None
+    for attack in ATTACKS:
+        for eps in config.budgets:
+            x = perturb(policy, frames, attack, eps, config, rng)
+            acts = policy.act(x)
+            sizes = np.abs(x - frames).reshape(len(frames), -1).max(axis=1)
+            violations += _consistency(certs.lower, certs.actions, acts, sizes)
+            attacks.append(
+                AttackRow(attack, eps, float((acts != certs.actions).mean()), float(sizes.mean()))
+            )
+            if attack == "pgd" and eps == max(config.budgets):
+                pgd_top = x
+    if violations:
+        raise ConsistencyError(
+            f"{violations} attacked frames changed action inside their certified radius: "
+            "a bug in the certificates or the attacks"
+        )
+    env_id = env_id or policy.env_id
+    episodes = []
+    if config.episodes > 0 and env_id:
+        episodes.append(_episodes(policy, "clean", 0.0, config, env_id))
+        for eps in config.budgets:
+            episodes.append(_episodes(policy, "pgd", eps, config, env_id))
+    figures = []
+    pick = np.argsort(certs.lower, kind="stable")[: config.figures]
+    for i in sorted(pick):
+        d = frame_distances(policy.grid, frames[i], max(config.budgets) + 1)
+        near = d.nearest()
+        figures.append(
+            FigureFrame(
+                index=int(i),
+                frame=frames[i],
+                changeable=np.stack([near < b for b in config.budgets]),
+                pgd=pgd_top[i],
+                action=int(certs.actions[i]),
+                pgd_action=int(policy.act(pgd_top[i][None])[0]),
+                q_clean=[float(v) for v in policy.q_values(frames[i][None])[0]],
+                q_pgd=[float(v) for v in policy.q_values(pgd_top[i][None])[0]],
+            )
+        )
+    source_info = getattr(policy, "source", None)
+    model = {
+        "path": str(source_info.path) if source_info else None,
+        "sha256": source_info.sha256 if source_info else None,
+        "env_id": env_id,
+        "grid": policy.grid.describe(),
+    }
+    return ImageAuditResult(
+        model=model,
+        frames_source=source,
+        budgets=tuple(config.budgets),
+        lower=certs.lower,
+        upper=certs.upper,
+        actions=certs.actions,
+        relaxation=config.relaxation.value,
+        r_max=certs.r_max,
+        certify_seconds=certs.seconds,
+        rows=rows,
+        attacks=attacks,
+        episodes=episodes,
+        figures=figures,
+        consistency_violations=violations,
+        notes=[
+            "PGD differentiates through the abstraction layer with straight-through BPDA.",
+            "Lower bounds are sound (bounds over the box of reachable cells); upper bounds are "
+            "distances of verified adversarial frames; an interval is exact only where both meet.",
+        ],
+    )
