@@ -18,12 +18,30 @@ from sarob_audit.cli.common import (
     parse_weights,
     threat_model,
 )
+from sarob_audit.cli.images import (
+    DEFAULT_PIXELS,
+    budgets,
+    certify_images,
+    frames_for,
+    refuse_pixels,
+    refuse_vector_options,
+)
 from sarob_audit.core.threat import Norm
 from sarob_audit.errors import UsageError
 from sarob_audit.progress import cli_progress
 from sarob_audit.serialize import dumps
 
 DEFAULT_EPS = "0.01,0.03,0.05"
+#: Options an image model refuses (parameter -> flag).
+VECTOR_ONLY = {
+    "norm": "--norm",
+    "eps": "--eps",
+    "strategy": "--strategy",
+    "weights": "--weights",
+    "tau": "--tau",
+    "cell_budget": "--cell-budget",
+    "top": "--top",
+}
 
 
 def _fmt(x: float) -> str:
@@ -32,6 +50,7 @@ def _fmt(x: float) -> str:
 
 @handle_errors
 def certify(
+    ctx: typer.Context,
     model: str = typer.Argument(
         None, help="Checkpoint path or bundled model name (default: the bundled default)."
     ),
@@ -60,6 +79,12 @@ def certify(
     ),
     top: int = typer.Option(5, "--top", help="How many smallest-certificate states to list."),
     json: bool = typer.Option(False, "--json", help="Print one JSON document on stdout."),
+    pixels: str = typer.Option(
+        DEFAULT_PIXELS, "--pixels", help="Image models: budgets in pixel units (1 = 1/255)."
+    ),
+    max_frames: int = typer.Option(
+        32, "--max-frames", help="Image models: frames certified, evenly from the episodes."
+    ),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bars."),
 ) -> None:
     """Compute exact robustness certificates (largest safe perturbation) with witnesses."""
@@ -77,6 +102,11 @@ def certify(
     options = CertifyOptions(strategy, cell_budget)
     choice = parse_weights(weights)
     policy = load_model(model)
+    refuse_pixels(ctx, policy)
+    if policy.grid.is_image:
+        refuse_vector_options(ctx, VECTOR_ONLY, policy)
+        frames, source = frames_for(policy, states, episodes, seed, max_frames)
+        return certify_images(policy, frames, source, budgets(pixels), json)
     progress = cli_progress(quiet)
     if states is not None:
         batch, source = load_states(states), file_source(states)

@@ -21,8 +21,17 @@ from sarob_audit.cli.common import (
     settle,
     threat_model,
 )
+from sarob_audit.cli.images import (
+    DEFAULT_PIXELS,
+    budgets,
+    frames_for,
+    given,
+    refuse_pixels,
+    refuse_vector_options,
+    report_images,
+)
 from sarob_audit.core.threat import Norm
-from sarob_audit.errors import UsageError
+from sarob_audit.errors import ConfigError, UsageError
 from sarob_audit.models import DEFAULT_MODEL
 from sarob_audit.progress import cli_progress
 from sarob_audit.reports.gates import check_planned_rows, evaluate, parse_gates
@@ -37,6 +46,22 @@ if TYPE_CHECKING:
 
 #: Where reports go unless --out says otherwise.
 DEFAULT_FOLDER = Path("reports")
+#: Options an image model refuses (parameter -> flag): maps, norms, gates and vector documents.
+VECTOR_ONLY = {
+    "suite": "--suite",
+    "norm": "--norm",
+    "weights": "--weights",
+    "eps": "--eps",
+    "dims": "--dims",
+    "slices": "--slices",
+    "strategy": "--strategy",
+    "tau": "--tau",
+    "cell_budget": "--cell-budget",
+    "fail_under": "--fail-under",
+    "certify_json": "--certify-json",
+    "attack_json": "--attack-json",
+    "top": "--top",
+}
 
 
 def parse_dims(text: str | None) -> tuple[int, int] | None:
@@ -167,13 +192,12 @@ def _check_gate_rows(policy, config: AuditConfig, gates, attacks) -> None:
         check_planned_rows(gates, planned_rows(policy, config))
 
 
-def _audit(ctx, model: str | None, gates, opts: dict, saved, progress) -> AuditReport:
-    """Load the model, run the audit (or read saved results) and assemble the report."""
+def _audit(ctx, model: str | None, policy, gates, opts: dict, saved, progress) -> AuditReport:
+    """Run the audit of the loaded model (or read saved results) and assemble the report."""
     from sarob_audit.audit.pipeline import check_saved, run_audit
     from sarob_audit.reports.assemble import assemble
 
     _check_gates_need(gates, not opts["no_attacks"] or saved[1] is not None)
-    policy = load_model(model)
     config = _config(ctx, policy, gates, **opts)
     certificates, attacks = _saved(*saved)
     check_saved(policy, certificates, attacks)
@@ -270,6 +294,15 @@ def report(
     attack_json: Path = typer.Option(
         None, "--attack-json", help="Use this 'attack --json' output instead of attacking."
     ),
+    pixels: str = typer.Option(
+        DEFAULT_PIXELS, "--pixels", help="Image models: budgets in pixel units (1 = 1/255)."
+    ),
+    max_frames: int = typer.Option(
+        32, "--max-frames", help="Image models: frames audited, evenly from the episodes."
+    ),
+    states: Path = typer.Option(
+        None, "--states", help="Image models: audit the (B, C, H, W) frames in this .npy file."
+    ),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bars."),
 ) -> None:
     """Certify and attack a model, then write index.html, report.md and results.json.
@@ -279,6 +312,21 @@ def report(
     """
     gates = parse_gates(fail_under)
     dims_pair = parse_dims(dims)
+    policy = None if from_results is not None else load_model(model)
+    if policy is not None:
+        refuse_pixels(ctx, policy)
+        if given(ctx, "states") and not policy.grid.is_image:
+            raise ConfigError("--states is for image models in report (use certify --states)")
+    if policy is not None and policy.grid.is_image:
+        from sarob_audit.audit.images import ImageAuditConfig
+
+        refuse_vector_options(ctx, VECTOR_ONLY, policy)
+        frames, source = frames_for(policy, states, episodes, seed, max_frames)
+        config = ImageAuditConfig(
+            budgets=budgets(pixels), episodes=0 if no_attacks else min(episodes, 3), seed=seed
+        )
+        name = Path(str(model)).stem if model else "image"
+        return report_images(policy, frames, source, config, out_dir or DEFAULT_FOLDER / name)
     if from_results is not None:
         result, folder = _rerender(ctx, from_results, out_dir, gates)
     else:
@@ -298,7 +346,7 @@ def report(
             no_attacks=no_attacks,
         )
         saved = (certify_json, attack_json)
-        result = _audit(ctx, model, gates, opts, saved, cli_progress(quiet))
+        result = _audit(ctx, model, policy, gates, opts, saved, cli_progress(quiet))
         folder = out_dir or DEFAULT_FOLDER / result.title
     from sarob_audit.reports.output import append_step_summary, write_report
 
