@@ -55,7 +55,10 @@ def recorded_command(ctx: typer.Context) -> str:
 def _check_trainable(env_id: str) -> None:
     """Training needs the environment's default grid; say so, and what to do instead."""
     from sarob_audit.envs.defaults import DEFAULTS, has_defaults
+    from sarob_audit.train.dqn_image import is_image_env
 
+    if is_image_env(env_id):  # Atari (the atari extra) and the tiny image game
+        return
     if has_defaults(env_id):  # an unknown id raises its own error, with a suggestion
         return
     known = ", ".join(sorted(DEFAULTS))
@@ -68,6 +71,10 @@ def _check_trainable(env_id: str) -> None:
 
 def _default_algo(env_id: str) -> Algorithm:
     from sarob_audit.envs.defaults import env_defaults
+    from sarob_audit.train.dqn_image import is_image_env
+
+    if is_image_env(env_id):
+        return Algorithm.DQN
 
     name = env_defaults(env_id).algorithm
     try:
@@ -203,8 +210,11 @@ def train(
     config = build_config(request)
     result = run(config, seed=seed, progress=cli_progress(quiet))
     policy = result.policy
+    from sarob_audit.train.dqn_image import evaluate_images, is_image_env
+
+    judge = evaluate_images if is_image_env(env) else evaluate
     evaluation = (
-        evaluate(policy, env, episodes=eval_episodes, seed=eval_seed) if eval_episodes else None
+        judge(policy, env, episodes=eval_episodes, seed=eval_seed) if eval_episodes else None
     )
     policy.env_id = env
     policy.info = provenance(

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field, replace
 
 from sarob_audit.errors import ConfigError
 from sarob_audit.progress import Progress
-from sarob_audit.train import ddpg, dqn, ppo, sac
+from sarob_audit.train import ddpg, dqn, dqn_image, ppo, sac
 from sarob_audit.train.common import TrainResult
 from sarob_audit.train.settings import Algorithm, RobustConfig
 
@@ -99,6 +99,8 @@ def preset(algo: Algorithm, env_id: str) -> dict:
 def build_config(request: TrainRequest):
     """The algorithm's config: defaults, then the environment preset, then the request."""
     algo = Algorithm(request.algo)
+    if dqn_image.is_image_env(request.env_id):
+        return _image_config(request, algo)
     fields = {"env_id": request.env_id, **preset(algo, request.env_id)}
     for name in (
         "steps",
@@ -129,8 +131,33 @@ def build_config(request: TrainRequest):
     return replace(config, robust=request.robust).validate()
 
 
+def _image_config(request: TrainRequest, algo: Algorithm) -> dqn_image.ImageDQNConfig:
+    """Image environments train a CNN DQN (:mod:`sarob_audit.train.dqn_image`)."""
+    if algo is not Algorithm.DQN:
+        raise ConfigError(f"image environments train with dqn, not {algo.value}")
+    for name, flag in (
+        ("hidden", "--hidden"),
+        ("action_tau", "--action-tau"),
+        ("exploring_starts", "--exploring-starts"),
+    ):
+        if getattr(request, name) is not None:
+            raise ConfigError(f"{flag} does not apply to image environments (a CNN DQN)")
+    fields: dict = {"env_id": request.env_id}
+    if request.steps is not None:
+        fields["steps"] = request.steps
+    if request.learning_rate is not None:
+        fields["learning_rate"] = request.learning_rate
+    if request.granularity is not None:
+        if len(set(request.granularity)) != 1:
+            raise ConfigError("image environments take one granularity (pixel levels per cell)")
+        fields["granularity"] = float(request.granularity[0])
+    return replace(dqn_image.ImageDQNConfig(**fields), robust=request.robust).validate()
+
+
 def run(config, *, seed: int, progress: Progress | None = None) -> TrainResult:
     """Train with the algorithm that ``config`` belongs to."""
+    if isinstance(config, dqn_image.ImageDQNConfig):
+        return dqn_image.train(config, seed=seed, progress=progress)
     for algo, cls in _CONFIGS.items():
         if isinstance(config, cls):
             return _TRAINERS[algo](config, seed=seed, progress=progress)

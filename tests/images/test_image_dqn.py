@@ -1,0 +1,91 @@
+"""The CNN DQN: the frame-once replay buffer reproduces every observation; training runs."""
+
+import gymnasium
+import numpy as np
+import pytest
+from gymnasium.wrappers import FrameStackObservation
+
+from sarob_audit.core.image import ImageGrid
+from sarob_audit.train.algorithms import Algorithm, TrainRequest, build_config
+from sarob_audit.train.dqn_image import FrameReplay, ImageDQNConfig, edge_pairs, train
+from sarob_audit.train.settings import RobustConfig
+
+
+class Flicker(gymnasium.Env):
+    """Random 6x5 frames, episodes of 2 to 6 steps (short episodes stress the pointers)."""
+
+    observation_space = gymnasium.spaces.Box(0, 255, (6, 5), dtype=np.uint8)
+    action_space = gymnasium.spaces.Discrete(2)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.t, self.n = 0, int(self.np_random.integers(2, 7))
+        return self.np_random.integers(0, 256, (6, 5), dtype=np.uint8), {}
+
+    def step(self, action):
+        self.t += 1
+        obs = self.np_random.integers(0, 256, (6, 5), dtype=np.uint8)
+        return obs, float(action), self.t >= self.n, False, {}
+
+
+def test_frames_stored_once_reproduce_every_transition():
+    env = FrameStackObservation(Flicker(), stack_size=4)
+    buf = FrameReplay(50, (4, 6, 5))
+    truth = []
+    obs, _ = env.reset(seed=0)
+    buf.start(obs)
+    for t in range(200):
+        nxt, r, term, trunc, _ = env.step(t % 2)
+        buf.add(t % 2, r, nxt, term)
+        truth.append((obs.copy(), t % 2, nxt.copy(), term))
+        obs = nxt
+        if term:
+            obs, _ = env.reset()
+            buf.start(obs)
+    live = truth[-50:]
+    for j in range(50):
+        i = (buf.pos + j) % 50  # oldest first
+        o, a, o2, d = live[j]
+        if buf.obs_ptr[i].min() < buf.pushed - buf.n_frames:
+            continue  # overwritten: sample() never returns it
+        assert (buf._gather(buf.obs_ptr[i][None])[0] == o).all()
+        assert (buf._gather(buf.next_ptr[i][None])[0] == o2).all()
+        assert buf.actions[i] == a and buf.dones[i] == d
+    o, a, r, o2, d = buf.sample(64, np.random.default_rng(0))
+    assert o.shape == (64, 4, 6, 5) and o.dtype == np.uint8
+    # one frame per step (plus resets), not 2 x 4 per transition
+    assert buf.frames.shape[0] < 2 * buf.capacity
+
+
+def test_edge_pairs_move_only_near_pixels_by_one_cell():
+    grid = ImageGrid((1, 2, 2), 0, 256, 8)
+    frames = np.array([[[[9.0, 13.0], [15.5, 0.0]]]])
+    cells = edge_pairs(grid, frames, 2.0, np.random.default_rng(0))
+    k = grid.cell_index(frames)
+    assert cells[0].tolist() == [[[0, 1], [2, 0]]]  # 9 -> cell 0, 13 stays, 15.5 -> 2, 0 stays
+    assert (np.abs(cells - k) <= 1).all()
+
+
+@pytest.mark.parametrize("k", [1.0, 0.5])
+def test_training_runs_nominal_and_robust(k):
+    cfg = ImageDQNConfig(
+        steps=160,
+        learning_starts=60,
+        buffer_size=200,
+        log_every=80,
+        robust_pixels=5.0,
+        robust=RobustConfig(k=k),
+    )
+    result = train(cfg, seed=0)
+    assert result.policy.grid.is_image and len(result.history) == 2
+    assert np.isfinite(result.history[-1].loss_nominal)
+    assert (result.history[-1].robust_pairs > 0) == (k < 1)
+
+
+def test_build_config_picks_the_cnn_dqn():
+    cfg = build_config(TrainRequest("sarob_audit/Pixels-v0", Algorithm.DQN, steps=10))
+    assert isinstance(cfg, ImageDQNConfig)
+    from sarob_audit.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="--hidden"):
+        build_config(TrainRequest("sarob_audit/Pixels-v0", Algorithm.DQN, hidden=(4,)))
