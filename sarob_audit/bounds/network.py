@@ -18,7 +18,6 @@ from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import torch
-import torch.nn.functional as F
 from torch import nn
 
 from sarob_audit.bounds.activations import ELU, Activation, PiecewiseLinear, SShaped, Swish
@@ -133,11 +132,26 @@ def _flatten(m: nn.Flatten) -> list[Op]:
 MAX_CONV_ENTRIES = 2**25
 
 
+def _unfolded(w: torch.Tensor, in_hw, out_hw, stride) -> torch.Tensor:
+    """The ``(O Ho Wo, C H W)`` matrix of a convolution without padding: row ``(o, y, x)`` holds
+    ``w[o, c, i, j]`` at column ``(c, y s + i, x s + j)``, every other entry zero."""
+    o_ch, c_ch, kh, kw = w.shape
+    (h, wd), (ho, wo), (sy, sx) = in_hw, out_hw, stride
+    o, y, x, c, i, j = torch.meshgrid(
+        *(torch.arange(n) for n in (o_ch, ho, wo, c_ch, kh, kw)), indexing="ij"
+    )
+    rows = (o * ho + y) * wo + x
+    cols = (c * h + y * sy + i) * wd + x * sx + j
+    dense = torch.zeros(o_ch * ho * wo, c_ch * h * wd, dtype=torch.float64)
+    dense[rows.reshape(-1), cols.reshape(-1)] = w[o, c, i, j].reshape(-1)
+    return dense
+
+
 def _conv(m: nn.Module) -> list[Op]:
     """A :class:`~sarob_audit.core.policy.FrameConv2d` as the affine map of its unfolded matrix.
 
-    Column ``j`` of the matrix is the convolution (float64, no bias) of the ``j``-th unit
-    input, so each entry is one weight (times the input scale, a power of two): exact. Inputs
+    Each entry of the matrix is one weight (times the input scale, a power of two): exact;
+    ``tests/images`` checks it against the convolution of every unit input. Inputs
     and outputs are flattened in C order, as ``Flatten(1, -1)`` and the image boxes are. The
     executed convolution is a dot product of ``C k k`` terms per output in some order, which the
     ``Affine`` error model (``gamma`` of the dense width, larger still) covers.
@@ -155,9 +169,8 @@ def _conv(m: nn.Module) -> list[Op]:
             f"{m.out_channels}x{m.out_hw[0]}x{m.out_hw[1]} unfolds to {n_out} x {n_in} weights, "
             f"above the bounds' limit of {MAX_CONV_ENTRIES:,} entries: certify a smaller CNN"
         )
-    w = m.weight.detach().to(torch.float64) * m.input_scale
-    basis = torch.eye(n_in, dtype=torch.float64).reshape(n_in, m.in_channels, *in_hw)
-    dense = F.conv2d(basis, w, stride=m.stride).reshape(n_in, n_out).T.contiguous()
+    w = m.weight.detach().to(torch.float64) * m.input_scale  # (O, C, kh, kw)
+    dense = _unfolded(w, in_hw, m.out_hw, m.stride)
     b = m.bias.detach() if m.bias is not None else torch.zeros(m.out_channels)
     bias = b.to(torch.float64).repeat_interleave(m.out_hw[0] * m.out_hw[1])
     return [

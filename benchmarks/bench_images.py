@@ -1,0 +1,138 @@
+"""Image policies: certification speed per budget, attacked against clean env steps, and the
+certificate-guided DQN's overhead against nominal DQN, each measured side by side in one run.
+
+1. **Frames certified per second at each budget** (pixel units 1, 3, 5): ``certify_frames``
+   with ``r_max`` the budget (the bisection over the breakpoints below it, which decides
+   "certified at eps" and gives the lower bound up to it), CROWN and IBP, no attack; on the tiny
+   CNN (2x12x12 frames) and on the Nature CNN's convolutions over 4x36x36 frames (the largest
+   size whose first layer the bounds unfold: 84x84 is above the limit), IBP only there.
+2. **Env steps per second**, clean against PGD-10 (BPDA) at each budget, on the tiny game with
+   the tiny CNN and on ``ALE/Freeway-v5`` (the protocol's wrappers) with a random Nature CNN.
+3. **Training overhead**: the CNN DQN nominal (k = 1) against certificate-guided (k = 0.5),
+   same seed and steps, on the tiny game and on Freeway (Nature CNN).
+
+Run: ``python benchmarks/bench_images.py [--frames 16] [--train-steps 1500] [--skip-atari]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+import torch
+
+from sarob_audit.audit.images import ImageAuditConfig, perturb
+from sarob_audit.bounds import Relaxation
+from sarob_audit.certify.image import certify_frames
+from sarob_audit.core.image import ImageGrid
+from sarob_audit.core.policy import AbstractPolicy, cnn_arch, tiny_cnn_arch
+from sarob_audit.envs.atari import PIXELS_ID, make_image_env
+from sarob_audit.train.dqn_image import ImageDQNConfig, train
+from sarob_audit.train.settings import RobustConfig
+
+CLOCK = time.perf_counter
+BUDGETS = (1.0, 3.0, 5.0)
+
+
+def policies():
+    tiny_grid = ImageGrid((2, 12, 12))
+    tiny = AbstractPolicy.cnn(tiny_grid, 3, arch=tiny_cnn_arch((2, 12, 12), 3), seed=1)
+    mid_arch = cnn_arch((8, 36, 36), ((32, 8, 4), (64, 4, 2), (64, 3, 1)), (512,), 3)
+    mid = AbstractPolicy.cnn(ImageGrid((4, 36, 36)), 3, arch=mid_arch, seed=1)
+    return {"tiny CNN 2x12x12": tiny, "Nature convs 4x36x36": mid}
+
+
+def bench_certify(n_frames: int) -> None:
+    print("== frames certified per second (no attack; r_max = budget) ==")
+    rng = np.random.default_rng(0)
+    for name, pol in policies().items():
+        frames = rng.integers(0, 256, (n_frames, *pol.grid.obs_shape)).astype(np.float64)
+        # CROWN's per-layer bounds on the 2048-wide first layer take about 20 s a frame here,
+        # so the larger network is timed with IBP only.
+        relaxations = (Relaxation.IBP, Relaxation.CROWN) if pol.grid.n < 1000 else (Relaxation.IBP,)
+        for relax in relaxations:
+            cells = []
+            for eps in BUDGETS:
+                t = CLOCK()
+                c = certify_frames(
+                    pol, frames, budgets=(eps,), r_max=eps, relaxation=relax, attack=False
+                )
+                dt = CLOCK() - t
+                cells.append(
+                    f"{eps:g}/255: {n_frames / dt:7.1f} frames/s ({c.certified[:, 0].mean():.0%} certified)"
+                )
+            print(f"  {name:22s} {relax.value:5s} " + " | ".join(cells))
+
+
+def env_rate(pol, env_id: str, attack: str, eps: float, steps: int) -> float:
+    env = make_image_env(env_id)
+    rng = np.random.default_rng(0)
+    config = ImageAuditConfig(pgd_steps=10)
+    obs, _ = env.reset(seed=0)
+    t = CLOCK()
+    for _ in range(steps):
+        x = np.asarray(obs, dtype=np.float64)[None]
+        if attack != "clean":
+            x = perturb(pol, x, attack, eps, config, rng)
+        obs, _, term, trunc, _ = env.step(int(pol.act(x)[0]))
+        if term or trunc:
+            obs, _ = env.reset()
+    env.close()
+    return steps / (CLOCK() - t)
+
+
+def bench_env(skip_atari: bool) -> None:
+    print("== env steps per second: clean against PGD-10 with BPDA ==")
+    cases = [("tiny game, tiny CNN", PIXELS_ID, policies()["tiny CNN 2x12x12"], 200)]
+    if not skip_atari:
+        nature = AbstractPolicy.cnn(ImageGrid((4, 84, 84)), 3, seed=0)
+        cases.append(("ALE/Freeway-v5, Nature CNN", "ALE/Freeway-v5", nature, 40))
+    for name, env_id, pol, steps in cases:
+        clean = env_rate(pol, env_id, "clean", 0.0, steps)
+        row = [f"clean {clean:7.1f}"]
+        for eps in BUDGETS:
+            r = env_rate(pol, env_id, "pgd", eps, steps)
+            row.append(f"pgd@{eps:g}/255 {r:6.1f} ({clean / r:.1f}x slower)")
+        print(f"  {name:28s} " + " | ".join(row))
+
+
+def bench_train(steps: int, skip_atari: bool) -> None:
+    print("== DQN training: certificate-guided (k = 0.5) against nominal (k = 1), same seed ==")
+    envs = [(PIXELS_ID, "tiny")] + ([] if skip_atari else [("ALE/Freeway-v5", "nature")])
+    for env_id, arch in envs:
+        times = {}
+        for k in (1.0, 0.5):
+            cfg = ImageDQNConfig(
+                env_id=env_id,
+                arch=arch,
+                steps=steps,
+                learning_starts=steps // 3,
+                buffer_size=steps,
+                train_frequency=4,
+                log_every=steps,
+                robust=RobustConfig(k=k),
+            )
+            t = CLOCK()
+            train(cfg, seed=0)
+            times[k] = CLOCK() - t
+        print(
+            f"  {env_id:24s} {arch:6s} {steps} steps: nominal {times[1.0]:6.1f} s, "
+            f"robust {times[0.5]:6.1f} s, overhead {times[0.5] / times[1.0]:.2f}x"
+        )
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--frames", type=int, default=16)
+    ap.add_argument("--train-steps", type=int, default=1500)
+    ap.add_argument("--skip-atari", action="store_true")
+    args = ap.parse_args()
+    torch.set_num_threads(1)
+    bench_certify(args.frames)
+    bench_env(args.skip_atari)
+    bench_train(args.train_steps, args.skip_atari)
+
+
+if __name__ == "__main__":
+    main()
