@@ -21,17 +21,19 @@ GROUND = {"errors", "lazy", "serialize", "progress", "models"}
 ALLOWED = {
     "core": set(),
     "backends": set(),
-    "certify": {"core", "backends"},
+    "bounds": {"core"},
+    "certify": {"core", "bounds", "backends"},
     "envs": {"core", "certify", "backends"},
     "attacks": {"core", "certify", "envs", "backends"},
     "train": {"core", "certify", "envs", "backends"},
     "integrations": {"core", "envs"},
-    "audit": {"core", "certify", "envs", "attacks", "backends"},
+    "audit": {"core", "bounds", "certify", "envs", "attacks", "backends"},
 }
 
 #: The torch-free modules that ``reports`` may import (and that may import only each other).
 LIGHT = {
     "sarob_audit.audit.results",
+    "sarob_audit.audit.image_results",
     "sarob_audit.audit.labels",
     "sarob_audit.attacks.document",
     "sarob_audit.attacks.kinds",
