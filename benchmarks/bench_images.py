@@ -9,9 +9,11 @@ certificate-guided DQN's overhead against nominal DQN, each measured side by sid
 2. **Env steps per second**, clean against PGD-10 (BPDA) at each budget, on the tiny game with
    the tiny CNN and on ``ALE/Freeway-v5`` (the protocol's wrappers) with a random Nature CNN.
 3. **Training overhead**: the CNN DQN nominal (k = 1) against certificate-guided (k = 0.5),
-   same seed and steps, on the tiny game and on Freeway (Nature CNN).
+   same seed and steps, on the tiny game and on Freeway (Nature CNN), after a warm-up run,
+   alternated and the faster of two runs of each.
 
-Run: ``python benchmarks/bench_images.py [--frames 16] [--train-steps 1500] [--skip-atari]``
+Run: ``python benchmarks/bench_images.py [--frames 16] [--train-steps 1500] [--skip-atari]
+[--only certify|env|train]``
 """
 
 from __future__ import annotations
@@ -97,28 +99,37 @@ def bench_env(skip_atari: bool) -> None:
         print(f"  {name:28s} " + " | ".join(row))
 
 
+def _run(env_id: str, arch: str, steps: int, k: float) -> float:
+    cfg = ImageDQNConfig(
+        env_id=env_id,
+        arch=arch,
+        steps=steps,
+        learning_starts=steps // 3,
+        buffer_size=steps,
+        train_frequency=4,
+        log_every=steps,
+        robust=RobustConfig(k=k),
+    )
+    t = CLOCK()
+    train(cfg, seed=0)
+    return CLOCK() - t
+
+
 def bench_train(steps: int, skip_atari: bool) -> None:
     print("== DQN training: certificate-guided (k = 0.5) against nominal (k = 1), same seed ==")
     envs = [(PIXELS_ID, "tiny")] + ([] if skip_atari else [("ALE/Freeway-v5", "nature")])
     for env_id, arch in envs:
-        times = {}
-        for k in (1.0, 0.5):
-            cfg = ImageDQNConfig(
-                env_id=env_id,
-                arch=arch,
-                steps=steps,
-                learning_starts=steps // 3,
-                buffer_size=steps,
-                train_frequency=4,
-                log_every=steps,
-                robust=RobustConfig(k=k),
-            )
-            t = CLOCK()
-            train(cfg, seed=0)
-            times[k] = CLOCK() - t
+        _run(env_id, arch, 200, 0.5)  # warm-up: first-call costs fall on neither side
+        times = {1.0: [], 0.5: []}
+        for _ in range(2):  # alternated, the faster of two runs each
+            for k in (1.0, 0.5):
+                times[k].append(_run(env_id, arch, steps, k))
+        nominal, robust = min(times[1.0]), min(times[0.5])
         print(
-            f"  {env_id:24s} {arch:6s} {steps} steps: nominal {times[1.0]:6.1f} s, "
-            f"robust {times[0.5]:6.1f} s, overhead {times[0.5] / times[1.0]:.2f}x"
+            f"  {env_id:24s} {arch:6s} {steps} steps (2/3 of them learning): "
+            f"nominal {nominal:6.1f} s ({steps / nominal:.0f} steps/s), "
+            f"robust {robust:6.1f} s ({steps / robust:.0f} steps/s), "
+            f"overhead {robust / nominal:.2f}x"
         )
 
 
@@ -127,11 +138,15 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=16)
     ap.add_argument("--train-steps", type=int, default=1500)
     ap.add_argument("--skip-atari", action="store_true")
+    ap.add_argument("--only", choices=("certify", "env", "train"), default=None)
     args = ap.parse_args()
     torch.set_num_threads(1)
-    bench_certify(args.frames)
-    bench_env(args.skip_atari)
-    bench_train(args.train_steps, args.skip_atari)
+    if args.only in (None, "certify"):
+        bench_certify(args.frames)
+    if args.only in (None, "env"):
+        bench_env(args.skip_atari)
+    if args.only in (None, "train"):
+        bench_train(args.train_steps, args.skip_atari)
 
 
 if __name__ == "__main__":
