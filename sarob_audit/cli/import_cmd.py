@@ -91,6 +91,7 @@ def import_model(
 ) -> None:
     """Import a model trained on AbstractionWrapper observations (never unpickles anything)."""
     from sarob_audit.core.checkpoint import save
+    from sarob_audit.envs.atari import is_image_env
     from sarob_audit.integrations.sb3 import import_sb3
     from sarob_audit.integrations.state_dict import import_state_dict
     from sarob_audit.integrations.wrapper import resolve_grid
@@ -99,6 +100,8 @@ def import_model(
     if granularity is not None and cells is not None:
         raise UsageError("give --granularity or --cells, not both")
     gran = _floats(granularity, "--granularity")
+    if is_image_env(env):
+        return _import_image(fmt, model, env, gran, cells, low, high, out_path)
     grid = resolve_grid(
         env,
         gran[0] if gran is not None and len(gran) == 1 else gran,
@@ -126,6 +129,29 @@ def import_model(
         )
     save(policy, out_path)
     _print_summary(policy, model, out_path)
+
+
+def _import_image(fmt, model, env, gran, cells, low, high, out_path) -> None:
+    """An sb3 CnnPolicy model trained on ImageAbstractionWrapper observations of ``env``."""
+    from sarob_audit.core.checkpoint import save
+    from sarob_audit.core.image import ImageGrid
+    from sarob_audit.envs.atari import image_obs_shape
+    from sarob_audit.integrations.sb3_images import import_sb3_cnn
+
+    if fmt is not ImportFormat.SB3:
+        raise UsageError("image models import from sb3 CnnPolicy zips only (import sb3)")
+    for flag, value in (("--cells", cells), ("--low", low), ("--high", high)):
+        if value is not None:
+            raise UsageError(f"{flag} is for vector grids; frames use 0-256 and --granularity")
+    if gran is not None and len(gran) != 1:
+        raise UsageError("image models take one --granularity (pixel levels per cell)")
+    grid = ImageGrid(image_obs_shape(env), 0, 256, gran[0] if gran else 8.0)
+    command = _command_line(fmt, model, env, None, None, None, None, out_path, {})
+    policy = import_sb3_cnn(model, env, grid, command=command)
+    save(policy, out_path)
+    err.print(
+        f"imported {policy.info['algorithm']} CnnPolicy on {grid.describe()}; wrote {out_path}"
+    )
 
 
 def _layer_order(stem: str) -> tuple[int, str]:

@@ -52,6 +52,20 @@ def is_atari(env_id: str | None) -> bool:
     return bool(env_id) and str(env_id).startswith("ALE/")
 
 
+def is_image_env(env_id: str | None) -> bool:
+    """Atari games and the tiny image game: the environments with image observations."""
+    return is_atari(env_id) or env_id == PIXELS_ID
+
+
+def image_obs_shape(env_id: str) -> tuple[int, int, int]:
+    """The ``(C, H, W)`` observations of an image environment (under the protocol for ALE)."""
+    env = make_image_env(env_id)
+    try:
+        return tuple(int(v) for v in env.observation_space.shape)
+    finally:
+        env.close()
+
+
 def _ale():
     try:
         import ale_py

@@ -32,7 +32,7 @@ import torch.nn.functional as F
 
 from sarob_audit.core.image import ImageGrid
 from sarob_audit.core.policy import AbstractPolicy, nature_cnn_arch, tiny_cnn_arch
-from sarob_audit.envs.atari import is_atari, make_image_env
+from sarob_audit.envs.atari import is_atari, is_image_env, make_image_env
 from sarob_audit.errors import ConfigError
 from sarob_audit.progress import Progress, null_progress
 from sarob_audit.train.common import TrainLog, TrainResult, linear_schedule, torch_threads
@@ -40,13 +40,7 @@ from sarob_audit.train.dqn import DQNConfig
 from sarob_audit.train.robust import combine, robust_loss
 
 ARCHS = {"nature": nature_cnn_arch, "tiny": tiny_cnn_arch}
-
-
-def is_image_env(env_id: str) -> bool:
-    """Atari games and the tiny image game train here."""
-    from sarob_audit.envs.atari import PIXELS_ID
-
-    return is_atari(env_id) or env_id == PIXELS_ID
+__all__ = ["FrameReplay", "ImageDQNConfig", "edge_pairs", "is_image_env", "train"]
 
 
 @dataclass(frozen=True)
