@@ -96,7 +96,8 @@ def test_unsupported_layer_message_is_pinned():
     assert str(info.value) == (
         "bounds do not support layer Softplus(beta=1.0, threshold=20.0): supported are Linear, "
         "ReLU, LeakyReLU (slope in [0, 1]), ELU (alpha in (0, 1]), Tanh, Sigmoid, SiLU, GELU, "
-        "Identity, Flatten; --strategy global still works where the grid can be swept"
+        "Identity, Flatten, FrameConv2d (a convolution that knows its input size); "
+        "--strategy global still works where the grid can be swept"
     )
     assert isinstance(info.value, ConfigError)
 
