@@ -229,7 +229,7 @@ def network_ops(net: nn.Module) -> list[Op]:
     ops = [replace(op, unit=unit) if isinstance(op, Elementwise) else op for op in ops]
     if not ops or not isinstance(ops[0], Affine):
         raise BoundsError(
-            "bounds need a network that starts with a Linear or FrameConv2d layer; "
+            "bounds need a network that starts with a Linear layer (or a FrameConv2d); "
             "--strategy global still works where the grid can be swept"
         )
     return ops

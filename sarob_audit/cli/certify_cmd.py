@@ -10,6 +10,7 @@ from rich.table import Table
 
 from sarob_audit.certify.strategy import DEFAULT_CELL_BUDGET, CertifyOptions, Strategy
 from sarob_audit.cli.common import (
+    DEFAULT_PIXELS,
     err,
     handle_errors,
     load_model,
@@ -17,14 +18,6 @@ from sarob_audit.cli.common import (
     parse_floats,
     parse_weights,
     threat_model,
-)
-from sarob_audit.cli.images import (
-    DEFAULT_PIXELS,
-    budgets,
-    certify_images,
-    frames_for,
-    refuse_pixels,
-    refuse_vector_options,
 )
 from sarob_audit.core.threat import Norm
 from sarob_audit.errors import UsageError
@@ -102,6 +95,14 @@ def certify(
     options = CertifyOptions(strategy, cell_budget)
     choice = parse_weights(weights)
     policy = load_model(model)
+    from sarob_audit.cli.images import (
+        budgets,
+        certify_images,
+        frames_for,
+        refuse_pixels,
+        refuse_vector_options,
+    )
+
     refuse_pixels(ctx, policy)
     if policy.grid.is_image:
         refuse_vector_options(ctx, VECTOR_ONLY, policy)

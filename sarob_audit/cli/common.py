@@ -34,6 +34,9 @@ from sarob_audit.models import resolve_model
 if TYPE_CHECKING:
     from sarob_audit.core.policy import AbstractPolicy
 
+#: Image models: default budgets in pixel units (the paper's 1/255, 3/255 and 5/255).
+DEFAULT_PIXELS = "1,3,5"
+
 # Piped output (CI logs, files) gets a fixed wide layout instead of rich's 80-column default.
 _WIDTH = None if sys.stdout.isatty() else 160
 out = Console(soft_wrap=True, width=_WIDTH)

@@ -15,10 +15,10 @@ import numpy as np
 import typer
 from rich.table import Table
 
-from sarob_audit.cli.common import out, parse_floats
+from sarob_audit.cli.common import DEFAULT_PIXELS, out, parse_floats
 from sarob_audit.errors import ConfigError, StateError, UsageError
 
-DEFAULT_PIXELS = "1,3,5"
+__all__ = ["DEFAULT_PIXELS", "budgets", "certify_images", "frames_for", "report_images"]
 
 
 def given(ctx: typer.Context, name: str) -> bool:

@@ -12,6 +12,7 @@ from rich.markup import escape
 
 from sarob_audit.certify.strategy import DEFAULT_CELL_BUDGET, CertifyOptions, Strategy
 from sarob_audit.cli.common import (
+    DEFAULT_PIXELS,
     SUITE_DEFAULTS,
     handle_errors,
     load_model,
@@ -20,15 +21,6 @@ from sarob_audit.cli.common import (
     parse_weights,
     settle,
     threat_model,
-)
-from sarob_audit.cli.images import (
-    DEFAULT_PIXELS,
-    budgets,
-    frames_for,
-    given,
-    refuse_pixels,
-    refuse_vector_options,
-    report_images,
 )
 from sarob_audit.core.threat import Norm
 from sarob_audit.errors import ConfigError, UsageError
@@ -313,6 +305,15 @@ def report(
     gates = parse_gates(fail_under)
     dims_pair = parse_dims(dims)
     policy = None if from_results is not None else load_model(model)
+    from sarob_audit.cli.images import (
+        budgets,
+        frames_for,
+        given,
+        refuse_pixels,
+        refuse_vector_options,
+        report_images,
+    )
+
     if policy is not None:
         refuse_pixels(ctx, policy)
         if given(ctx, "states") and not policy.grid.is_image:

@@ -166,7 +166,7 @@ def _set(meta, keys, value):
             lambda m: _set(m, ["arch", "sizes"], [4, 8, 8, 5]),
             "has 5 outputs but the action space has size 3",
         ),
-        (lambda m: _set(m, ["arch"], {"type": "cnn"}), "unsupported architecture type 'cnn'"),
+        (lambda m: _set(m, ["arch"], {"type": "rnn"}), "unsupported architecture type 'rnn'"),
         (lambda m: {k: v for k, v in m.items() if k != "arch"}, "lacks the field 'arch'"),
         (
             lambda m: _set(m, ["grid", "granularity"], [0.0, 0.5]),
@@ -203,6 +203,10 @@ def test_extras_without_arch_in_the_command_line(tmp_path):
 def test_every_registered_architecture_builds_through_build_network():
     from sarob_audit.core.policy import ARCHITECTURES, build_network, mlp_arch
 
-    assert set(ARCHITECTURES) == {"mlp"}
+    assert set(ARCHITECTURES) == {"mlp", "cnn"}
     net = build_network(mlp_arch([4, 3, 2], "tanh"))
     assert [type(m).__name__ for m in net] == ["Linear", "Tanh", "Linear"]
+    from sarob_audit.core.policy import tiny_cnn_arch
+
+    cnn = build_network(tiny_cnn_arch((1, 12, 12), 3))
+    assert [type(m).__name__ for m in cnn][:2] == ["FrameConv2d", "ReLU"]
