@@ -22,7 +22,7 @@ ALLOWED = {
     "core": set(),
     "backends": set(),
     "bounds": {"core"},
-    "certify": {"core", "bounds", "backends"},
+    "certify": {"core", "backends", "bounds"},
     "envs": {"core", "certify", "backends"},
     "attacks": {"core", "certify", "envs", "backends"},
     "train": {"core", "certify", "envs", "backends"},
