@@ -121,7 +121,9 @@ def certify(
     )
 
     refuse_pixels(ctx, policy)
-    if policy.grid.is_image:
+    from sarob_audit.core.policy import is_image
+
+    if is_image(policy):
         refuse_vector_options(ctx, VECTOR_ONLY, policy)
         frames, source = frames_for(policy, states, episodes, seed, max_frames)
         return certify_images(policy, frames, source, budgets(pixels), json)

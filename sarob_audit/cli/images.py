@@ -38,7 +38,9 @@ def refuse_vector_options(ctx: typer.Context, names: dict[str, str], policy) -> 
 
 
 def refuse_pixels(ctx: typer.Context, policy) -> None:
-    if given(ctx, "pixels") and not policy.grid.is_image:
+    from sarob_audit.core.policy import is_image
+
+    if given(ctx, "pixels") and not is_image(policy):
         raise ConfigError("--pixels is for image models; vector models take --eps")
 
 

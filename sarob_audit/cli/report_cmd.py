@@ -350,10 +350,12 @@ def report(
     )
 
     if policy is not None:
+        from sarob_audit.core.policy import is_image
+
         refuse_pixels(ctx, policy)
-        if given(ctx, "states") and not policy.grid.is_image:
+        if given(ctx, "states") and not is_image(policy):
             raise ConfigError("--states is for image models in report (use certify --states)")
-    if policy is not None and policy.grid.is_image:
+    if policy is not None and is_image(policy):
         from sarob_audit.audit.images import ImageAuditConfig
 
         refuse_vector_options(ctx, VECTOR_ONLY, policy)

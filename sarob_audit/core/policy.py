@@ -189,6 +189,11 @@ def is_plain(policy) -> bool:
     return getattr(policy, "kind", "layer") == "plain"
 
 
+def is_image(policy) -> bool:
+    """Whether ``policy`` observes image frames through an image abstraction layer."""
+    return not is_plain(policy) and bool(getattr(policy.grid, "is_image", False))
+
+
 def require_grid(policy, what: str) -> Grid:
     """The policy's grid, or a one-line :class:`NeedsGridError` saying that ``what`` needs one.
 
