@@ -381,6 +381,29 @@ class Extra:
     """JSON-safe description of its inputs and outputs."""
 
 
+def _keep_metadata(policy: nn.Module, info, extras) -> None:
+    """What every checkpointed policy carries beside its network: ``info``, the extra networks
+    (registered as submodules), where it was loaded from and its recorded default threat model."""
+    policy.info = dict(info or {})
+    policy.extras = dict(extras or {})
+    #: Set by :func:`sarob_audit.load`: the file and tensor hash this policy came from.
+    policy.source = None
+    #: The threat model the checkpoint records as its default (None: the commands' built-in
+    #: default, l_inf with unit weights).
+    policy.default_threat: DefaultThreat | None = None
+    for name, extra in policy.extras.items():
+        policy.add_module(f"extra_{name}", extra.module)
+
+
+def _action_spec(n_actions: int | None, action: ActionSpec | None) -> ActionSpec:
+    """``action``, or ``n_actions`` discrete actions."""
+    if action is not None:
+        return action
+    if n_actions is None:
+        raise ConfigError("give n_actions (discrete) or an ActionSpec")
+    return ActionSpec.discrete(n_actions)
+
+
 class AbstractPolicy(nn.Module):
     """Abstraction layer + network + action semantics, with the metadata a checkpoint keeps."""
 
@@ -402,15 +425,7 @@ class AbstractPolicy(nn.Module):
         self.action = action
         self.arch = arch
         self.env_id = env_id
-        self.info: dict[str, Any] = dict(info or {})
-        self.extras: dict[str, Extra] = dict(extras or {})
-        #: Set by :func:`sarob_audit.load`: the file and tensor hash this policy came from.
-        self.source = None
-        #: The threat model this policy's checkpoint records as its default (None: the
-        #: commands' built-in default, l_inf with unit weights).
-        self.default_threat: DefaultThreat | None = None
-        for name, extra in self.extras.items():
-            self.add_module(f"extra_{name}", extra.module)
+        _keep_metadata(self, info, extras)
 
     #: The checkpoint kind: a network behind the abstraction layer.
     kind = "layer"
@@ -434,10 +449,7 @@ class AbstractPolicy(nn.Module):
         seed: int | None = None,
     ) -> AbstractPolicy:
         """A fresh MLP policy; give ``n_actions`` for discrete or ``action`` for any spec."""
-        if action is None:
-            if n_actions is None:
-                raise ConfigError("give n_actions (discrete) or an ActionSpec")
-            action = ActionSpec.discrete(n_actions)
+        action = _action_spec(n_actions, action)
         arch = mlp_arch([2 * grid.n, *hidden, action.size], activation)
         if seed is not None:
             with torch.random.fork_rng(devices=[]):
@@ -548,13 +560,7 @@ class PlainPolicy(nn.Module):
         self.action = action
         self.arch = arch
         self.env_id = env_id
-        self.info: dict[str, Any] = dict(info or {})
-        self.extras: dict[str, Extra] = dict(extras or {})
-        self.source = None
-        #: The default threat model the checkpoint records (as for :class:`AbstractPolicy`).
-        self.default_threat: DefaultThreat | None = None
-        for name, extra in self.extras.items():
-            self.add_module(f"extra_{name}", extra.module)
+        _keep_metadata(self, info, extras)
 
     @classmethod
     def mlp(
@@ -569,10 +575,7 @@ class PlainPolicy(nn.Module):
         seed: int | None = None,
     ) -> PlainPolicy:
         """A fresh MLP on raw observations; give ``n_actions`` (discrete) or ``action``."""
-        if action is None:
-            if n_actions is None:
-                raise ConfigError("give n_actions (discrete) or an ActionSpec")
-            action = ActionSpec.discrete(n_actions)
+        action = _action_spec(n_actions, action)
         arch = mlp_arch([observation.n, *hidden, action.size], activation)
         with torch.random.fork_rng(devices=[]):
             if seed is not None:
