@@ -46,6 +46,8 @@ def test_failing_gate_exits_1_and_is_listed_first(run_cli, full_report, tmp_path
         "required >= 0"
     )
     assert lines[1].startswith("pass certified@0.005 = ")
+    tm = load_json(full_report / "results.json")["threat_model"]
+    assert lines[-2].startswith(f"threat l_{tm['norm']}, weights {tm['weights_kind']} [")
     assert lines[-1].startswith("FAIL report written to")
     md = (tmp_path / "r" / "report.md").read_text(encoding="utf-8")
     assert md.index("| FAIL | return[pgd eps=0.01]") < md.index("| pass | certified@0.005")
