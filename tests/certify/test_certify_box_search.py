@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-from hypothesis import assume, given, settings
+from hypothesis import assume, example, given, settings
 from hypothesis import strategies as st
 from torch import nn
 
@@ -182,6 +182,7 @@ def test_a_budget_gives_a_certified_interval():
 
 @settings(max_examples=30, deadline=None)
 @given(seed=st.integers(0, 10_000), norm=st.sampled_from(["inf", "2", "1"]))
+@example(seed=861, norm="inf")  # a face point that rounds out to distance r at |s| = 0.75
 def test_points_inside_the_radius_keep_the_action(seed, norm):
     """Random and nextafter points strictly inside the lower-bound ball keep the action."""
     rng = np.random.default_rng(seed)
@@ -198,6 +199,12 @@ def test_points_inside_the_radius_keep_the_action(seed, norm):
     points = state + direction * r * rng.uniform(0, 1, (300, 1)) * (1 - 1e-9)
     if norm == "inf":  # the faces of the cube, one float inside
         points[:50] = state + np.nextafter(np.sign(direction[:50]) * r, 0)
+    # The claim is about perturbations: a sum that rounds out to distance r (at a state far
+    # larger than r) is stepped one float back towards the state until it lies inside.
+    for _ in range(4):
+        out_of_ball = np.linalg.norm(points - state, ord=p, axis=1) >= r
+        points[out_of_ball] = np.nextafter(points[out_of_ball], state)
+    assert (np.linalg.norm(points - state, ord=p, axis=1) < r).all()
     assert (policy.act(points) == policy.act(state)[0]).all()
     if np.isfinite(out.upper[0]):
         witness_lo, witness_hi = policy.grid.cell_region(out.cell)
