@@ -24,6 +24,7 @@ from sarob_audit.cli.common import (
     fail,
     handle_errors,
     load_model,
+    model_argument,
     model_defaults,
     open_executor,
     out,
@@ -89,9 +90,7 @@ def with_attack_options(command: Callable[..., None]) -> Callable[..., None]:
 @with_attack_options
 @handle_errors
 def attack(
-    model: str = typer.Argument(
-        None, help="Checkpoint path or bundled model name (default: the bundled default)."
-    ),
+    model: str = model_argument(),
     suite: Path = typer.Option(
         None,
         "--suite",

@@ -18,12 +18,14 @@ from sarob_audit.cli.common import (
     err,
     handle_errors,
     load_model,
+    model_argument,
     model_defaults,
     open_executor,
     out,
     parse_floats,
     parse_weights,
     ray_address_option,
+    seed_option,
     settle,
     threat_model,
     threat_origin,
@@ -53,9 +55,7 @@ _fmt = number
 @handle_errors
 def certify(
     ctx: typer.Context,
-    model: str = typer.Argument(
-        None, help="Checkpoint path or bundled model name (default: the bundled default)."
-    ),
+    model: str = model_argument(),
     norm: Norm = typer.Option(
         None, "--norm", help="Perturbation norm: inf, 2 or 1 (default: the model's, else inf)."
     ),
@@ -65,7 +65,7 @@ def certify(
     episodes: int = typer.Option(
         DEFAULT_EPISODES, "--episodes", help="Seeded episodes whose visited states are certified."
     ),
-    seed: int = typer.Option(0, "--seed", help="Episode i is reset with seed + i."),
+    seed: int = seed_option(),
     states: Path = typer.Option(
         None, "--states", help="Certify the states in this .npy or .csv file instead."
     ),

@@ -103,6 +103,18 @@ def at_least(value: int | None, option: str, minimum: int = 1) -> None:
         raise UsageError(f"{option} must be at least {minimum}, got {value}")
 
 
+def model_argument():
+    """The ``MODEL`` argument, the same on every command that reads a checkpoint."""
+    return typer.Argument(
+        None, help="Checkpoint path or bundled model name (default: the bundled default)."
+    )
+
+
+def seed_option():
+    """``--seed``: episode ``i`` of a run is reset with ``seed + i``."""
+    return typer.Option(0, "--seed", help="Episode i is reset with seed + i.")
+
+
 def backend_option():
     """``--backend local|ray``, the same on every command that computes."""
     return typer.Option(

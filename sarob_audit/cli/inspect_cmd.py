@@ -5,15 +5,13 @@ from __future__ import annotations
 import typer
 from rich.table import Table
 
-from sarob_audit.cli.common import handle_errors, load_model, out
+from sarob_audit.cli.common import handle_errors, load_model, model_argument, out
 from sarob_audit.serialize import dumps
 
 
 @handle_errors
 def inspect(
-    model: str = typer.Argument(
-        None, help="Checkpoint path or bundled model name (default: the bundled default)."
-    ),
+    model: str = model_argument(),
     json: bool = typer.Option(False, "--json", help="Print the model card as JSON on stdout."),
 ) -> None:
     """Show a checkpoint's environment, grid, actions, architecture, provenance and SHA-256."""

@@ -21,12 +21,14 @@ from sarob_audit.cli.common import (
     check_output_folder,
     handle_errors,
     load_model,
+    model_argument,
     model_defaults,
     open_executor,
     out,
     parse_floats,
     parse_weights,
     ray_address_option,
+    seed_option,
     settle,
     threat_model,
 )
@@ -260,9 +262,7 @@ def _check_gates_need(gates, attacks: bool) -> None:
 @handle_errors
 def report(
     ctx: typer.Context,
-    model: str = typer.Argument(
-        None, help="Checkpoint path or bundled model name (default: the bundled default)."
-    ),
+    model: str = model_argument(),
     out_dir: Path = typer.Option(
         None, "--out", help="Report folder (default: reports/<model name>)."
     ),
@@ -292,7 +292,7 @@ def report(
         "--episodes",
         help="Seeded episodes (certified states and every attack row).",
     ),
-    seed: int = typer.Option(0, "--seed", help="Episode i is reset with seed + i."),
+    seed: int = seed_option(),
     dims: str = typer.Option(
         None, "--dims", help="Grids with more than 2 dimensions: the pair to map, e.g. 0,2."
     ),

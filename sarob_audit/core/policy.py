@@ -395,6 +395,16 @@ def _keep_metadata(policy: nn.Module, info, extras) -> None:
         policy.add_module(f"extra_{name}", extra.module)
 
 
+def _fresh_network(arch: dict, seed: int | None) -> nn.Module:
+    """A newly initialised network of ``arch``: from ``seed`` without touching torch's global
+    generator, or from the global generator when ``seed`` is None."""
+    if seed is None:
+        return build_network(arch)
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(seed)
+        return build_network(arch)
+
+
 def _action_spec(n_actions: int | None, action: ActionSpec | None) -> ActionSpec:
     """``action``, or ``n_actions`` discrete actions."""
     if action is not None:
@@ -451,13 +461,7 @@ class AbstractPolicy(nn.Module):
         """A fresh MLP policy; give ``n_actions`` for discrete or ``action`` for any spec."""
         action = _action_spec(n_actions, action)
         arch = mlp_arch([2 * grid.n, *hidden, action.size], activation)
-        if seed is not None:
-            with torch.random.fork_rng(devices=[]):
-                torch.manual_seed(seed)
-                net = build_network(arch)
-        else:
-            net = build_network(arch)
-        return cls(grid, net, action, arch=arch, env_id=env_id)
+        return cls(grid, _fresh_network(arch, seed), action, arch=arch, env_id=env_id)
 
     @classmethod
     def cnn(
@@ -577,11 +581,7 @@ class PlainPolicy(nn.Module):
         """A fresh MLP on raw observations; give ``n_actions`` (discrete) or ``action``."""
         action = _action_spec(n_actions, action)
         arch = mlp_arch([observation.n, *hidden, action.size], activation)
-        with torch.random.fork_rng(devices=[]):
-            if seed is not None:
-                torch.manual_seed(seed)
-            net = build_network(arch)
-        return cls(observation, net, action, arch=arch, env_id=env_id)
+        return cls(observation, _fresh_network(arch, seed), action, arch=arch, env_id=env_id)
 
     def clone(self) -> PlainPolicy:
         return copy.deepcopy(self)
