@@ -42,6 +42,28 @@ PRESETS: dict[Algorithm, dict[str, dict]] = {
         "InvertedPendulum-v5": dict(
             steps=20_000, eval_every=2_000, eval_episodes=5, log_every=5_000, action_tau=0.5
         ),
+        # Reacher, Hopper and Ant: TD3's published settings (learning rates 3e-4, batch 256,
+        # a 1M replay buffer, 10k random steps first); actions within a tenth of their +-1
+        # range of each other count as the same.
+        **{
+            env_id: dict(
+                steps=steps,
+                learning_rate=3e-4,
+                critic_learning_rate=3e-4,
+                batch_size=256,
+                buffer_size=1_000_000,
+                learning_starts=10_000,
+                eval_every=every,
+                eval_episodes=5,
+                log_every=10_000,
+                action_tau=0.2,
+            )
+            for env_id, steps, every in (
+                ("Reacher-v5", 200_000, 10_000),
+                ("Hopper-v5", 1_000_000, 20_000),
+                ("Ant-v5", 1_000_000, 20_000),
+            )
+        },
     },
     Algorithm.PPO: {
         # PPOConfig's defaults are tuned on CartPole; 50k steps is enough for it.
