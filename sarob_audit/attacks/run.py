@@ -23,12 +23,12 @@ from sarob_audit.attacks import episodes as episode_runner
 from sarob_audit.attacks.catalog import is_gradient
 from sarob_audit.attacks.configs import RandomConfig
 from sarob_audit.attacks.consistency import ConsistencyCheck, certificate_radii
-from sarob_audit.attacks.episodes import env_factory, run_episodes
+from sarob_audit.attacks.episodes import Row, default_block, env_factory, run_rows
 from sarob_audit.attacks.gradient import few_threads_for
 from sarob_audit.attacks.interface import AttackContext, AttackKind
 from sarob_audit.attacks.report import AttackReport, RunResult
 from sarob_audit.attacks.settings import AttackSpec
-from sarob_audit.backends import Executor
+from sarob_audit.backends import Executor, episodes_per_task, workers
 from sarob_audit.certify.certificate import action_table
 from sarob_audit.certify.strategy import CertifyOptions
 from sarob_audit.certify.sweep import ActionTable
@@ -82,9 +82,11 @@ def run_attacks(
         table: an action table already swept from this policy (a report's sweep), reused
             instead of sweeping again; implies the global strategy.
         executor: where the sweep and the blocks of episodes run (default: this process).
-        block: episodes per unit of work (default: all episodes of a row in one lockstep
-            block). The block size, not the executor, decides the attacks' random draws: the
-            same block size gives the same results on every backend.
+            The blocks of every row go to it in one map, so rows run side by side.
+        block: episodes per unit of work (default: the executor's ``episodes_per_task``, else
+            :func:`~sarob_audit.attacks.episodes.default_block` for its workers: a whole row
+            per block in this process). Each episode draws from its own random stream, so
+            every block size, on every backend, gives the same results.
     """
     if episodes < 1:
         raise ConfigError(f"episodes must be at least 1, got {episodes}")
@@ -138,36 +140,37 @@ def _run(
     seeds = [seed + i for i in range(episodes)]
     envs = [ctx.make_env() for _ in range(episodes)]
 
-    def row(label, spec, attack, rng_seed) -> RunResult:
-        t0 = time.perf_counter()
-        check = None if attack is None else ConsistencyCheck(threat, radii, differs)
-        rng = np.random.default_rng(seed if attack is None else list(rng_seed))
-        stats = run_episodes(
+    plan = [("clean", None, None, (seed,))] + [
+        (_label(spec, planned), spec, attack, (seed, spec.seed_offset)) for spec, attack in attacks
+    ]
+    checks = [None if a is None else ConsistencyCheck(threat, radii, differs) for *_, a, _ in plan]
+    todo = [
+        Row(attack, np.random.default_rng(list(rng_seed)), check)
+        for (_, _, attack, rng_seed), check in zip(plan, checks)
+    ]
+    if block is None:
+        block = episodes_per_task(executor) or default_block(episodes, len(todo), workers(executor))
+    try:
+        runs = run_rows(
             ctx,
             envs,
             seeds,
-            attack,
-            rng,
-            check=check,
+            todo,
             progress=progress,
-            description=label,
+            description=f"episodes, {len(todo)} rows",
             executor=executor,
             block=block,
         )
-        timing[label] = time.perf_counter() - t0
-        bpda = attack is not None and bool(attack.gradient and _bpda(spec) and not is_plain(policy))
-        verdict = None if check is None else check.result()
-        return RunResult(label, spec, stats, verdict, bpda, rng_seed)
-
-    try:
-        clean = row("clean", None, None, (seed,))
-        rows = [
-            row(_label(spec, planned), spec, attack, (seed, spec.seed_offset))
-            for spec, attack in attacks
-        ]
     finally:
         for e in envs:
             e.close()
+    rows = []
+    for (label, spec, attack, rng_seed), check, run in zip(plan, checks, runs):
+        timing[label] = run.seconds
+        bpda = attack is not None and bool(attack.gradient and _bpda(spec) and not is_plain(policy))
+        verdict = None if check is None else check.result()
+        rows.append(RunResult(label, spec, run.stats, verdict, bpda, rng_seed))
+    clean, rows = rows[0], rows[1:]
     timing.update(ctx.timing)
     timing["total"] = time.perf_counter() - t_start
     results, baselines = tuple(rows[: len(specs)]), tuple(rows[len(specs) :])

@@ -13,7 +13,17 @@ from sarob_audit.backends.executor import (
     BackendError,
     Executor,
     LocalExecutor,
+    episodes_per_task,
     executor_for,
+    workers,
 )
 
-__all__ = ["Backend", "BackendError", "Executor", "LocalExecutor", "executor_for"]
+__all__ = [
+    "Backend",
+    "BackendError",
+    "Executor",
+    "LocalExecutor",
+    "episodes_per_task",
+    "executor_for",
+    "workers",
+]

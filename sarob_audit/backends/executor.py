@@ -67,8 +67,29 @@ class Executor(Protocol):
         ...
 
 
+def workers(executor: Executor | None) -> int:
+    """How many units ``executor`` runs at once (its ``workers`` attribute; 1 if it has none).
+
+    Algorithms that choose how to cut their work (the episode runner's blocks) read it; it
+    never changes a result, only how many units there are.
+    """
+    return max(1, int(getattr(executor, "workers", 1)))
+
+
+def episodes_per_task(executor: Executor | None) -> int | None:
+    """The block of attack episodes ``executor`` was told to send per unit (``None``: choose)."""
+    value = getattr(executor, "episodes_per_task", None)
+    return None if value is None else int(value)
+
+
 class LocalExecutor:
     """Runs every unit in this process, in order (the default backend)."""
+
+    #: One unit at a time.
+    workers = 1
+
+    #: Attack episodes per unit: the episode runner's choice (a whole row in one lockstep block).
+    episodes_per_task = None
 
     def map(
         self,
@@ -100,7 +121,8 @@ def executor_for(backend: Backend | str = Backend.LOCAL, **settings: Any) -> Exe
     """The executor of ``backend`` (``settings`` are the backend's own, such as an address).
 
     ``Backend.RAY`` takes the settings of :class:`~sarob_audit.backends.ray.RayExecutor`
-    (``address``, ``num_cpus``, ``max_retries``, ``cpus_per_task``); settings left at ``None``
+    (``address``, ``num_cpus``, ``max_retries``, ``cpus_per_task``, ``episodes_per_task``);
+    settings left at ``None``
     are dropped, so a command line can pass its options through whatever the backend.
     """
     backend = Backend(getattr(backend, "value", backend))

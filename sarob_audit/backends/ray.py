@@ -95,6 +95,8 @@ class RayExecutor:
             an address.
         max_retries: how often Ray reruns a task whose worker died.
         cpus_per_task: CPUs Ray reserves for each task (and torch threads it runs on).
+        episodes_per_task: attack episodes per task (the episode runner's block); ``None``
+            lets the runner choose from :attr:`workers`. No size changes a result.
 
     If this process is already connected to Ray (``ray.init`` was called before), that
     connection is used and left open by :meth:`close`.
@@ -106,6 +108,7 @@ class RayExecutor:
         num_cpus: int | None = None,
         max_retries: int = 3,
         cpus_per_task: int = 1,
+        episodes_per_task: int | None = None,
     ) -> None:
         if num_cpus is not None and (address or os.environ.get("RAY_ADDRESS")):
             raise BackendError(
@@ -117,6 +120,9 @@ class RayExecutor:
                 f"max_retries must be >= 0 and cpus_per_task >= 1 "
                 f"(got {max_retries} and {cpus_per_task})"
             )
+        if episodes_per_task is not None and episodes_per_task < 1:
+            raise BackendError(f"episodes_per_task must be at least 1, got {episodes_per_task}")
+        self.episodes_per_task = episodes_per_task
         self._ray = ray = import_ray()
         self._shared: OrderedDict[int, tuple[Any, Any]] = OrderedDict()
         self._threads = cpus_per_task
@@ -147,6 +153,12 @@ class RayExecutor:
         except (ConnectionError, ValueError, RuntimeError) as err:
             what = f"the Ray cluster at {target}" if target else "a local Ray instance"
             raise BackendError(f"cannot start or reach {what}: {_first_line(err)}") from None
+
+    @property
+    def workers(self) -> int:
+        """Tasks the cluster runs at once now: its CPUs over ``cpus_per_task`` (at least 1)."""
+        cpus = self._ray.cluster_resources().get("CPU", 1)
+        return max(1, int(cpus) // self._threads)
 
     def map(
         self,

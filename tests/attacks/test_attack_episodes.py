@@ -53,14 +53,14 @@ def test_clean_episodes_do_not_depend_on_the_block_size(mc_policy, block):
     assert parts.norm_sum == whole.norm_sum == 0.0
 
 
-def test_a_block_depends_only_on_its_seeds_and_its_stream(mc_policy):
-    rng = np.random.default_rng(7)
-    parts = _run(mc_policy, _gaussian, rng, 2)  # blocks (3, 4) and (5,)
-    child = np.random.default_rng(7).spawn(2)[1]
-    alone = _run(mc_policy, _gaussian, child, None, seeds=(5,))
-    assert parts.returns[2] == alone.returns[0] and parts.changed[2] == alone.changed[0]
-    again = _run(mc_policy, _gaussian, np.random.default_rng(7), 2)
-    _same(again, parts)
+@pytest.mark.parametrize("block", [1, 2])
+def test_attacked_episodes_do_not_depend_on_the_block_size(mc_policy, block):
+    whole = _run(mc_policy, _gaussian, np.random.default_rng(7), None)
+    parts = _run(mc_policy, _gaussian, np.random.default_rng(7), block)  # e.g. (3, 4) and (5,)
+    _same(parts, whole)
+    assert parts.norm_sum == whole.norm_sum > 0 and parts.norm_max == whole.norm_max
+    other = _run(mc_policy, _gaussian, np.random.default_rng(8), block)
+    assert not np.array_equal(other.changed, whole.changed) or other.norm_sum != whole.norm_sum
 
 
 def test_block_must_be_positive(mc_policy):

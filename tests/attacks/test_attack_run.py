@@ -141,7 +141,7 @@ def _row(label, kind_text, returns, changed=0):
     spec = parse(*kind_text)[0] if kind_text else None
     returns = np.asarray(returns, dtype=float)
     n = len(returns)
-    stats = EpisodeStats(returns, np.full(n, 100), np.full(n, changed), 0.0, 0.0, 0, 0)
+    stats = EpisodeStats(returns, np.full(n, 100), np.full(n, changed), np.zeros(n), 0.0, 0, 0)
     return RunResult(label, spec, stats, None, False)
 
 
