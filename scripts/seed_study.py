@@ -9,8 +9,14 @@ checkpoints themselves, not retrained::
 
     python scripts/seed_study.py --seeds 1,2,3,4 --jobs 2 --out docs/seeds.md
 
-Checkpoints go to a temporary folder (``--workdir`` keeps them). Training runs as separate
-``python -m sarob_audit.cli train`` processes, ``--jobs`` at a time, each on one torch thread.
+Checkpoints go to a temporary folder (``--workdir`` keeps them). Each training run is one
+unit of work: a separate ``python -m sarob_audit.cli train`` process that returns its
+checkpoint's bytes and its log, and each model's measurement is another. With the default
+``--backend local`` the runs go ``--jobs`` at a time on this machine and the measurements one
+after the other; with ``--backend ray`` (``--ray-address``, or ``RAY_ADDRESS``) every run and
+every measurement is a Ray task, gathered in order, so the page is the same::
+
+    python scripts/seed_study.py --seeds 1,2,3,4 --backend ray --out docs/seeds.md
 """
 
 from __future__ import annotations
@@ -22,8 +28,10 @@ import sys
 import tempfile
 import time
 from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
 from pathlib import Path
 
+import bundled_results
 import numpy as np
 from bundled_results import (
     Measured,
@@ -36,11 +44,17 @@ from bundled_results import (
     return_kept,
 )
 
+from sarob_audit.backends import Backend, LocalExecutor
+from sarob_audit.backends.options import add_backend_options, open_backend
 from sarob_audit.core.checkpoint import load
 from sarob_audit.errors import SarobError, UsageError
 from sarob_audit.models import bundled_models
 
 SCRIPT = "scripts/seed_study.py"
+
+#: Modules whose functions are units of work; Ray workers get them by value (they cannot import
+#: the scripts folder by name).
+SENT = (bundled_results, sys.modules[__name__])
 
 
 def reseeded(command: str, seed: int, out: Path) -> list[str]:
@@ -53,11 +67,66 @@ def reseeded(command: str, seed: int, out: Path) -> list[str]:
     return [sys.executable, "-m", "sarob_audit.cli", *argv[1:]]
 
 
-def train(argv: list[str], log: Path) -> None:
-    with log.open("w") as stream:
-        done = subprocess.run(argv, stdout=stream, stderr=subprocess.STDOUT, check=False)
-    if done.returncode != 0:
-        raise SarobError(f"training failed (exit {done.returncode}), see {log}: {shlex.join(argv)}")
+@dataclass(frozen=True)
+class TrainingRun:
+    """One seeded training run (a unit of work)."""
+
+    command: str
+    """The model's recorded ``sarob-audit train`` command."""
+    seed: int
+    """The training seed that replaces the recorded one."""
+
+
+@dataclass(frozen=True)
+class Trained:
+    """What a training run gave back."""
+
+    checkpoint: bytes
+    """The checkpoint file's bytes (empty when the run failed)."""
+    log: str
+    """Its standard output and error."""
+    returncode: int
+    """The process's exit status."""
+    argv: tuple[str, ...]
+    """The command it ran (its ``--out`` a temporary file where it ran)."""
+
+
+def train_unit(_shared, run: TrainingRun) -> Trained:
+    """Train one model in a separate process wherever this runs; its checkpoint comes back."""
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "model.pt"
+        argv = reseeded(run.command, run.seed, out)
+        done = subprocess.run(argv, capture_output=True, text=True, check=False)
+        data = out.read_bytes() if done.returncode == 0 and out.exists() else b""
+    return Trained(data, done.stdout + done.stderr, done.returncode, tuple(argv))
+
+
+def measure_unit(settings: tuple[int, int], model: tuple[str, bytes]) -> Measured:
+    """``measure`` of one checkpoint given by its bytes (episodes, first episode seed)."""
+    name, data = model
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / f"{name}.pt"
+        path.write_bytes(data)
+        return measure(name, path, *settings)
+
+
+def train_all(executor, runs: list[TrainingRun], jobs: int) -> list[Trained]:
+    """Every run, in order: ``jobs`` processes at a time here, or one task each on Ray."""
+    if isinstance(executor, LocalExecutor) and jobs > 1:
+        with ThreadPoolExecutor(jobs) as pool:
+            return list(pool.map(lambda run: train_unit(None, run), runs))
+    return executor.map(train_unit, runs)
+
+
+def keep(trained: Trained, out: Path) -> None:
+    """Write a run's checkpoint and log beside each other; a failed run is one error line."""
+    log = out.with_suffix(".log")
+    log.write_text(trained.log, encoding="utf-8")
+    if trained.returncode != 0 or not trained.checkpoint:
+        raise SarobError(
+            f"training failed (exit {trained.returncode}), see {log}: {shlex.join(trained.argv)}"
+        )
+    out.write_bytes(trained.checkpoint)
 
 
 def render(
@@ -126,6 +195,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--episode-seed", type=int, default=0)
     parser.add_argument("--workdir", type=Path, default=None, help="keep checkpoints here")
     parser.add_argument("--out", type=Path, default=None, help="Markdown file (default: stdout)")
+    add_backend_options(parser)
     args = parser.parse_args(argv)
     try:
         text = study(args, " ".join(shlex.quote(a) for a in argv))
@@ -160,7 +230,7 @@ def study(args, arguments: str) -> str:
             f"no pair {unknown[0] if unknown else ''!r}; pairs: {', '.join(known) or 'none'}"
         )
     t0 = time.perf_counter()
-    with tempfile.TemporaryDirectory() as tmp:
+    with open_backend(args, send=SENT) as executor, tempfile.TemporaryDirectory() as tmp:
         work = args.workdir or Path(tmp)
         work.mkdir(parents=True, exist_ok=True)
 
@@ -169,30 +239,30 @@ def study(args, arguments: str) -> str:
                 return models[f"{prefix}-{kind}"]
             return work / f"{prefix}-{kind}-{seed}.pt"
 
-        runs = []  # (argv, log) of every model to train
+        runs, outs = [], []  # every model to train, and where its checkpoint goes
         for prefix in prefixes:
             for kind in ("nominal", "robust"):
                 command = str(load(models[f"{prefix}-{kind}"]).info.get("command", ""))
                 for seed in seeds:
-                    out = path(prefix, kind, seed)
-                    runs.append((reseeded(command, seed, out), out.with_suffix(".log")))
-        print(f"training {len(runs)} models, {args.jobs} at a time ...", file=sys.stderr)
-        with ThreadPoolExecutor(args.jobs) as pool:
-            list(pool.map(lambda run: train(*run), runs))
-        rows = []
-        for prefix in prefixes:
-            for seed in [0, *seeds]:
-                print(f"measuring {prefix}, seed {seed} ...", file=sys.stderr)
-                nom, rob = (
-                    measure(
-                        f"{prefix}-{kind}",
-                        path(prefix, kind, seed),
-                        args.episodes,
-                        args.episode_seed,
-                    )
-                    for kind in ("nominal", "robust")
-                )
-                rows.append((prefix, seed, nom, rob))
+                    reseeded(command, seed, work / "check.pt")  # a bad command fails here
+                    runs.append(TrainingRun(command, seed))
+                    outs.append(path(prefix, kind, seed))
+        where = "as Ray tasks" if args.backend is Backend.RAY else f"{args.jobs} at a time"
+        print(f"training {len(runs)} models, {where} ...", file=sys.stderr)
+        for trained, out in zip(train_all(executor, runs, args.jobs), outs):
+            keep(trained, out)
+        order = [(prefix, seed) for prefix in prefixes for seed in [0, *seeds]]
+        names = [
+            (f"{prefix}-{kind}", path(prefix, kind, seed).read_bytes())
+            for prefix, seed in order
+            for kind in ("nominal", "robust")
+        ]
+        print(f"measuring {len(names)} models ...", file=sys.stderr)
+        measured = executor.map(measure_unit, names, shared=(args.episodes, args.episode_seed))
+        rows = [
+            (prefix, seed, measured[2 * i], measured[2 * i + 1])
+            for i, (prefix, seed) in enumerate(order)
+        ]
     return render(rows, args, arguments, time.perf_counter() - t0)
 
 

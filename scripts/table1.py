@@ -14,7 +14,9 @@ Markdown file that puts our two rows beside the paper's Nominal and SARob rows::
 Options: ``--models DIR`` (another folder of checkpoints), ``--env NAME`` (only some
 environments, repeatable), ``--rs-training train_steps=5000,...`` (cheaper Robust Sarsa critics),
 ``--max-steps N`` (cap episode length for a quick look; such a table is not comparable with the
-paper's). Missing pairs are listed in the output, never invented.
+paper's), ``--backend ray`` with ``--ray-address`` (or ``RAY_ADDRESS``) and
+``--episodes-per-task`` (run the rows' episode blocks, the sweeps and the certificate shards as
+Ray tasks; the table is the same). Missing pairs are listed in the output, never invented.
 """
 
 from __future__ import annotations
@@ -34,6 +36,8 @@ import torch
 from sarob_audit.attacks import AttackKind, RunResult, Suite, load_suite, run_attacks
 from sarob_audit.attacks.configs import RSTraining
 from sarob_audit.attacks.settings import AttackSpec, SettingError
+from sarob_audit.backends import Executor
+from sarob_audit.backends.options import add_backend_options, open_backend
 from sarob_audit.certify.certificate import action_table, certify
 from sarob_audit.certify.norms import Norm
 from sarob_audit.core.checkpoint import load, policy_sha256
@@ -224,8 +228,11 @@ def env_arg(env_id: str, max_steps: int | None):
     return lambda: make_env(env_id, max_episode_steps=max_steps)
 
 
-def attack(policy, specs, suite, episodes, seed, env, progress):
-    """``specs`` on ``policy`` in the suite's threat model (violations reported, not raised)."""
+def attack(policy, specs, suite, episodes, seed, env, progress, executor=None):
+    """``specs`` on ``policy`` in the suite's threat model (violations reported, not raised).
+
+    The rows' blocks of episodes are the units of work that go to ``executor``.
+    """
     return run_attacks(
         policy,
         specs,
@@ -235,6 +242,7 @@ def attack(policy, specs, suite, episodes, seed, env, progress):
         env=env,
         progress=progress,
         strict=False,
+        executor=executor,
     )
 
 
@@ -247,6 +255,7 @@ def run_model(
     seed: int,
     max_steps: int | None,
     progress: Progress,
+    executor: Executor | None = None,
 ) -> ModelRun:
     """Attack one checkpoint with ``specs`` and certify the states its clean episodes visit.
 
@@ -257,26 +266,33 @@ def run_model(
     policy = load(path)
     env = env_arg(suite.env_id, max_steps)
     reports, not_applicable = [], {}
+    where = (env, progress, executor)
     try:
-        reports.append(attack(policy, specs, suite, episodes, seed, env, progress))
+        reports.append(attack(policy, specs, suite, episodes, seed, *where))
     except ConsistencyError:
         raise
     except SarobError:
         for spec in specs:
             try:
-                reports.append(attack(policy, [spec], suite, episodes, seed, env, progress))
+                reports.append(attack(policy, [spec], suite, episodes, seed, *where))
             except ConsistencyError:
                 raise
             except SarobError as exc:
                 not_applicable[spec.label] = str(exc)
     if not reports:
-        reports.append(attack(policy, [], suite, episodes, seed, env, progress))
+        reports.append(attack(policy, [], suite, episodes, seed, *where))
     rows = {r.label: r for rep in reports for r in (*rep.results, *rep.baselines)}
     threats = [ThreatModel.for_policy(policy)]
     if suite.weights is not None or Norm.parse(suite.norm or Norm.INF) is not Norm.INF:
         threats.append(ThreatModel.for_policy(policy, suite.norm or Norm.INF, suite.weights))
     medians, n_states = median_certificates(
-        policy, suite.env_id, threats, episodes=episodes, seed=seed, max_steps=max_steps
+        policy,
+        suite.env_id,
+        threats,
+        episodes=episodes,
+        seed=seed,
+        max_steps=max_steps,
+        executor=executor,
     )
     median, median_threat = medians[0], (medians[1] if len(medians) > 1 else None)
     return ModelRun(
@@ -297,15 +313,31 @@ def run_model(
 
 
 def median_certificates(
-    policy: AbstractPolicy, env_id: str, threats, *, episodes: int, seed: int, max_steps
+    policy: AbstractPolicy,
+    env_id: str,
+    threats,
+    *,
+    episodes: int,
+    seed: int,
+    max_steps,
+    executor: Executor | None = None,
 ) -> tuple[list[float], int]:
     """Median exact certificate in each threat model over the states the clean episodes visit,
-    and the number of those states (one sweep serves the episodes and every certificate)."""
-    table = action_table(policy)
+    and the number of those states (one sweep serves the episodes and every certificate; the
+    sweep's chunks, the episodes and the certificates' shards go to ``executor``)."""
+    table = action_table(policy, executor=executor)
     roll = collect_states(
-        policy, env_id, episodes=episodes, seed=seed, max_steps=max_steps, table=table
+        policy,
+        env_id,
+        episodes=episodes,
+        seed=seed,
+        max_steps=max_steps,
+        table=table,
+        executor=executor,
     )
-    radii = [certify(policy, roll.states, t, table=table).radius for t in threats]
+    radii = [
+        certify(policy, roll.states, t, table=table, executor=executor).radius for t in threats
+    ]
     return [float(np.median(r)) for r in radii], len(roll.states)
 
 
@@ -366,8 +398,12 @@ def build_table(
     command: str = "",
     progress: Progress | None = None,
     log=print,
+    executor: Executor | None = None,
 ) -> Table1:
-    """Run every Table I pair found in ``models`` and collect the results."""
+    """Run every Table I pair found in ``models`` and collect the results.
+
+    ``executor``: where the work runs (default: this process); the results do not depend on it.
+    """
     t0 = time.perf_counter()
     progress = progress or cli_progress(True)
     wanted = [e for e in ENVIRONMENTS if not envs or e[0] in envs or e[1] in envs]
@@ -412,6 +448,7 @@ def build_table(
                         seed=seed,
                         max_steps=max_steps,
                         progress=progress,
+                        executor=executor,
                     )
                 )
                 log(f"{title}: {path.stem} done in {runs[-1].seconds:.0f} s")
@@ -733,6 +770,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--rs-training", default=None, help="RS critic settings, e.g. train_steps=5000")
     p.add_argument("--max-steps", type=int, default=None, help="cap episodes (quick look only)")
     p.add_argument("--quiet", action="store_true", help="no progress bars or status lines")
+    add_backend_options(p)
     return p
 
 
@@ -773,18 +811,21 @@ def main(argv: list[str] | None = None) -> int:
                 f"--env {bad[0]!r} is not a Table I environment; use one of "
                 + ", ".join(e[1] for e in ENVIRONMENTS)
             )
-        return build_table(
-            models=args.models or bundled_dir(),
-            suites=args.suites,
-            episodes=args.episodes,
-            seed=args.seed,
-            envs=tuple(args.env),
-            rs_training=parse_rs_training(args.rs_training),
-            max_steps=args.max_steps,
-            command=shlex.join(["python", SCRIPT, *argv]),
-            progress=cli_progress(args.quiet),
-            log=status_log(args.quiet),
-        )
+        rs_training = parse_rs_training(args.rs_training)
+        with open_backend(args) as executor:
+            return build_table(
+                models=args.models or bundled_dir(),
+                suites=args.suites,
+                episodes=args.episodes,
+                seed=args.seed,
+                envs=tuple(args.env),
+                rs_training=rs_training,
+                max_steps=args.max_steps,
+                command=shlex.join(["python", SCRIPT, *argv]),
+                progress=cli_progress(args.quiet),
+                log=status_log(args.quiet),
+                executor=executor,
+            )
 
     def bugs(t: Table1) -> int:
         return sum(r.violations for res in t.results for r in (res.nominal, res.robust))

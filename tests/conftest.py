@@ -22,3 +22,15 @@ def saved_model(tmp_path):
     path = tmp_path / "model.pt"
     save(policy, path)
     return path
+
+
+@pytest.fixture(scope="session")
+def ray_instance():
+    """Ray connected to a fresh local instance with 2 CPUs (about 5 s), started once for the
+    whole test session and stopped at its end; executors built meanwhile reuse it."""
+    ray = pytest.importorskip("ray", reason="the ray extra is not installed")
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, logging_level="ERROR")
+    try:
+        yield ray
+    finally:
+        ray.shutdown()

@@ -200,6 +200,14 @@ class RayExecutor:
                 ray.cancel(ref, force=False)
         return out
 
+    def send_by_value(self, module: Any) -> None:
+        """Send ``module``'s functions and classes to workers by value, not by name.
+
+        For units of work defined where workers cannot import them (a script run as a file, and
+        the script modules it imports); an installed package travels by name.
+        """
+        self._ray.cloudpickle.register_pickle_by_value(module)
+
     def _put_shared(self, shared: Any) -> Any:
         """The object-store reference of ``shared``, put once per object (by identity)."""
         if shared is None:

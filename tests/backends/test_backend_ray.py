@@ -1,8 +1,8 @@
 """The Ray backend returns what the local one does: same results, same order, same errors.
 
-Every test shares one local Ray instance with 2 CPUs (``ray_instance`` in conftest.py). The unit
-functions live in this module; Ray's pickler is told to send them by value, since workers cannot
-import a test module by name.
+Every test shares one local Ray instance with 2 CPUs (``ray_instance`` in tests/conftest.py).
+The unit functions live in this module; Ray's pickler is told to send them by value, since
+workers cannot import a test module by name.
 """
 
 from __future__ import annotations

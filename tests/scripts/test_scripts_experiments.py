@@ -90,6 +90,23 @@ def test_table1_both_models_share_seeds_and_render_what_was_measured(table1, mod
     assert res.nominal.violations == res.robust.violations == 0
 
 
+def _measured(md: str) -> list[str]:
+    """The Markdown without what a run does not fix: its command line and its timings."""
+    timed = re.compile(r"^\$ python|Wall time of this run|evaluated in \d+ s")
+    return [line for line in md.splitlines() if not timed.search(line)]
+
+
+def test_table1_on_ray_is_the_same_table(table1, models, tmp_path, ray_instance):
+    pages = []
+    for backend in ("local", "ray"):
+        out = tmp_path / f"{backend}.md"
+        argv = ["--models", str(models), "--out", str(out), "--env", "mountaincar"]
+        assert table1.main([*argv, *TINY, *RS_TINY, "--backend", backend]) == 0
+        pages.append(out.read_text(encoding="utf-8"))
+    assert "--backend ray" in pages[1] and "| SaRob (ours) |" in pages[1]
+    assert _measured(pages[0]) == _measured(pages[1])
+
+
 def test_table1_tally_compares_means_as_the_table_shows_them(table1):
     # -6.2 and -6.2 are equal to the reader, whatever their later digits.
     assert table1._tally([-6.21, -5.0, None], [-6.24, -6.0, -1.0]) == (1, 1, 0)
