@@ -10,9 +10,12 @@
      threads, as a local run does);
    * per-state certificates of the bundled model (local strategy: shards of states searched
      outwards; branch and bound does not exist yet);
-   * a 20-episode PGD attack of the bundled model (with its random baseline row), in blocks of
-     10 episodes on both backends (the block size, not the backend, fixes the random draws),
-     and against the default single lockstep block of 20, which is a different sample;
+   * a 20-episode PGD attack of the bundled model (with its random baseline row), each backend
+     cutting the rows into blocks as it does by default (a whole row per block locally, blocks
+     that fill the workers on Ray; every block size gives the same results), and locally in
+     Ray's blocks for reference;
+   * a small study: ``scripts/table1.py`` on the bundled Mountain Car pair with Table I's
+     Gaussian and PGD settings (20 rows of short episodes, the sweeps and the certificates);
 3. from what job size Ray pays off, derived from the measured fixed costs and speedup;
 4. the peak memory of the calling process during a sweep on each backend, at two grid sizes,
    each in a fresh interpreter (``--memory``).
@@ -130,27 +133,83 @@ def row_certificates(local, ray_ex, repeats, units) -> float:
 
 
 def row_pgd_attack(local, ray_ex, repeats, units) -> float:
+    """20-episode PGD: each backend cuts the rows as it would by default; the same results."""
     from sarob_audit.attacks.catalog import parse
+    from sarob_audit.attacks.episodes import default_block
+
+    policy = load(resolve_model(None))
+    specs = parse("pgd", "eps=0.05")
+    ray_block = default_block(20, rows=3, workers=ray_ex.workers)
+
+    def run(ex, block=None):
+        return _attack_json(policy, specs, ex, block)
+
+    speedup = _timed_rows(
+        "20-episode PGD attack", local, ray_ex, run, repeats,
+        f"pgd eps=0.05 and its random baseline; local: one lockstep block of 20 per row (its "
+        f"default), ray: blocks of {ray_block} (its default for {ray_ex.workers} workers)",
+    )  # fmt: skip
+    t_same = statistics.median(timed(lambda: run(local, ray_block))[0] for _ in range(repeats))
+    print(
+        f"  local in blocks of {ray_block}, as Ray cuts the rows (the same results): {t_same:.2f} s"
+    )
+    return speedup
+
+
+def _attack_json(policy, specs, executor, block) -> str:
     from sarob_audit.attacks.report import attack_document
     from sarob_audit.attacks.run import run_attacks
     from sarob_audit.serialize import dumps
 
-    policy = load(resolve_model(None))
-    specs = parse("pgd", "eps=0.05")
+    report = run_attacks(policy, specs, episodes=20, seed=0, executor=executor, block=block)
+    doc = attack_document(report)
+    doc.pop("timing")
+    return dumps(doc)
 
-    def run(ex, block=10):
-        report = run_attacks(policy, specs, episodes=20, seed=0, executor=ex, block=block)
-        doc = attack_document(report)
-        doc.pop("timing")
-        return dumps(doc)
 
-    speedup = _timed_rows(
-        "20-episode PGD attack", local, ray_ex, run, repeats,
-        "pgd eps=0.05 and its random baseline, blocks of 10 episodes",
-    )  # fmt: skip
-    t_lockstep = statistics.median(timed(lambda: run(local, None))[0] for _ in range(repeats))
-    print(f"  local, one lockstep block of 20 (the default; another sample): {t_lockstep:.2f} s")
-    return speedup
+#: The small study: the bundled Mountain Car pair through the paper's Table I settings (Gaussian
+#: sigma 0.02/0.04/0.06, 50-step PGD eps 0.01/0.03/0.05, the random baselines: 10 rows per
+#: model), short episodes, plus each model's sweep and certificates; as scripts/table1.py runs it.
+STUDY_EPISODES, STUDY_MAX_STEPS = 4, 40
+
+
+def row_small_study(local, ray_ex, repeats, units) -> float:
+    import re
+    import shutil
+    import sys
+    import tempfile
+    from pathlib import Path
+
+    from sarob_audit.models import bundled_dir
+
+    repo = Path(__file__).resolve().parent.parent
+    sys.path.insert(0, str(repo / "scripts"))
+    import table1
+
+    tmp = Path(tempfile.mkdtemp())
+    suite = (repo / "attacks" / "table1-mountaincar.toml").read_text(encoding="utf-8")
+    (tmp / "table1-mountaincar.toml").write_text(suite[: suite.index("# Not in the paper")])
+    (tmp / "models").mkdir()
+    for kind in ("nominal", "robust"):
+        shutil.copy(bundled_dir() / f"mountaincar-dqn-{kind}.pt", tmp / "models")
+    timing = re.compile(r"Wall time of this run|evaluated in \d+ s")
+
+    def run(ex):
+        table = table1.build_table(
+            models=tmp / "models", suites=tmp, episodes=STUDY_EPISODES, seed=0,
+            envs=("mountaincar",), max_steps=STUDY_MAX_STEPS, log=lambda *_: None, executor=ex,
+        )  # fmt: skip
+        md = table1.render_markdown(table)
+        return "\n".join(line for line in md.splitlines() if not timing.search(line))
+
+    try:
+        return _timed_rows(
+            "small study", local, ray_ex, run, min(repeats, 2),
+            f"scripts/table1.py on the bundled Mountain Car pair, Table I's Gaussian and PGD "
+            f"settings (20 rows), {STUDY_EPISODES} episodes of at most {STUDY_MAX_STEPS} steps",
+        )  # fmt: skip
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
 
 
 def _timed_rows(name, local, ray_ex, run, repeats, note) -> float:
@@ -174,7 +233,7 @@ def _timed_rows(name, local, ray_ex, run, repeats, note) -> float:
 
 
 #: Workload rows, in the order they print.
-ROWS = [row_numpy_sort, row_torch_mlp, row_certificates, row_pgd_attack]
+ROWS = [row_numpy_sort, row_torch_mlp, row_certificates, row_pgd_attack, row_small_study]
 
 #: One sweep in a fresh interpreter: prints the table's bytes and the peak RSS of the process.
 SWEEP_CHILD = """

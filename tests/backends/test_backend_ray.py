@@ -265,3 +265,36 @@ def test_an_instance_it_starts_is_stopped_by_close(ray_instance):
         [sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=120
     )
     assert json.loads(done.stdout.strip().splitlines()[-1]) == [[11, 12, 13], True, False]
+
+
+def test_workers_and_episodes_per_task(executor):
+    assert executor.workers == 2  # the fixture's 2 CPUs, one per task
+    assert executor.episodes_per_task is None
+    with pytest.raises(BackendError, match="episodes_per_task must be at least 1, got 0"):
+        RayExecutor(episodes_per_task=0)
+
+
+def short_mountain_car():
+    from sarob_audit.envs.defaults import make_env
+
+    return make_env("MountainCar-v0", max_episode_steps=30)
+
+
+def test_attack_rows_on_ray_in_blocks_of_one_equal_local(ray_instance, executor):
+    """One episode per task against one lockstep block of 3 per row (the CLI test covers the
+    default cut)."""
+    from sarob_audit.attacks import attack_document, parse, run_attacks
+    from sarob_audit.core.checkpoint import load
+    from sarob_audit.models import resolve_model
+
+    policy = load(resolve_model(None))
+    specs = [*parse("pgd", "eps=0.05,steps=3"), *parse("gaussian", "sigma=0.05")]
+
+    def document(ex):
+        report = run_attacks(policy, specs, episodes=3, seed=4, env=short_mountain_car, executor=ex)
+        doc = attack_document(report)
+        doc.pop("timing")
+        return doc
+
+    with RayExecutor(episodes_per_task=1) as on_ray:
+        assert document(on_ray) == document(LocalExecutor())

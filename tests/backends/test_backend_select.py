@@ -64,3 +64,55 @@ def test_missing_ray_extra_is_one_line_naming_the_install_command():
 
 def test_backend_error_is_a_sarob_error():
     assert issubclass(BackendError, SarobError)
+
+
+def _script_args(*argv: str):
+    import argparse
+
+    from sarob_audit.backends.options import add_backend_options
+
+    parser = argparse.ArgumentParser()
+    add_backend_options(parser)
+    return parser.parse_args(list(argv))
+
+
+def test_script_options_default_to_the_local_backend():
+    from sarob_audit.backends.options import open_backend
+
+    args = _script_args()
+    assert args.backend is Backend.LOCAL and isinstance(open_backend(args), LocalExecutor)
+    assert _script_args("--backend", "ray").backend is Backend.RAY
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--ray-address", "head:6379"], "--ray-address needs --backend ray"),
+        (["--episodes-per-task", "4"], "--episodes-per-task needs --backend ray"),
+        (["--backend", "ray", "--episodes-per-task", "0"], "--episodes-per-task must be at least 1, got 0"),
+    ],
+)  # fmt: skip
+def test_script_options_are_checked_as_the_command_line_checks_them(argv, message):
+    from sarob_audit.backends.options import open_backend
+
+    with pytest.raises(UsageError) as caught:
+        open_backend(_script_args(*argv))
+    assert str(caught.value) == message
+
+
+def test_script_without_the_ray_extra_gets_the_command_lines_error_line():
+    out = run_fresh(
+        "import argparse, json, sys\n"
+        "sys.modules['ray'] = None\n"
+        "from sarob_audit.backends.options import add_backend_options, open_backend\n"
+        "parser = argparse.ArgumentParser()\n"
+        "add_backend_options(parser)\n"
+        "try:\n"
+        "    open_backend(parser.parse_args(['--backend', 'ray']))\n"
+        "except Exception as err:\n"
+        "    print(json.dumps([type(err).__name__, str(err)]))"
+    )
+    assert out == [
+        "BackendError",
+        'the ray backend needs Ray: pip install -e ".[ray]" (or pip install "sarob-audit[ray]")',
+    ]
