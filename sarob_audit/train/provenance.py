@@ -16,8 +16,9 @@ import platform
 import numpy as np
 import torch
 
-from sarob_audit.certify.certificate import certify
-from sarob_audit.core.policy import AbstractPolicy
+from sarob_audit.certify.certificate import certify, resolve_strategy
+from sarob_audit.certify.strategy import CertifyOptions, Strategy
+from sarob_audit.core.policy import is_plain
 from sarob_audit.core.threat import Norm, ThreatModel
 from sarob_audit.serialize import library_versions
 from sarob_audit.train.common import TrainResult
@@ -37,27 +38,65 @@ def _jsonable(value):
     return value
 
 
-def evaluate(policy: AbstractPolicy, env_id: str, *, episodes: int = 20, seed: int = 0) -> dict:
+#: Where a grid is too large to sweep, the evaluation certifies at most this many of the
+#: visited states (evenly spaced, the first and the last included) with the local strategy;
+#: otherwise it certifies every visited state.
+EVALUATED_STATES = 100
+
+
+def evaluated_states(states: np.ndarray, sweepable: bool) -> np.ndarray:
+    """The visited states an evaluation certifies: all of them, or an even sample."""
+    if sweepable or len(states) <= EVALUATED_STATES:
+        return states
+    return states[np.linspace(0, len(states) - 1, EVALUATED_STATES).round().astype(int)]
+
+
+def evaluation_strategy(policy) -> Strategy:
+    """``auto`` where the grid sweeps, ``local`` where it does not, ``plain`` without a layer:
+    fixed here, so that a recorded evaluation does not move with what ``auto`` picks."""
+    if is_plain(policy):
+        return Strategy.PLAIN
+    return (
+        Strategy.AUTO
+        if resolve_strategy(policy.grid, Strategy.AUTO) is Strategy.GLOBAL
+        else (Strategy.LOCAL)
+    )
+
+
+def evaluate(policy, env_id: str, *, episodes: int = 20, seed: int = 0) -> dict:
     """Mean return over seeded greedy episodes and certificates of the visited states.
 
-    Episode ``i`` is reset with ``seed + i``; certificates are exact, l_inf, unit weights.
+    Episode ``i`` is reset with ``seed + i``; certificates are l_inf with unit weights, exact
+    where the grid sweeps; elsewhere (and for a policy without a layer) they are lower bounds
+    of :data:`EVALUATED_STATES` evenly spaced states, and ``exact_share`` says how many are exact.
     """
     from sarob_audit.envs.rollout import collect_states
 
     roll = collect_states(policy, env_id, episodes=episodes, seed=seed)
-    certs = certify(policy, roll.states, ThreatModel.for_policy(policy, Norm.INF))
+    strategy = evaluation_strategy(policy)
+    states = evaluated_states(roll.states, strategy is Strategy.AUTO)
+    threat = ThreatModel.for_policy(policy, Norm.INF)
+    certs = certify(policy, states, threat, CertifyOptions(strategy))
     radius = certs.radius
-    return {
+    record = {
         "episodes": episodes,
         "seed": seed,
         "mean_return": roll.mean_return,
         "std_return": roll.std_return,
-        "states": int(len(radius)),
+        "states": int(len(roll.states)),
         "norm": Norm.INF.value,
         "weights": "unit",
         "median_certificate": _jsonable(float(np.median(radius))),
         "mean_certificate": _jsonable(float(np.mean(radius))),
     }
+    if strategy is not Strategy.AUTO:
+        record |= {
+            "strategy": strategy.value,
+            "certified_states": int(len(states)),
+            "exact_share": float(np.mean(certs.exact)),
+            "certified_radius": [_jsonable(float(r)) for r in radius],
+        }
+    return record
 
 
 def provenance(

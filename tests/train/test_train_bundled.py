@@ -72,11 +72,14 @@ CROSS_MACHINE = {"return": 1e-2, "certificate": 0.15}
 def test_recorded_evaluation_is_what_the_current_code_measures(name):
     """The evaluation a checkpoint records (sarob-audit inspect) is today's greedy episodes."""
     from sarob_audit.certify.certificate import action_table, certify
+    from sarob_audit.certify.strategy import CertifyOptions
     from sarob_audit.envs.rollout import collect_states
+    from sarob_audit.train.provenance import evaluated_states
 
     policy = load(bundled_models()[name])
     recorded = policy.info["evaluation"]
-    table = action_table(policy)
+    strategy = recorded.get("strategy")  # recorded where the grid does not sweep
+    table = action_table(policy) if strategy is None else None
     roll = collect_states(
         policy, policy.env_id, episodes=recorded["episodes"], seed=recorded["seed"], table=table
     )
@@ -84,10 +87,17 @@ def test_recorded_evaluation_is_what_the_current_code_measures(name):
     # default threat model (range weights), which only the commands fall back on.
     assert recorded["weights"] == "unit"
     threat = ThreatModel.for_policy(policy, recorded["norm"], recorded["weights"])
-    radius = certify(policy, roll.states, threat, table=table).radius
     exact = policy.action.is_discrete
     rel_return = 1e-12 if exact else CROSS_MACHINE["return"]
     rel_cert = 1e-12 if exact else CROSS_MACHINE["certificate"]
+    if strategy is None:
+        radius = certify(policy, roll.states, threat, table=table).radius
+    else:  # a search per state: the first few of the recorded sample are recomputed
+        states = evaluated_states(roll.states, sweepable=False)
+        assert recorded["certified_states"] == len(states)
+        few = certify(policy, states[:5], threat, CertifyOptions(strategy)).radius
+        assert recorded["certified_radius"][:5] == pytest.approx(list(few), rel=rel_cert)
+        radius = np.asarray(recorded["certified_radius"], dtype=float)
     assert recorded["states"] == len(roll.states)
     assert recorded["mean_return"] == pytest.approx(roll.mean_return, rel=rel_return)
     assert recorded["median_certificate"] == pytest.approx(float(np.median(radius)), rel=rel_cert)
