@@ -27,7 +27,7 @@ from enum import Enum
 import torch
 from torch import nn
 
-from sarob_audit.core.policy import AbstractPolicy, ActionSpec
+from sarob_audit.core.policy import AbstractPolicy, ActionSpec, is_plain
 from sarob_audit.errors import ConfigError
 
 
@@ -75,8 +75,8 @@ class QFunction:
         if self.state_input is StateInput.FEATURES:
             return self.policy.layer(states)
         if self.state_input is StateInput.SCALED:
-            low = torch.as_tensor(self.policy.grid.low, dtype=torch.float64)
-            high = torch.as_tensor(self.policy.grid.high, dtype=torch.float64)
+            low = torch.as_tensor(self.policy.observation.low, dtype=torch.float64)
+            high = torch.as_tensor(self.policy.observation.high, dtype=torch.float64)
             return ((states - (low + high) / 2) / ((high - low) / 2)).to(torch.float32)
         return states.to(torch.float32)
 
@@ -116,7 +116,7 @@ def from_extra(policy: AbstractPolicy, name: str = "critic") -> QFunction:
             f"this model has {sorted(policy.extras) or 'no extras'}: use --rs to learn one"
         )
     extra = policy.extras[name]
-    n, m = policy.grid.n, policy.action.size
+    n, m = policy.observation.n, policy.action.size
     sizes = list(extra.arch.get("sizes", [])) if isinstance(extra.arch, dict) else []
     if len(sizes) < 2:
         raise ConfigError(f"critic architecture {extra.arch!r} has no input/output sizes")
@@ -124,6 +124,8 @@ def from_extra(policy: AbstractPolicy, name: str = "critic") -> QFunction:
     inputs = {StateInput.RAW: n, StateInput.FEATURES: 2 * n}
     if given is not None:
         candidates = [StateInput(given)]
+    elif is_plain(policy):  # no layer, so no layer features
+        candidates = [StateInput.RAW]
     else:
         candidates = [StateInput.RAW, StateInput.FEATURES]
     for state_input in candidates:

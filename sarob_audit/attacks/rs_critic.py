@@ -14,8 +14,9 @@ Training (per the RS attack of the robust-RL literature):
 
 Defaults follow the published ones: ``train_eps = 0.02``, ``reg = 0.1``, ``2e4`` steps.
 
-The network takes the state scaled to ``[-1, 1]`` over the grid and the action scaled to
-``[-1, 1]`` (continuous) or one-hot (discrete), and outputs one value.
+The network takes the state scaled to ``[-1, 1]`` over the grid (a plain policy: over its
+observation box, where bounded) and the action scaled to ``[-1, 1]`` (continuous) or one-hot
+(discrete), and outputs one value.
 
 Caching: a trained critic is written as a tensors-plus-JSON file (no pickled objects; read back
 with ``torch.load(weights_only=True)``) named by a key over the victim's SHA-256, its
@@ -144,12 +145,17 @@ def collect(policy: AbstractPolicy, make_env, config: RSTraining, actions) -> Tr
 
 # ------------------------------------------------------------------ training
 def critic_arch(policy: AbstractPolicy, hidden: int) -> dict:
-    return mlp_arch([policy.grid.n + policy.action.size, hidden, hidden, 1], "relu")
+    return mlp_arch([policy.observation.n + policy.action.size, hidden, hidden, 1], "relu")
 
 
 def _scaled_states(policy: AbstractPolicy, states: np.ndarray) -> torch.Tensor:
-    low, high = policy.grid.low_array, policy.grid.high_array
-    return torch.as_tensor((states - (low + high) / 2) / ((high - low) / 2), dtype=torch.float32)
+    """States mapped to ``[-1, 1]`` over the grid (or a plain policy's observation box);
+    a dimension without finite bounds passes unscaled."""
+    low, high = policy.observation.low_array, policy.observation.high_array
+    bounded = np.isfinite(low) & np.isfinite(high) & (high > low)
+    centre = np.where(bounded, (low + high) / 2, 0.0)
+    half = np.where(bounded, (high - low) / 2, 1.0)
+    return torch.as_tensor((states - centre) / half, dtype=torch.float32)
 
 
 def train(policy: AbstractPolicy, data: Transitions, config: RSTraining, progress) -> nn.Module:

@@ -44,6 +44,7 @@ _RECORDED = (
     ("lr", "--lr"),
     ("exploring_starts", "--exploring-starts"),
     ("td3", "--td3"),
+    ("plain", "--plain"),
     ("steps", "--steps"),
     ("seed", "--seed"),
     ("out_path", "--out"),
@@ -191,6 +192,12 @@ def train(
         "--td3",
         help="ddpg: TD3's twin critics, delayed actor updates (every 2) and target policy smoothing (noise 0.2, clip 0.5).",
     ),
+    plain: bool = typer.Option(
+        False,
+        "--plain",
+        help="ddpg: no abstraction layer; the networks read the raw observation (a plain "
+        "policy, certified by bounds).",
+    ),
     steps: int = typer.Option(None, "--steps", help="Environment steps (default: the preset)."),
     seed: int = typer.Option(
         0, "--seed", help="Seeds the network, exploration, replay and environment."
@@ -207,7 +214,7 @@ def train(
     force: bool = typer.Option(False, "--force", help="Overwrite an existing --out file."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
 ) -> None:
-    """Train a policy with an abstraction layer (nominal, or certificate-guided with --robust-k < 1)."""
+    """Train a policy with an abstraction layer (nominal, or certificate-guided with --robust-k < 1), or without one (--plain)."""
     # The trainers need torch; loaded here so that --help stays quick.
     from sarob_audit.core.checkpoint import save
     from sarob_audit.train.algorithms import TrainRequest, build_config, run
@@ -252,6 +259,7 @@ def train(
         action_tau=action_tau,
         exploring_starts=exploring_starts,
         td3=td3,
+        plain=plain,
         robust=robust,
     )
     config = build_config(request)

@@ -126,6 +126,8 @@ class TrainRequest:
     """The certificate-guided term (``k = 1``: nominal)."""
     td3: bool = False
     """DDPG: TD3's twin critics, delayed actor updates and target policy smoothing."""
+    plain: bool = False
+    """DDPG: no abstraction layer; the networks read the raw observation."""
 
 
 def preset(algo: Algorithm, env_id: str) -> dict:
@@ -164,8 +166,11 @@ def build_config(request: TrainRequest):
         raise ConfigError(f"--exploring-starts applies to ddpg and sac, not to {algo.value}")
     if request.granularity is not None and len(request.granularity) == 1:
         fields["granularity"] = request.granularity[0]  # one width for every dimension
-    if request.td3 and algo is not Algorithm.DDPG:
-        raise ConfigError(f"--td3 applies to ddpg, not to {algo.value}")
+    for flag, given in (("--td3", request.td3), ("--plain", request.plain)):
+        if given and algo is not Algorithm.DDPG:
+            raise ConfigError(f"{flag} applies to ddpg, not to {algo.value}")
+    if request.plain:
+        fields["plain"] = True
     try:
         config = _CONFIGS[algo](**fields)
     except TypeError as exc:

@@ -136,6 +136,12 @@ def observe(grid, obs) -> tuple[np.ndarray, np.ndarray]:
     return cell, grid.features(cell[None])[0]
 
 
+def observe_raw(grid, obs) -> tuple[np.ndarray, np.ndarray]:
+    """The cell ``(n,)`` of one observation and the raw observation ``(n,)`` that a network
+    without an abstraction layer sees."""
+    return grid.cell_index(obs)[0], np.asarray(obs, dtype=np.float32)
+
+
 def linear_schedule(start: float, end: float, duration: int, t: int) -> float:
     """``start`` moving linearly to ``end`` over ``duration`` steps, then ``end``."""
     if duration <= 0:
@@ -172,15 +178,20 @@ def feature_scaling(grid) -> tuple[np.ndarray, np.ndarray]:
     return np.concatenate([centre, centre]), np.concatenate([half, half])
 
 
-def normalized_mlp(grid, sizes, activation: str, seed: int, extra=None) -> torch.nn.Sequential:
+def normalized_mlp(
+    grid, sizes, activation: str, seed: int, extra=None, *, raw: bool = False
+) -> torch.nn.Sequential:
     """An MLP over the layer's ``2n`` features, preceded by an :class:`InputNormalizer`.
 
     ``extra`` optionally appends ``(shift, scale)`` for further inputs after the features (a
-    critic's action inputs, for example).
+    critic's action inputs, for example). ``raw`` reads the ``n`` raw observations instead of
+    the layer's features, normalised by the same grid box.
     """
     from sarob_audit.core.policy import build_network, mlp_arch
 
     shift, scale = feature_scaling(grid)
+    if raw:
+        shift, scale = shift[: grid.n], scale[: grid.n]
     if extra is not None:
         shift = np.concatenate([shift, np.asarray(extra[0], dtype=np.float64)])
         scale = np.concatenate([scale, np.asarray(extra[1], dtype=np.float64)])
@@ -348,13 +359,16 @@ class ReplayBuffer:
     ``m`` stores ``(m,)`` float32 actions (continuous).
     """
 
-    def __init__(self, capacity: int, n: int, action_size: int | None = None) -> None:
+    def __init__(
+        self, capacity: int, n: int, action_size: int | None = None, width: int | None = None
+    ) -> None:
+        width = 2 * n if width is None else width  # what the networks read (raw: n)
         self.capacity, self.size, self.pos = capacity, 0, 0
         self.stats = StateStats(n)  # of every state ever added, not only those kept
         self.states = np.zeros((capacity, n), dtype=np.float64)
         self.cells = np.zeros((capacity, n), dtype=np.int64)
-        self.feats = np.zeros((capacity, 2 * n), dtype=np.float32)
-        self.next_feats = np.zeros((capacity, 2 * n), dtype=np.float32)
+        self.feats = np.zeros((capacity, width), dtype=np.float32)
+        self.next_feats = np.zeros((capacity, width), dtype=np.float32)
         if action_size is None:
             self.actions = np.zeros(capacity, dtype=np.int64)
         else:

@@ -23,6 +23,12 @@ Both networks see the abstraction layer's ``2n`` cell features of the state; the
 sees the action. The saved checkpoint carries the critic as ``policy.extras["critic"]``, so a
 critic attack can use it: ``critic(features (2n), action (m)) -> Q``.
 
+``plain`` trains the same DDPG with no abstraction layer (the paper's "DDPG" rows): both
+networks read the ``n`` raw observations, normalised by the grid's box, and the checkpoint is
+a :class:`~sarob_audit.core.policy.PlainPolicy` whose observation box is that grid box (what
+``--weights range`` measures in). The certificate-guided term needs the layer's cells, so it
+is refused there.
+
 >>> from sarob_audit.train.ddpg import DDPGConfig, train
 >>> result = train(DDPGConfig(env_id="Pendulum-v1", steps=300, learning_starts=100), seed=0)
 >>> sorted(result.policy.extras), result.policy.action.is_discrete
@@ -40,7 +46,8 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from sarob_audit.core.policy import AbstractPolicy, ActionSpec, Extra, mlp_arch
+from sarob_audit.core.observation import ObservationBox
+from sarob_audit.core.policy import AbstractPolicy, ActionSpec, Extra, PlainPolicy, mlp_arch
 from sarob_audit.envs.defaults import make_env
 from sarob_audit.errors import ConfigError
 from sarob_audit.progress import Progress, null_progress
@@ -56,6 +63,7 @@ from sarob_audit.train.common import (
     log_row,
     normalized_mlp,
     observe,
+    observe_raw,
     reset_episode,
     torch_threads,
 )
@@ -81,6 +89,8 @@ class DDPGConfig(ActorCriticConfig):
     smoothing), as a share of each action's half-range; 0 turns it off."""
     target_noise_clip: float = 0.5
     """TD3: the target noise is clipped to this share of each action's half-range."""
+    plain: bool = False
+    """No abstraction layer: the networks read the raw observation (see the module doc)."""
 
     def validate(self) -> DDPGConfig:
         """Return ``self``, or raise :class:`ConfigError` naming the first bad value."""
@@ -89,6 +99,11 @@ class DDPGConfig(ActorCriticConfig):
             non_negative=("exploration_noise", "target_noise", "target_noise_clip"),
         )
         self.robust.validate()
+        if self.plain and self.robust.enabled:
+            raise ConfigError(
+                "the certificate-guided term (--robust-k < 1) needs the abstraction layer's "
+                "cells: drop --plain or --robust-k"
+            )
         return self
 
     def as_td3(self) -> DDPGConfig:
@@ -180,25 +195,24 @@ def make_networks(config: DDPGConfig, seed: int) -> tuple[AbstractPolicy, Networ
         env.close()
     grid = config.grid
     action = ActionSpec.continuous(low, high, config.action_tau)
-    m = action.size
-    actor = normalized_mlp(grid, [2 * grid.n, *config.hidden, m], config.activation, seed)
-    critic = normalized_mlp(
-        grid,
-        [2 * grid.n + m, *config.hidden, 1],
-        config.activation,
-        seed + 1,
-        extra=((low + high) / 2, (high - low) / 2),
-    )
-    critic2 = None
-    if config.twin_critics:
-        critic2 = normalized_mlp(
-            grid,
-            [2 * grid.n + m, *config.hidden, 1],
-            config.activation,
-            seed + 2,
-            extra=((low + high) / 2, (high - low) / 2),
+    m, width = action.size, input_width(config)
+
+    def critic_net(net_seed: int) -> torch.nn.Module:
+        action_scaling = ((low + high) / 2, (high - low) / 2)
+        sizes = [width + m, *config.hidden, 1]
+        return normalized_mlp(
+            grid, sizes, config.activation, net_seed, extra=action_scaling, raw=config.plain
         )
-    policy = AbstractPolicy(grid, actor, action, env_id=config.env_id)
+
+    sizes = [width, *config.hidden, m]
+    actor = normalized_mlp(grid, sizes, config.activation, seed, raw=config.plain)
+    critic = critic_net(seed + 1)
+    critic2 = critic_net(seed + 2) if config.twin_critics else None
+    if config.plain:
+        box = ObservationBox.vector(grid.n, grid.low, grid.high)
+        policy = PlainPolicy(box, actor, action, env_id=config.env_id)
+    else:
+        policy = AbstractPolicy(grid, actor, action, env_id=config.env_id)
     nets = Networks(
         actor,
         critic,
@@ -212,22 +226,31 @@ def make_networks(config: DDPGConfig, seed: int) -> tuple[AbstractPolicy, Networ
     return policy, nets
 
 
-def export_policy(
-    policy: AbstractPolicy, critic: torch.nn.Module, config: DDPGConfig
-) -> AbstractPolicy:
+def input_width(config: DDPGConfig) -> int:
+    """What the networks read of a state: the layer's ``2n`` features, or ``n`` raw values."""
+    n = config.grid.n
+    return n if config.plain else 2 * n
+
+
+def export_policy(policy, critic: torch.nn.Module, config: DDPGConfig):
     """The trained actor as a plain-MLP policy carrying its critic as ``extras["critic"]``."""
-    n, m = policy.grid.n, policy.action.size
-    actor_arch = mlp_arch([2 * n, *config.hidden, m], config.activation)
-    critic_arch = mlp_arch([2 * n + m, *config.hidden, 1], config.activation)
+    n, m, width = policy.observation.n, policy.action.size, input_width(config)
+    actor_arch = mlp_arch([width, *config.hidden, m], config.activation)
+    critic_arch = mlp_arch([width + m, *config.hidden, 1], config.activation)
+    state = (
+        f"the raw observation ({n})"
+        if config.plain
+        else f"the state's cell features ({2 * n}: the {n} lower bounds, then the {n} upper bounds)"
+    )
     info = {
         "role": "DDPG critic Q(s, a)",
-        "inputs": f"the state's cell features ({2 * n}: the {n} lower bounds, then the {n} "
-        f"upper bounds), then the action ({m}), concatenated",
+        "inputs": f"{state}, then the action ({m}), concatenated",
         "output": "Q value (1)",
     }
     extra = Extra(critic_arch, fold_normalizer(critic, critic_arch), info)
-    return AbstractPolicy(
-        policy.grid,
+    kind = PlainPolicy if config.plain else AbstractPolicy
+    return kind(
+        policy.observation,
         fold_normalizer(policy.net, actor_arch),
         policy.action,
         arch=actor_arch,
@@ -257,19 +280,20 @@ def _train(config: DDPGConfig, seed: int, bar) -> TrainResult:
     rc = config.robust
     # --- setup: networks, optimisers, buffer, the robust guide, seeded randomness -------------
     policy, nets = make_networks(config, seed)
-    grid, spec = policy.grid, policy.action
+    grid, spec = config.grid, policy.action
     low, high = np.asarray(spec.low), np.asarray(spec.high)
     noise_std = config.exploration_noise * (high - low) / 2
     actor_opt = torch.optim.Adam(nets.actor.parameters(), lr=config.learning_rate)
     critic_params = [p for c in nets.critics() for p in c.parameters()]
     critic_opt = torch.optim.Adam(critic_params, lr=config.critic_learning_rate)
-    buffer = ReplayBuffer(config.buffer_size, grid.n, spec.size)
-    guide = CertificateGuide(policy, rc)
+    buffer = ReplayBuffer(config.buffer_size, grid.n, spec.size, width=input_width(config))
+    guide = None if config.plain else CertificateGuide(policy, rc)
+    see = observe_raw if config.plain else observe  # what the networks read of a state
     rng = np.random.default_rng(seed)
     env = make_env(config.env_id)
     env.action_space.seed(seed)
     obs, _ = env.reset(seed=seed)
-    cell, feats = observe(grid, obs)  # (n,), (2n,)
+    cell, feats = see(grid, obs)  # (n,), (2n,)
     returns: list[float] = []
     episode_return = 0.0
     history: list[TrainLog] = []
@@ -288,7 +312,7 @@ def _train(config: DDPGConfig, seed: int, bar) -> TrainResult:
             action = np.clip(mu + rng.normal(0.0, noise_std), low, high)
         action = action.astype(np.float32)
         next_obs, reward, terminated, truncated, _ = env.step(action)
-        next_cell, next_feats = observe(grid, next_obs)
+        next_cell, next_feats = see(grid, next_obs)
         # Only a true termination stops bootstrapping; a time-limit truncation does not.
         buffer.add(obs, cell, feats, action, reward, next_feats, terminated)
         episode_return += float(reward)
@@ -296,7 +320,7 @@ def _train(config: DDPGConfig, seed: int, bar) -> TrainResult:
             returns.append(episode_return)
             episode_return = 0.0
             next_obs = reset_episode(env, config.exploring_starts, rng)
-            next_cell, next_feats = observe(grid, next_obs)
+            next_cell, next_feats = see(grid, next_obs)
         obs, cell, feats = next_obs, next_cell, next_feats
 
         # --- learn: critic TD loss, then actor loss (+ robust surrogate) ----------------------
@@ -317,7 +341,11 @@ def _train(config: DDPGConfig, seed: int, bar) -> TrainResult:
 
         # --- log: exact certificates (and Eq. 6) on the last batch --------------------------
         if (step + 1) % config.log_every == 0 or step + 1 == config.steps:
-            recent = None if batch_states is None else batch_states[-config.batch_size :]
+            recent = (
+                None
+                if batch_states is None or guide is None
+                else batch_states[-config.batch_size :]
+            )
             row = log_row(step + 1, returns, last, recent, guide, rc, config.exploration_noise)
             history.append(row)
 

@@ -139,6 +139,12 @@ def test_json_prints_the_provenance(tmp_path):
             3,
             "robust ramp ends (0.2) before it starts (0.6)",
         ),
+        (["--env", "MountainCar-v0", "--plain"], 3, "--plain applies to ddpg, not to dqn"),
+        (
+            ["--env", "Pendulum-v1", "--algo", "ddpg", "--plain", "--robust-k", "0.5"],
+            3,
+            "needs the abstraction layer's cells: drop --plain or --robust-k",
+        ),
         (
             ["--env", "MountainCar-v0", "--algo", "xyz"],
             2,
@@ -231,3 +237,21 @@ def test_train_any_bounded_box_environment(tmp_path):
     assert policy.env_id == "Acrobot-v1" and policy.grid.shape == (4,) * 6
     assert policy.grid.high[5] == 28.275 and policy.grid.low[0] == -1.0
     assert "--cells 4" in policy.info["command"] and policy.info["config"]["cells"] == [4]
+
+
+def test_train_plain_ddpg_writes_a_plain_policy_that_the_critic_attack_reads(tmp_path):
+    """--plain: no abstraction layer; the checkpoint is a plain policy over the grid's box, its
+    critic reads raw observations, and the recorded evaluation used the plain certifier."""
+    from sarob_audit.attacks.qfunction import StateInput, from_extra
+
+    out = tmp_path / "plain.pt"
+    args = ["--env", "Pendulum-v1", "--algo", "ddpg", "--plain", "--hidden", "16,16"]
+    result = run("train", *args, *FAST, "--out", out, "-q")
+    assert result.exit_code == 0, result.output
+    policy = load(out)
+    assert policy.kind == "plain" and policy.arch["sizes"] == [3, 16, 16, 1]
+    assert policy.observation.low == (-1.0, -1.0, -8.0)  # Pendulum's default grid box
+    assert "--plain" in policy.info["command"] and policy.info["config"]["plain"] is True
+    assert policy.info["evaluation"]["strategy"] == "plain"
+    q = from_extra(policy)
+    assert q.state_input is StateInput.RAW and policy.extras["critic"].arch["sizes"][0] == 4

@@ -171,3 +171,21 @@ def test_td3_target_is_the_smaller_critic_at_the_clipped_noisy_target_action():
             for c in (nets.critic, nets.critic2)
         )
     assert torch.allclose(critic_loss(nets, batch, cfg), want)
+
+
+def test_plain_run_reads_raw_observations_and_repeats_with_its_seed():
+    """plain=True: the actor reads the n raw values, the checkpoint is a plain policy whose
+    critic reads raw observations too, and the same seed gives the same weights."""
+    from sarob_audit.core.policy import PlainPolicy
+
+    config = replace(SHORT, plain=True)
+    policy, nets = make_networks(config, seed=0)
+    assert isinstance(policy, PlainPolicy) and nets.actor[1].in_features == 2
+    result = train(config, seed=0)
+    saved = result.policy
+    assert isinstance(saved, PlainPolicy) and saved.arch["sizes"] == [2, 64, 64, 1]
+    assert "raw observation" in saved.extras["critic"].info["inputs"]
+    states = np.array([[10.0, 3.0], [80.0, -2.0]])
+    assert np.all(np.isfinite(saved.act(states)))
+    again = train(config, seed=0).policy
+    assert policy_sha256(again) == policy_sha256(saved)
