@@ -37,7 +37,9 @@ class TrainLog:
     eq6: float
     """The paper's Eq. 6, ``m / sum eps_bar(s_i)``, on the last batch (logged, not trained)."""
     median_certificate: float
-    """Median exact certificate ``eps_bar`` over the last batch."""
+    """Median exact certificate ``eps_bar`` over the last batch (where the grid does not
+    sweep: the median lower bound over a few of its states, see
+    :meth:`~sarob_audit.train.robust.CertificateGuide.certificates`)."""
     below_target: float
     """Share of the last batch whose certificate was below the target radius."""
     robust_pairs: float

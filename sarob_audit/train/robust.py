@@ -71,6 +71,11 @@ TABLE_LIMIT = 200_000
 #: Most stencil cells per state before a target radius is refused as too large.
 MAX_STENCIL = 4096
 
+#: Grids that do not sweep log the certificates of this many batch states ...
+LOGGED_STATES = 16
+#: ... each from a local search of at most this many cells.
+LOGGED_CELL_BUDGET = 5_000
+
 
 @dataclass(frozen=True)
 class RobustTargets:
@@ -335,10 +340,16 @@ class CertificateGuide:
 
     # ----------------------------------------------------------- certificates
     def certificates(self, states: np.ndarray) -> np.ndarray:
-        """Exact ``eps_bar`` of ``states`` under the current network (for logging Eq. 6)."""
+        """``eps_bar`` of ``states`` under the current network (for logging Eq. 6): exact from
+        a fresh table where the grid sweeps; elsewhere lower bounds of the first
+        :data:`LOGGED_STATES` states from the local search with :data:`LOGGED_CELL_BUDGET`
+        cells each (a full search per logged state would cost more than the training)."""
         table = sweep(self.policy, executor=self.executor) if self.uses_table else None
         strategy = Strategy.GLOBAL if table is not None else Strategy.LOCAL
         options = CertifyOptions(strategy)
+        if table is None:
+            states = states[:LOGGED_STATES]
+            options = CertifyOptions(strategy, cell_budget=LOGGED_CELL_BUDGET)
         certs = certify(
             self.policy, states, self.threat, options, table=table, executor=self.executor
         )
