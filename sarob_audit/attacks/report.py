@@ -38,7 +38,7 @@ class RunResult:
     bpda: bool
     """Whether the attack used straight-through gradients through the floor."""
     rng_seed: tuple[int, ...] = ()
-    """Seed sequence of the attack's own random stream."""
+    """Seed sequence of the attack's own random stream (episode ``i`` draws from its child ``i``)."""
 
     @property
     def returns(self) -> np.ndarray:
