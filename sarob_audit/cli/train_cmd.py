@@ -32,6 +32,7 @@ _RECORDED = (
     ("target_radius", "--target-radius"),
     ("margin", "--margin"),
     ("cells_per_state", "--cells-per-state"),
+    ("pair_states", "--pair-states"),
     ("ramp", "--ramp"),
     ("norm", "--norm"),
     ("weights", "--weights"),
@@ -148,6 +149,11 @@ def train(
         "--cells-per-state",
         help="Robust term: nearest differing cells per state.",
     ),
+    pair_states: int = typer.Option(
+        _DEFAULTS.pair_states,
+        "--pair-states",
+        help="Robust term (dqn, ddpg, sac): states of each batch searched for pairs (0: all).",
+    ),
     ramp: str = typer.Option(
         None,
         "--ramp",
@@ -243,6 +249,7 @@ def train(
         if weights is None or weights == "range"
         else tuple(parse_floats(weights, "--weights")),
         cells_per_state=cells_per_state,
+        pair_states=pair_states,
         ramp_start=start,
         ramp_end=end,
     ).validate()

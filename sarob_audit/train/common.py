@@ -327,18 +327,30 @@ class ReplayRound:
     states: np.ndarray
     """Their raw states ``(G * B, n)`` (the last batch's are logged with certificates)."""
     pairs: list | None
-    """Per batch its :class:`~sarob_audit.train.robust.PairBlock`, or ``None`` while off."""
+    """Per batch its :class:`~sarob_audit.train.robust.PairBlock` (``None`` for a batch that
+    updates no actor), or ``None`` while the term is off."""
 
     @classmethod
-    def draw(cls, buffer, guide, config, step: int, rng: np.random.Generator) -> ReplayRound:
-        """Sample the round with ``rng``; one neighbour search for all of it, on one table."""
+    def draw(
+        cls, buffer, guide, config, step: int, rng: np.random.Generator, due=None
+    ) -> ReplayRound:
+        """Sample the round with ``rng``; one neighbour search for all of it, on one table.
+
+        ``due`` (one flag per batch; default all) marks the batches whose update reaches the
+        actor: only they get pairs (TD3's delayed actor updates skip the others).
+        """
         b, rounds = config.batch_size, config.gradient_steps
         idx = buffer.sample(b * rounds, rng)  # (G * B,)
         states = buffer.states[idx]
         radius = config.robust.radius_at(step / config.steps)  # 0 until the term switches on
         pairs = None
-        if radius > 0:
-            pairs = guide.round_blocks(states, buffer.cells[idx], radius, b)
+        due = [True] * rounds if due is None else [bool(d) for d in due]
+        if radius > 0 and any(due):
+            searched = config.robust.searched(b)  # the first rows of each due batch
+            keep = (np.repeat(due, b) & (np.arange(b * rounds) % b < searched))[: len(idx)]
+            found = guide.round_blocks(states[keep], buffer.cells[idx][keep], radius, searched)
+            found = iter(found)
+            pairs = [next(found) if d else None for d in due]
         return cls(idx, states, pairs)
 
     def batch(self, buffer, j: int, size: int):
@@ -347,7 +359,7 @@ class ReplayRound:
 
     def pair_block(self, j: int, last: dict):
         """Batch ``j``'s pairs (``None`` while the robust term is off), counted into ``last``."""
-        if self.pairs is None:
+        if self.pairs is None or self.pairs[j] is None:
             return None
         block = self.pairs[j]
         last["pairs"] += len(block)

@@ -170,7 +170,9 @@ def actor_loss(
     surrogate = None
     if use_pairs:
         target = mu.detach()[pair_rows]  # (M, m)
-        surrogate = robust_loss(out[b:], target, nets.action, margin=0.0, n_states=b)
+        surrogate = robust_loss(
+            out[b:], target, nets.action, margin=0.0, n_states=config.robust.searched(b)
+        )
     return combine(nominal, surrogate, config.robust.k), nominal, surrogate
 
 
@@ -325,7 +327,8 @@ def _train(config: DDPGConfig, seed: int, bar) -> TrainResult:
 
         # --- learn: critic TD loss, then actor loss (+ robust surrogate) ----------------------
         if step >= config.learning_starts and step % config.train_frequency == 0:
-            rnd = ReplayRound.draw(buffer, guide, config, step, rng)
+            due = [(updates + j) % config.policy_delay == 0 for j in range(config.gradient_steps)]
+            rnd = ReplayRound.draw(buffer, guide, config, step, rng, due)
             batch_states = rnd.states
             for j in range(config.gradient_steps):
                 batch = rnd.batch(buffer, j, config.batch_size)

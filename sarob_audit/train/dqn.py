@@ -124,7 +124,9 @@ def dqn_loss(
     surrogate = None
     if use_pairs:
         rc = config.robust
-        surrogate = robust_loss(out[b:], pair_actions, action, margin=rc.margin, n_states=b)
+        surrogate = robust_loss(
+            out[b:], pair_actions, action, margin=rc.margin, n_states=rc.searched(b)
+        )
     return combine(nominal, surrogate, config.robust.k), nominal, surrogate
 
 

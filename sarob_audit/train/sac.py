@@ -168,7 +168,9 @@ def actor_loss(
     if use_pairs:
         mean = nets.heads(out)[0]  # (B + M, m) the deterministic head
         target = nets.action.to_actions(mean[:b]).detach()[pair_rows]  # (M, m)
-        surrogate = robust_loss(mean[b:], target, nets.action, margin=0.0, n_states=b)
+        surrogate = robust_loss(
+            mean[b:], target, nets.action, margin=0.0, n_states=config.robust.searched(b)
+        )
     return combine(nominal, surrogate, config.robust.k), nominal, surrogate, logp.detach()
 
 

@@ -40,6 +40,10 @@ class RobustConfig:
     """Norm weights as for :func:`sarob_audit.certify.certify`: None, "range" or numbers."""
     cells_per_state: int = 2
     """At most this many nearest differing cells per batch state enter the surrogate."""
+    pair_states: int = 0
+    """Off-policy trainers: search pairs for at most this many states of each batch (its first
+    rows, already a uniform sample of the buffer); 0 searches every batch state. The surrogate
+    is the mean over the searched states."""
     ramp_start: float = 0.0
     """Share of the training steps before the robust term switches on."""
     ramp_end: float = 0.0
@@ -67,6 +71,10 @@ class RobustConfig:
         """Whether the robust term contributes at all (``k < 1``)."""
         return self.k < 1.0
 
+    def searched(self, batch: int) -> int:
+        """How many states of a ``batch``-row batch are searched for pairs."""
+        return batch if self.pair_states == 0 else min(batch, self.pair_states)
+
     def radius_at(self, progress: float) -> float:
         """The target radius after ``progress`` (0..1) of training; 0 while switched off."""
         if not self.enabled or progress < self.ramp_start:
@@ -86,6 +94,8 @@ class RobustConfig:
             raise ConfigError(f"robust margin must be >= 0, got {self.margin}")
         if self.cells_per_state < 1:
             raise ConfigError(f"cells per state must be at least 1, got {self.cells_per_state}")
+        if self.pair_states < 0:
+            raise ConfigError(f"pair states must be >= 0 (0: all), got {self.pair_states}")
         if not (0.0 <= self.ramp_start <= 1.0 and 0.0 <= self.ramp_end <= 1.0):
             raise ConfigError(
                 f"robust ramp must lie in [0, 1] (shares of the steps), got "
