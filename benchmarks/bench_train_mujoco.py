@@ -19,8 +19,12 @@ and taken out of both runs' wall time: they are logging, not training.
 one nominal DDPG update on a batch of 256 (``gradient_steps`` of them make a round) against the
 robust term's pair search for the round's 512 states (uniform in the grid), median of 10 each.
 
+``--td3`` runs both with TD3's options (the actor, and so the robust term, every other update)
+and ``--pair-states 64`` searches pairs for 64 states of each batch: the bundled Hopper pair's
+settings.
+
 Run: ``python benchmarks/bench_train_mujoco.py [--env InvertedPendulum-v5] [--steps 3000]
-[--repeats 3] [--overhead [--radius 0.05] [--cells-per-state 1]]``.
+[--repeats 3] [--overhead [--radius 0.05] [--cells-per-state 1] [--td3] [--pair-states 64]]``.
 """
 
 from __future__ import annotations
@@ -112,8 +116,14 @@ def overhead(args) -> None:
         log_every=10**12,
         eval_every=0,
     )
+    base = base.as_td3() if args.td3 else base
     # The robust term from the first step at its full radius: the worst case for its cost.
-    robust = RobustConfig(k=0.5, target_radius=args.radius, cells_per_state=args.cells_per_state)
+    robust = RobustConfig(
+        k=0.5,
+        target_radius=args.radius,
+        cells_per_state=args.cells_per_state,
+        pair_states=args.pair_states,
+    )
     nominal, guided = base, replace(base, robust=robust)
     ratios = []
     logged: list[float] = []
@@ -128,7 +138,7 @@ def overhead(args) -> None:
 
     ddpg.log_row = timed_log_row
     print(
-        f"{args.env}, DDPG, {args.steps:,} steps ({LEARNING_STARTS:,} random first), 256x256, "
+        f"{args.env}, {'TD3' if args.td3 else 'DDPG'}, {args.steps:,} steps ({LEARNING_STARTS:,} random first), 256x256, "
         f"batch 256, seed {args.seed}; robust {robust}"
     )
     for rep in range(args.repeats):
@@ -202,6 +212,13 @@ def main() -> None:
     parser.add_argument(
         "--cells-per-state", type=int, default=1, help="--overhead: pairs per state at most"
     )
+    parser.add_argument(
+        "--pair-states",
+        type=int,
+        default=0,
+        help="--overhead: batch states searched for pairs (0: all; the bundled Hopper pair: 64)",
+    )
+    parser.add_argument("--td3", action="store_true", help="--overhead: TD3's options on both")
     parser.add_argument("--breakdown", action="store_true", help="--overhead: time the pieces")
     args = parser.parse_args()
     torch.set_num_threads(1)

@@ -32,9 +32,10 @@ import torch
 
 from sarob_audit.attacks import load_suite, run_attacks
 from sarob_audit.attacks.settings import SettingError
-from sarob_audit.certify.certificate import certify
+from sarob_audit.certify.certificate import AUTO_GLOBAL_LIMIT, certify
 from sarob_audit.certify.strategy import CertifyOptions, Strategy
 from sarob_audit.core.checkpoint import load, policy_sha256
+from sarob_audit.core.policy import is_plain
 from sarob_audit.core.threat import Norm, ThreatModel
 from sarob_audit.envs.rollout import collect_states
 from sarob_audit.errors import ConsistencyError, SarobError, UsageError
@@ -129,7 +130,9 @@ def suite_path(prefix: str) -> Path:
     return REPO / "attacks" / f"table3-{prefix}.toml"
 
 
-def run_model(path: Path, prefix: str, *, episodes: int, seed: int, rs_training, progress):
+def run_model(
+    path: Path, prefix: str, *, episodes: int, seed: int, rs_training, progress, certify_states
+):
     """Attack one checkpoint with its system's suite and certify the states it visits."""
     t0 = time.perf_counter()
     suite = load_suite(suite_path(prefix))
@@ -170,7 +173,13 @@ def run_model(path: Path, prefix: str, *, episodes: int, seed: int, rs_training,
         returns[header] = (r.mean, r.std)
     eps = specs[0].budget
     roll = collect_states(policy, suite.env_id, episodes=episodes, seed=seed)
-    certs = certify(policy, roll.states, threat, CertifyOptions(Strategy.AUTO))
+    states = roll.states
+    if is_plain(policy) or not policy.grid.n_cells <= AUTO_GLOBAL_LIMIT:
+        # A search per state: certify an even sample of the visited states.
+        states = states[
+            np.linspace(0, len(states) - 1, min(certify_states, len(states))).astype(int)
+        ]
+    certs = certify(policy, states, threat, CertifyOptions(Strategy.AUTO))
     radius = np.asarray(certs.radius, dtype=float)
     return ModelRun(
         name=path.stem,
@@ -190,19 +199,22 @@ def run_model(path: Path, prefix: str, *, episodes: int, seed: int, rs_training,
 
 #: Training commands of the systems with no bundled models yet (not run: each needs hours of
 #: CPU here). Robust and nominal share seed, steps and network, as the bundled pairs do.
-_ROBUST = "--robust-k 0.5 --target-radius 0.05 --cells-per-state 1 --ramp 0.25,0.5"
+_ROBUST = (
+    "--robust-k 0.5 --target-radius 0.05 --cells-per-state 1 --pair-states 64 --ramp 0.25,0.5 "
+)
+_OPTIONS = {"ddpg-nominal": "", "ddpg-robust": _ROBUST, "ddpg-plain": ""}
 PLANNED = {
     prefix: {
         suffix: (
-            f"sarob-audit train --env {env_id} --algo ddpg --td3 --hidden 256,256 "
-            + (f"{_ROBUST} " if suffix == "ddpg-robust" else "")
-            + f"--steps {steps} --seed 0 --out {prefix}-{suffix}.pt"
+            f"sarob-audit train --env {env_id} --algo ddpg {robust}--hidden 256,256 --td3 "
+            + ("--plain " if suffix == "ddpg-plain" else "")
+            + f"--steps {steps} --seed 0 --out sarob_audit/data/{prefix}-{suffix}.pt"
         )
-        for suffix in ("ddpg-nominal", "ddpg-robust")
+        for suffix, robust in _OPTIONS.items()
     }
     for env_id, prefix, steps in (
         ("Ant-v5", "ant", 1_000_000),
-        ("Hopper-v5", "hopper", 1_000_000),
+        ("Hopper-v5", "hopper", 300_000),
         ("Reacher-v5", "reacher", 200_000),
     )
 }
@@ -278,12 +290,7 @@ def render(results: dict, args, command: str) -> str:
             out.append("")
         for suffix in missing:
             cmd = _train_command(env_id, prefix, suffix)
-            if suffix == "ddpg-plain":
-                out.append(
-                    f"- `{prefix}-{suffix}`: needs the plain-policy checkpoints (a network "
-                    "with no abstraction layer), which this version does not train yet."
-                )
-            elif cmd is not None:
+            if cmd is not None:
                 out.append(f"- `{prefix}-{suffix}`: `{cmd}` (scripts/train_bundled.sh)")
             elif suffix in PLANNED.get(prefix, {}):
                 out.append(
@@ -301,6 +308,13 @@ def main(argv=None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--env", action="append", help="system prefix (repeatable)")
     parser.add_argument("--rs-training", default=None, help="key=value,... for RS critics")
+    parser.add_argument(
+        "--certify-states",
+        type=int,
+        default=100,
+        help="where the grid does not sweep (or there is no layer): certify this many evenly "
+        "spaced visited states (default 100); every visited state otherwise",
+    )
     parser.add_argument("--out", type=Path, default=None)
     parser.add_argument("--quiet", action="store_true")
     args = parser.parse_args(argv)
@@ -332,6 +346,7 @@ def main(argv=None) -> int:
                     seed=args.seed,
                     rs_training=rs_training,
                     progress=progress,
+                    certify_states=args.certify_states,
                 )
                 results.setdefault(env_id, {})[suffix] = run
                 print(f"{run.name}: {run.returns} ({run.seconds:.0f} s)", file=sys.stderr)

@@ -27,6 +27,16 @@ sarob-audit train --env Pendulum-v1 --algo ddpg --robust-k 0.3 --target-radius 0
 sarob-audit train --env sarob_audit/B1-v0 --algo ppo --action-tau 0.1 --lr 0.001 --steps 200000 --seed 0 --out sarob_audit/data/b1-ppo-nominal.pt
 sarob-audit train --env sarob_audit/B1-v0 --algo ppo --robust-k 0.5 --target-radius 0.2 --ramp 0.25,0.5 --action-tau 0.1 --lr 0.001 --steps 200000 --seed 0 --out sarob_audit/data/b1-ppo-robust.pt
 
+# MuJoCo (the [mujoco] extra), DDPG with TD3's options and 256x256 networks: a nominal and a
+# certificate-guided pair on the abstraction layer, and a plain nominal policy with no layer
+# (the paper's "DDPG" rows in Table III). Reacher, Hopper and Ant take TD3's published settings
+# (the presets in sarob_audit/train/algorithms.py).
+sarob-audit train --env InvertedPendulum-v5 --algo ddpg --hidden 256,256 --td3 --steps 20000 --seed 0 --out sarob_audit/data/invertedpendulum-ddpg-nominal.pt
+sarob-audit train --env InvertedPendulum-v5 --algo ddpg --robust-k 0.5 --target-radius 0.05 --cells-per-state 1 --ramp 0.25,0.5 --hidden 256,256 --td3 --steps 20000 --seed 0 --out sarob_audit/data/invertedpendulum-ddpg-robust.pt
+sarob-audit train --env InvertedPendulum-v5 --algo ddpg --hidden 256,256 --td3 --plain --steps 20000 --seed 0 --out sarob_audit/data/invertedpendulum-ddpg-plain.pt
+sarob-audit train --env Hopper-v5 --algo ddpg --hidden 256,256 --td3 --steps 300000 --seed 0 --out sarob_audit/data/hopper-ddpg-nominal.pt
+sarob-audit train --env Hopper-v5 --algo ddpg --robust-k 0.5 --target-radius 0.05 --cells-per-state 1 --pair-states 64 --ramp 0.25,0.5 --hidden 256,256 --td3 --steps 300000 --seed 0 --out sarob_audit/data/hopper-ddpg-robust.pt
+
 # Every bundled model's default threat model: l_inf with range weights (U - L), the weights of
 # the suites and the example report. Only the JSON description is rewritten; the recorded
 # evaluations above were measured with unit weights and say so.
