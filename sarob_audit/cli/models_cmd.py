@@ -22,6 +22,13 @@ def model_line(name: str, meta: dict) -> str:
             f"median {norm} certificate {number(ev['median_certificate'])} "
             f"({ev.get('weights', 'unit')} weights, {ev['episodes']} episodes)"
         )
+        if "certified_states" in ev:  # a sample of the visited states, by a search per state
+            bound = "" if ev["exact_share"] == 1 else " lower bound"
+            cert = (
+                f"median {norm} certificate{bound} {number(ev['median_certificate'])} "
+                f"({ev.get('weights', 'unit')} weights, {ev['certified_states']} states of "
+                f"{ev['episodes']} episodes, {ev['exact_share']:.0%} exact)"
+            )
     else:
         ret, cert = "return not recorded", "certificate not recorded"
     default = "  (default)" if name == DEFAULT_MODEL else ""
