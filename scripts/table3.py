@@ -214,7 +214,7 @@ PLANNED = {
     }
     for env_id, prefix, steps in (
         ("Ant-v5", "ant", 1_000_000),
-        ("Hopper-v5", "hopper", 300_000),
+        ("Hopper-v5", "hopper", 200_000),
         ("Reacher-v5", "reacher", 200_000),
     )
 }

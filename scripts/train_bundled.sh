@@ -34,8 +34,8 @@ sarob-audit train --env sarob_audit/B1-v0 --algo ppo --robust-k 0.5 --target-rad
 sarob-audit train --env InvertedPendulum-v5 --algo ddpg --hidden 256,256 --td3 --steps 20000 --seed 0 --out sarob_audit/data/invertedpendulum-ddpg-nominal.pt
 sarob-audit train --env InvertedPendulum-v5 --algo ddpg --robust-k 0.5 --target-radius 0.05 --cells-per-state 1 --ramp 0.25,0.5 --hidden 256,256 --td3 --steps 20000 --seed 0 --out sarob_audit/data/invertedpendulum-ddpg-robust.pt
 sarob-audit train --env InvertedPendulum-v5 --algo ddpg --hidden 256,256 --td3 --plain --steps 20000 --seed 0 --out sarob_audit/data/invertedpendulum-ddpg-plain.pt
-sarob-audit train --env Hopper-v5 --algo ddpg --hidden 256,256 --td3 --steps 300000 --seed 0 --out sarob_audit/data/hopper-ddpg-nominal.pt
-sarob-audit train --env Hopper-v5 --algo ddpg --robust-k 0.5 --target-radius 0.05 --cells-per-state 1 --pair-states 64 --ramp 0.25,0.5 --hidden 256,256 --td3 --steps 300000 --seed 0 --out sarob_audit/data/hopper-ddpg-robust.pt
+sarob-audit train --env Hopper-v5 --algo ddpg --hidden 256,256 --td3 --steps 200000 --seed 0 --out sarob_audit/data/hopper-ddpg-nominal.pt
+sarob-audit train --env Hopper-v5 --algo ddpg --robust-k 0.5 --target-radius 0.05 --cells-per-state 1 --pair-states 64 --ramp 0.25,0.5 --hidden 256,256 --td3 --steps 200000 --seed 0 --out sarob_audit/data/hopper-ddpg-robust.pt
 
 # Every bundled model's default threat model: l_inf with range weights (U - L), the weights of
 # the suites and the example report. Only the JSON description is rewritten; the recorded
