@@ -21,6 +21,8 @@ there is listed as not trained yet, with the command that trains it; nothing is 
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import json
 import shlex
 import sys
 import time
@@ -124,6 +126,24 @@ class ModelRun:
     states: int
     violations: int
     seconds: float
+
+
+def saved_run(folder: Path | None, path: Path, settings: dict) -> ModelRun | None:
+    """A run measured earlier with the same checkpoint and settings (``--runs``), or ``None``."""
+    if folder is None or not (folder / f"{path.stem}.json").exists():
+        return None
+    data = json.loads((folder / f"{path.stem}.json").read_text(encoding="utf-8"))
+    if data.get("settings") != settings or data["run"]["sha256"] != policy_sha256(load(path)):
+        return None
+    run = data["run"]
+    run["returns"] = {k: tuple(v) for k, v in run["returns"].items()}
+    return ModelRun(**run)
+
+
+def save_run(folder: Path | None, run: ModelRun, settings: dict) -> None:
+    if folder is not None:
+        page = json.dumps({"settings": settings, "run": dataclasses.asdict(run)}, indent=1)
+        write_atomic(folder / f"{run.name}.json", page + "\n")
 
 
 def suite_path(prefix: str) -> Path:
@@ -315,6 +335,14 @@ def main(argv=None) -> int:
         help="where the grid does not sweep (or there is no layer): certify this many evenly "
         "spaced visited states (default 100); every visited state otherwise",
     )
+    parser.add_argument(
+        "--runs",
+        type=Path,
+        default=None,
+        help="keep each model's measured run here as JSON and reuse it when the checkpoint and "
+        "settings match (so that systems can be measured in separate processes, then rendered "
+        "together)",
+    )
     parser.add_argument("--out", type=Path, default=None)
     parser.add_argument("--quiet", action="store_true")
     args = parser.parse_args(argv)
@@ -330,6 +358,12 @@ def main(argv=None) -> int:
     except UsageError as exc:
         parser.error(str(exc))
     progress = cli_progress(args.quiet)
+    settings = {
+        "episodes": args.episodes,
+        "seed": args.seed,
+        "rs_training": args.rs_training,
+        "certify_states": args.certify_states,
+    }
     results: dict[str, dict[str, ModelRun]] = {}
     try:
         for env_id, prefix, _ in SYSTEMS:
@@ -339,15 +373,18 @@ def main(argv=None) -> int:
                 path = folder / f"{prefix}-{suffix}.pt"
                 if not path.exists():
                     continue
-                run = run_model(
-                    path,
-                    prefix,
-                    episodes=args.episodes,
-                    seed=args.seed,
-                    rs_training=rs_training,
-                    progress=progress,
-                    certify_states=args.certify_states,
-                )
+                run = saved_run(args.runs, path, settings)
+                if run is None:
+                    run = run_model(
+                        path,
+                        prefix,
+                        episodes=args.episodes,
+                        seed=args.seed,
+                        rs_training=rs_training,
+                        progress=progress,
+                        certify_states=args.certify_states,
+                    )
+                    save_run(args.runs, run, settings)
                 results.setdefault(env_id, {})[suffix] = run
                 print(f"{run.name}: {run.returns} ({run.seconds:.0f} s)", file=sys.stderr)
     except (SarobError, SettingError, UsageError) as exc:

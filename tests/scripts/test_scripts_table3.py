@@ -63,3 +63,25 @@ def test_table3_writes_our_rows_beside_the_papers_and_names_what_is_missing(tabl
     assert "`invertedpendulum-ddpg-robust` |" in page  # the certificate table row
     assert "eps 0.3 std, RS+MAD ratio 0.9999" in page
     assert "Hopper" not in page  # only the systems asked for
+
+
+def test_runs_folder_keeps_each_model_and_reuses_it_for_the_same_checkpoint(
+    table3, tmp_path, monkeypatch
+):
+    _model(tmp_path, "invertedpendulum-ddpg-nominal", 0)
+    args = ["--models", str(tmp_path), "--env", "invertedpendulum", "--episodes", "1"]
+    args += ["--rs-training", "train_steps=20,data_episodes=1", "--quiet"]
+    runs = tmp_path / "runs"
+    assert table3.main([*args, "--runs", str(runs), "--out", str(tmp_path / "a.md")]) == 0
+    assert (runs / "invertedpendulum-ddpg-nominal.json").exists()
+
+    def measured_again(*a, **k):
+        raise AssertionError("a kept run was measured again")
+
+    monkeypatch.setattr(table3, "run_model", measured_again)
+    assert table3.main([*args, "--runs", str(runs), "--out", str(tmp_path / "b.md")]) == 0
+    first, second = (tmp_path / "a.md").read_text(), (tmp_path / "b.md").read_text()
+    assert first.split("\n", 3)[3] == second.split("\n", 3)[3]  # the same page below its command
+    _model(tmp_path, "invertedpendulum-ddpg-nominal", 5)  # another checkpoint: measured anew
+    with pytest.raises(AssertionError, match="measured again"):
+        table3.main([*args, "--runs", str(runs), "--out", str(tmp_path / "c.md")])
