@@ -9,7 +9,7 @@ from sarob_audit.models import DEFAULT_MODEL, bundled_models
 from sarob_audit.numbers import number
 
 
-def model_line(name: str, meta: dict) -> str:
+def model_line(name: str, meta: dict, width: int = 26) -> str:
     """``name  env  algo  return ...  median certificate ...`` from a checkpoint's recorded
     evaluation (the one its training wrote: seeded episodes, the states they visited)."""
     info = meta.get("info", {})
@@ -32,7 +32,7 @@ def model_line(name: str, meta: dict) -> str:
     else:
         ret, cert = "return not recorded", "certificate not recorded"
     default = "  (default)" if name == DEFAULT_MODEL else ""
-    return f"{name:<26} {meta.get('env_id', '?'):<20} {algo:<5} {ret:<22} {cert}{default}"
+    return f"{name:<{width}} {meta.get('env_id', '?'):<20} {algo:<5} {ret:<22} {cert}{default}"
 
 
 @handle_errors
@@ -40,6 +40,8 @@ def models() -> None:
     """List the bundled models: environment, algorithm, recorded return and median certificate."""
     from sarob_audit.core.checkpoint import load_meta  # torch: reads each checkpoint safely
 
-    for name, path in bundled_models().items():
+    models = bundled_models()
+    width = max((len(name) for name in models), default=0)
+    for name, path in models.items():
         meta, _ = load_meta(path)
-        out.print(escape(model_line(name, meta)), highlight=False)
+        out.print(escape(model_line(name, meta, width)), highlight=False)
