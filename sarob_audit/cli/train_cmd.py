@@ -317,5 +317,12 @@ def _print_summary(path: Path, info: dict) -> None:
             "eval return",
             f"{ev['mean_return']:.1f} ± {ev['std_return']:.1f} ({ev['episodes']} episodes)",
         )
-        table.add_row("median l_inf certificate", _shown(ev["median_certificate"]))
+        if "certified_states" in ev:  # an even sample of the visited states, searched per state
+            table.add_row(
+                "median l_inf certificate" + ("" if ev["exact_share"] == 1 else " (lower bound)"),
+                f"{_shown(ev['median_certificate'])} ({ev['certified_states']} of "
+                f"{ev['states']} visited states, {ev['exact_share']:.0%} exact)",
+            )
+        else:
+            table.add_row("median l_inf certificate", _shown(ev["median_certificate"]))
     out.print(table)
