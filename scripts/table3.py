@@ -128,6 +128,11 @@ class ModelRun:
     seconds: float
 
 
+#: Where the grid does not sweep, the consistency check's local search per changed action stops
+#: after this many cells (its radius is then a lower bound, which the check still compares).
+CHECK_CELLS = 2_000
+
+
 def saved_run(folder: Path | None, path: Path, settings: dict) -> ModelRun | None:
     """A run measured earlier with the same checkpoint and settings (``--runs``), or ``None``."""
     if folder is None or not (folder / f"{path.stem}.json").exists():
@@ -170,6 +175,7 @@ def run_model(
             env=suite.env_id,
             progress=progress,
             strict=False,
+            options=CertifyOptions(Strategy.AUTO, cell_budget=CHECK_CELLS),
         )
 
     try:
@@ -269,6 +275,13 @@ def render(results: dict, args, command: str) -> str:
         "Returns are mean ± std over the episodes. The paper's rows (copied from its Table III) "
         "are medians over 11 agents and 50 episodes each, and its attack columns report the "
         "strongest attack of each kind, so the two are comparable in setting, not in sample.",
+        "",
+        "Certificates: over every visited state where the grid sweeps (exact); elsewhere, and "
+        f"for the policies without a layer, over {args.certify_states} evenly spaced visited "
+        "states, with the `auto` strategy, the column `exact` giving the share that are exact "
+        "(the rest are sound lower bounds). Every attacked step that changed the action is "
+        "checked against the state's certificate (`violations`: attacks that beat one); "
+        f"without a table that check's local search stops after {CHECK_CELLS:,} cells.",
         "",
     ]
     for env_id, prefix, display in SYSTEMS:

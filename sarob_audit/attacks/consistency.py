@@ -18,7 +18,7 @@ import numpy as np
 from sarob_audit.attacks.ball import Ball
 from sarob_audit.attacks.document import RowCheck, Violation
 from sarob_audit.certify.certificate import Strategy, certify
-from sarob_audit.certify.strategy import CertifyOptions
+from sarob_audit.certify.strategy import DEFAULT_CELL_BUDGET, CertifyOptions
 from sarob_audit.certify.sweep import ActionTable
 from sarob_audit.core.policy import AbstractPolicy, is_plain
 from sarob_audit.core.threat import ThreatModel
@@ -27,15 +27,22 @@ from sarob_audit.core.threat import ThreatModel
 MAX_KEPT = 10
 
 
-def certificate_radii(policy: AbstractPolicy, threat: ThreatModel, table: ActionTable | None):
+def certificate_radii(
+    policy: AbstractPolicy,
+    threat: ThreatModel,
+    table: ActionTable | None,
+    cell_budget: int = DEFAULT_CELL_BUDGET,
+):
     """``states (B, n) -> radius (B,)``: exact certificates with the run's threat model (for a
-    plain policy the sound lower bounds of its certified intervals)."""
+    plain policy the sound lower bounds of its certified intervals; without a table, the local
+    search's, exact or a lower bound after ``cell_budget`` cells)."""
     if is_plain(policy):
         return PlainRadii(policy, threat)
     strategy = Strategy.GLOBAL if table is not None else Strategy.LOCAL
+    options = CertifyOptions(strategy, cell_budget=cell_budget)
 
     def radii(states: np.ndarray) -> np.ndarray:
-        certs = certify(policy, states, threat, CertifyOptions(strategy), table=table)
+        certs = certify(policy, states, threat, options, table=table)
         return certs.radius
 
     return radii

@@ -78,7 +78,8 @@ def run_attacks(
         options: the certificate options; their strategy says how the consistency check (and
             the cell attack's lookups) get actions: ``global`` sweeps the grid once, ``local``
             never sweeps; ``auto`` picks as certification does (see
-            :func:`~sarob_audit.certify.certificate.resolve_strategy`).
+            :func:`~sarob_audit.certify.certificate.resolve_strategy`). Without a table the
+            check's local searches stop after ``options.cell_budget`` cells each.
         table: an action table already swept from this policy (a report's sweep), reused
             instead of sweeping again; implies the global strategy.
         executor: where the sweep and the blocks of episodes run (default: this process).
@@ -90,7 +91,8 @@ def run_attacks(
         raise ConfigError(f"episodes must be at least 1, got {episodes}")
     progress = progress or null_progress()
     threat = threat if threat is not None else ThreatModel.for_policy(policy)
-    strategy = (options or CertifyOptions()).strategy
+    options = options or CertifyOptions()
+    strategy = options.strategy
     with few_threads_for(policy):
         t_start = time.perf_counter()
         swept = table is None
@@ -110,6 +112,7 @@ def run_attacks(
             strict=strict,
             executor=executor,
             block=block,
+            cell_budget=options.cell_budget,
         )
 
 
@@ -128,12 +131,13 @@ def _run(
     strict,
     executor,
     block,
+    cell_budget,
 ) -> AttackReport:
     """The rows of one run (``timing`` already holds the sweep's seconds when it swept)."""
     ctx = AttackContext(policy, threat, table, env_factory(policy, env), progress)
     planned = baseline_specs(specs)
     attacks = [(spec, catalog.build(spec, ctx)) for spec in (*specs, *planned)]  # fail fast
-    radii = certificate_radii(policy, threat, table)
+    radii = certificate_radii(policy, threat, table, cell_budget)
     differs = policy.action.with_tau(threat.tau).differs
     seeds = [seed + i for i in range(episodes)]
     envs = [ctx.make_env() for _ in range(episodes)]
