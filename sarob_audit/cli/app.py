@@ -37,7 +37,7 @@ COMMANDS: dict[str, tuple[str, str, str]] = {
     "train": (
         "train_cmd",
         "train",
-        "Train a policy with an abstraction layer (nominal, or certificate-guided with --robust-k < 1).",
+        "Train a policy with an abstraction layer (nominal, or certificate-guided with --robust-k < 1), or without one (--plain).",
     ),
     "inspect": (
         "inspect_cmd",

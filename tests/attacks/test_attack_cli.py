@@ -153,7 +153,7 @@ def test_a_consistency_violation_is_loud_and_exits_4(model, monkeypatch):
     import sarob_audit.attacks.run as run_mod
 
     monkeypatch.setattr(
-        run_mod, "certificate_radii", lambda p, t, table: lambda s: np.full(len(s), np.inf)
+        run_mod, "certificate_radii", lambda p, t, table, budget: lambda s: np.full(len(s), np.inf)
     )
     res = _run(model, "--cell", "eps=0.01", "--episodes", "1")
     assert res.exit_code == 4

@@ -93,7 +93,7 @@ def test_the_check_flags_a_change_below_an_inflated_certificate():
 def test_run_attacks_raises_on_a_violation(mc_policy, monkeypatch):
     import sarob_audit.attacks.run as run_mod
 
-    def lying(policy, threat, table):
+    def lying(policy, threat, table, cell_budget):
         return lambda states: np.full(len(states), np.inf)
 
     monkeypatch.setattr(run_mod, "certificate_radii", lying)
