@@ -51,6 +51,10 @@ DEFAULT_MAX_BOXES = 128
 RADIUS_STEPS = 40
 #: Bisection steps of the attack consistency check's lower bounds (:meth:`lower_within`).
 CHECK_STEPS = 4
+#: Most boxes per proof in the consistency check. A valid attack's ball can never be proved, so
+#: a proof there spends its whole budget before failing: the check keeps it small (a proof at
+#: any budget is still a contradiction, and the bisection's radii stay sound lower bounds).
+CHECK_BOXES = 8
 #: Largest radius tried when no adversarial example bounds it from above.
 MAX_RADIUS = 1e6
 
@@ -159,6 +163,7 @@ class PlainCertifier:
         self.spec = policy.action.with_tau(threat.tau)
         self.threat = threat
         self.prover = _Prover(policy, self.spec, relaxation, max_boxes)
+        self._check_prover = _Prover(policy, self.spec, relaxation, min(max_boxes, CHECK_BOXES))
         self.attack_steps = int(attack_steps)
         self.seed = int(seed)
 
@@ -208,25 +213,33 @@ class PlainCertifier:
     def lower_within(self, states: np.ndarray, sizes: np.ndarray) -> np.ndarray:
         """``(B,)`` per state: just above ``size`` if the ball of radius ``size`` is proved
         (which, when a point at that distance changes the action, is a bug), else the largest
-        radius that a short bisection (:data:`CHECK_STEPS` steps) proves in ``[0, size]``.
+        radius that a short bisection (:data:`CHECK_STEPS` steps) proves in ``[0, size]``, each
+        proof splitting at most :data:`CHECK_BOXES` boxes.
         Cheaper than :meth:`certify` (no attack)."""
         with _few_threads(self.policy.net):
             s = np.asarray(states, dtype=np.float64)
             sizes = np.asarray(sizes, dtype=np.float64)
             actions = self.policy.act(s)
             priority = self._priority(s, actions) + 1e-12
-            ok, _ = self.prover.proves_split(ball_box(s, sizes, self.threat.w), actions, priority)
-            lower, _ = self.lower_bounds(s[~ok], actions[~ok], sizes[~ok], CHECK_STEPS)
+            prover = self._check_prover
+            ok, _ = prover.proves_split(ball_box(s, sizes, self.threat.w), actions, priority)
+            lower, _ = self.lower_bounds(s[~ok], actions[~ok], sizes[~ok], CHECK_STEPS, prover)
             out = np.nextafter(sizes, np.inf)
             out[~ok] = lower
             return out
 
     # ---------------------------------------------------------------------- the lower bound
     def lower_bounds(
-        self, states: np.ndarray, actions: np.ndarray, upper: np.ndarray, steps: int = RADIUS_STEPS
+        self,
+        states: np.ndarray,
+        actions: np.ndarray,
+        upper: np.ndarray,
+        steps: int = RADIUS_STEPS,
+        prover: _Prover | None = None,
     ) -> tuple[np.ndarray, np.ndarray]:
         """``(B,)`` the largest radius proved by bisection in ``[0, upper]`` (growing the
         bracket by doubling where ``upper`` is ``inf``), and ``(B,)`` boxes bounded."""
+        prover = prover or self.prover
         b = len(states)
         w = self.threat.w
         priority = self._priority(states, actions) + 1e-12
@@ -234,7 +247,7 @@ class PlainCertifier:
 
         def proves(idx, r):
             box = ball_box(states[idx], r, w)
-            ok, used = self.prover.proves_split(box, actions[idx], priority[idx])
+            ok, used = prover.proves_split(box, actions[idx], priority[idx])
             boxes[idx] += used
             return ok
 
