@@ -129,12 +129,13 @@ class AttackRowRecord:
         return self.consistency.violations if self.consistency else 0
 
 
-@dataclass(frozen=True)
-class AttackRecord:
-    """Everything an attack audit reports (the ``sarob-audit/attack`` document, typed)."""
+@dataclass(frozen=True, kw_only=True)
+class AttackRun:
+    """What an attack audit reports besides its rows: the fields that the measured
+    :class:`~sarob_audit.attacks.report.AttackReport` and the typed :class:`AttackRecord` share."""
 
     model: dict
-    """The model card, JSON-ready."""
+    """The model card (:func:`sarob_audit.core.card.model_card`), JSON-ready."""
     env_id: str | None
     """Environment the episodes ran in."""
     threat: ThreatModel
@@ -143,6 +144,22 @@ class AttackRecord:
     """Episodes per row."""
     seed: int
     """Episode ``i`` of every row is reset with ``seed + i``."""
+    warnings: tuple[str, ...] = ()
+    """Sanity-check findings (gradient weaker than random, return rising with eps, violations)."""
+    notes: tuple[str, ...] = ()
+    """Informational messages (critic cache, non-exact cell steps)."""
+    certificate_strategy: str = "global"
+    """How the consistency check computed certificates."""
+    artifacts: dict = field(default_factory=dict)
+    """Facts about attack preparation, by label (e.g. the RS critic's cache file)."""
+    timing: dict = field(default_factory=dict)
+    """Wall-clock seconds, by phase and row (volatile)."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class AttackRecord(AttackRun):
+    """Everything an attack audit reports (the ``sarob-audit/attack`` document, typed)."""
+
     seeds: tuple[int, ...]
     """The episode seeds."""
     clean: AttackRowRecord
@@ -155,18 +172,8 @@ class AttackRecord:
     """Action changes checked against exact certificates, over all rows."""
     violations: int
     """Action changes below a certificate, over all rows (should be 0)."""
-    certificate_strategy: str
-    """How the consistency check computed certificates."""
     bpda_attacks: tuple[str, ...]
     """Labels of the rows that used straight-through gradients."""
-    warnings: tuple[str, ...] = ()
-    """Sanity-check findings."""
-    notes: tuple[str, ...] = ()
-    """Informational messages."""
-    artifacts: dict = field(default_factory=dict)
-    """Facts about attack preparation, by label."""
-    timing: dict = field(default_factory=dict)
-    """Wall-clock seconds, by phase and row (volatile)."""
     suite: str | None = None
     """The suite's name as a report shows it (set by the audit pipeline)."""
 

@@ -9,7 +9,7 @@ seed give documents that are equal everywhere else.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, fields
 from typing import Any
 
 import numpy as np
@@ -17,10 +17,9 @@ import numpy as np
 from sarob_audit.attacks.document import BPDA_NOTE as BPDA_NOTE  # re-exported
 from sarob_audit.attacks.document import SCHEMA as SCHEMA
 from sarob_audit.attacks.document import SCHEMA_VERSION as SCHEMA_VERSION
-from sarob_audit.attacks.document import AttackRecord, AttackRowRecord, RowCheck
+from sarob_audit.attacks.document import AttackRecord, AttackRowRecord, AttackRun, RowCheck
 from sarob_audit.attacks.episodes import EpisodeStats
 from sarob_audit.attacks.settings import AttackSpec
-from sarob_audit.core.threat import ThreatModel
 
 
 @dataclass(frozen=True)
@@ -99,36 +98,16 @@ class RunResult:
         )
 
 
-@dataclass(frozen=True)
-class AttackReport:
-    """Everything an attack audit measured."""
+@dataclass(frozen=True, kw_only=True)
+class AttackReport(AttackRun):
+    """Everything an attack audit measured: the shared fields of :class:`AttackRun` and its rows."""
 
-    model: dict
-    """The model card (:func:`sarob_audit.core.card.model_card`)."""
-    env_id: str | None
-    """Environment the episodes ran in."""
-    threat: ThreatModel
-    """Norm, weights and tolerance shared by every attack and by the consistency check."""
-    episodes: int
-    """Episodes per row."""
-    seed: int
-    """Episode ``i`` of every row is reset with ``seed + i``."""
     clean: RunResult
     """The unperturbed run (first row)."""
     results: tuple[RunResult, ...]
     """One row per requested attack and setting, in request order."""
     baselines: tuple[RunResult, ...] = ()
     """Random-noise runs added to sanity-check gradient attacks at their budgets."""
-    warnings: tuple[str, ...] = ()
-    """Sanity-check findings (gradient weaker than random, return rising with eps, violations)."""
-    notes: tuple[str, ...] = ()
-    """Informational messages (critic cache, non-exact cell steps)."""
-    certificate_strategy: str = "global"
-    """How the consistency check computed certificates."""
-    artifacts: dict = field(default_factory=dict)
-    """Facts about attack preparation, by label (e.g. the RS critic's cache file)."""
-    timing: dict = field(default_factory=dict)
-    """Wall-clock seconds, by phase and row."""
 
     @property
     def seeds(self) -> list[int]:
@@ -161,24 +140,16 @@ class AttackReport:
 
 def attack_record(report: AttackReport) -> AttackRecord:
     """The typed record of a report (what the ``sarob-audit/attack`` document holds)."""
+    checks = [r.consistency for r in report.rows if r.consistency]
     return AttackRecord(
-        model=report.model,
-        env_id=report.env_id,
-        threat=report.threat,
-        episodes=report.episodes,
-        seed=report.seed,
+        **{f.name: getattr(report, f.name) for f in fields(AttackRun)},
         seeds=tuple(report.seeds),
         clean=report.clean.to_record(),
         results=tuple(r.to_record() for r in report.results),
         baselines=tuple(r.to_record() for r in report.baselines),
-        checked_steps=sum(r.consistency.checked for r in report.rows if r.consistency),
-        violations=sum(r.consistency.violations for r in report.rows if r.consistency),
-        certificate_strategy=report.certificate_strategy,
+        checked_steps=sum(c.checked for c in checks),
+        violations=sum(c.violations for c in checks),
         bpda_attacks=tuple(report.bpda_attacks),
-        warnings=tuple(report.warnings),
-        notes=tuple(report.notes),
-        artifacts=report.artifacts,
-        timing=report.timing,
     )
 
 
