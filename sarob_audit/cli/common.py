@@ -240,3 +240,55 @@ def threat_model(policy, norm, weights: Weights | None, tau: float | None) -> Th
     if tau is not None and not (tau >= 0 and tau != float("inf")):
         raise ConfigError(f"tau must be a finite number >= 0, got {tau}")
     return ThreatModel.for_policy(policy, Norm.parse(norm), weights, tau)
+
+
+# ----------------------------------------------- options declared alike on several commands
+def quiet_option():
+    """``--quiet`` / ``-q``: no progress bars."""
+    return typer.Option(False, "--quiet", "-q", help="No progress bars.")
+
+
+def norm_option(default: Norm | None = None, of: str = ""):
+    """``--norm inf|2|1`` of a command that may also read a suite (``of``: what it measures)."""
+    return typer.Option(
+        default,
+        "--norm",
+        help=f"Perturbation norm{of}: inf, 2 or 1 (default: the suite's, else the model's, "
+        "else inf).",
+    )
+
+
+def weights_option(default: str = "the suite's, else the model's, else 1"):
+    """``--weights range|std|w1,w2,...``; ``default`` says where an omitted value comes from."""
+    return typer.Option(
+        None,
+        "--weights",
+        help="Norm weights: 'range' (U - L), 'std' (the state std the checkpoint records) or "
+        f"comma-separated numbers (default: {default}).",
+    )
+
+
+def tau_option():
+    """``--tau``: continuous actions within this l_inf distance count as the same action."""
+    return typer.Option(
+        None, "--tau", help="Continuous actions: same action within this l_inf distance."
+    )
+
+
+def top_option():
+    """``--top``: how many smallest-certificate states a summary lists."""
+    return typer.Option(5, "--top", help="How many smallest-certificate states to list.")
+
+
+def pixels_option():
+    """``--pixels``: image models' budgets in pixel units."""
+    return typer.Option(
+        DEFAULT_PIXELS, "--pixels", help="Image models: budgets in pixel units (1 = 1/255)."
+    )
+
+
+def max_frames_option(what: str):
+    """``--max-frames``: image models' frames taken evenly from the episodes (``what``: their use)."""
+    return typer.Option(
+        32, "--max-frames", help=f"Image models: frames {what}, evenly from the episodes."
+    )

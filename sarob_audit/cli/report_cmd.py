@@ -14,23 +14,29 @@ from sarob_audit.backends import Backend
 from sarob_audit.certify.strategy import DEFAULT_CELL_BUDGET, CertifyOptions, Strategy
 from sarob_audit.cli.common import (
     DEFAULT_EPISODES,
-    DEFAULT_PIXELS,
     SUITE_DEFAULTS,
     at_least,
     backend_option,
     check_output_folder,
     handle_errors,
     load_model,
+    max_frames_option,
     model_argument,
     model_defaults,
+    norm_option,
     open_executor,
     out,
     parse_floats,
     parse_weights,
+    pixels_option,
+    quiet_option,
     ray_address_option,
     seed_option,
     settle,
+    tau_option,
     threat_model,
+    top_option,
+    weights_option,
 )
 from sarob_audit.core.threat import NORM_LABELS, Norm
 from sarob_audit.errors import ConfigError, UsageError
@@ -49,22 +55,11 @@ if TYPE_CHECKING:
 
 #: Where reports go unless --out says otherwise.
 DEFAULT_FOLDER = Path("reports")
-#: Options an image model refuses (parameter -> flag): maps, norms, gates and vector documents.
-VECTOR_ONLY = {
-    "suite": "--suite",
-    "norm": "--norm",
-    "weights": "--weights",
-    "eps": "--eps",
-    "dims": "--dims",
-    "slices": "--slices",
-    "strategy": "--strategy",
-    "tau": "--tau",
-    "cell_budget": "--cell-budget",
-    "fail_under": "--fail-under",
-    "certify_json": "--certify-json",
-    "attack_json": "--attack-json",
-    "top": "--top",
-}
+#: Options an image model refuses: maps, norms, gates and vector documents.
+VECTOR_ONLY = (
+    "suite norm weights eps dims slices strategy tau cell_budget fail_under certify_json "
+    "attack_json top"
+).split()
 
 
 def parse_dims(text: str | None) -> tuple[int, int] | None:
@@ -93,43 +88,37 @@ def command_line(ctx: typer.Context) -> str:
         if param.param_type_name == "argument":
             words.append(str(value))
             continue
-        flag = max(param.opts, key=len)
         if getattr(param, "is_flag", False):
-            words.append(flag)
+            words.append(_flag(param))
             continue
         for v in value if isinstance(value, (list, tuple)) else [value]:
-            words += [flag, str(getattr(v, "value", v))]
+            words += [_flag(param), str(getattr(v, "value", v))]
     return " ".join(shlex.quote(w) for w in words)
 
 
-#: Options that change what is computed, and so mean nothing with --from (parameter -> flag).
-_COMPUTING = {
-    "model": "MODEL",
-    "suite": "--suite",
-    "certify_json": "--certify-json",
-    "attack_json": "--attack-json",
-    "no_attacks": "--no-attacks",
-    "norm": "--norm",
-    "weights": "--weights",
-    "eps": "--eps",
-    "episodes": "--episodes",
-    "seed": "--seed",
-    "dims": "--dims",
-    "slices": "--slices",
-    "top": "--top",
-    "strategy": "--strategy",
-    "tau": "--tau",
-    "cell_budget": "--cell-budget",
-    "backend": "--backend",
-    "ray_address": "--ray-address",
-}
+#: Options that change what is computed, and so mean nothing with --from.
+_COMPUTING = (
+    "model suite certify_json attack_json no_attacks norm weights eps episodes seed dims slices "
+    "top strategy tau cell_budget backend ray_address"
+).split()
+
+
+def _flag(param) -> str:
+    """How the command line writes ``param``: its longest flag, or ``MODEL`` for the argument."""
+    return param.name.upper() if param.param_type_name == "argument" else max(param.opts, key=len)
+
+
+def flags(ctx: typer.Context, names) -> dict[str, str]:
+    """Parameter name -> how the command line writes it, for each of ``names``."""
+    params = {p.name: p for p in ctx.command.params}
+    return {name: _flag(params[name]) for name in names}
 
 
 def _rerender(ctx, source: Path, out_dir: Path | None, gates) -> tuple[AuditReport, Path]:
     clash = [name for name in _COMPUTING if _from_command_line(ctx, name)]
     if clash:
         raise UsageError(
-            f"--from re-renders earlier results and cannot be combined with {_COMPUTING[clash[0]]}"
+            f"--from re-renders earlier results and cannot be combined with {flags(ctx, clash)[clash[0]]}"
             ": it would be ignored (run without --from to recompute)"
         )
     from sarob_audit.reports.assemble import with_gates
@@ -142,33 +131,33 @@ def _rerender(ctx, source: Path, out_dir: Path | None, gates) -> tuple[AuditRepo
     return report, out_dir or folder
 
 
-def _config(ctx, policy, gates, **opts) -> AuditConfig:
+def _config(ctx, policy, gates, weights) -> AuditConfig:
     """The audit's configuration: options given on the command line, then the suite's, then
-    the defaults (:func:`~sarob_audit.cli.options.settle`)."""
+    the checkpoint's, then the defaults (:func:`~sarob_audit.cli.common.settle`)."""
     from sarob_audit.audit.pipeline import AuditConfig
 
-    suite = opts["suite"]
+    p = {**ctx.params, "weights": weights}
     loaded = None
-    if suite is not None:
+    if p["suite"] is not None:
         from sarob_audit.attacks.suite import load_suite
 
-        loaded = load_suite(suite)
+        loaded = load_suite(p["suite"])
         loaded.check_model(policy.env_id)
-    given = {k: opts[k] if _from_command_line(ctx, k) else None for k in SUITE_DEFAULTS}
-    defaults = {**SUITE_DEFAULTS, **{k: opts[k] for k in SUITE_DEFAULTS}}
+    given = {k: p[k] if _from_command_line(ctx, k) else None for k in SUITE_DEFAULTS}
+    defaults = {**SUITE_DEFAULTS, **{k: p[k] for k in SUITE_DEFAULTS}}
     run = settle(given, loaded, defaults, model_defaults(policy))
     return AuditConfig(
-        threat=threat_model(policy, run["norm"], run["weights"], opts["tau"]),
-        options=CertifyOptions(opts["strategy"], opts["cell_budget"]),
-        eps=tuple(parse_floats(opts["eps"], "--eps")),
+        threat=threat_model(policy, run["norm"], run["weights"], p["tau"]),
+        options=CertifyOptions(p["strategy"], p["cell_budget"]),
+        eps=tuple(parse_floats(p["eps"], "--eps")),
         extra_eps=tuple(g.eps for g in gates if g.eps is not None),
         episodes=int(run["episodes"]),
         seed=int(run["seed"]),
-        top=opts["top"],
-        dims=opts["dims"],
-        slices=opts["slices"],
-        suite=suite,
-        attacks=not opts["no_attacks"],
+        top=p["top"],
+        dims=parse_dims(p["dims"]),
+        slices=p["slices"],
+        suite=p["suite"],
+        attacks=not p["no_attacks"],
     )
 
 
@@ -198,33 +187,74 @@ def _check_gate_rows(policy, config: AuditConfig, gates, attacks) -> None:
         check_planned_rows(gates, planned_rows(policy, config))
 
 
-def _audit(
-    ctx, model: str | None, policy, gates, opts: dict, saved, progress, where
-) -> AuditReport:
+def _audit(ctx, policy, gates) -> AuditReport:
     """Run the audit of the loaded model (or read saved results) and assemble the report.
 
-    ``where``: ``(--backend, --ray-address)``, opened once every input has been checked.
+    The executor of ``--backend`` opens once every input has been checked.
     """
     from sarob_audit.audit.pipeline import check_saved, run_audit
     from sarob_audit.reports.assemble import assemble
 
-    _check_gates_need(gates, not opts["no_attacks"] or saved[1] is not None)
-    config = _config(ctx, policy, gates, **opts)
-    certificates, attacks = _saved(*saved)
+    p = ctx.params
+    weights = parse_weights(p["weights"])
+    _check_gates_need(gates, not p["no_attacks"] or p["attack_json"] is not None)
+    config = _config(ctx, policy, gates, weights)
+    certificates, attacks = _saved(p["certify_json"], p["attack_json"])
     check_saved(policy, certificates, attacks)
     _check_gate_rows(policy, config, gates, attacks)
-    with open_executor(*where) as executor:
+    with open_executor(p["backend"], p["ray_address"]) as executor:
         result = run_audit(
             policy,
             config,
             certificates=certificates,
             attacks=attacks,
-            progress=progress,
+            progress=cli_progress(p["quiet"]),
             executor=executor,
         )
     return assemble(
-        result, checkpoint=model or DEFAULT_MODEL, command=command_line(ctx), gates=gates
+        result, checkpoint=p["model"] or DEFAULT_MODEL, command=command_line(ctx), gates=gates
     )
+
+
+def _is_image(ctx, policy) -> bool:
+    """Whether ``policy`` is an image model (a vector model refuses the image options)."""
+    from sarob_audit.cli.images import refuse_pixels
+    from sarob_audit.core.policy import is_image
+
+    refuse_pixels(ctx, policy)
+    if _from_command_line(ctx, "states") and not is_image(policy):
+        raise ConfigError("--states is for image models in report (use certify --states)")
+    return is_image(policy)
+
+
+def _image_report(ctx, policy, out_dir: Path | None) -> None:
+    """The image audit: frames, certified intervals and attacks at pixel budgets."""
+    from sarob_audit.audit.images import ImageAuditConfig
+    from sarob_audit.cli.images import budgets, frames_for, refuse_vector_options, report_images
+
+    p = ctx.params
+    refuse_vector_options(ctx, flags(ctx, VECTOR_ONLY), policy)
+    frames, source = frames_for(policy, p["states"], p["episodes"], p["seed"], p["max_frames"])
+    config = ImageAuditConfig(
+        budgets=budgets(p["pixels"]),
+        episodes=0 if p["no_attacks"] else min(p["episodes"], 3),
+        seed=p["seed"],
+    )
+    name = Path(str(p["model"])).stem if p["model"] else "image"
+    report_images(policy, frames, source, config, out_dir or DEFAULT_FOLDER / name)
+
+
+def _publish(report: AuditReport, folder: Path) -> None:
+    """Write the report folder (and the CI job summary), print the outcome, exit 1 on FAIL."""
+    from sarob_audit.reports.output import append_step_summary, write_report
+
+    write_report(report, folder)
+    summary = os.environ.get("GITHUB_STEP_SUMMARY")
+    if summary:
+        append_step_summary(summary, report)
+    _print_outcome(report, folder)
+    if not report.passed:
+        raise typer.Exit(1)
 
 
 def _print_outcome(report: AuditReport, folder: Path) -> None:
@@ -272,18 +302,8 @@ def report(
     no_attacks: bool = typer.Option(
         False, "--no-attacks", help="Certify and map only; run no attack."
     ),
-    norm: Norm = typer.Option(
-        Norm.INF,
-        "--norm",
-        help="Perturbation norm of certificates and attacks: inf, 2 or 1 (default: the suite's, "
-        "else the model's, else inf).",
-    ),
-    weights: str = typer.Option(
-        None,
-        "--weights",
-        help="Norm weights: 'range' (U - L), 'std' (the state std the checkpoint records) or "
-        "comma-separated numbers (default: the suite's, else the model's, else 1).",
-    ),
+    norm: Norm = norm_option(Norm.INF, " of certificates and attacks"),
+    weights: str = weights_option(),
     eps: str = typer.Option(
         ",".join(f"{e:g}" for e in DEFAULT_EPS), "--eps", help="Budgets for the certified fraction."
     ),
@@ -299,13 +319,11 @@ def report(
     slices: int = typer.Option(
         3, "--slices", help="Grids with more than 2 dimensions: slices through chosen states."
     ),
-    top: int = typer.Option(5, "--top", help="How many smallest-certificate states to list."),
+    top: int = top_option(),
     strategy: Strategy = typer.Option(
         Strategy.AUTO, "--strategy", help="Certification: auto, global or local."
     ),
-    tau: float = typer.Option(
-        None, "--tau", help="Continuous actions: same action within this l_inf distance."
-    ),
+    tau: float = tau_option(),
     cell_budget: int = typer.Option(
         DEFAULT_CELL_BUDGET, "--cell-budget", help="Local strategy: cells per state."
     ),
@@ -321,16 +339,12 @@ def report(
     attack_json: Path = typer.Option(
         None, "--attack-json", help="Use this 'attack --json' output instead of attacking."
     ),
-    pixels: str = typer.Option(
-        DEFAULT_PIXELS, "--pixels", help="Image models: budgets in pixel units (1 = 1/255)."
-    ),
-    max_frames: int = typer.Option(
-        32, "--max-frames", help="Image models: frames audited, evenly from the episodes."
-    ),
+    pixels: str = pixels_option(),
+    max_frames: int = max_frames_option("audited"),
     states: Path = typer.Option(
         None, "--states", help="Image models: audit the (B, C, H, W) frames in this .npy file."
     ),
-    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bars."),
+    quiet: bool = quiet_option(),
     backend: Backend = backend_option(),
     ray_address: str = ray_address_option(),
 ) -> None:
@@ -340,64 +354,14 @@ def report(
     3 bad input, 5 a file or folder could not be read or written.
     """
     gates = parse_gates(fail_under)
-    dims_pair = parse_dims(dims)
+    parse_dims(dims)  # refused before the model loads
     at_least(episodes, "--episodes")
     if out_dir is not None:
         check_output_folder(out_dir.parent, out_dir)
-    policy = None if from_results is not None else load_model(model)
-    from sarob_audit.cli.images import (
-        budgets,
-        frames_for,
-        given,
-        refuse_pixels,
-        refuse_vector_options,
-        report_images,
-    )
-
-    if policy is not None:
-        from sarob_audit.core.policy import is_image
-
-        refuse_pixels(ctx, policy)
-        if given(ctx, "states") and not is_image(policy):
-            raise ConfigError("--states is for image models in report (use certify --states)")
-    if policy is not None and is_image(policy):
-        from sarob_audit.audit.images import ImageAuditConfig
-
-        refuse_vector_options(ctx, VECTOR_ONLY, policy)
-        frames, source = frames_for(policy, states, episodes, seed, max_frames)
-        config = ImageAuditConfig(
-            budgets=budgets(pixels), episodes=0 if no_attacks else min(episodes, 3), seed=seed
-        )
-        name = Path(str(model)).stem if model else "image"
-        return report_images(policy, frames, source, config, out_dir or DEFAULT_FOLDER / name)
     if from_results is not None:
-        result, folder = _rerender(ctx, from_results, out_dir, gates)
-    else:
-        opts = dict(
-            suite=suite,
-            norm=norm,
-            weights=parse_weights(weights),
-            episodes=episodes,
-            seed=seed,
-            eps=eps,
-            strategy=strategy,
-            tau=tau,
-            cell_budget=cell_budget,
-            top=top,
-            dims=dims_pair,
-            slices=slices,
-            no_attacks=no_attacks,
-        )
-        saved = (certify_json, attack_json)
-        where = (backend, ray_address)
-        result = _audit(ctx, model, policy, gates, opts, saved, cli_progress(quiet), where)
-        folder = out_dir or DEFAULT_FOLDER / result.title
-    from sarob_audit.reports.output import append_step_summary, write_report
-
-    write_report(result, folder)
-    summary = os.environ.get("GITHUB_STEP_SUMMARY")
-    if summary:
-        append_step_summary(summary, result)
-    _print_outcome(result, folder)
-    if not result.passed:
-        raise typer.Exit(1)
+        return _publish(*_rerender(ctx, from_results, out_dir, gates))
+    policy = load_model(model)
+    if _is_image(ctx, policy):
+        return _image_report(ctx, policy, out_dir)
+    result = _audit(ctx, policy, gates)
+    _publish(result, out_dir or DEFAULT_FOLDER / result.title)
