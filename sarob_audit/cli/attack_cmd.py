@@ -26,13 +26,17 @@ from sarob_audit.cli.common import (
     load_model,
     model_argument,
     model_defaults,
+    norm_option,
     open_executor,
     out,
     parse_weights,
+    quiet_option,
     ray_address_option,
     settle,
+    tau_option,
     threat_model,
     threat_origin,
+    weights_option,
 )
 from sarob_audit.core.threat import Norm
 from sarob_audit.errors import ConsistencyError, UsageError
@@ -41,7 +45,7 @@ from sarob_audit.progress import cli_progress
 from sarob_audit.serialize import dumps
 
 if TYPE_CHECKING:
-    from sarob_audit.attacks.report import AttackReport
+    from sarob_audit.attacks.report import AttackReport, RunResult
 
 
 def _attack_option(decl: AttackDecl):
@@ -102,20 +106,9 @@ def attack(
     seed: int = typer.Option(
         None, "--seed", help="Episode i is reset with seed + i (default 0, or the suite's)."
     ),
-    norm: Norm = typer.Option(
-        None,
-        "--norm",
-        help="Perturbation norm: inf, 2 or 1 (default: the suite's, else the model's, else inf).",
-    ),
-    weights: str = typer.Option(
-        None,
-        "--weights",
-        help="Norm weights: 'range' (U - L), 'std' (the state std the checkpoint records) or "
-        "comma-separated numbers (default: the suite's, else the model's, else 1).",
-    ),
-    tau: float = typer.Option(
-        None, "--tau", help="Continuous actions: same action within this l_inf distance."
-    ),
+    norm: Norm = norm_option(),
+    weights: str = weights_option(),
+    tau: float = tau_option(),
     strategy: Strategy = typer.Option(
         Strategy.AUTO,
         "--strategy",
@@ -124,7 +117,7 @@ def attack(
     json: bool = typer.Option(
         False, "--json", help="Print one sarob-audit/attack JSON document on stdout."
     ),
-    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bars."),
+    quiet: bool = quiet_option(),
     backend: Backend = backend_option(),
     ray_address: str = ray_address_option(),
     **given: list[str],
@@ -138,8 +131,7 @@ def attack(
     Rows: the clean run, suite entries, then options in the order listed below.
     """
     # The attacks need torch; loaded here so that --help stays quick.
-    from sarob_audit.attacks import attack_document, load_suite, run_attacks
-    from sarob_audit.attacks.run import consistency_message
+    from sarob_audit.attacks import load_suite, run_attacks
 
     at_least(episodes, "--episodes")
     choice = parse_weights(weights)
@@ -164,10 +156,17 @@ def attack(
             options=options,
             executor=executor,
         )
-    if json:
-        out.print(dumps(attack_document(report)), markup=False, highlight=False)
+    _show(report, json, threat_origin(chosen, loaded, policy))
+
+
+def _show(report: AttackReport, as_json: bool, origin: str) -> None:
+    """The document or the table on stdout, then notes and warnings; a violation exits non-zero."""
+    from sarob_audit.attacks.run import consistency_message
+
+    if as_json:
+        out.print(dumps(report.to_document()), markup=False, highlight=False)
     else:
-        render(report, threat_origin(chosen, loaded, policy))
+        render(report, origin)
     for note in report.notes:
         err.print(f"[dim]note:[/] {note}", highlight=False)
     for warning in report.warnings:
@@ -191,7 +190,17 @@ def _requested(suite, given: dict[str, list[str]]) -> list:
     return specs
 
 
-_fmt = number
+#: The table's columns and how each is aligned.
+COLUMNS = (
+    ("attack", "left"),
+    ("setting", "left"),
+    ("return", "right"),
+    ("min", "right"),
+    ("action change", "right"),
+    ("mean ||delta||", "right"),
+    ("certificate check", "left"),
+    ("notes", "left"),
+)
 
 
 def render(report: AttackReport, origin: str = "") -> None:
@@ -212,47 +221,41 @@ def render(report: AttackReport, origin: str = "") -> None:
     if report.bpda_attacks:
         out.print(f"[bold]gradients[/] {BPDA_NOTE}")
     table = Table(title="accumulated reward under attack (mean ± std over episodes)")
-    for col, justify in (
-        ("attack", "left"),
-        ("setting", "left"),
-        ("return", "right"),
-        ("min", "right"),
-        ("action change", "right"),
-        ("mean ||delta||", "right"),
-        ("certificate check", "left"),
-        ("notes", "left"),
-    ):
+    for col, justify in COLUMNS:
         table.add_column(col, justify=justify)
     for row in report.rows:
-        kind = row.spec.kind.value if row.spec else "clean"
-        setting = row.label[len(kind) :].strip() if row.spec else "-"
-        if row.consistency is None:
-            check = "-"
-        elif row.consistency.ok:
-            check = f"ok ({row.consistency.checked} changes)"
-        else:
-            check = f"[bold red]VIOLATED x{row.consistency.violations}[/]"
-        notes = []
-        if row.bpda:
-            notes.append("BPDA")
-        if row.exact_fraction is not None:
-            notes.append(
-                "exact"
-                if row.exact_fraction == 1.0
-                else f"exact at {row.exact_fraction:.1%} of steps"
-            )
-        if row.stats.capped_episodes:
-            notes.append(f"[bold yellow]{row.stats.capped_episodes} capped[/]")
-        if row.label.endswith("(baseline)"):
-            notes.append("sanity baseline")
-        table.add_row(
-            kind,
-            setting,
-            f"{_fmt(row.mean)} ± {_fmt(row.std)}",
-            _fmt(row.min),
-            f"{row.stats.action_change_rate:.1%}",
-            f"{row.stats.mean_norm:.4g}",
-            check,
-            ", ".join(notes),
-        )
+        table.add_row(*_cells(row))
     out.print(table)
+
+
+def _cells(row: RunResult) -> tuple[str, ...]:
+    """One row of the table, in the order of :data:`COLUMNS`."""
+    kind = row.spec.kind.value if row.spec else "clean"
+    setting = row.label[len(kind) :].strip() if row.spec else "-"
+    if row.consistency is None:
+        check = "-"
+    elif row.consistency.ok:
+        check = f"ok ({row.consistency.checked} changes)"
+    else:
+        check = f"[bold red]VIOLATED x{row.consistency.violations}[/]"
+    notes = []
+    if row.bpda:
+        notes.append("BPDA")
+    if row.exact_fraction is not None:
+        notes.append(
+            "exact" if row.exact_fraction == 1.0 else f"exact at {row.exact_fraction:.1%} of steps"
+        )
+    if row.stats.capped_episodes:
+        notes.append(f"[bold yellow]{row.stats.capped_episodes} capped[/]")
+    if row.label.endswith("(baseline)"):
+        notes.append("sanity baseline")
+    return (
+        kind,
+        setting,
+        f"{number(row.mean)} ± {number(row.std)}",
+        number(row.min),
+        f"{row.stats.action_change_rate:.1%}",
+        f"{row.stats.mean_norm:.4g}",
+        check,
+        ", ".join(notes),
+    )
