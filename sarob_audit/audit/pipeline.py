@@ -25,6 +25,7 @@ from sarob_audit.attacks.document import AttackRecord
 from sarob_audit.audit.maps import build_maps
 from sarob_audit.audit.results import DEFAULT_EPS, AuditResult, Note
 from sarob_audit.audit.states import visited_states
+from sarob_audit.audit.suite import run_suite
 from sarob_audit.backends import Executor
 from sarob_audit.certify.certificate import action_table, certify
 from sarob_audit.certify.document import CertifyRecord
@@ -139,20 +140,6 @@ def run_certification(
     return record, states
 
 
-def run_attack_suite(
-    policy: AbstractPolicy,
-    config: AuditConfig,
-    threat: ThreatModel,
-    table: ActionTable | None,
-    progress: Progress,
-    executor: Executor | None = None,
-) -> AttackRecord:
-    """The suite's attack results (what ``attack --json`` would print)."""
-    from sarob_audit.audit.suite import run_suite
-
-    return run_suite(policy, config, threat, table, progress, executor)
-
-
 def _out_of_bounds_note(policy: AbstractPolicy, states: np.ndarray) -> Note | None:
     if is_plain(policy):  # raw observations: nothing is clamped
         return None
@@ -217,7 +204,7 @@ def run_audit(
 
     if attacks is None and config.attacks:
         t = time.perf_counter()
-        attacks = run_attack_suite(policy, config, threat, table, progress, executor)
+        attacks = run_suite(policy, config, threat, table, progress, executor)
         timing["attacks_s"] = time.perf_counter() - t
 
     timing["total_s"] = time.perf_counter() - t0

@@ -28,6 +28,7 @@ from sarob_audit.certify.document import (
 )
 from sarob_audit.core.threat import NORM_LABELS, Norm
 from sarob_audit.errors import ConfigError
+from sarob_audit.reports.content import seeds_text
 from sarob_audit.reports.gates import Gate, evaluate
 from sarob_audit.reports.model import (
     AttackRow,
@@ -174,15 +175,6 @@ def attacks(rec: AttackRecord) -> Attacks:
 
 
 # ------------------------------------------------------------------ threat model
-def _seeds_text(seeds) -> str:
-    seeds = list(seeds)
-    if not seeds:
-        return "none"
-    if seeds == list(range(seeds[0], seeds[0] + len(seeds))) and len(seeds) > 2:
-        return f"{seeds[0]}-{seeds[-1]}"
-    return ", ".join(str(s) for s in seeds)
-
-
 def check_compatible(cert: CertifyRecord, att: AttackRecord) -> None:
     """Raise :class:`ConfigError` unless certificates and attacks share norm and weights."""
     a, b = cert.threat, att.threat
@@ -205,7 +197,7 @@ def threat_section(cert: CertifyRecord, att: AttackRecord | None) -> ThreatSecti
         episodes, seed, seeds = src.episodes, src.seed, src.seeds
         where = (
             f"{states:,} states visited in {episodes} seeded episodes of {src.env_id} "
-            f"(seeds {_seeds_text(seeds)})"
+            f"(seeds {seeds_text(seeds)})"
         )
     else:
         where = f"{states:,} states from the file {src.path or 'given on the command line'}"

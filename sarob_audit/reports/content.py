@@ -125,7 +125,8 @@ def norm_label(norm: str) -> str:
     return NORM_LABELS.get(norm, f"l_{norm}")
 
 
-def _seeds(seeds) -> str:
+def seeds_text(seeds) -> str:
+    """``0-19`` for a run of three or more consecutive seeds, else the list; ``none`` if empty."""
     seeds = list(seeds)
     if len(seeds) > 2 and seeds == list(range(seeds[0], seeds[0] + len(seeds))):
         return f"{seeds[0]}-{seeds[-1]}"
@@ -205,7 +206,7 @@ def _threat(r: AuditReport) -> Section:
         ("BPDA", bpda),
         (
             "episodes",
-            f"{t.episodes} (seeds {_seeds(t.seeds)}; episode i is reset with seed {t.seed} + i)",
+            f"{t.episodes} (seeds {seeds_text(t.seeds)}; episode i is reset with seed {t.seed} + i)",
         ),
         ("certified states", t.states_source),
     )
@@ -367,16 +368,46 @@ def _quantiles(radii: np.ndarray) -> Table:
     return Table(("quantile", "certificate"), tuple(rows), "rr", "certificate quantiles")
 
 
-def _acr_table(c) -> Table:
+def _rates(c, heading: str, rows, caption: str) -> Table:
+    """A share of the states at each budget: ``rows`` are ``(eps, share)`` pairs."""
     return Table(
-        ("eps", "ACR@eps", "states"),
+        ("eps", heading, "states"),
         tuple(
-            (num(a.eps), pct(a.rate), f"{round(a.rate * c.states):,} of {c.states:,}")
-            for a in c.acr
+            (num(eps), pct(share), f"{round(share * c.states):,} of {c.states:,}")
+            for eps, share in rows
         ),
         "rrr",
+        caption,
+    )
+
+
+def _acr_table(c) -> Table:
+    return _rates(
+        c,
+        "ACR@eps",
+        ((a.eps, a.rate) for a in c.acr),
         "certified action rate (ACR@eps: share of states whose lower bound exceeds eps)",
     )
+
+
+def _smallest(c, labels, bounds, no_witness: str) -> tuple[tuple[str, ...], ...]:
+    """Rows of a smallest-certificate table: the state, its action, the cells ``bounds(s)``
+    gives, and the witness (``no_witness`` when there is none) with its action."""
+    return tuple(
+        (
+            str(s.index),
+            vec(s.state),
+            action_name(s.action, labels),
+            *bounds(s),
+            vec(s.witness) if s.witness is not None else no_witness,
+            action_name(s.witness_action, labels) if s.witness_action is not None else "-",
+        )
+        for s in c.smallest
+    )
+
+
+def _certificate_cell(s) -> tuple[str]:
+    return (num(s.radius) + ("" if s.exact else " (lower bound)"),)
 
 
 def _plain_certification(r: AuditReport) -> Section:
@@ -400,18 +431,7 @@ def _plain_certification(r: AuditReport) -> Section:
     upper = c.upper if c.upper is not None else np.full(len(c.radii), np.inf)
     low = Table(
         ("#", "state", "action", "lower bound", "upper bound", "witness", "witness action"),
-        tuple(
-            (
-                str(s.index),
-                vec(s.state),
-                action_name(s.action, labels),
-                num(s.radius),
-                num(s.upper),
-                vec(s.witness) if s.witness is not None else "none found by the attack",
-                action_name(s.witness_action, labels) if s.witness_action is not None else "-",
-            )
-            for s in c.smallest
-        ),
+        _smallest(c, labels, lambda s: (num(s.radius), num(s.upper)), "none found by the attack"),
         "rlrrrll",
         f"smallest lower bounds ({len(c.smallest)} of {c.states:,} states)",
     )
@@ -435,14 +455,8 @@ def _certification(r: AuditReport) -> Section:
         "A state is certified at eps when its certificate exceeds eps: then no perturbation with "
         "||delta|| <= eps changes its action."
     )
-    fractions = Table(
-        ("eps", "certified", "states"),
-        tuple(
-            (num(a.eps), pct(a.fraction), f"{round(a.fraction * c.states):,} of {c.states:,}")
-            for a in c.certified
-        ),
-        "rrr",
-        "certified fraction",
+    fractions = _rates(
+        c, "certified", ((a.eps, a.fraction) for a in c.certified), "certified fraction"
     )
     finite = c.radii[np.isfinite(c.radii)]
     inf_share = 1 - len(finite) / len(c.radii) if len(c.radii) else 0.0
@@ -460,17 +474,7 @@ def _certification(r: AuditReport) -> Section:
     labels = r.model.action_labels
     low = Table(
         ("#", "state", "action", "certificate", "witness", "witness action"),
-        tuple(
-            (
-                str(s.index),
-                vec(s.state),
-                action_name(s.action, labels),
-                num(s.radius) + ("" if s.exact else " (lower bound)"),
-                vec(s.witness) if s.witness is not None else "none: no cell differs",
-                action_name(s.witness_action, labels) if s.witness_action is not None else "-",
-            )
-            for s in c.smallest
-        ),
+        _smallest(c, labels, _certificate_cell, "none: no cell differs"),
         "rlrrll",
         f"smallest certificates ({len(c.smallest)} of {c.states:,} states)",
     )
