@@ -115,9 +115,6 @@ class Selector:
     params: tuple[tuple[str, float], ...]
     """``key=value`` pairs, for example ``(("eps", 0.05),)``."""
 
-    def matches(self, row: AttackRow) -> bool:
-        return self.matches_setting(row.attack, row.params)
-
     def matches_setting(self, attack: str, params: dict[str, float]) -> bool:
         """Whether a row of this kind and these numeric settings is the one selected."""
         if attack.lower() != self.attack:
@@ -224,19 +221,30 @@ def parse_gates(texts) -> tuple[Gate, ...]:
     return tuple(parse_gate(t) for t in texts or ())
 
 
+def _select(gate: Gate, rows, tense: str) -> int:
+    """Index of the one row of ``rows`` (``(attack, params, label)`` triples) that ``gate``
+    selects, or :class:`UsageError`; ``tense`` is ``are`` or ``will be``."""
+    hits = [
+        i
+        for i, (attack, params, _) in enumerate(rows)
+        if gate.selector.matches_setting(attack, params)
+    ]
+    if len(hits) == 1:
+        return hits[0]
+    if not hits:
+        known = ", ".join(label for _, _, label in rows)
+        raise UsageError(f"gate {gate.text!r} matches no attack row: the rows {tense} {known}")
+    raise UsageError(
+        f"gate {gate.text!r} matches {len(hits)} rows ({', '.join(rows[i][2] for i in hits)}): "
+        "add the budget, for example eps=0.05"
+    )
+
+
 def _row(report: AuditReport, gate: Gate) -> AttackRow:
     if report.attacks is None:
         raise UsageError(f"gate {gate.text!r} needs attack results, but no attack was run")
-    rows = [r for r in report.attacks.rows if gate.selector.matches(r)]
-    if len(rows) == 1:
-        return rows[0]
-    known = ", ".join(r.label for r in report.attacks.rows)
-    if not rows:
-        raise UsageError(f"gate {gate.text!r} matches no attack row: the rows are {known}")
-    raise UsageError(
-        f"gate {gate.text!r} matches {len(rows)} rows ({', '.join(r.label for r in rows)}): "
-        "add the budget, for example eps=0.05"
-    )
+    rows = report.attacks.rows
+    return rows[_select(gate, [(r.attack, r.params, r.label) for r in rows], "are")]
 
 
 def check_planned_rows(gates, rows) -> None:
@@ -246,20 +254,8 @@ def check_planned_rows(gates, rows) -> None:
     included), so a gate naming a budget the suite lacks fails before any work, not after it.
     """
     for gate in gates:
-        if gate.selector is None:
-            continue
-        hits = [
-            label for attack, params, label in rows if gate.selector.matches_setting(attack, params)
-        ]
-        if len(hits) == 1:
-            continue
-        if not hits:
-            known = ", ".join(label for _, _, label in rows)
-            raise UsageError(f"gate {gate.text!r} matches no attack row: the rows will be {known}")
-        raise UsageError(
-            f"gate {gate.text!r} matches {len(hits)} rows ({', '.join(hits)}): "
-            "add the budget, for example eps=0.05"
-        )
+        if gate.selector is not None:
+            _select(gate, rows, "will be")
 
 
 def metric_value(report: AuditReport, gate: Gate) -> float:
