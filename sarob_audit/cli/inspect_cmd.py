@@ -30,37 +30,26 @@ def card_table(card: dict, threat) -> Table:
     table = Table(title="model card", show_header=False)
     table.add_column("field", style="bold")
     table.add_column("value")
-    for name, value in _rows(card, threat):
-        table.add_row(name, value)
-    return table
-
-
-def _rows(card: dict, threat) -> list[tuple[str, str]]:
     grid = card["grid"]
-    rows = [
-        ("checkpoint", str(card["path"])),
-        ("kind", "plain (no abstraction layer)" if card["kind"] == "plain" else "layer"),
-        ("sha256", card["sha256"]),
-        ("environment", str(card["env_id"])),
-    ]
+    table.add_row("checkpoint", str(card["path"]))
+    table.add_row("kind", "plain (no abstraction layer)" if card["kind"] == "plain" else "layer")
+    table.add_row("sha256", card["sha256"])
+    table.add_row("environment", str(card["env_id"]))
     if grid is None:
         obs = card["observation"]
-        rows += [
-            ("observations", f"{obs['shape']} (no grid)"),
-            ("bounds", f"low {obs['low']}  high {obs['high']} (None: unbounded)"),
-        ]
+        table.add_row("observations", f"{obs['shape']} (no grid)")
+        table.add_row("bounds", f"low {obs['low']}  high {obs['high']} (None: unbounded)")
     else:
-        rows += [
-            ("grid", f"{'x'.join(map(str, grid['shape']))} = {grid['n_cells']:,} cells"),
-            ("bounds", f"low {grid['low']}  high {grid['high']}"),
-            ("granularity", str(grid["granularity"])),
-        ]
-    rows += [
-        ("layer", card["layer"]),
-        ("actions", card["action"]["semantics"]),
-        ("architecture", str(card["arch"])),
-        ("default threat", threat.describe if threat else "none recorded (l_inf, unit weights)"),
-    ]
-    rows += [(f"extra: {name}", str(extra)) for name, extra in card["extras"].items()]
-    rows += [(f"provenance: {key}", str(value)) for key, value in card["provenance"].items()]
-    return rows
+        table.add_row("grid", f"{'x'.join(map(str, grid['shape']))} = {grid['n_cells']:,} cells")
+        table.add_row("bounds", f"low {grid['low']}  high {grid['high']}")
+        table.add_row("granularity", str(grid["granularity"]))
+    table.add_row("layer", card["layer"])
+    table.add_row("actions", card["action"]["semantics"])
+    table.add_row("architecture", str(card["arch"]))
+    default = threat.describe if threat else "none recorded (l_inf, unit weights)"
+    table.add_row("default threat", default)
+    for name, extra in card["extras"].items():
+        table.add_row(f"extra: {name}", str(extra))
+    for key, value in card["provenance"].items():
+        table.add_row(f"provenance: {key}", str(value))
+    return table

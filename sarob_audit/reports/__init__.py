@@ -34,19 +34,4 @@ _HOMES = {
 __getattr__, __dir__ = lazy_exports(globals(), _HOMES)
 
 
-__all__ = [
-    "SCHEMA",
-    "SCHEMA_VERSION",
-    "AuditReport",
-    "append_step_summary",
-    "assemble",
-    "evaluate",
-    "load_results",
-    "parse_gate",
-    "parse_gates",
-    "render_html",
-    "render_json",
-    "render_markdown",
-    "render_summary",
-    "write_report",
-]
+__all__ = sorted(_HOMES)
