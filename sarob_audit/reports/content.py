@@ -281,79 +281,50 @@ def _provenance(m) -> tuple[Block, ...]:
 
 
 def _card(r: AuditReport) -> Section:
-    m = r.model
-    g = m.grid
-    if g is None:
-        return _plain_card(r)
-    dims = Table(
-        ("dim", "name", "low", "high", "granularity", "cells"),
-        tuple(
-            (
-                str(i),
-                g.labels[i],
-                num(g.low[i], 6),
-                num(g.high[i], 6),
-                num(g.granularity[i], 6),
-                str(g.shape[i]),
-            )
-            for i in range(len(g.low))
-        ),
-        "llrrrr",
-        "grid",
-    )
-    rows = [
-        ("checkpoint", m.checkpoint),
+    """The model card; a plain policy (no abstraction layer) lists its observations and its
+    provenance in the one table, a layer policy its grid and provenance tables."""
+    m, g = r.model, r.model.grid
+    plain = g is None
+    rows = [("checkpoint", m.checkpoint)]
+    if plain:
+        rows.append(("kind", "plain: no abstraction layer, the network reads raw observations"))
+    rows += [
         ("environment", m.env_id or "not recorded"),
         ("algorithm", m.algorithm or "not recorded"),
-        ("grid", f"{'x'.join(map(str, g.shape))} = {g.n_cells:,} cells"),
-        ("actions", m.action_semantics),
-        ("network", m.architecture),
-        ("checkpoint SHA-256 (file)", m.file_sha256 or "not loaded from a file"),
-        ("checkpoint SHA-256 (tensors)", m.tensor_sha256),
-        ("versions", ", ".join(f"{k} {v}" for k, v in m.versions.items())),
-    ]
-    return Section(
-        6,
-        "Model card",
-        "model-card",
-        (
-            Table(("", ""), tuple(rows)),
-            dims,
-            Text("Command that produced this report:"),
-            Text(m.command, "code"),
-            *_provenance(m),
-        ),
-    )
-
-
-def _plain_card(r: AuditReport) -> Section:
-    """The model card of a policy without an abstraction layer (no grid table)."""
-    m = r.model
-    rows = [
-        ("checkpoint", m.checkpoint),
-        ("kind", "plain: no abstraction layer, the network reads raw observations"),
-        ("environment", m.env_id or "not recorded"),
-        ("algorithm", m.algorithm or "not recorded"),
-        ("observations", m.observation or "not recorded"),
+        ("observations", m.observation or "not recorded")
+        if plain
+        else ("grid", f"{'x'.join(map(str, g.shape))} = {g.n_cells:,} cells"),
         ("actions", m.action_semantics),
         ("network", m.architecture),
         ("checkpoint SHA-256 (file)", m.file_sha256 or "not loaded from a file"),
         ("checkpoint SHA-256 (tensors)", m.tensor_sha256),
     ]
-    rows += [(f"training: {k}", v) for k, v in m.provenance.items()] or [
-        ("training", "no provenance recorded")
-    ]
-    rows += [("versions", ", ".join(f"{k} {v}" for k, v in m.versions.items()))]
-    return Section(
-        3,
-        "Model card",
-        "model-card",
+    if plain:
+        rows += [(f"training: {k}", v) for k, v in m.provenance.items()] or [
+            ("training", "no provenance recorded")
+        ]
+    rows.append(("versions", ", ".join(f"{k} {v}" for k, v in m.versions.items())))
+    card = Table(("", ""), tuple(rows))
+    command = (Text("Command that produced this report:"), Text(m.command, "code"))
+    if plain:
+        return Section(3, "Model card", "model-card", (card, *command))
+    return Section(6, "Model card", "model-card", (card, _grid(g), *command, *_provenance(m)))
+
+
+def _grid(g) -> Table:
+    """One row per grid dimension: its name, bounds, granularity and cells."""
+    rows = tuple(
         (
-            Table(("", ""), tuple(rows)),
-            Text("Command that produced this report:"),
-            Text(m.command, "code"),
-        ),
+            str(i),
+            g.labels[i],
+            num(g.low[i], 6),
+            num(g.high[i], 6),
+            num(g.granularity[i], 6),
+            str(g.shape[i]),
+        )
+        for i in range(len(g.low))
     )
+    return Table(("dim", "name", "low", "high", "granularity", "cells"), rows, "llrrrr", "grid")
 
 
 def _quantiles(radii: np.ndarray) -> Table:
