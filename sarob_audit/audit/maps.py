@@ -55,11 +55,15 @@ def choose_dims(rec: CertifyRecord, n: int, weights: np.ndarray) -> tuple[tuple[
     )
 
 
-def check_dims(dims: tuple[int, int], n: int) -> tuple[int, int]:
+def check_dims(policy: AbstractPolicy, dims: tuple[int, int]) -> tuple[int, int]:
+    """``--dims`` checked against the policy's grid (a plain policy has none)."""
+    if is_plain(policy):
+        require_grid(policy, "--dims (maps of grid cells)")
+    n = policy.grid.n
     i, j = dims
-    if i == j or not (0 <= i < n and 0 <= j < n):
+    if n >= 2 and (i == j or not (0 <= i < n and 0 <= j < n)):
         raise ConfigError(f"--dims {i},{j}: need two different dimensions between 0 and {n - 1}")
-    return int(i), int(j)
+    return (int(i), int(j)) if n >= 2 else dims
 
 
 def _plane(values: np.ndarray, cell: np.ndarray, dims: tuple[int, int]) -> np.ndarray:
@@ -113,6 +117,12 @@ def _ball(policy, table, row: CertifiedState, dims, threat: ThreatModel) -> Ball
 
 def _why_not_drawn(policy: AbstractPolicy, table: ActionTable | None) -> Note | None:
     """Why no map can be drawn, or None when one can."""
+    if is_plain(policy):
+        return Note(
+            "info",
+            "Maps were not drawn: they show grid cells, and this policy has no abstraction "
+            "layer (a plain policy).",
+        )
     grid = policy.grid
     if grid.n < 2:
         return Note("info", "Maps were not drawn: they need a grid with at least two dimensions.")
@@ -185,22 +195,12 @@ def build_maps(
     slices: int = 3,
 ) -> tuple[Maps | None, list[Note]]:
     """The maps section for certificates ``rec``, and notes about what was left out."""
-    if is_plain(policy):
-        if dims is not None:
-            require_grid(policy, "--dims (maps of grid cells)")
-        return None, [
-            Note(
-                "info",
-                "Maps were not drawn: they show grid cells, and this policy has no abstraction "
-                "layer (a plain policy).",
-            )
-        ]
-    grid = policy.grid
-    if grid.n >= 2 and dims is not None:
-        dims = check_dims(dims, grid.n)
+    if dims is not None:
+        dims = check_dims(policy, dims)
     missing = _why_not_drawn(policy, table)
     if missing is not None:
         return None, [missing]
+    grid = policy.grid
     threat = rec.threat
     dims, reason = _dims(rec, grid.n, dims)
     discrete = policy.action.is_discrete
@@ -211,18 +211,19 @@ def build_maps(
     labels = state_labels(policy.env_id, grid.n) or tuple(f"s{k}" for k in range(grid.n))
     out = []
     for cell, through in planes:
-        if whole is not None:
-            certs = _plane(whole, cell, dims)
-        else:
-            certs = _slice_certificates(policy, table, cell, dims, threat)
-            if certs is None:
-                notes.append(
-                    Note(
-                        "info",
-                        "The certificate heatmap was left out: a slice has more than "
-                        f"{SLICE_CERTIFY_CELLS:,} cells.",
-                    )
+        certs = (
+            _plane(whole, cell, dims)
+            if whole is not None
+            else _slice_certificates(policy, table, cell, dims, threat)
+        )
+        if certs is None:
+            notes.append(
+                Note(
+                    "info",
+                    "The certificate heatmap was left out: a slice has more than "
+                    f"{SLICE_CERTIFY_CELLS:,} cells.",
                 )
+            )
         out.append(
             MapSlice(
                 dims=dims,

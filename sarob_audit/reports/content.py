@@ -497,84 +497,17 @@ def _maps(r: AuditReport) -> Section:
     if mp is None:
         why = [n.text for n in r.notes if n.text.startswith("Maps were not drawn")]
         return Section(4, "Maps", "maps", (Text(why[0] if why else "Maps were not drawn."),))
-    card = r.model
-    discrete = r.threat_model.action_kind == "discrete"
-    label = norm_label(r.threat_model.norm)
     blocks: list = [Text(f"Shown: {mp.dims_reason}.")]
-    states = {s.index: s for s in r.certification.smallest}
     for k, s in enumerate(mp.slices):
-        x, y = card.grid.labels[s.dims[0]], card.grid.labels[s.dims[1]]
-        where = slice_title(s)
-        through = f" through state #{s.through}" if s.through is not None else ""
-        plane = f"{x} against {y}" + (f", with {where}" if where else "") + through
-        state = states.get(s.through)
-        mark = f" The cross marks state #{s.through} at {vec(state.state)}." if state else ""
-        present = len(np.unique(s.actions)) if discrete else None
-        blocks.append(
-            FigureSlot(
-                f"actions-{k}",
-                f"Action map: {plane}",
-                f"Map of the action of each of the {s.actions.size:,} cells of the plane {plane}; "
-                + (
-                    f"{present} different actions appear and black lines separate same-action "
-                    "regions."
-                    if discrete
-                    else "colour is the first action component."
-                )
-                + mark,
-                _action_counts(s, card.action_labels, discrete),
-            )
-        )
-        if s.certificates is not None:
-            finite = s.certificates[np.isfinite(s.certificates)]
-            blocks.append(
-                FigureSlot(
-                    f"certificates-{k}",
-                    f"Certificate heatmap: {plane}",
-                    f"Heatmap of the {label} certificate of each cell centre of the plane "
-                    f"{plane}, dark for small and light for large; the smallest is "
-                    + (num(float(finite.min())) if finite.size else "-")
-                    + (
-                        "; grey cells have an infinite certificate (no cell of another action "
-                        "exists)"
-                        if finite.size < s.certificates.size
-                        else ""
-                    )
-                    + ".",
-                    _cert_summary(s),
-                )
-            )
+        blocks += _slice_slots(r, k, s)
     if mp.ball is not None:
-        b = mp.ball
-        i, j = b.dims
-        xw = "none" if b.witness_inf is None else vec((b.witness_inf[i], b.witness_inf[j]))
-        x2 = "none" if b.witness_2 is None else vec((b.witness_2[i], b.witness_2[j]))
-        blocks.append(
-            FigureSlot(
-                "ball",
-                f"State #{b.index} with its certificate balls",
-                f"Close-up of state #{b.index} at {vec((b.state[i], b.state[j]))} (action "
-                f"{action_name(b.action, card.action_labels)}) in the plane of dimensions {i} and "
-                f"{j}: the l_inf ball (square) of radius {num(b.radius_inf)} touches the nearest "
-                f"differing cell at {xw}, the l_2 ball (ellipse for unequal weights) of radius "
-                f"{num(b.radius_2)} at {x2}.",
-                Table(
-                    ("norm", "certificate", "witness"),
-                    (
-                        ("l_inf", num(b.radius_inf), vec(b.witness_inf)),
-                        ("l_2", num(b.radius_2), vec(b.witness_2)),
-                    ),
-                    "lrl",
-                    "certificates of the drawn state",
-                ),
-            )
-        )
+        blocks.append(_ball_slot(mp.ball, r.model.action_labels))
     if mp.regions:
         blocks.append(
             Table(
                 ("region", "action", "cells"),
                 tuple(
-                    (str(g.id), action_name(g.action, card.action_labels), f"{g.size:,}")
+                    (str(g.id), action_name(g.action, r.model.action_labels), f"{g.size:,}")
                     for g in mp.regions
                 ),
                 "rlr",
@@ -582,6 +515,77 @@ def _maps(r: AuditReport) -> Section:
             )
         )
     return Section(4, "Maps", "maps", tuple(blocks))
+
+
+def _slice_slots(r: AuditReport, k: int, s: MapSlice) -> list[FigureSlot]:
+    """The action map of slice ``k``, and its certificate heatmap when it was computed."""
+    card = r.model
+    discrete = r.threat_model.action_kind == "discrete"
+    x, y = card.grid.labels[s.dims[0]], card.grid.labels[s.dims[1]]
+    where = slice_title(s)
+    through = f" through state #{s.through}" if s.through is not None else ""
+    plane = f"{x} against {y}" + (f", with {where}" if where else "") + through
+    state = {c.index: c for c in r.certification.smallest}.get(s.through)
+    mark = f" The cross marks state #{s.through} at {vec(state.state)}." if state else ""
+    present = len(np.unique(s.actions)) if discrete else None
+    slots = [
+        FigureSlot(
+            f"actions-{k}",
+            f"Action map: {plane}",
+            f"Map of the action of each of the {s.actions.size:,} cells of the plane {plane}; "
+            + (
+                f"{present} different actions appear and black lines separate same-action regions."
+                if discrete
+                else "colour is the first action component."
+            )
+            + mark,
+            _action_counts(s, card.action_labels, discrete),
+        )
+    ]
+    if s.certificates is not None:
+        finite = s.certificates[np.isfinite(s.certificates)]
+        slots.append(
+            FigureSlot(
+                f"certificates-{k}",
+                f"Certificate heatmap: {plane}",
+                f"Heatmap of the {norm_label(r.threat_model.norm)} certificate of each cell "
+                f"centre of the plane {plane}, dark for small and light for large; the smallest is "
+                + (num(float(finite.min())) if finite.size else "-")
+                + (
+                    "; grey cells have an infinite certificate (no cell of another action exists)"
+                    if finite.size < s.certificates.size
+                    else ""
+                )
+                + ".",
+                _cert_summary(s),
+            )
+        )
+    return slots
+
+
+def _ball_slot(b, labels) -> FigureSlot:
+    """The close-up of the drawn state with its l_inf and l_2 certificate balls."""
+    i, j = b.dims
+    xw = "none" if b.witness_inf is None else vec((b.witness_inf[i], b.witness_inf[j]))
+    x2 = "none" if b.witness_2 is None else vec((b.witness_2[i], b.witness_2[j]))
+    return FigureSlot(
+        "ball",
+        f"State #{b.index} with its certificate balls",
+        f"Close-up of state #{b.index} at {vec((b.state[i], b.state[j]))} (action "
+        f"{action_name(b.action, labels)}) in the plane of dimensions {i} and "
+        f"{j}: the l_inf ball (square) of radius {num(b.radius_inf)} touches the nearest "
+        f"differing cell at {xw}, the l_2 ball (ellipse for unequal weights) of radius "
+        f"{num(b.radius_2)} at {x2}.",
+        Table(
+            ("norm", "certificate", "witness"),
+            (
+                ("l_inf", num(b.radius_inf), vec(b.witness_inf)),
+                ("l_2", num(b.radius_2), vec(b.witness_2)),
+            ),
+            "lrl",
+            "certificates of the drawn state",
+        ),
+    )
 
 
 def _attacks(r: AuditReport) -> Section:

@@ -38,6 +38,15 @@ if TYPE_CHECKING:
 #: Okabe-Ito colours (black last), safe for the common forms of colour blindness.
 OKABE_ITO = ("#E69F00", "#56B4E9", "#009E73", "#F0E442", "#0072B2", "#D55E00", "#CC79A7", "#000000")
 
+#: How a state is marked on a map: a white cross with a black edge.
+CROSS = {
+    "marker": "X",
+    "color": "white",
+    "markeredgecolor": "black",
+    "markersize": 9,
+    "linestyle": "none",
+}
+
 #: Colour of cells with an infinite certificate (no cell's action differs).
 INF_COLOUR = "#D9D9D9"
 
@@ -186,16 +195,7 @@ def action_map(s: MapSlice, card: ModelCard, *, discrete: bool, state=None) -> F
         ax.add_collection(_region_borders(s))
         handles.append(Patch(facecolor="none", edgecolor="black", label="region border"))
     if state is not None:
-        ax.plot(
-            state[s.dims[0]],
-            state[s.dims[1]],
-            marker="X",
-            color="white",
-            markeredgecolor="black",
-            markersize=9,
-            linestyle="none",
-            label="chosen state",
-        )
+        ax.plot(state[s.dims[0]], state[s.dims[1]], **CROSS, label="chosen state")
         handles.append(ax.lines[-1])
     _axis_labels(ax, s, card)
     extra = slice_title(s)
@@ -350,16 +350,7 @@ def ball_figure(b: BallView, s: MapSlice, card: ModelCard, *, discrete: bool) ->
                 label=f"l_2 ball, r = {number(b.radius_2)}",
             )
         )
-    ax.plot(
-        x,
-        y,
-        marker="X",
-        color="white",
-        markeredgecolor="black",
-        markersize=9,
-        linestyle="none",
-        label="state",
-    )
+    ax.plot(x, y, **CROSS, label="state")
     # The l_2 witness is drawn smaller, on top: where both witnesses are the same point, both
     # stay visible.
     for w, colour, marker, size, name in (
