@@ -42,7 +42,7 @@ from sarob_audit.reports.model import (
     ThreatSection,
     Verdict,
 )
-from sarob_audit.serialize import library_versions
+from sarob_audit.serialize import decode, library_versions
 
 
 # ------------------------------------------------------------------ model card
@@ -74,26 +74,18 @@ def model_card(card: dict, *, checkpoint: str, command: str, file_sha: str | Non
             f"{k} ({describe_arch(v.get('arch'))})" for k, v in extras.items()
         )
     action = card.get("action") or {}
-    labels = action.get("labels") or action_labels(card.get("env_id"))
+    names = action.get("labels") or action_labels(card.get("env_id"))
+    dims = list(state_labels(card.get("env_id"), n) or (f"s{i}" for i in range(n)))
     algorithm = recorded.get("algorithm") or recorded.get("algo")
     return ModelCard(
         checkpoint=checkpoint,
         env_id=card.get("env_id"),
         algorithm=str(algorithm) if algorithm else None,
-        grid=None
-        if plain
-        else GridInfo(
-            low=tuple(float(v) for v in grid["low"]),
-            high=tuple(float(v) for v in grid["high"]),
-            granularity=tuple(float(v) for v in grid["granularity"]),
-            shape=tuple(int(v) for v in grid["shape"]),
-            n_cells=int(grid["n_cells"]),
-            labels=state_labels(card.get("env_id"), n) or tuple(f"s{i}" for i in range(n)),
-        ),
+        grid=None if plain else decode(GridInfo, {**grid, "labels": dims}, "model.grid"),
         kind="plain" if plain else "layer",
         observation=_observation_text(card["observation"]) if plain else None,
         action_semantics=str(action.get("semantics", "not recorded")),
-        action_labels=tuple(labels) if labels else None,
+        action_labels=tuple(names) if names else None,
         architecture=arch,
         provenance=provenance,
         tensor_sha256=str(card.get("sha256")),
