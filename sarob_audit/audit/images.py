@@ -149,7 +149,6 @@ def run_image_audit(
 def _run_image_audit(policy, frames, config, source, env_id) -> ImageAuditResult:
     frames = policy.grid.check_states(frames)
     certs = certify_frames(policy, frames, budgets=config.budgets, relaxation=config.relaxation)
-    rng = np.random.default_rng(config.seed)
     rows = [
         BudgetRow(
             b,
@@ -159,46 +158,13 @@ def _run_image_audit(policy, frames, config, source, env_id) -> ImageAuditResult
         )
         for i, b in enumerate(config.budgets)
     ]
-    attacks, violations, pgd_top = [], 0, None
-    for attack in ATTACKS:
-        for eps in config.budgets:
-            x = perturb(policy, frames, attack, eps, config, rng)
-            acts = policy.act(x)
-            sizes = np.abs(x - frames).reshape(len(frames), -1).max(axis=1)
-            violations += _consistency(certs.lower, certs.actions, acts, sizes)
-            attacks.append(
-                AttackRow(attack, eps, float((acts != certs.actions).mean()), float(sizes.mean()))
-            )
-            if attack == "pgd" and eps == max(config.budgets):
-                pgd_top = x
-    if violations:
-        raise ConsistencyError(
-            f"{violations} attacked frames changed action inside their certified radius: "
-            "a bug in the certificates or the attacks"
-        )
+    attacks, pgd_top = _attack_frames(policy, frames, certs, config)
     env_id = env_id or policy.env_id
     episodes = []
     if config.episodes > 0 and env_id:
         episodes.append(_episodes(policy, "clean", 0.0, config, env_id))
         for eps in config.budgets:
             episodes.append(_episodes(policy, "pgd", eps, config, env_id))
-    figures = []
-    pick = np.argsort(certs.lower, kind="stable")[: config.figures]
-    for i in sorted(pick):
-        d = frame_distances(policy.grid, frames[i], max(config.budgets) + 1)
-        near = d.nearest()
-        figures.append(
-            FigureFrame(
-                index=int(i),
-                frame=frames[i],
-                changeable=np.stack([near < b for b in config.budgets]),
-                pgd=pgd_top[i],
-                action=int(certs.actions[i]),
-                pgd_action=int(policy.act(pgd_top[i][None])[0]),
-                q_clean=[float(v) for v in policy.q_values(frames[i][None])[0]],
-                q_pgd=[float(v) for v in policy.q_values(pgd_top[i][None])[0]],
-            )
-        )
     source_info = getattr(policy, "source", None)
     model = {
         "path": str(source_info.path) if source_info else None,
@@ -219,11 +185,55 @@ def _run_image_audit(policy, frames, config, source, env_id) -> ImageAuditResult
         rows=rows,
         attacks=attacks,
         episodes=episodes,
-        figures=figures,
-        consistency_violations=violations,
+        figures=_figures(policy, frames, certs, pgd_top, config),
+        consistency_violations=0,  # _attack_frames raises on any violation
         notes=[
             "PGD differentiates through the abstraction layer with straight-through BPDA.",
             "Lower bounds are sound (bounds over the box of reachable cells); upper bounds are "
             "distances of verified adversarial frames; an interval is exact only where both meet.",
         ],
     )
+
+
+def _attack_frames(policy, frames, certs, config) -> tuple[list[AttackRow], np.ndarray]:
+    """Every attack at every budget on the frames, and the PGD frames at the largest budget;
+    an action changed inside its certified radius raises :class:`ConsistencyError`."""
+    rng = np.random.default_rng(config.seed)
+    attacks, violations, pgd_top = [], 0, None
+    for attack in ATTACKS:
+        for eps in config.budgets:
+            x = perturb(policy, frames, attack, eps, config, rng)
+            acts = policy.act(x)
+            sizes = np.abs(x - frames).reshape(len(frames), -1).max(axis=1)
+            violations += _consistency(certs.lower, certs.actions, acts, sizes)
+            attacks.append(
+                AttackRow(attack, eps, float((acts != certs.actions).mean()), float(sizes.mean()))
+            )
+            if attack == "pgd" and eps == max(config.budgets):
+                pgd_top = x
+    if violations:
+        raise ConsistencyError(
+            f"{violations} attacked frames changed action inside their certified radius: "
+            "a bug in the certificates or the attacks"
+        )
+    return attacks, pgd_top
+
+
+def _figures(policy, frames, certs, pgd_top, config) -> list[FigureFrame]:
+    """The frames with the smallest lower bounds, in frame order, with their PGD frames."""
+    figures = []
+    for i in sorted(np.argsort(certs.lower, kind="stable")[: config.figures]):
+        near = frame_distances(policy.grid, frames[i], max(config.budgets) + 1).nearest()
+        figures.append(
+            FigureFrame(
+                index=int(i),
+                frame=frames[i],
+                changeable=np.stack([near < b for b in config.budgets]),
+                pgd=pgd_top[i],
+                action=int(certs.actions[i]),
+                pgd_action=int(policy.act(pgd_top[i][None])[0]),
+                q_clean=[float(v) for v in policy.q_values(frames[i][None])[0]],
+                q_pgd=[float(v) for v in policy.q_values(pgd_top[i][None])[0]],
+            )
+        )
+    return figures
