@@ -186,26 +186,21 @@ def run_audit(
     table = action_table(policy, config.options.strategy, progress=progress, executor=executor)
     if table is not None:
         timing["sweep_s"] = table.seconds
+    work = (policy, config, threat, table, progress, executor)
 
     if certificates is None:
-        t = time.perf_counter()
-        certificates, states = run_certification(policy, config, threat, table, progress, executor)
-        timing["certify_s"] = time.perf_counter() - t
+        certificates, states = _timed(timing, "certify_s", lambda: run_certification(*work))
         note = _out_of_bounds_note(policy, states)
         if note:
             notes.append(note)
-
-    t = time.perf_counter()
-    maps, map_notes = build_maps(
-        policy, table, certificates, dims=config.dims, slices=config.slices
+    maps, map_notes = _timed(
+        timing,
+        "maps_s",
+        lambda: build_maps(policy, table, certificates, dims=config.dims, slices=config.slices),
     )
-    timing["maps_s"] = time.perf_counter() - t
     notes.extend(map_notes)
-
     if attacks is None and config.attacks:
-        t = time.perf_counter()
-        attacks = run_suite(policy, config, threat, table, progress, executor)
-        timing["attacks_s"] = time.perf_counter() - t
+        attacks = _timed(timing, "attacks_s", lambda: run_suite(*work))
 
     timing["total_s"] = time.perf_counter() - t0
     return AuditResult(
@@ -216,3 +211,11 @@ def run_audit(
         file_sha256=file_sha256(policy),
         timing=timing,
     )
+
+
+def _timed(timing: dict[str, float], key: str, step):
+    """``step()``, with its wall time in seconds recorded as ``timing[key]``."""
+    t = time.perf_counter()
+    result = step()
+    timing[key] = time.perf_counter() - t
+    return result
