@@ -166,15 +166,11 @@ def _saved(certify_json: Path | None, attack_json: Path | None):
     from sarob_audit.attacks.document import AttackRecord
     from sarob_audit.certify.document import CertifyRecord
 
-    attacks = (
-        AttackRecord.from_document(read_document(attack_json, "attack")) if attack_json else None
-    )
-    certs = (
-        CertifyRecord.from_document(read_document(certify_json, "certify"))
-        if certify_json
-        else None
-    )
-    return certs, attacks
+    def read(path: Path | None, record, what: str):
+        return None if path is None else record.from_document(read_document(path, what))
+
+    attacks = read(attack_json, AttackRecord, "attack")
+    return read(certify_json, CertifyRecord, "certify"), attacks
 
 
 def _check_gate_rows(policy, config: AuditConfig, gates, attacks) -> None:
