@@ -23,4 +23,4 @@ _HOMES = {
 
 __getattr__, __dir__ = lazy_exports(globals(), _HOMES)
 
-__all__ = sorted(_HOMES)
+__all__ = ["AuditConfig", "AuditResult", "load_states", "run_audit", "visited_states"]
