@@ -115,11 +115,11 @@ def flags(ctx: typer.Context, names) -> dict[str, str]:
 
 
 def _rerender(ctx, source: Path, out_dir: Path | None, gates) -> tuple[AuditReport, Path]:
-    clash = [name for name in _COMPUTING if _from_command_line(ctx, name)]
+    clash = [flag for name, flag in flags(ctx, _COMPUTING).items() if _from_command_line(ctx, name)]
     if clash:
         raise UsageError(
-            f"--from re-renders earlier results and cannot be combined with {flags(ctx, clash)[clash[0]]}"
-            ": it would be ignored (run without --from to recompute)"
+            f"--from re-renders earlier results and cannot be combined with {clash[0]}: it "
+            "would be ignored (run without --from to recompute)"
         )
     from sarob_audit.reports.assemble import with_gates
 
