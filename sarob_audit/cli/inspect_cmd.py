@@ -22,6 +22,11 @@ def inspect(
     if json:
         out.print(dumps(card), markup=False, highlight=False)
         return
+    out.print(card_table(card, policy.default_threat))
+
+
+def card_table(card: dict, threat) -> Table:
+    """The model card as a two-column table (``threat``: the checkpoint's default, or None)."""
     table = Table(title="model card", show_header=False)
     table.add_column("field", style="bold")
     table.add_column("value")
@@ -41,12 +46,10 @@ def inspect(
     table.add_row("layer", card["layer"])
     table.add_row("actions", card["action"]["semantics"])
     table.add_row("architecture", str(card["arch"]))
-    threat = policy.default_threat
-    table.add_row(
-        "default threat", threat.describe if threat else "none recorded (l_inf, unit weights)"
-    )
+    default = threat.describe if threat else "none recorded (l_inf, unit weights)"
+    table.add_row("default threat", default)
     for name, extra in card["extras"].items():
         table.add_row(f"extra: {name}", str(extra))
     for key, value in card["provenance"].items():
         table.add_row(f"provenance: {key}", str(value))
-    out.print(table)
+    return table

@@ -125,7 +125,8 @@ def norm_label(norm: str) -> str:
     return NORM_LABELS.get(norm, f"l_{norm}")
 
 
-def _seeds(seeds) -> str:
+def seeds_text(seeds) -> str:
+    """``0-19`` for a run of three or more consecutive seeds, else the list; ``none`` if empty."""
     seeds = list(seeds)
     if len(seeds) > 2 and seeds == list(range(seeds[0], seeds[0] + len(seeds))):
         return f"{seeds[0]}-{seeds[-1]}"
@@ -205,7 +206,7 @@ def _threat(r: AuditReport) -> Section:
         ("BPDA", bpda),
         (
             "episodes",
-            f"{t.episodes} (seeds {_seeds(t.seeds)}; episode i is reset with seed {t.seed} + i)",
+            f"{t.episodes} (seeds {seeds_text(t.seeds)}; episode i is reset with seed {t.seed} + i)",
         ),
         ("certified states", t.states_source),
     )
@@ -280,79 +281,50 @@ def _provenance(m) -> tuple[Block, ...]:
 
 
 def _card(r: AuditReport) -> Section:
-    m = r.model
-    g = m.grid
-    if g is None:
-        return _plain_card(r)
-    dims = Table(
-        ("dim", "name", "low", "high", "granularity", "cells"),
-        tuple(
-            (
-                str(i),
-                g.labels[i],
-                num(g.low[i], 6),
-                num(g.high[i], 6),
-                num(g.granularity[i], 6),
-                str(g.shape[i]),
-            )
-            for i in range(len(g.low))
-        ),
-        "llrrrr",
-        "grid",
-    )
-    rows = [
-        ("checkpoint", m.checkpoint),
+    """The model card; a plain policy (no abstraction layer) lists its observations and its
+    provenance in the one table, a layer policy its grid and provenance tables."""
+    m, g = r.model, r.model.grid
+    plain = g is None
+    rows = [("checkpoint", m.checkpoint)]
+    if plain:
+        rows.append(("kind", "plain: no abstraction layer, the network reads raw observations"))
+    rows += [
         ("environment", m.env_id or "not recorded"),
         ("algorithm", m.algorithm or "not recorded"),
-        ("grid", f"{'x'.join(map(str, g.shape))} = {g.n_cells:,} cells"),
-        ("actions", m.action_semantics),
-        ("network", m.architecture),
-        ("checkpoint SHA-256 (file)", m.file_sha256 or "not loaded from a file"),
-        ("checkpoint SHA-256 (tensors)", m.tensor_sha256),
-        ("versions", ", ".join(f"{k} {v}" for k, v in m.versions.items())),
-    ]
-    return Section(
-        6,
-        "Model card",
-        "model-card",
-        (
-            Table(("", ""), tuple(rows)),
-            dims,
-            Text("Command that produced this report:"),
-            Text(m.command, "code"),
-            *_provenance(m),
-        ),
-    )
-
-
-def _plain_card(r: AuditReport) -> Section:
-    """The model card of a policy without an abstraction layer (no grid table)."""
-    m = r.model
-    rows = [
-        ("checkpoint", m.checkpoint),
-        ("kind", "plain: no abstraction layer, the network reads raw observations"),
-        ("environment", m.env_id or "not recorded"),
-        ("algorithm", m.algorithm or "not recorded"),
-        ("observations", m.observation or "not recorded"),
+        ("observations", m.observation or "not recorded")
+        if plain
+        else ("grid", f"{'x'.join(map(str, g.shape))} = {g.n_cells:,} cells"),
         ("actions", m.action_semantics),
         ("network", m.architecture),
         ("checkpoint SHA-256 (file)", m.file_sha256 or "not loaded from a file"),
         ("checkpoint SHA-256 (tensors)", m.tensor_sha256),
     ]
-    rows += [(f"training: {k}", v) for k, v in m.provenance.items()] or [
-        ("training", "no provenance recorded")
-    ]
-    rows += [("versions", ", ".join(f"{k} {v}" for k, v in m.versions.items()))]
-    return Section(
-        3,
-        "Model card",
-        "model-card",
+    if plain:
+        rows += [(f"training: {k}", v) for k, v in m.provenance.items()] or [
+            ("training", "no provenance recorded")
+        ]
+    rows.append(("versions", ", ".join(f"{k} {v}" for k, v in m.versions.items())))
+    card = Table(("", ""), tuple(rows))
+    command = (Text("Command that produced this report:"), Text(m.command, "code"))
+    if plain:
+        return Section(3, "Model card", "model-card", (card, *command))
+    return Section(6, "Model card", "model-card", (card, _grid(g), *command, *_provenance(m)))
+
+
+def _grid(g) -> Table:
+    """One row per grid dimension: its name, bounds, granularity and cells."""
+    rows = tuple(
         (
-            Table(("", ""), tuple(rows)),
-            Text("Command that produced this report:"),
-            Text(m.command, "code"),
-        ),
+            str(i),
+            g.labels[i],
+            num(g.low[i], 6),
+            num(g.high[i], 6),
+            num(g.granularity[i], 6),
+            str(g.shape[i]),
+        )
+        for i in range(len(g.low))
     )
+    return Table(("dim", "name", "low", "high", "granularity", "cells"), rows, "llrrrr", "grid")
 
 
 def _quantiles(radii: np.ndarray) -> Table:
@@ -367,16 +339,46 @@ def _quantiles(radii: np.ndarray) -> Table:
     return Table(("quantile", "certificate"), tuple(rows), "rr", "certificate quantiles")
 
 
-def _acr_table(c) -> Table:
+def _rates(c, heading: str, rows, caption: str) -> Table:
+    """A share of the states at each budget: ``rows`` are ``(eps, share)`` pairs."""
     return Table(
-        ("eps", "ACR@eps", "states"),
+        ("eps", heading, "states"),
         tuple(
-            (num(a.eps), pct(a.rate), f"{round(a.rate * c.states):,} of {c.states:,}")
-            for a in c.acr
+            (num(eps), pct(share), f"{round(share * c.states):,} of {c.states:,}")
+            for eps, share in rows
         ),
         "rrr",
+        caption,
+    )
+
+
+def _acr_table(c) -> Table:
+    return _rates(
+        c,
+        "ACR@eps",
+        ((a.eps, a.rate) for a in c.acr),
         "certified action rate (ACR@eps: share of states whose lower bound exceeds eps)",
     )
+
+
+def _smallest(c, labels, bounds, no_witness: str) -> tuple[tuple[str, ...], ...]:
+    """Rows of a smallest-certificate table: the state, its action, the cells ``bounds(s)``
+    gives, and the witness (``no_witness`` when there is none) with its action."""
+    return tuple(
+        (
+            str(s.index),
+            vec(s.state),
+            action_name(s.action, labels),
+            *bounds(s),
+            vec(s.witness) if s.witness is not None else no_witness,
+            action_name(s.witness_action, labels) if s.witness_action is not None else "-",
+        )
+        for s in c.smallest
+    )
+
+
+def _certificate_cell(s) -> tuple[str]:
+    return (num(s.radius) + ("" if s.exact else " (lower bound)"),)
 
 
 def _plain_certification(r: AuditReport) -> Section:
@@ -400,18 +402,7 @@ def _plain_certification(r: AuditReport) -> Section:
     upper = c.upper if c.upper is not None else np.full(len(c.radii), np.inf)
     low = Table(
         ("#", "state", "action", "lower bound", "upper bound", "witness", "witness action"),
-        tuple(
-            (
-                str(s.index),
-                vec(s.state),
-                action_name(s.action, labels),
-                num(s.radius),
-                num(s.upper),
-                vec(s.witness) if s.witness is not None else "none found by the attack",
-                action_name(s.witness_action, labels) if s.witness_action is not None else "-",
-            )
-            for s in c.smallest
-        ),
+        _smallest(c, labels, lambda s: (num(s.radius), num(s.upper)), "none found by the attack"),
         "rlrrrll",
         f"smallest lower bounds ({len(c.smallest)} of {c.states:,} states)",
     )
@@ -435,14 +426,8 @@ def _certification(r: AuditReport) -> Section:
         "A state is certified at eps when its certificate exceeds eps: then no perturbation with "
         "||delta|| <= eps changes its action."
     )
-    fractions = Table(
-        ("eps", "certified", "states"),
-        tuple(
-            (num(a.eps), pct(a.fraction), f"{round(a.fraction * c.states):,} of {c.states:,}")
-            for a in c.certified
-        ),
-        "rrr",
-        "certified fraction",
+    fractions = _rates(
+        c, "certified", ((a.eps, a.fraction) for a in c.certified), "certified fraction"
     )
     finite = c.radii[np.isfinite(c.radii)]
     inf_share = 1 - len(finite) / len(c.radii) if len(c.radii) else 0.0
@@ -460,17 +445,7 @@ def _certification(r: AuditReport) -> Section:
     labels = r.model.action_labels
     low = Table(
         ("#", "state", "action", "certificate", "witness", "witness action"),
-        tuple(
-            (
-                str(s.index),
-                vec(s.state),
-                action_name(s.action, labels),
-                num(s.radius) + ("" if s.exact else " (lower bound)"),
-                vec(s.witness) if s.witness is not None else "none: no cell differs",
-                action_name(s.witness_action, labels) if s.witness_action is not None else "-",
-            )
-            for s in c.smallest
-        ),
+        _smallest(c, labels, _certificate_cell, "none: no cell differs"),
         "rlrrll",
         f"smallest certificates ({len(c.smallest)} of {c.states:,} states)",
     )
@@ -522,84 +497,17 @@ def _maps(r: AuditReport) -> Section:
     if mp is None:
         why = [n.text for n in r.notes if n.text.startswith("Maps were not drawn")]
         return Section(4, "Maps", "maps", (Text(why[0] if why else "Maps were not drawn."),))
-    card = r.model
-    discrete = r.threat_model.action_kind == "discrete"
-    label = norm_label(r.threat_model.norm)
     blocks: list = [Text(f"Shown: {mp.dims_reason}.")]
-    states = {s.index: s for s in r.certification.smallest}
     for k, s in enumerate(mp.slices):
-        x, y = card.grid.labels[s.dims[0]], card.grid.labels[s.dims[1]]
-        where = slice_title(s)
-        through = f" through state #{s.through}" if s.through is not None else ""
-        plane = f"{x} against {y}" + (f", with {where}" if where else "") + through
-        state = states.get(s.through)
-        mark = f" The cross marks state #{s.through} at {vec(state.state)}." if state else ""
-        present = len(np.unique(s.actions)) if discrete else None
-        blocks.append(
-            FigureSlot(
-                f"actions-{k}",
-                f"Action map: {plane}",
-                f"Map of the action of each of the {s.actions.size:,} cells of the plane {plane}; "
-                + (
-                    f"{present} different actions appear and black lines separate same-action "
-                    "regions."
-                    if discrete
-                    else "colour is the first action component."
-                )
-                + mark,
-                _action_counts(s, card.action_labels, discrete),
-            )
-        )
-        if s.certificates is not None:
-            finite = s.certificates[np.isfinite(s.certificates)]
-            blocks.append(
-                FigureSlot(
-                    f"certificates-{k}",
-                    f"Certificate heatmap: {plane}",
-                    f"Heatmap of the {label} certificate of each cell centre of the plane "
-                    f"{plane}, dark for small and light for large; the smallest is "
-                    + (num(float(finite.min())) if finite.size else "-")
-                    + (
-                        "; grey cells have an infinite certificate (no cell of another action "
-                        "exists)"
-                        if finite.size < s.certificates.size
-                        else ""
-                    )
-                    + ".",
-                    _cert_summary(s),
-                )
-            )
+        blocks += _slice_slots(r, k, s)
     if mp.ball is not None:
-        b = mp.ball
-        i, j = b.dims
-        xw = "none" if b.witness_inf is None else vec((b.witness_inf[i], b.witness_inf[j]))
-        x2 = "none" if b.witness_2 is None else vec((b.witness_2[i], b.witness_2[j]))
-        blocks.append(
-            FigureSlot(
-                "ball",
-                f"State #{b.index} with its certificate balls",
-                f"Close-up of state #{b.index} at {vec((b.state[i], b.state[j]))} (action "
-                f"{action_name(b.action, card.action_labels)}) in the plane of dimensions {i} and "
-                f"{j}: the l_inf ball (square) of radius {num(b.radius_inf)} touches the nearest "
-                f"differing cell at {xw}, the l_2 ball (ellipse for unequal weights) of radius "
-                f"{num(b.radius_2)} at {x2}.",
-                Table(
-                    ("norm", "certificate", "witness"),
-                    (
-                        ("l_inf", num(b.radius_inf), vec(b.witness_inf)),
-                        ("l_2", num(b.radius_2), vec(b.witness_2)),
-                    ),
-                    "lrl",
-                    "certificates of the drawn state",
-                ),
-            )
-        )
+        blocks.append(_ball_slot(mp.ball, r.model.action_labels))
     if mp.regions:
         blocks.append(
             Table(
                 ("region", "action", "cells"),
                 tuple(
-                    (str(g.id), action_name(g.action, card.action_labels), f"{g.size:,}")
+                    (str(g.id), action_name(g.action, r.model.action_labels), f"{g.size:,}")
                     for g in mp.regions
                 ),
                 "rlr",
@@ -607,6 +515,77 @@ def _maps(r: AuditReport) -> Section:
             )
         )
     return Section(4, "Maps", "maps", tuple(blocks))
+
+
+def _slice_slots(r: AuditReport, k: int, s: MapSlice) -> list[FigureSlot]:
+    """The action map of slice ``k``, and its certificate heatmap when it was computed."""
+    card = r.model
+    discrete = r.threat_model.action_kind == "discrete"
+    x, y = card.grid.labels[s.dims[0]], card.grid.labels[s.dims[1]]
+    where = slice_title(s)
+    through = f" through state #{s.through}" if s.through is not None else ""
+    plane = f"{x} against {y}" + (f", with {where}" if where else "") + through
+    state = {c.index: c for c in r.certification.smallest}.get(s.through)
+    mark = f" The cross marks state #{s.through} at {vec(state.state)}." if state else ""
+    present = len(np.unique(s.actions)) if discrete else None
+    slots = [
+        FigureSlot(
+            f"actions-{k}",
+            f"Action map: {plane}",
+            f"Map of the action of each of the {s.actions.size:,} cells of the plane {plane}; "
+            + (
+                f"{present} different actions appear and black lines separate same-action regions."
+                if discrete
+                else "colour is the first action component."
+            )
+            + mark,
+            _action_counts(s, card.action_labels, discrete),
+        )
+    ]
+    if s.certificates is not None:
+        finite = s.certificates[np.isfinite(s.certificates)]
+        slots.append(
+            FigureSlot(
+                f"certificates-{k}",
+                f"Certificate heatmap: {plane}",
+                f"Heatmap of the {norm_label(r.threat_model.norm)} certificate of each cell "
+                f"centre of the plane {plane}, dark for small and light for large; the smallest is "
+                + (num(float(finite.min())) if finite.size else "-")
+                + (
+                    "; grey cells have an infinite certificate (no cell of another action exists)"
+                    if finite.size < s.certificates.size
+                    else ""
+                )
+                + ".",
+                _cert_summary(s),
+            )
+        )
+    return slots
+
+
+def _ball_slot(b, labels) -> FigureSlot:
+    """The close-up of the drawn state with its l_inf and l_2 certificate balls."""
+    i, j = b.dims
+    xw = "none" if b.witness_inf is None else vec((b.witness_inf[i], b.witness_inf[j]))
+    x2 = "none" if b.witness_2 is None else vec((b.witness_2[i], b.witness_2[j]))
+    return FigureSlot(
+        "ball",
+        f"State #{b.index} with its certificate balls",
+        f"Close-up of state #{b.index} at {vec((b.state[i], b.state[j]))} (action "
+        f"{action_name(b.action, labels)}) in the plane of dimensions {i} and "
+        f"{j}: the l_inf ball (square) of radius {num(b.radius_inf)} touches the nearest "
+        f"differing cell at {xw}, the l_2 ball (ellipse for unequal weights) of radius "
+        f"{num(b.radius_2)} at {x2}.",
+        Table(
+            ("norm", "certificate", "witness"),
+            (
+                ("l_inf", num(b.radius_inf), vec(b.witness_inf)),
+                ("l_2", num(b.radius_2), vec(b.witness_2)),
+            ),
+            "lrl",
+            "certificates of the drawn state",
+        ),
+    )
 
 
 def _attacks(r: AuditReport) -> Section:
