@@ -61,21 +61,18 @@ from __future__ import annotations
 import heapq
 import itertools
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 
 from sarob_audit.bounds.cells import PolicyBounds
 from sarob_audit.bounds.propagate import Relaxation
 from sarob_audit.certify.search import axis_distances, nearest_differing
-from sarob_audit.certify.strategy import DEFAULT_CELL_BUDGET
+from sarob_audit.certify.strategy import DEFAULT_BOX_BUDGET, DEFAULT_CELL_BUDGET
 from sarob_audit.certify.sweep import threads_for
 from sarob_audit.core.policy import AbstractPolicy
 from sarob_audit.core.threat import ThreatModel
 from sarob_audit.errors import ConfigError
-
-#: Default most boxes bounded per state.
-DEFAULT_BOX_BUDGET = 50_000
 
 
 @dataclass(frozen=True)
@@ -136,6 +133,23 @@ class BoxSearchResult:
     """``(B,)`` cells evaluated exactly."""
     boxes: np.ndarray
     """``(B,)`` boxes bounded."""
+
+    @staticmethod
+    def gather(parts: list[BoxSearchResult], n_dims: int) -> BoxSearchResult:
+        """Results of consecutive batches, in order, as one."""
+        if not parts:
+            empty = np.zeros(0, dtype=np.int64)
+            return BoxSearchResult(
+                np.empty(0),
+                np.empty(0),
+                np.zeros(0, bool),
+                np.empty((0, n_dims), np.int64),
+                empty,
+                empty,
+            )
+        return BoxSearchResult(
+            *(np.concatenate([getattr(p, f.name) for p in parts]) for f in fields(BoxSearchResult))
+        )
 
 
 class _Best:
@@ -435,19 +449,32 @@ def box_search(
             return policy.cell_actions(idx)
 
     actions = cell_actions(grid.cell_index(s))
-    b, n = s.shape
-    radius, upper = np.empty(b), np.empty(b)
-    exact = np.zeros(b, dtype=bool)
-    cell = np.full((b, n), -1, dtype=np.int64)
-    evaluated, boxes = np.zeros(b, dtype=np.int64), np.zeros(b, dtype=np.int64)
     with threads_for(0):
-        for k in range(b):
-            search = _StateSearch(bounds, threat, spec, s[k], actions[k], options)
-            _search(search, cell_actions, options)
-            exact[k] = search.finished
-            radius[k] = threat.norm.root(search.lower_bound())
-            upper[k] = threat.norm.root(search.best.total)
-            if search.best.cell is not None:
-                cell[k] = search.best.cell
-            evaluated[k], boxes[k] = search.evaluated, search.n_boxes
-    return BoxSearchResult(radius, upper, exact, cell, evaluated, boxes)
+        found = [
+            search_state(bounds, threat, spec, s[k], actions[k], options, cell_actions)
+            for k in range(len(s))
+        ]
+    return BoxSearchResult.gather(found, grid.n)
+
+
+def search_state(
+    bounds: PolicyBounds, threat: ThreatModel, spec, state, action, options, cell_actions
+) -> BoxSearchResult:
+    """One state's branch and bound ``(n,)`` with its action, as a one-row result.
+
+    ``cell_actions(idx)`` evaluates cells ``(M, n)`` exactly; ``spec`` compares actions (the
+    threat model's ``tau`` for continuous ones).
+    """
+    search = _StateSearch(bounds, threat, spec, state, action, options)
+    _search(search, cell_actions, options)
+    cell = np.full((1, bounds.grid.n), -1, dtype=np.int64)
+    if search.best.cell is not None:
+        cell[0] = search.best.cell
+    return BoxSearchResult(
+        radius=np.array([threat.norm.root(search.lower_bound())]),
+        upper=np.array([threat.norm.root(search.best.total)]),
+        exact=np.array([search.finished]),
+        cell=cell,
+        evaluated=np.array([search.evaluated], dtype=np.int64),
+        boxes=np.array([search.n_boxes], dtype=np.int64),
+    )

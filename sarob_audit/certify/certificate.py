@@ -23,7 +23,14 @@ registered in :data:`CERTIFIERS` for its :class:`Strategy` member; :func:`certif
   bound over blocks of the action table (:class:`sarob_audit.certify.search.TableSearch`);
 * ``local`` (:mod:`.local_certifier`) runs an outward search from each state's cell and
   evaluates the network on the cells it reaches, in batches, with a per-state cell budget; when
-  the budget runs out it returns a sound lower bound marked ``exact=False``.
+  the budget runs out it returns a sound lower bound marked ``exact=False``;
+* ``bab`` (:mod:`.bab_certifier`) runs a branch and bound over boxes of cells from each state
+  (:mod:`.box_search`): boxes whose sound bounds prove the action are discharged whole, so the
+  search need not enumerate the ball; when a per-state budget (cells, boxes, seconds) runs out
+  it returns a certified interval ``radius <= eps_bar(s) <= upper`` marked ``exact=False``.
+
+``auto`` sweeps grids up to :data:`AUTO_GLOBAL_LIMIT` cells and runs ``bab`` above (``local``
+where the bounds do not support a layer of the network).
 
 A policy without an abstraction layer (:class:`~sarob_audit.core.policy.PlainPolicy`) has no
 cells: ``auto`` becomes ``plain`` (:mod:`.plain_certifier`), a certified interval per state
@@ -37,6 +44,7 @@ from collections.abc import Callable
 from dataclasses import replace
 
 from sarob_audit.backends import Executor, LocalExecutor
+from sarob_audit.certify.bab_certifier import BabCertifier, search_options
 from sarob_audit.certify.certifier import Certificates, Certifier
 from sarob_audit.certify.global_certifier import GlobalCertifier
 from sarob_audit.certify.local_certifier import LocalCertifier
@@ -44,23 +52,26 @@ from sarob_audit.certify.strategy import CertifyOptions, Strategy
 from sarob_audit.certify.sweep import MAX_SWEEP_CELLS, ActionTable, check_sweepable, sweep
 from sarob_audit.core.policy import AbstractPolicy, PlainPolicy, is_plain, require_grid
 from sarob_audit.core.threat import ThreatModel
-from sarob_audit.errors import ConfigError
+from sarob_audit.errors import BoundsError, ConfigError
 from sarob_audit.progress import Progress, null_progress
 
-#: ``auto`` sweeps grids up to this many cells and searches locally above it.
+#: ``auto`` sweeps grids up to this many cells and runs the branch and bound above it.
 AUTO_GLOBAL_LIMIT = 20_000_000
+
+#: The strategies that search per state and never sweep.
+SEARCHES = (Strategy.LOCAL, Strategy.BAB)
 
 
 def resolve_strategy(grid, strategy: Strategy | str) -> Strategy:
-    """``auto`` becomes ``global`` up to :data:`AUTO_GLOBAL_LIMIT` cells, ``local`` above."""
+    """``auto`` becomes ``global`` up to :data:`AUTO_GLOBAL_LIMIT` cells, ``bab`` above."""
     strategy = Strategy.parse(strategy)
     if strategy is Strategy.PLAIN:
         raise ConfigError(
             "--strategy plain is for policies without an abstraction layer; this policy has a "
-            "grid: use auto, global or local"
+            "grid: use auto, global, local or bab"
         )
     if strategy is Strategy.AUTO:
-        return Strategy.GLOBAL if grid.n_cells <= AUTO_GLOBAL_LIMIT else Strategy.LOCAL
+        return Strategy.GLOBAL if grid.n_cells <= AUTO_GLOBAL_LIMIT else Strategy.BAB
     return strategy
 
 
@@ -73,7 +84,7 @@ def action_table(
     executor: Executor | None = None,
 ) -> ActionTable | None:
     """The action table a run certifies and acts with: ``table`` (checked against ``policy``),
-    a fresh sweep (the global strategy) or ``None`` (local).
+    a fresh sweep (the global strategy) or ``None`` (local and bab).
 
     Certification, attack episodes and greedy rollouts all take their actions from it, so one
     run sweeps once and every part of it sees the same actions.
@@ -88,7 +99,7 @@ def action_table(
     if table is not None:
         _check_table(table, policy.grid, policy.action)
         return table
-    if resolve_strategy(policy.grid, strategy) is Strategy.LOCAL:
+    if resolve_strategy(policy.grid, strategy) in SEARCHES:
         return None
     check_sweepable(policy.grid, MAX_SWEEP_CELLS)
     return sweep(policy, progress=progress or null_progress(), executor=executor)
@@ -119,7 +130,8 @@ def certify(
         threat: norm, weights and ``tau``; default l_inf, unit weights and the policy's own
             ``tau`` (:meth:`ThreatModel.for_policy`). For continuous actions ``threat.tau`` is
             the tolerance of "same action"; discrete policies ignore it.
-        options: strategy (``auto``, ``global`` or ``local``) and the local cell budget.
+        options: strategy (``auto``, ``global``, ``local`` or ``bab``) and the per-state
+            search budgets (cells; bab also boxes and seconds).
         table: a precomputed action table to reuse (global strategy).
         executor: where the units of work run (sweep chunks, shards of states); default
             :class:`~sarob_audit.backends.LocalExecutor`.
@@ -145,7 +157,17 @@ def certify(
     progress = progress or null_progress()
     executor = executor or LocalExecutor()
     build = CERTIFIERS[strategy]
-    certifier = build(policy, threat, options, table=table, executor=executor, progress=progress)
+    try:
+        certifier = build(
+            policy, threat, options, table=table, executor=executor, progress=progress
+        )
+    except BoundsError:
+        if options.strategy is not Strategy.AUTO or strategy is not Strategy.BAB:
+            raise
+        # auto on a network the bounds cannot take: the outward search needs no bounds.
+        certifier = _local(
+            policy, threat, options, table=table, executor=executor, progress=progress
+        )
     return certifier.certify(s, executor=executor, progress=progress)
 
 
@@ -187,6 +209,11 @@ def _local(policy, threat, options, *, table, executor, progress) -> LocalCertif
     return LocalCertifier(policy, policy.action.with_tau(threat.tau), threat, options.cell_budget)
 
 
+def _bab(policy, threat, options, *, table, executor, progress):
+    spec = policy.action.with_tau(threat.tau)
+    return BabCertifier(policy, spec, threat, search_options(options))
+
+
 def _plain(policy, threat, options, *, table, executor, progress):
     from sarob_audit.certify.plain_certifier import PlainCertifier
 
@@ -198,5 +225,6 @@ def _plain(policy, threat, options, *, table, executor, progress):
 CERTIFIERS: dict[Strategy, Callable[..., Certifier]] = {
     Strategy.GLOBAL: _global,
     Strategy.LOCAL: _local,
+    Strategy.BAB: _bab,
     Strategy.PLAIN: _plain,
 }

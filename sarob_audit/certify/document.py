@@ -56,6 +56,22 @@ PLAIN_INTERVAL = (
     "never exact"
 )
 
+
+def not_exact_note(strategy, count: int) -> str:
+    """One line on the ``count`` certificates of a run that are not exact, and what to raise."""
+    strategy = str(getattr(strategy, "value", strategy))
+    if strategy == "bab":
+        return (
+            f"{count} certificates are certified intervals (lower bound <= eps_bar <= upper "
+            "bound), not exact values (the bab strategy's per-state budget ran out): raise "
+            "--seconds-budget, --box-budget or --cell-budget for exact values"
+        )
+    return (
+        f"{count} certificates are sound lower bounds, not exact values (the local strategy's "
+        "cell budget ran out): raise --cell-budget for exact values"
+    )
+
+
 #: A discrete action (its index) or a continuous one (its vector).
 Action = int | tuple[float, ...]
 
@@ -227,7 +243,7 @@ class CertifyRecord:
     states_source: StatesSource
     """Where the states came from."""
     strategy: str
-    """``global`` or ``local``."""
+    """``global``, ``local``, ``bab`` or ``plain``."""
     exact: bool
     """Whether every certificate is exact."""
     states: int
@@ -360,6 +376,7 @@ class CertifyRecord:
                 "mean": self.mean,
                 "exact": self.exact,
                 "not_exact": self.not_exact,
+                "exact_share": self.exact_share,
                 "certified": [{"eps": c.eps, "fraction": c.fraction} for c in self.certified],
                 "acr": {
                     "definition": ACR_DEFINITION,
@@ -383,6 +400,11 @@ class CertifyRecord:
             else {"count": self.regions.count, "largest": [list(r) for r in self.regions.largest]},
             "timing": {"seconds": self.seconds, "sweep_seconds": self.sweep_seconds},
         }
+
+    @property
+    def exact_share(self) -> float | None:
+        """Share of the states whose certificate is exact (None without states)."""
+        return (self.states - self.not_exact) / self.states if self.states else None
 
     @property
     def upper_bounds(self) -> np.ndarray:

@@ -9,12 +9,14 @@ import typer
 from rich.table import Table
 
 from sarob_audit.backends import Backend
-from sarob_audit.certify.strategy import DEFAULT_CELL_BUDGET, CertifyOptions, Strategy
+from sarob_audit.certify.strategy import CertifyOptions, Strategy
 from sarob_audit.cli.common import (
     DEFAULT_EPISODES,
     DEFAULT_PIXELS,
     at_least,
     backend_option,
+    box_budget_option,
+    cell_budget_option,
     err,
     handle_errors,
     load_model,
@@ -25,8 +27,10 @@ from sarob_audit.cli.common import (
     parse_floats,
     parse_weights,
     ray_address_option,
+    seconds_budget_option,
     seed_option,
     settle,
+    strategy_option,
     threat_model,
     threat_origin,
 )
@@ -45,6 +49,8 @@ VECTOR_ONLY = {
     "weights": "--weights",
     "tau": "--tau",
     "cell_budget": "--cell-budget",
+    "box_budget": "--box-budget",
+    "seconds_budget": "--seconds-budget",
     "top": "--top",
 }
 
@@ -69,9 +75,7 @@ def certify(
     states: Path = typer.Option(
         None, "--states", help="Certify the states in this .npy or .csv file instead."
     ),
-    strategy: Strategy = typer.Option(
-        Strategy.AUTO, "--strategy", help="auto, global (sweep) or local (search)."
-    ),
+    strategy: Strategy = strategy_option(),
     weights: str = typer.Option(
         None,
         "--weights",
@@ -81,9 +85,9 @@ def certify(
     tau: float = typer.Option(
         None, "--tau", help="Continuous actions: same action within this l_inf distance."
     ),
-    cell_budget: int = typer.Option(
-        DEFAULT_CELL_BUDGET, "--cell-budget", help="Local strategy: cells per state."
-    ),
+    cell_budget: int = cell_budget_option(),
+    box_budget: int = box_budget_option(),
+    seconds_budget: float = seconds_budget_option(),
     top: int = typer.Option(5, "--top", help="How many smallest-certificate states to list."),
     json: bool = typer.Option(False, "--json", help="Print one JSON document on stdout."),
     pixels: str = typer.Option(
@@ -100,16 +104,20 @@ def certify(
     from sarob_audit.audit.states import file_source, load_states, visited_states
     from sarob_audit.certify.certificate import action_table
     from sarob_audit.certify.certificate import certify as run_certify
-    from sarob_audit.certify.document import CertifyRecord
+    from sarob_audit.certify.document import CertifyRecord, not_exact_note
     from sarob_audit.certify.maps import action_regions
 
     eps_list = parse_floats(eps, "--eps", minimum=0.0)
     at_least(episodes, "--episodes")
     if top < 0:
         raise UsageError(f"--top must be 0 or more, got {top}")
-    if cell_budget < 1:
-        raise UsageError(f"--cell-budget must be at least 1, got {cell_budget}")
-    options = CertifyOptions(strategy, cell_budget)
+    for value, option in ((cell_budget, "--cell-budget"), (box_budget, "--box-budget")):
+        at_least(value, option)
+    if not seconds_budget > 0:
+        raise UsageError(
+            f"--seconds-budget must be a positive number of seconds, got {seconds_budget}"
+        )
+    options = CertifyOptions(strategy, cell_budget, box_budget, seconds_budget)
     choice = parse_weights(weights)
     policy = load_model(model)
     from sarob_audit.cli.images import (
@@ -162,10 +170,7 @@ def certify(
             f"{record.tight} of {record.states} intervals meet within the tolerance"
         )
     elif not certs.all_exact:
-        err.print(
-            f"[yellow]note:[/] {record.not_exact} certificates are lower bounds "
-            "(local cell budget reached): raise --cell-budget for exact values"
-        )
+        err.print(f"[yellow]note:[/] {not_exact_note(certs.strategy, record.not_exact)}")
 
 
 def _print_summary(policy, certs, rec, top: int, origin: str) -> None:
@@ -191,6 +196,11 @@ def _print_summary(policy, certs, rec, top: int, origin: str) -> None:
     )
     out.print(f"[bold]states[/]  {rec.states} from {where}")
     exact = "exact" if certs.all_exact else f"{rec.not_exact} lower bounds"
+    if certs.strategy is Strategy.BAB and not certs.all_exact:
+        exact = (
+            f"{rec.states - rec.not_exact} of {rec.states} exact, {rec.not_exact} certified "
+            "intervals (radius <= eps_bar <= upper)"
+        )
     if plain:
         exact = f"certified intervals, {rec.tight} of {rec.states} tight"
     took = f"{certs.seconds:.2f} s"
@@ -237,8 +247,15 @@ def _witness_cells(certs, i: int) -> tuple[str, str, str, str]:
     if certs.strategy is Strategy.PLAIN:
         if not certs.has_witness[i]:
             return _fmt(certs.radius[i]), upper, "none found by the attack", "-"
-    elif not certs.exact[i]:  # the local search ran out of budget: the radius is a lower bound
-        return f">= {_fmt(certs.radius[i])}", upper, "not found within --cell-budget", "-"
+    elif not certs.exact[i] and certs.has_witness[i]:  # bab: a certified interval
+        return (
+            f">= {_fmt(certs.radius[i])}",
+            upper,
+            vector(certs.witness[i]),
+            str(certs.witness_action[i]),
+        )
+    elif not certs.exact[i]:  # the search ran out of budget: the radius is a lower bound
+        return f">= {_fmt(certs.radius[i])}", upper, "not found within the budget", "-"
     elif not certs.has_witness[i]:
         return _fmt(certs.radius[i]), upper, "none (no cell differs)", "-"
     return (

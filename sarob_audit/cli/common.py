@@ -30,6 +30,12 @@ from rich.console import Console
 from rich.markup import escape
 
 from sarob_audit.backends import Backend, Executor
+from sarob_audit.certify.strategy import (
+    DEFAULT_BOX_BUDGET,
+    DEFAULT_CELL_BUDGET,
+    DEFAULT_SECONDS_BUDGET,
+    Strategy,
+)
 from sarob_audit.core.threat import Norm, ThreatModel, Weights
 from sarob_audit.errors import ConfigError, FileAccessError, SarobError, UsageError
 from sarob_audit.models import resolve_model
@@ -113,6 +119,47 @@ def model_argument():
 def seed_option():
     """``--seed``: episode ``i`` of a run is reset with ``seed + i``."""
     return typer.Option(0, "--seed", help="Episode i is reset with seed + i.")
+
+
+def strategy_option(prefix: str = ""):
+    """``--strategy auto|global|local|bab`` (plain is what auto becomes without a layer)."""
+    return typer.Option(
+        Strategy.AUTO,
+        "--strategy",
+        help=f"{prefix}auto (global where the grid can be swept, bab above), global "
+        "(sweep every cell), local (outward search over cells) or bab (branch and bound over "
+        "boxes of cells with sound bounds).",
+    )
+
+
+def cell_budget_option():
+    """``--cell-budget``: cells evaluated per state by the local and bab searches."""
+    return typer.Option(
+        DEFAULT_CELL_BUDGET,
+        "--cell-budget",
+        help="local and bab: most cells evaluated per state before a state settles for a "
+        "lower bound (local) or a certified interval (bab).",
+    )
+
+
+def box_budget_option():
+    """``--box-budget``: boxes of cells bounded per state by the bab search."""
+    return typer.Option(
+        DEFAULT_BOX_BUDGET,
+        "--box-budget",
+        help="bab: most boxes of cells bounded per state before it settles for a certified "
+        "interval.",
+    )
+
+
+def seconds_budget_option():
+    """``--seconds-budget``: wall-clock seconds per state of the bab search."""
+    return typer.Option(
+        DEFAULT_SECONDS_BUDGET,
+        "--seconds-budget",
+        help="bab: most seconds per state before it settles for a certified interval "
+        "(the one budget that depends on the machine; inf for none).",
+    )
 
 
 def backend_option():

@@ -30,6 +30,7 @@ from sarob_audit.cli.common import (
     ray_address_option,
     seed_option,
     settle,
+    strategy_option,
     threat_model,
 )
 from sarob_audit.core.threat import NORM_LABELS, Norm
@@ -300,9 +301,7 @@ def report(
         3, "--slices", help="Grids with more than 2 dimensions: slices through chosen states."
     ),
     top: int = typer.Option(5, "--top", help="How many smallest-certificate states to list."),
-    strategy: Strategy = typer.Option(
-        Strategy.AUTO, "--strategy", help="Certification: auto, global or local."
-    ),
+    strategy: Strategy = strategy_option("Certification: "),
     tau: float = typer.Option(
         None, "--tau", help="Continuous actions: same action within this l_inf distance."
     ),

@@ -25,6 +25,7 @@ from sarob_audit.certify.document import (
     PLAIN_INTERVAL,
     AcrAt,
     CertifyRecord,
+    not_exact_note,
 )
 from sarob_audit.core.threat import NORM_LABELS, Norm
 from sarob_audit.errors import ConfigError
@@ -260,13 +261,7 @@ def _notes(
     if cert.kind == "plain":
         notes.append(Note("info", PLAIN_NOTE))
     elif cert.not_exact:
-        notes.append(
-            Note(
-                "warning",
-                f"{cert.not_exact} certificates are sound lower bounds, not exact values "
-                "(the local strategy's cell budget ran out): raise --cell-budget for exact values.",
-            )
-        )
+        notes.append(Note("warning", not_exact_note(cert.strategy, cert.not_exact) + "."))
     if cert.kind != "plain":
         notes.append(
             Note(

@@ -429,6 +429,8 @@ def _certification(r: AuditReport) -> Section:
         return _plain_certification(r)
     label = norm_label(r.threat_model.norm)
     how = "exactly" if c.exact else f"({c.not_exact} as lower bounds)"
+    if not c.exact and c.strategy == "bab":
+        how = f"({c.not_exact} as certified intervals: lower bound <= certificate <= upper bound)"
     intro = Text(
         f"{c.states:,} visited states certified {how} with the {c.strategy} strategy ({label}). "
         f"Smallest certificate {num(c.min)}, median {num(c.median)}, mean {num(c.mean)}. "
@@ -465,8 +467,8 @@ def _certification(r: AuditReport) -> Section:
                 str(s.index),
                 vec(s.state),
                 action_name(s.action, labels),
-                num(s.radius) + ("" if s.exact else " (lower bound)"),
-                vec(s.witness) if s.witness is not None else "none: no cell differs",
+                num(s.radius) + ("" if s.exact else f" (lower bound; upper bound {num(s.upper)})"),
+                _layer_witness(s),
                 action_name(s.witness_action, labels) if s.witness_action is not None else "-",
             )
             for s in c.smallest
@@ -478,6 +480,13 @@ def _certification(r: AuditReport) -> Section:
     if c.acr:
         blocks.insert(2, _acr_table(c))
     return Section(3, "Certification", "certification", tuple(blocks))
+
+
+def _layer_witness(s) -> str:
+    """A smallest-certificate row's witness: the point, or why there is none."""
+    if s.witness is not None:
+        return vec(s.witness)
+    return "none: no cell differs" if s.exact else "none found within the budget"
 
 
 def _cert_summary(s: MapSlice) -> Table:

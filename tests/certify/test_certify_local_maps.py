@@ -56,16 +56,16 @@ def test_too_large_to_sweep_says_how_large_and_what_to_do():
         certify(policy, np.zeros((1, 11)), options=CertifyOptions("global"))
 
 
+@pytest.mark.parametrize(("chosen", "expected"), [("auto", "bab"), ("local", "local")])
 @pytest.mark.parametrize("norm", ["inf", "2", "1"])
-def test_local_is_exact_on_an_11_dimensional_grid_without_a_table(norm):
+def test_searches_are_exact_on_an_11_dimensional_grid_without_a_table(norm, chosen, expected):
     policy = _plane_policy_11d()
     rng = np.random.default_rng(2)
     states = rng.uniform(-1, 1, size=(6, 11))
     states[:, 0] = [0.07, 0.1, 0.124, 0.125, 0.15, 0.18]  # within half a cell of the flip
-    c = certify(
-        policy, states, ThreatModel.for_policy(policy, norm)
-    )  # auto picks local for a grid this large
-    assert c.strategy.value == "local" and c.all_exact
+    # auto picks bab for a grid this large
+    c = certify(policy, states, ThreatModel.for_policy(policy, norm), CertifyOptions(chosen))
+    assert c.strategy.value == expected and c.all_exact
     assert np.allclose(c.radius, np.abs(states[:, 0] - 0.125), rtol=1e-9, atol=0)
     assert np.all(policy.act(c.witness) != c.actions)
     assert c.cells_evaluated.max() < 100_000
