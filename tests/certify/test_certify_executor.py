@@ -45,7 +45,7 @@ def test_a_sweep_in_many_blocks_through_any_executor_is_the_plain_sweep(continuo
     np.testing.assert_array_equal(got.actions, sweep(policy).actions)
 
 
-@pytest.mark.parametrize("strategy", ["global", "local"])
+@pytest.mark.parametrize("strategy", ["global", "local", "bab"])
 def test_certificate_shards_through_any_executor_give_the_same_certificates(strategy):
     policy = _policy()
     states = np.random.default_rng(0).uniform(-0.2, 1.2, size=(40, 3))
@@ -54,7 +54,8 @@ def test_certificate_shards_through_any_executor_give_the_same_certificates(stra
     plain = certify(policy, states, threat, options)
     executor = Shuffled()
     got = certify(policy, states, threat, options, executor=executor)
-    assert executor.units >= (3 if strategy == "local" else 1)
-    for name in ("radius", "exact", "witness", "witness_cell", "witness_action", "actions"):
+    assert executor.units >= (1 if strategy == "global" else 3)
+    names = ("radius", "exact", "upper", "witness", "witness_cell", "witness_action", "actions")
+    for name in names:
         np.testing.assert_array_equal(getattr(got, name), getattr(plain, name))
     assert got.threat == plain.threat == threat
