@@ -7,6 +7,13 @@
    every cell for each state), 10^4 states at 10^6 cells; target >= 100x. The literal procedure
    is timed on a subset of the states and compared per state;
 4. local-strategy throughput (states per second) on an 11-D grid with 16 cells per dimension;
+4b. the local strategy against the bab strategy (branch and bound over boxes of cells), on the
+   same states in one run, each with its default per-state budgets, l_inf: the 11-D grid (16
+   cells a dimension, MLP 64x64), a 27-D grid (16 cells a dimension, Ant size, MLP 64x64) and a
+   Hopper-size policy (11-D, MLP 256x256). Per row: the exact share, the median radius, the
+   median ``upper / radius`` (1 where exact, ``inf`` where no witness was found), states per
+   second and the ratio of states per second to local's. The issue's target on the 11-D grid is
+   >= 95% of 200 states exact within the default budget at >= 10x local's states per second;
 5. plain policies (no abstraction layer), a 4-64-64-2 ReLU MLP on raw states: the time per state
    of one CROWN bound of the margins over the l_inf box ``s +- eps`` (what the certified interval's
    lower bound is built from) and of the whole certified lower bound (bisection over the radius
@@ -15,7 +22,7 @@
    CPU; quoted from issue 12, not measured here).
 
 Run: ``python benchmarks/bench_certify.py [--hidden 64,64] [--repeats 3]``;
-``--plain-only`` runs only part 5.
+``--plain-only`` runs only part 5, ``--bab-only [--bab-states 200]`` only part 4b.
 """
 
 from __future__ import annotations
@@ -30,7 +37,7 @@ import torch
 from sarob_audit import AbstractPolicy, Grid
 from sarob_audit.certify import certify, sweep
 from sarob_audit.certify.maps import certificate_map
-from sarob_audit.certify.strategy import DEFAULT_CELL_BUDGET, CertifyOptions
+from sarob_audit.certify.strategy import DEFAULT_CELL_BUDGET, CertifyOptions, Strategy
 from sarob_audit.certify.sweep import cell_features_range
 from sarob_audit.core.threat import ThreatModel
 
@@ -144,6 +151,49 @@ def bench_local(n_states: int) -> None:
             )
 
 
+#: The rows of part 4b: name, dimensions, hidden widths.
+BAB_CASES = (
+    ("11-D, MLP 64x64", 11, (64, 64)),
+    ("27-D, MLP 64x64", 27, (64, 64)),
+    ("11-D, MLP 256x256 (Hopper size)", 11, (256, 256)),
+)
+
+
+def _bab_row(name, certs, seconds, n_states, local_rate) -> str:
+    exact = np.asarray(certs.exact, dtype=bool)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        gap = np.where(exact, 1.0, certs.upper / certs.radius)
+    rate = n_states / seconds
+    ratio = "" if local_rate is None else f", {rate / local_rate:.2f}x local"
+    return (
+        f"  {name:<6} exact {int(exact.sum())}/{n_states} ({exact.mean():.0%}), median radius "
+        f"{np.median(certs.radius):.4f}, median upper/radius {np.median(gap):.3g}, "
+        f"{rate:.2f} states/s{ratio}"
+    )
+
+
+def bench_bab(n_states: int, seconds_budget: float | None) -> None:
+    for label, n, hidden in BAB_CASES:
+        grid = Grid([-1.0] * n, [1.0] * n, 2 / 16)
+        policy = AbstractPolicy.mlp(grid, hidden, 3, seed=0)
+        states = np.random.default_rng(1).uniform(-1, 1, size=(n_states, n))
+        threat = ThreatModel.build(grid, "inf")
+        bab = CertifyOptions(Strategy.BAB)
+        if seconds_budget is not None:
+            bab = CertifyOptions(Strategy.BAB, seconds_budget=seconds_budget)
+        print(
+            f"[local vs bab] {label}, {grid.n_cells:.2e} cells, l_inf, {n_states} states "
+            f"(bab budgets: {bab.cell_budget:,} cells, {bab.box_budget:,} boxes, "
+            f"{bab.seconds_budget:g} s a state)"
+        )
+        args = (policy, states, threat)
+        t_local, local = timed(lambda args=args: certify(*args, CertifyOptions("local")))
+        t_bab, got = timed(lambda args=args, bab=bab: certify(*args, bab))
+        local_rate = n_states / t_local
+        print(_bab_row("local", local, t_local, n_states, None))
+        print(_bab_row("bab", got, t_bab, n_states, local_rate))
+
+
 #: auto_LiRPA CROWN on a 4-64-64-2 MLP, ms per state (a reference figure, not our measurement).
 LIRPA_REFERENCE_MS = {1: 4.0, 256: 0.26}
 
@@ -191,6 +241,11 @@ def main() -> None:
     parser.add_argument("--literal", type=int, default=50)
     parser.add_argument("--local-states", type=int, default=200)
     parser.add_argument("--plain-only", action="store_true", help="run only the plain rows")
+    parser.add_argument("--bab-only", action="store_true", help="run only local against bab")
+    parser.add_argument("--bab-states", type=int, default=200)
+    parser.add_argument(
+        "--bab-seconds", type=float, default=None, help="bab's seconds budget (default: its own)"
+    )
     parser.add_argument(
         "--clock",
         choices=["wall", "cpu"],
@@ -204,11 +259,15 @@ def main() -> None:
     if args.plain_only:
         bench_plain(args.repeats)
         return
+    if args.bab_only:
+        bench_bab(args.bab_states, args.bab_seconds)
+        return
     hidden = tuple(int(h) for h in args.hidden.split(","))
     policy, table = bench_sweep_and_map(hidden, args.repeats)
     for norm in ("inf", "2", "1"):
         bench_per_state(policy, table, args.states, args.literal, norm)
     bench_local(args.local_states)
+    bench_bab(args.bab_states, args.bab_seconds)
     bench_plain(args.repeats)
 
 

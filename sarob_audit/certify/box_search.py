@@ -111,10 +111,26 @@ class SearchOptions:
     seed_cells: int = 8192
     """Cells first evaluated in order of distance (the local strategy's search); the branch and
     bound only runs when the nearest differing cell is farther out."""
+    ball_levels: int = 64
+    """Radii at which the box of cells around the state is bounded in one batch before the
+    branch and bound starts (:meth:`_StateSearch.seed_by_bounds`); 0 for none."""
+    witness_samples: int = 256
+    """Cells drawn per radius when sampling for a witness before the branch and bound
+    (:meth:`_StateSearch.sample_witness`): a verified witness early cuts every box to its
+    distance, and gives the upper bound of a search a budget stops; 0 for none."""
+    seed: int = 0
+    """Seed of those draws (the same for every state)."""
 
     def __post_init__(self) -> None:
-        if self.leaf_cells < 1 or self.round_boxes < 1 or self.seed_cells < 0:
-            raise ConfigError("leaf_cells and round_boxes must be at least 1, seed_cells >= 0")
+        if (
+            self.leaf_cells < 1
+            or self.round_boxes < 1
+            or min(self.seed_cells, self.ball_levels) < 0
+        ):
+            raise ConfigError(
+                "leaf_cells and round_boxes must be at least 1; seed_cells, ball_levels and "
+                "witness_samples at least 0"
+            )
 
 
 @dataclass(frozen=True)
@@ -225,6 +241,103 @@ class _StateSearch:
             # Cells nearer than the reached radius are known; a hair below it, in power space.
             self.seeded = float(self.norm.power(out.radius)) * (1 - 2.0**-40)
             self.target = max(self.target, float(self.norm.power(out.radius * 1.25)))
+
+    def seed_by_bounds(self, cell_actions, most: int) -> None:
+        """Bound the boxes of cells around the state at up to ``most`` radii, in one batch.
+
+        The cells whose own contribution ``power(D_i[j])`` is at most ``t`` in every dimension
+        form a box of indices, and it holds every cell at distance ``<= t`` in power space (each
+        contribution is at most the combined one). The largest ``t`` whose box the bounds prove
+        becomes the seeded radius: every cell nearer has the state's action, so no box inside it
+        is ever queued. Each box not proved is probed at the corner where the linear lower bound
+        of its weakest margin is smallest (discrete actions), which finds verified witnesses,
+        hence an upper bound, far out in one step.
+        """
+        levels = np.unique(np.concatenate(self.powers))
+        levels = levels[(levels > max(self.seeded, 0.0)) & np.isfinite(levels)]
+        if not len(levels):
+            return
+        if len(levels) > most:  # evenly spread over the index of the levels
+            levels = levels[np.unique(np.linspace(0, len(levels) - 1, most).round().astype(int))]
+        lo = np.stack([[np.flatnonzero(p <= t)[0] for p in self.powers] for t in levels])
+        hi = np.stack([[np.flatnonzero(p <= t)[-1] for p in self.powers] for t in levels])
+        self.n_boxes += len(levels)
+        reference = np.broadcast_to(self.action, (len(lo), *self.action.shape))
+        proof = self.bounds.proof(lo, hi, reference, self.options.relaxation)
+        if proof.proved.any():
+            self.seeded = max(self.seeded, float(levels[proof.proved].max()))
+        open_ = ~proof.proved
+        if proof.upper_corner is not None and open_.any():
+            corner = np.where(proof.upper_corner[open_], hi[open_], lo[open_])
+            self.enumerate(np.unique(corner, axis=0), np.unique(corner, axis=0), cell_actions)
+        nearest = float(self.norm.power(self.norm.root(max(self.seeded, 0.0)) * 1.25))
+        self.target = max(self.target, nearest)
+
+    def sample_witness(self, cell_actions, per_level: int, most: int, seed: int) -> None:
+        """Look for a differing cell by sampling the boxes around the state, nearest first.
+
+        At each radius ``t`` above the seeded one (ascending, eight at a time), ``per_level``
+        cells of the box of indices within ``t`` are drawn: each index at the box's lower end,
+        its upper end or uniformly in between, with equal odds (a network's extremes over a box
+        lie at its corners when it is close to linear). Stops at the first batch that meets a
+        differing cell, or after ``most`` cells. The draws come from a generator seeded with
+        ``seed``, the same for every state, so results do not depend on how states are
+        sharded.
+        """
+        rng = np.random.default_rng(seed)
+        levels = np.unique(np.concatenate(self.powers))
+        levels = levels[(levels > max(self.seeded, 0.0)) & (levels < self.best.total)]
+        spent = 0
+        for start in range(0, len(levels), 8):
+            chunk = levels[start : start + 8]
+            if spent >= most or not len(chunk) or chunk[0] >= self.best.total:
+                return
+            lo = np.stack([[np.flatnonzero(p <= t)[0] for p in self.powers] for t in chunk])
+            hi = np.stack([[np.flatnonzero(p <= t)[-1] for p in self.powers] for t in chunk])
+            lo, hi = np.repeat(lo, per_level, axis=0), np.repeat(hi, per_level, axis=0)
+            lo, hi = lo[: most - spent], hi[: most - spent]  # the nearest radii first
+            pick = rng.integers(0, 3, lo.shape)
+            inside = lo + np.floor(rng.random(lo.shape) * (hi - lo + 1)).astype(np.int64)
+            cells = np.unique(np.where(pick == 0, lo, np.where(pick == 1, hi, inside)), axis=0)
+            spent += len(cells)
+            before = self.best.key
+            self.enumerate(cells, cells, cell_actions)
+            if self.best.key < before:
+                return
+
+    def refine_witness(self, cell_actions, most: int, steps: int = 32, rounds: int = 64) -> None:
+        """Move the best candidate towards the state while its action still differs.
+
+        First along the ray of indices from the state's cell to it (``steps`` cells evaluated in
+        one batch, the nearest differing one kept), then one index at a time: each round
+        evaluates, in one batch, the candidate with one dimension's index moved a step towards
+        the state's (and with every dimension of the largest contribution moved), and keeps the
+        best differing one, until no move helps, ``rounds`` are spent or ``most`` cells are
+        evaluated. Every cell kept is evaluated, so the upper bound stays a verified witness's
+        distance.
+        """
+        if self.best.cell is None or most < steps:
+            return
+        stop = self.evaluated + most
+        ray = np.linspace(0.0, 1.0, steps + 1)[1:-1, None]  # (steps - 1, 1)
+        cells = self.k + np.trunc(ray * (self.best.cell - self.k)).astype(np.int64)
+        self.enumerate(np.unique(cells, axis=0), np.unique(cells, axis=0), cell_actions)
+        for _ in range(rounds):
+            if self.evaluated + self.grid.n + 1 > stop:
+                return
+            cell, key = self.best.cell, self.best.key
+            step = np.sign(self.k - cell)  # (n,) towards the state's cell
+            moves = np.flatnonzero(step)
+            if not len(moves):
+                return
+            tries = np.repeat(cell[None], len(moves) + 1, axis=0)
+            tries[np.arange(len(moves)), moves] += step[moves]
+            contrib = np.array([self.powers[i][cell[i]] for i in range(self.grid.n)])
+            top = contrib == contrib.max()
+            tries[-1, top] += step[top]
+            self.enumerate(tries, tries, cell_actions)
+            if self.best.key >= key:
+                return
 
     # ---------------------------------------------------------------- distances
     def _total(self, cells: np.ndarray) -> np.ndarray:
@@ -383,9 +496,14 @@ class _StateSearch:
         self._push(np.concatenate([p[0] for p in pieces]), np.concatenate([p[1] for p in pieces]))
 
     def lower_bound(self) -> float:
-        """Power-space distance below which every cell is resolved."""
+        """Power-space distance below which every cell is resolved.
+
+        A cell nearer than both the nearest box left and the best candidate is resolved (proved,
+        evaluated, or cut off beyond the best candidate), and so is every cell inside the seeded
+        radius, even where a queued box reaches inside it.
+        """
         left = self.queue[0][0] if self.queue else np.inf
-        return min(left, self.best.total)
+        return min(max(left, self.seeded), self.best.total)
 
 
 def _cells_of(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
@@ -399,6 +517,14 @@ def _search(search: _StateSearch, cell_actions, options: SearchOptions) -> None:
     budget, t0 = options.budget, time.perf_counter()
     if options.seed_cells:
         search.seed(cell_actions, min(options.seed_cells, budget.cells))
+    if options.ball_levels and not search.finished:
+        search.seed_by_bounds(cell_actions, options.ball_levels)
+    left = (budget.cells - search.evaluated) // 4  # a share of the cells left for witnesses
+    if options.witness_samples and not search.finished and left > 0:
+        most = min(options.witness_samples * max(options.ball_levels, 8), left)
+        search.sample_witness(cell_actions, options.witness_samples, most, options.seed)
+    if not search.finished:
+        search.refine_witness(cell_actions, (budget.cells - search.evaluated) // 4)
     most = 8
     while not search.finished:
         taken = search.take(most)

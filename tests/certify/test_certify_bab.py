@@ -78,7 +78,8 @@ def test_a_budget_gives_a_certified_interval_around_the_certificate():
     )
     assert np.isfinite(ref.radius).all()
     interval = ~got.exact & np.isfinite(got.upper)  # a witness found, not proved nearest
-    assert interval.sum() > 5 and got.exact.sum() > 5 and np.isinf(got.upper).sum() > 0
+    assert interval.sum() > 5 and got.exact.sum() > 5
+    assert (got.cells_evaluated <= 100).all()
     assert (got.radius <= ref.radius).all()
     assert (ref.radius <= got.upper).all()
     np.testing.assert_array_equal(got.upper[got.exact], got.radius[got.exact])
