@@ -13,7 +13,10 @@
    Hopper-size policy (11-D, MLP 256x256). Per row: the exact share, the median radius, the
    median ``upper / radius`` (1 where exact, ``inf`` where no witness was found), states per
    second and the ratio of states per second to local's. The issue's target on the 11-D grid is
-   >= 95% of 200 states exact within the default budget at >= 10x local's states per second;
+   >= 95% of 200 states exact within the default budget at >= 10x local's states per second.
+   The default seconds budget is wall-clock time, so on a loaded machine bab gets less work
+   done per state; ``--bab-seconds inf --bab-boxes N --clock cpu`` gives rows that do not depend
+   on the load;
 5. plain policies (no abstraction layer), a 4-64-64-2 ReLU MLP on raw states: the time per state
    of one CROWN bound of the margins over the l_inf box ``s +- eps`` (what the certified interval's
    lower bound is built from) and of the whole certified lower bound (bisection over the radius
@@ -172,15 +175,14 @@ def _bab_row(name, certs, seconds, n_states, local_rate) -> str:
     )
 
 
-def bench_bab(n_states: int, seconds_budget: float | None) -> None:
+def bench_bab(n_states: int, seconds_budget: float | None, box_budget: int | None) -> None:
     for label, n, hidden in BAB_CASES:
         grid = Grid([-1.0] * n, [1.0] * n, 2 / 16)
         policy = AbstractPolicy.mlp(grid, hidden, 3, seed=0)
         states = np.random.default_rng(1).uniform(-1, 1, size=(n_states, n))
         threat = ThreatModel.build(grid, "inf")
-        bab = CertifyOptions(Strategy.BAB)
-        if seconds_budget is not None:
-            bab = CertifyOptions(Strategy.BAB, seconds_budget=seconds_budget)
+        given = {"seconds_budget": seconds_budget, "box_budget": box_budget}
+        bab = CertifyOptions(Strategy.BAB, **{k: v for k, v in given.items() if v is not None})
         print(
             f"[local vs bab] {label}, {grid.n_cells:.2e} cells, l_inf, {n_states} states "
             f"(bab budgets: {bab.cell_budget:,} cells, {bab.box_budget:,} boxes, "
@@ -247,6 +249,13 @@ def main() -> None:
         "--bab-seconds", type=float, default=None, help="bab's seconds budget (default: its own)"
     )
     parser.add_argument(
+        "--bab-boxes",
+        type=int,
+        default=None,
+        help="bab's box budget (default: its own); with --bab-seconds inf and --clock cpu the "
+        "bab rows do not depend on the machine's load",
+    )
+    parser.add_argument(
         "--clock",
         choices=["wall", "cpu"],
         default="wall",
@@ -260,14 +269,14 @@ def main() -> None:
         bench_plain(args.repeats)
         return
     if args.bab_only:
-        bench_bab(args.bab_states, args.bab_seconds)
+        bench_bab(args.bab_states, args.bab_seconds, args.bab_boxes)
         return
     hidden = tuple(int(h) for h in args.hidden.split(","))
     policy, table = bench_sweep_and_map(hidden, args.repeats)
     for norm in ("inf", "2", "1"):
         bench_per_state(policy, table, args.states, args.literal, norm)
     bench_local(args.local_states)
-    bench_bab(args.bab_states, args.bab_seconds)
+    bench_bab(args.bab_states, args.bab_seconds, args.bab_boxes)
     bench_plain(args.repeats)
 
 

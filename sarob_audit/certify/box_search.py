@@ -11,9 +11,14 @@ which is the distance of the box's own cell nearest to ``s`` (computed with the 
 the same dimension order, as a cell's distance everywhere else). Each state's search first
 evaluates the nearest ``seed_cells`` cells in order of distance (the local strategy's outward
 search): if a differing cell is among them, that is the exact answer. Otherwise every cell nearer
-than the radius it reached is known, and the branch and bound keeps a queue of boxes ordered by
-``LB``, starting from the whole grid (boxes wholly inside that radius are dropped), and takes
-them in rounds:
+than the radius it reached is known. Then, in one batch, the bounds are asked about the boxes of
+cells around the state at up to ``ball_levels`` radii ``t`` (per dimension the indices whose own
+contribution is at most ``t``: a box holding every cell within ``t``); the largest box proved
+pushes the known radius out to its ``t``. A witness is looked for next: cells of those boxes
+are sampled, nearest radii first, and the nearest differing one is moved index by index towards
+the state while it still differs (every cell kept is evaluated). The branch and bound then keeps
+a queue of boxes ordered by ``LB``, starting from the whole grid (boxes wholly inside the known
+radius are dropped), and takes them in rounds:
 
 * a box of at most ``leaf_cells`` cells is enumerated: its cells are evaluated exactly and each
   differing one is a candidate;
@@ -43,8 +48,8 @@ or evaluated. The nearest cell of every bounded box is evaluated too (a probe), 
 candidate early and keeps later rounds to the boxes that can still matter.
 
 When a budget (cells evaluated, boxes bounded, seconds) runs out first, the result is a
-certified interval: ``radius = min(smallest LB left, best distance)`` is sound (every cell
-closer has action ``a``), ``upper`` is the best candidate's distance (``inf`` if none) and
+certified interval: ``radius = min(max(smallest LB left, known radius), best distance)`` is
+sound (every cell closer has action ``a``), ``upper`` is the best candidate's distance (``inf`` if none) and
 ``exact`` is false.
 
 >>> from sarob_audit.core.grid import Grid
@@ -515,15 +520,19 @@ def _cells_of(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
 def _search(search: _StateSearch, cell_actions, options: SearchOptions) -> None:
     """Run one state's rounds until it finishes or a budget runs out."""
     budget, t0 = options.budget, time.perf_counter()
+
+    def going() -> bool:  # the seconds budget covers every phase of the search
+        return not search.finished and time.perf_counter() - t0 <= budget.seconds
+
     if options.seed_cells:
         search.seed(cell_actions, min(options.seed_cells, budget.cells))
-    if options.ball_levels and not search.finished:
-        search.seed_by_bounds(cell_actions, options.ball_levels)
+    if options.ball_levels and going():
+        search.seed_by_bounds(cell_actions, min(options.ball_levels, budget.boxes))
     left = (budget.cells - search.evaluated) // 4  # a share of the cells left for witnesses
-    if options.witness_samples and not search.finished and left > 0:
+    if options.witness_samples and left > 0 and going():
         most = min(options.witness_samples * max(options.ball_levels, 8), left)
         search.sample_witness(cell_actions, options.witness_samples, most, options.seed)
-    if not search.finished:
+    if going():
         search.refine_witness(cell_actions, (budget.cells - search.evaluated) // 4)
     most = 8
     while not search.finished:
