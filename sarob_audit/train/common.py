@@ -37,7 +37,9 @@ class TrainLog:
     eq6: float
     """The paper's Eq. 6, ``m / sum eps_bar(s_i)``, on the last batch (logged, not trained)."""
     median_certificate: float
-    """Median exact certificate ``eps_bar`` over the last batch."""
+    """Median exact certificate ``eps_bar`` over the last batch (where the grid does not
+    sweep: the median lower bound over a few of its states, see
+    :meth:`~sarob_audit.train.robust.CertificateGuide.certificates`)."""
     below_target: float
     """Share of the last batch whose certificate was below the target radius."""
     robust_pairs: float
@@ -136,6 +138,12 @@ def observe(grid, obs) -> tuple[np.ndarray, np.ndarray]:
     return cell, grid.features(cell[None])[0]
 
 
+def observe_raw(grid, obs) -> tuple[np.ndarray, np.ndarray]:
+    """The cell ``(n,)`` of one observation and the raw observation ``(n,)`` that a network
+    without an abstraction layer sees."""
+    return grid.cell_index(obs)[0], np.asarray(obs, dtype=np.float32)
+
+
 def linear_schedule(start: float, end: float, duration: int, t: int) -> float:
     """``start`` moving linearly to ``end`` over ``duration`` steps, then ``end``."""
     if duration <= 0:
@@ -172,15 +180,20 @@ def feature_scaling(grid) -> tuple[np.ndarray, np.ndarray]:
     return np.concatenate([centre, centre]), np.concatenate([half, half])
 
 
-def normalized_mlp(grid, sizes, activation: str, seed: int, extra=None) -> torch.nn.Sequential:
+def normalized_mlp(
+    grid, sizes, activation: str, seed: int, extra=None, *, raw: bool = False
+) -> torch.nn.Sequential:
     """An MLP over the layer's ``2n`` features, preceded by an :class:`InputNormalizer`.
 
     ``extra`` optionally appends ``(shift, scale)`` for further inputs after the features (a
-    critic's action inputs, for example).
+    critic's action inputs, for example). ``raw`` reads the ``n`` raw observations instead of
+    the layer's features, normalised by the same grid box.
     """
     from sarob_audit.core.policy import build_network, mlp_arch
 
     shift, scale = feature_scaling(grid)
+    if raw:
+        shift, scale = shift[: grid.n], scale[: grid.n]
     if extra is not None:
         shift = np.concatenate([shift, np.asarray(extra[0], dtype=np.float64)])
         scale = np.concatenate([scale, np.asarray(extra[1], dtype=np.float64)])
@@ -314,18 +327,30 @@ class ReplayRound:
     states: np.ndarray
     """Their raw states ``(G * B, n)`` (the last batch's are logged with certificates)."""
     pairs: list | None
-    """Per batch its :class:`~sarob_audit.train.robust.PairBlock`, or ``None`` while off."""
+    """Per batch its :class:`~sarob_audit.train.robust.PairBlock` (``None`` for a batch that
+    updates no actor), or ``None`` while the term is off."""
 
     @classmethod
-    def draw(cls, buffer, guide, config, step: int, rng: np.random.Generator) -> ReplayRound:
-        """Sample the round with ``rng``; one neighbour search for all of it, on one table."""
+    def draw(
+        cls, buffer, guide, config, step: int, rng: np.random.Generator, due=None
+    ) -> ReplayRound:
+        """Sample the round with ``rng``; one neighbour search for all of it, on one table.
+
+        ``due`` (one flag per batch; default all) marks the batches whose update reaches the
+        actor: only they get pairs (TD3's delayed actor updates skip the others).
+        """
         b, rounds = config.batch_size, config.gradient_steps
         idx = buffer.sample(b * rounds, rng)  # (G * B,)
         states = buffer.states[idx]
         radius = config.robust.radius_at(step / config.steps)  # 0 until the term switches on
         pairs = None
-        if radius > 0:
-            pairs = guide.round_blocks(states, buffer.cells[idx], radius, b)
+        due = [True] * rounds if due is None else [bool(d) for d in due]
+        if radius > 0 and any(due):
+            searched = config.robust.searched(b)  # the first rows of each due batch
+            keep = (np.repeat(due, b) & (np.arange(b * rounds) % b < searched))[: len(idx)]
+            found = guide.round_blocks(states[keep], buffer.cells[idx][keep], radius, searched)
+            found = iter(found)
+            pairs = [next(found) if d else None for d in due]
         return cls(idx, states, pairs)
 
     def batch(self, buffer, j: int, size: int):
@@ -334,7 +359,7 @@ class ReplayRound:
 
     def pair_block(self, j: int, last: dict):
         """Batch ``j``'s pairs (``None`` while the robust term is off), counted into ``last``."""
-        if self.pairs is None:
+        if self.pairs is None or self.pairs[j] is None:
             return None
         block = self.pairs[j]
         last["pairs"] += len(block)
@@ -348,13 +373,16 @@ class ReplayBuffer:
     ``m`` stores ``(m,)`` float32 actions (continuous).
     """
 
-    def __init__(self, capacity: int, n: int, action_size: int | None = None) -> None:
+    def __init__(
+        self, capacity: int, n: int, action_size: int | None = None, width: int | None = None
+    ) -> None:
+        width = 2 * n if width is None else width  # what the networks read (raw: n)
         self.capacity, self.size, self.pos = capacity, 0, 0
         self.stats = StateStats(n)  # of every state ever added, not only those kept
         self.states = np.zeros((capacity, n), dtype=np.float64)
         self.cells = np.zeros((capacity, n), dtype=np.int64)
-        self.feats = np.zeros((capacity, 2 * n), dtype=np.float32)
-        self.next_feats = np.zeros((capacity, 2 * n), dtype=np.float32)
+        self.feats = np.zeros((capacity, width), dtype=np.float32)
+        self.next_feats = np.zeros((capacity, width), dtype=np.float32)
         if action_size is None:
             self.actions = np.zeros(capacity, dtype=np.int64)
         else:
