@@ -114,6 +114,13 @@ def test_infinity_is_a_string_in_strict_json(tiny):
     assert json.loads(text)["certification"]["mean"] == "inf"
 
 
+@pytest.mark.parametrize("strategy", ["global", "local", "bab", "plain"])
+def test_every_strategy_validates(strategy):
+    doc = example_dict()
+    doc["certification"]["strategy"] = strategy
+    validate(doc)
+
+
 def test_hand_written_example_document_validates():
     validate(example_dict())
     assert AuditReport.from_document(example_dict()).certification.radii[2] == np.inf
