@@ -169,8 +169,13 @@ def certify(
             f"(lower bound <= eps_bar <= upper bound), never exact certificates; "
             f"{record.tight} of {record.states} intervals meet within the tolerance"
         )
-    elif not certs.all_exact:
+    elif not certs.all_exact and certs.strategy is Strategy.BAB:
         err.print(f"[yellow]note:[/] {not_exact_note(certs.strategy, record.not_exact)}")
+    elif not certs.all_exact:
+        err.print(
+            f"[yellow]note:[/] {record.not_exact} certificates are lower bounds "
+            "(local cell budget reached): raise --cell-budget for exact values"
+        )
 
 
 def _print_summary(policy, certs, rec, top: int, origin: str) -> None:
@@ -255,7 +260,8 @@ def _witness_cells(certs, i: int) -> tuple[str, str, str, str]:
             str(certs.witness_action[i]),
         )
     elif not certs.exact[i]:  # the search ran out of budget: the radius is a lower bound
-        return f">= {_fmt(certs.radius[i])}", upper, "not found within the budget", "-"
+        where = "the budget" if certs.strategy is Strategy.BAB else "--cell-budget"
+        return f">= {_fmt(certs.radius[i])}", upper, f"not found within {where}", "-"
     elif not certs.has_witness[i]:
         return _fmt(certs.radius[i]), upper, "none (no cell differs)", "-"
     return (
