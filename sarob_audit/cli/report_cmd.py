@@ -33,6 +33,7 @@ from sarob_audit.cli.common import (
     ray_address_option,
     seed_option,
     settle,
+    strategy_option,
     tau_option,
     threat_model,
     top_option,
@@ -316,9 +317,7 @@ def report(
         3, "--slices", help="Grids with more than 2 dimensions: slices through chosen states."
     ),
     top: int = top_option(),
-    strategy: Strategy = typer.Option(
-        Strategy.AUTO, "--strategy", help="Certification: auto, global or local."
-    ),
+    strategy: Strategy = strategy_option("Certification: "),
     tau: float = tau_option(),
     cell_budget: int = typer.Option(
         DEFAULT_CELL_BUDGET, "--cell-budget", help="Local strategy: cells per state."

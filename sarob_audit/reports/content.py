@@ -361,16 +361,19 @@ def _acr_table(c) -> Table:
     )
 
 
-def _smallest(c, labels, bounds, no_witness: str) -> tuple[tuple[str, ...], ...]:
+def _smallest(c, labels, bounds, no_witness) -> tuple[tuple[str, ...], ...]:
     """Rows of a smallest-certificate table: the state, its action, the cells ``bounds(s)``
-    gives, and the witness (``no_witness`` when there is none) with its action."""
+    gives, and the witness (``no_witness``, a text or a function of the row, when there is
+    none) with its action."""
     return tuple(
         (
             str(s.index),
             vec(s.state),
             action_name(s.action, labels),
             *bounds(s),
-            vec(s.witness) if s.witness is not None else no_witness,
+            vec(s.witness)
+            if s.witness is not None
+            else (no_witness(s) if callable(no_witness) else no_witness),
             action_name(s.witness_action, labels) if s.witness_action is not None else "-",
         )
         for s in c.smallest
@@ -378,7 +381,7 @@ def _smallest(c, labels, bounds, no_witness: str) -> tuple[tuple[str, ...], ...]
 
 
 def _certificate_cell(s) -> tuple[str]:
-    return (num(s.radius) + ("" if s.exact else " (lower bound)"),)
+    return (num(s.radius) + ("" if s.exact else f" (lower bound; upper bound {num(s.upper)})"),)
 
 
 def _plain_certification(r: AuditReport) -> Section:
@@ -420,6 +423,8 @@ def _certification(r: AuditReport) -> Section:
         return _plain_certification(r)
     label = norm_label(r.threat_model.norm)
     how = "exactly" if c.exact else f"({c.not_exact} as lower bounds)"
+    if not c.exact and c.strategy == "bab":
+        how = f"({c.not_exact} as certified intervals: lower bound <= certificate <= upper bound)"
     intro = Text(
         f"{c.states:,} visited states certified {how} with the {c.strategy} strategy ({label}). "
         f"Smallest certificate {num(c.min)}, median {num(c.median)}, mean {num(c.mean)}. "
@@ -445,7 +450,7 @@ def _certification(r: AuditReport) -> Section:
     labels = r.model.action_labels
     low = Table(
         ("#", "state", "action", "certificate", "witness", "witness action"),
-        _smallest(c, labels, _certificate_cell, "none: no cell differs"),
+        _smallest(c, labels, _certificate_cell, _no_layer_witness),
         "rlrrll",
         f"smallest certificates ({len(c.smallest)} of {c.states:,} states)",
     )
@@ -453,6 +458,11 @@ def _certification(r: AuditReport) -> Section:
     if c.acr:
         blocks.insert(2, _acr_table(c))
     return Section(3, "Certification", "certification", tuple(blocks))
+
+
+def _no_layer_witness(s) -> str:
+    """Why a smallest-certificate row of a layer policy has no witness."""
+    return "none: no cell differs" if s.exact else "none found within the budget"
 
 
 def _cert_summary(s: MapSlice) -> Table:
