@@ -30,6 +30,17 @@ bound. Upper bounds are ``-lower(-C)``. CROWN's result is intersected with the i
 bound, which is sometimes tighter on a row (both are sound). Pre-activation bounds of every activation after the
 first are themselves computed by CROWN (specification ``[I; -I]``) and intersected with IBP's,
 both being sound.
+
+**Convolutions** (:class:`~sarob_audit.bounds.network.Conv`) take the same steps without their
+matrix: ``W c`` and ``|W| r`` are ``conv2d`` with ``W`` and ``|W|``, and ``A <- A W`` is
+``conv_transpose2d`` of ``A`` in image shape. The backward pass of the final specification (a few
+rows, one per action) always reaches the input. The ``[I; -I]`` pass of a wide intermediate layer
+would not fit (the second convolution of a Nature CNN on 84x84 frames has 10368 rows over 56448
+inputs, 4.7 GB per box): such a pass starts at the latest step that fits
+:data:`MAX_BACKWARD_ENTRIES`, from that step's input interval (a box containing every value the
+step can receive, hence sound), and a layer with no such step keeps its IBP interval. On a Nature
+CNN this is IBP through the convolutions, CROWN for the dense layer from the last convolutions'
+intervals, and CROWN from the input for the margins: the CROWN-IBP split.
 """
 
 from __future__ import annotations
@@ -38,7 +49,7 @@ from enum import Enum
 
 import torch
 
-from sarob_audit.bounds.network import Affine, Elementwise, Op
+from sarob_audit.bounds.network import LINEAR, Affine, Conv, Elementwise, Op
 from sarob_audit.bounds.rounding import centre_radius, down, rel64, up
 
 Interval = tuple[torch.Tensor, torch.Tensor]
@@ -59,11 +70,10 @@ def _absmax(iv: Interval) -> torch.Tensor:
 
 def _affine_ibp(op: Affine, lo, hi, r64: float) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     c, r = centre_radius(lo, hi)  # (B, k)
-    wa = op.weight.abs()
-    zc = c @ op.weight.T + op.bias  # (B, m)
-    zr = r @ wa.T
+    zc = op.apply(c) + op.bias  # (B, m)
+    zr = op.apply_abs(r)
     err = op.exec_error(_absmax((lo, hi)))
-    mag = (c.abs() + r) @ wa.T + op.bias.abs() + zc.abs() + zr + err
+    mag = op.apply_abs(c.abs() + r) + op.bias.abs() + zc.abs() + zr + err
     slack = err + r64 * mag
     return down(zc - zr - slack), up(zc + zr + slack), err
 
@@ -105,20 +115,23 @@ def _backward(ops: list[Op], bounds, errs, spec: torch.Tensor, r64: float):
     slack = spec.new_zeros(batch, rows)
     for i in reversed(range(len(ops))):
         op, iv = ops[i], bounds[i]
-        if isinstance(op, Affine):
-            size = _absmax(iv) @ op.weight.abs().T + op.bias.abs()  # (B, m)
+        if isinstance(op, LINEAR):
+            size = op.apply_abs(_absmax(iv)) + op.bias.abs()  # (B, m)
             vec = errs[i] + r64 * (size + errs[i])
             if factored is not None:
                 ap, an, sl, su = factored  # (S, m) shared, (B, m) per box
                 slack = slack + (vec * sl.abs()) @ ap.T - (vec * su.abs()) @ an.T
                 const = const + (op.bias * sl) @ ap.T + (op.bias * su) @ an.T
-                w = op.weight
-                a = ap @ (sl.unsqueeze(-1) * w) + an @ (su.unsqueeze(-1) * w)  # (B, S, k)
+                if isinstance(op, Conv):  # (B, S, m) is the small side of a convolution
+                    a = op.pullback(ap * sl.unsqueeze(1) + an * su.unsqueeze(1))
+                else:
+                    w = op.weight
+                    a = ap @ (sl.unsqueeze(-1) * w) + an @ (su.unsqueeze(-1) * w)  # (B, S, k)
                 factored = None
             else:
                 slack = slack + _mv(a.abs(), vec)
                 const = const + a @ op.bias
-                a = a @ op.weight  # (S, k) or (B, S, k)
+                a = op.pullback(a)  # (S, k) or (B, S, k)
         else:
             if factored is not None:  # two activations in a row: form A
                 ap, an, sl, su = factored
@@ -147,8 +160,39 @@ def _backward(ops: list[Op], bounds, errs, spec: torch.Tensor, r64: float):
 
 
 def _r64(ops: list[Op]) -> float:
-    width = max(max(op.weight.shape) for op in ops if isinstance(op, Affine))
+    width = max(op.width for op in ops if isinstance(op, LINEAR))
     return rel64(width, len(ops))
+
+
+#: Most coefficients per box (rows times the widest input walked) of a backward pass that
+#: bounds an intermediate layer. Below it the pass goes back to the network's input, as CROWN
+#: does; above it (the convolutions of a Nature CNN on 84x84 frames: 10368 rows over 56448
+#: inputs for the second one) it stops at the latest step it can afford and starts from that
+#: step's interval, and where it could only start at the layer itself the layer keeps its IBP
+#: interval. Every MLP of a few thousand units stays below it, so their bounds are CROWN's.
+MAX_BACKWARD_ENTRIES = 2**23
+
+
+def _backward_start(ops: list[Op], i: int) -> int:
+    """The first step of the backward pass that bounds the output of ``ops[i]``: ``0`` (the
+    input) when its ``2 m`` rows over the widest input it walks stay within
+    :data:`MAX_BACKWARD_ENTRIES`, else the earliest later step that does (``i``: none)."""
+    rows = 2 * ops[i].n_out
+    start, widest = i, ops[i].n_in
+    while start > 0:
+        n_in = _input_width(ops, start - 1)
+        if rows * max(widest, n_in) > MAX_BACKWARD_ENTRIES:
+            break
+        start, widest = start - 1, max(widest, n_in)
+    return start
+
+
+def _input_width(ops: list[Op], j: int) -> int:
+    """Number of inputs of ``ops[j]`` (an activation has as many as the step before gives)."""
+    for op in reversed(ops[: j + 1]):
+        if isinstance(op, LINEAR):
+            return op.n_in if op is ops[j] else op.n_out
+    raise AssertionError("a network starts with a linear step")
 
 
 def forward_bounds(ops: list[Op], lo, hi, relaxation: Relaxation) -> tuple[list[Interval], list]:
@@ -161,11 +205,14 @@ def forward_bounds(ops: list[Op], lo, hi, relaxation: Relaxation) -> tuple[list[
     errs: list[torch.Tensor] = []
     for i, op in enumerate(ops):
         lo, hi = bounds[i]
-        if isinstance(op, Affine):
+        if isinstance(op, LINEAR):
             nlo, nhi, err = _affine_ibp(op, lo, hi, r64)
             followed = i + 1 < len(ops) and isinstance(ops[i + 1], Elementwise)
-            if relaxation is Relaxation.CROWN and i > 0 and followed:
-                crown, _ = _backward(ops[: i + 1], bounds, [*errs, err], _pm_eye(nlo), r64)
+            start = _backward_start(ops, i) if relaxation is Relaxation.CROWN else i
+            if start < i and followed:
+                crown, _ = _backward(
+                    ops[start : i + 1], bounds[start:], [*errs, err][start:], _pm_eye(nlo), r64
+                )
                 m = nlo.shape[1]
                 nlo, nhi = torch.maximum(nlo, crown[:, :m]), torch.minimum(nhi, -crown[:, m:])
         else:

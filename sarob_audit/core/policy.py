@@ -250,8 +250,8 @@ def _build_mlp(arch: dict) -> nn.Module:
 class FrameConv2d(nn.Conv2d):
     """A ``Conv2d`` that knows the ``(H, W)`` of its input and may scale it by a power of two.
 
-    The bounds lower a convolution to the affine map of its unfolded matrix, which needs the
-    input size; the scale (``1/256`` maps raw 0-256 cell bounds to ``[0, 1]``) is a power of two
+    The bounds run a convolution on flattened boxes (``conv2d`` forward, ``conv_transpose2d``
+    backward), which needs the input size; the scale (``1/256`` maps raw 0-256 cell bounds to ``[0, 1]``) is a power of two
     so that ``x * scale`` is exact in float32 and the executed map is ``(scale W) x + b``.
     """
 

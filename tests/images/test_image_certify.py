@@ -114,27 +114,15 @@ def test_conv_bounds_contain_sampled_outputs(tiny_policy):
         assert (olo[:, None] <= out).all() and (out <= ohi[:, None]).all()
 
 
-def test_big_convolutions_and_vector_models_are_refused(tiny_policy):
+def test_vector_models_are_refused():
     from sarob_audit.core.grid import Grid
-    from sarob_audit.core.image import ImageGrid
     from sarob_audit.core.policy import AbstractPolicy
 
-    nature = AbstractPolicy.cnn(ImageGrid((4, 84, 84)), 3, seed=0)
-    with pytest.raises(BoundsError, match="limit"):
-        NetworkBounds(nature.net)
     vector = AbstractPolicy.mlp(Grid([0, 0], [1, 1], 0.25), hidden=(4,), n_actions=2, seed=0)
     with pytest.raises(ConfigError, match="image model"):
         certify_frames(vector, np.zeros((1, 2)))
 
 
-def test_unfolded_convolution_is_the_convolution():
-    import torch.nn.functional as F
-
-    from sarob_audit.bounds.network import _unfolded
-
-    w = torch.randn(3, 2, 3, 2, dtype=torch.float64)
-    n_in = 2 * 7 * 6
-    basis = torch.eye(n_in, dtype=torch.float64).reshape(n_in, 2, 7, 6)
-    conv = F.conv2d(basis, w, stride=(2, 1))  # (n_in, 3, 3, 5)
-    dense = _unfolded(w, (7, 6), conv.shape[2:], (2, 1))
-    assert torch.equal(dense, conv.reshape(n_in, -1).T)
+def test_plain_conv2d_is_refused_by_the_bounds():
+    with pytest.raises(BoundsError, match="FrameConv2d"):
+        NetworkBounds(torch.nn.Sequential(torch.nn.Conv2d(2, 3, 3)))
