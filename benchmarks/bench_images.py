@@ -3,22 +3,25 @@ certificate-guided DQN's overhead against nominal DQN, each measured side by sid
 
 1. **Frames certified per second at each budget** (pixel units 1, 3, 5): ``certify_frames``
    with ``r_max`` the budget (the bisection over the breakpoints below it, which decides
-   "certified at eps" and gives the lower bound up to it), CROWN and IBP, no attack; on the tiny
-   CNN (2x12x12 frames) and on the Nature CNN's convolutions over 4x36x36 frames (the largest
-   size whose first layer the bounds unfold: 84x84 is above the limit), IBP only there.
+   "certified at eps" and gives the lower bound up to it), IBP and CROWN, no attack; on the tiny
+   CNN (2x12x12 frames), the Nature CNN's layers over 4x36x36 frames and the full Nature CNN on
+   4x84x84 frames (randomly initialised, 3 actions as Freeway). Each network and relaxation runs
+   in a fresh process, whose peak resident memory is printed beside an idle process's.
 2. **Env steps per second**, clean against PGD-10 (BPDA) at each budget, on the tiny game with
    the tiny CNN and on ``ALE/Freeway-v5`` (the protocol's wrappers) with a random Nature CNN.
 3. **Training overhead**: the CNN DQN nominal (k = 1) against certificate-guided (k = 0.5),
    same seed and steps, on the tiny game and on Freeway (Nature CNN), after a warm-up run,
    alternated and the faster of two runs of each.
 
-Run: ``python benchmarks/bench_images.py [--frames 16] [--train-steps 1500] [--skip-atari]
-[--only certify|env|train]``
+Run: ``python benchmarks/bench_images.py [--frames 16] [--big-frames 4] [--train-steps 1500]
+[--skip-atari] [--only certify|env|train]``
 """
 
 from __future__ import annotations
 
 import argparse
+import multiprocessing
+import resource
 import time
 
 import numpy as np
@@ -42,29 +45,55 @@ def policies():
     tiny = AbstractPolicy.cnn(tiny_grid, 3, arch=tiny_cnn_arch((2, 12, 12), 3), seed=1)
     mid_arch = cnn_arch((8, 36, 36), ((32, 8, 4), (64, 4, 2), (64, 3, 1)), (512,), 3)
     mid = AbstractPolicy.cnn(ImageGrid((4, 36, 36)), 3, arch=mid_arch, seed=1)
-    return {"tiny CNN 2x12x12": tiny, "Nature convs 4x36x36": mid}
+    nature = AbstractPolicy.cnn(ImageGrid((4, 84, 84)), 3, seed=1)
+    return {"tiny CNN 2x12x12": tiny, "Nature CNN 4x36x36": mid, "Nature CNN 4x84x84": nature}
 
 
-def bench_certify(n_frames: int) -> None:
-    print("== frames certified per second (no attack; r_max = budget) ==")
-    rng = np.random.default_rng(0)
-    for name, pol in policies().items():
-        frames = rng.integers(0, 256, (n_frames, *pol.grid.obs_shape)).astype(np.float64)
-        # CROWN's per-layer bounds on the 2048-wide first layer take about 20 s a frame here,
-        # so the larger network is timed with IBP only.
-        relaxations = (Relaxation.IBP, Relaxation.CROWN) if pol.grid.n < 1000 else (Relaxation.IBP,)
-        for relax in relaxations:
-            cells = []
-            for eps in BUDGETS:
-                t = CLOCK()
-                c = certify_frames(
-                    pol, frames, budgets=(eps,), r_max=eps, relaxation=relax, attack=False
-                )
-                dt = CLOCK() - t
-                cells.append(
-                    f"{eps:g}/255: {n_frames / dt:7.1f} frames/s ({c.certified[:, 0].mean():.0%} certified)"
-                )
-            print(f"  {name:22s} {relax.value:5s} " + " | ".join(cells))
+def _peak_rss_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # KiB on Linux
+
+
+def _certify_case(name: str, relax: Relaxation, n_frames: int) -> tuple[list[str], float]:
+    """One network and relaxation in this (fresh) process: the row's cells and peak RSS (MB)."""
+    torch.set_num_threads(1)
+    pol = policies()[name]
+    frames = np.random.default_rng(0).integers(0, 256, (n_frames, *pol.grid.obs_shape))
+    frames = frames.astype(np.float64)
+    certify_frames(pol, frames[:1], budgets=(1.0,), r_max=1.0, relaxation=relax, attack=False)
+    cells = []
+    for eps in BUDGETS:
+        t = CLOCK()
+        c = certify_frames(pol, frames, budgets=(eps,), r_max=eps, relaxation=relax, attack=False)
+        dt = CLOCK() - t
+        cells.append(
+            f"{eps:g}/255: {n_frames / dt:7.2f} frames/s ({c.certified[:, 0].mean():.0%} certified)"
+        )
+    return cells, _peak_rss_mb()
+
+
+def _idle() -> float:
+    torch.set_num_threads(1)
+    policies()
+    return _peak_rss_mb()
+
+
+def bench_certify(n_frames: int, big_frames: int) -> None:
+    print("== frames certified per second (no attack; r_max = budget; random integer frames) ==")
+    spawn = multiprocessing.get_context("spawn")
+    with spawn.Pool(1, maxtasksperchild=1) as pool:
+        idle = pool.apply(_idle)
+    print(f"  (peak RSS of a process that only builds the three networks: {idle:.0f} MB)")
+    for name in policies():
+        n = big_frames if "84x84" in name else n_frames
+        for relax in (Relaxation.IBP, Relaxation.CROWN):
+            with spawn.Pool(1, maxtasksperchild=1) as pool:
+                cells, peak = pool.apply(_certify_case, (name, relax, n))
+            print(
+                f"  {name:20s} {relax.value:5s} {n:2d} frames "
+                + " | ".join(cells)
+                + f" | peak RSS {peak:.0f} MB",
+                flush=True,
+            )
 
 
 def env_rate(pol, env_id: str, attack: str, eps: float, steps: int) -> float:
@@ -86,7 +115,8 @@ def env_rate(pol, env_id: str, attack: str, eps: float, steps: int) -> float:
 
 def bench_env(skip_atari: bool) -> None:
     print("== env steps per second: clean against PGD-10 with BPDA ==")
-    cases = [("tiny game, tiny CNN", PIXELS_ID, policies()["tiny CNN 2x12x12"], 200)]
+    tiny = AbstractPolicy.cnn(ImageGrid((2, 12, 12)), 3, arch=tiny_cnn_arch((2, 12, 12), 3), seed=1)
+    cases = [("tiny game, tiny CNN", PIXELS_ID, tiny, 200)]
     if not skip_atari:
         nature = AbstractPolicy.cnn(ImageGrid((4, 84, 84)), 3, seed=0)
         cases.append(("ALE/Freeway-v5, Nature CNN", "ALE/Freeway-v5", nature, 40))
@@ -136,13 +166,14 @@ def bench_train(steps: int, skip_atari: bool) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--frames", type=int, default=16)
+    ap.add_argument("--big-frames", type=int, default=4, help="frames of the 84x84 network")
     ap.add_argument("--train-steps", type=int, default=1500)
     ap.add_argument("--skip-atari", action="store_true")
     ap.add_argument("--only", choices=("certify", "env", "train"), default=None)
     args = ap.parse_args()
     torch.set_num_threads(1)
     if args.only in (None, "certify"):
-        bench_certify(args.frames)
+        bench_certify(args.frames, args.big_frames)
     if args.only in (None, "env"):
         bench_env(args.skip_atari)
     if args.only in (None, "train"):
