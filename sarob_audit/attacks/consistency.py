@@ -85,7 +85,8 @@ class ConsistencyCheck:
         changed = np.flatnonzero(self.differs(attacked, clean))
         if not len(changed):
             return
-        size = Ball(self.threat.norm, self.threat.w).size(perturbed[changed] - states[changed])
+        ball = Ball(self.threat.norm, self.threat.w.reshape(np.shape(states)[1:]))
+        size = ball.size(perturbed[changed] - states[changed])
         within = getattr(self.radii, "within", None)
         radius = (
             within(states[changed], size) if within is not None else self.radii(states[changed])

@@ -20,7 +20,7 @@ import numpy as np
 from sarob_audit.attacks.ball import Ball
 from sarob_audit.attacks.kinds import AttackKind as AttackKind  # re-exported for the attacks
 from sarob_audit.certify.sweep import ActionTable
-from sarob_audit.core.policy import AbstractPolicy
+from sarob_audit.core.policy import AbstractPolicy, observation_of
 from sarob_audit.core.threat import ThreatModel
 from sarob_audit.progress import Progress, null_progress
 
@@ -73,8 +73,10 @@ class AttackContext:
 
     @property
     def ball(self) -> Ball:
-        """The perturbation ball of the threat model (norm and weights)."""
-        return Ball(self.threat.norm, self.threat.w)
+        """The perturbation ball of the threat model (norm and weights, shaped like one
+        observation: frames of a plain CNN have a weight per pixel)."""
+        shape = observation_of(self.policy).obs_shape
+        return Ball(self.threat.norm, self.threat.w.reshape(shape))
 
     def actions(self, states: np.ndarray) -> np.ndarray:
         """The victim's true actions of ``(B, n)`` states (table lookup when swept)."""

@@ -29,6 +29,7 @@ from sarob_audit.audit.image_results import (
 from sarob_audit.bounds import Relaxation
 from sarob_audit.certify.image import PIXEL_BUDGETS, certify_frames, frame_distances
 from sarob_audit.certify.norms import Norm
+from sarob_audit.core.policy import is_plain
 from sarob_audit.envs.atari import make_image_env
 from sarob_audit.errors import ConfigError, ConsistencyError
 
@@ -49,7 +50,7 @@ class ImageAuditConfig:
 
 
 def check_image_policy(policy) -> None:
-    if not getattr(policy.grid, "is_image", False):
+    if not getattr(policy.observation, "is_image", False):
         raise ConfigError("this needs an image model (its grid is a vector grid)")
 
 
@@ -81,7 +82,7 @@ def _collect_frames(policy, episodes, seed, max_frames, env_id) -> np.ndarray:
 
 
 def _ball(policy) -> Ball:
-    return Ball(Norm.INF, np.ones(policy.grid.obs_shape))
+    return Ball(Norm.INF, np.ones(policy.observation.obs_shape))
 
 
 def perturb(policy, frames, attack: str, eps: float, config: ImageAuditConfig, rng) -> np.ndarray:
@@ -147,7 +148,7 @@ def run_image_audit(
 
 
 def _run_image_audit(policy, frames, config, source, env_id) -> ImageAuditResult:
-    frames = policy.grid.check_states(frames)
+    frames = policy.observation.check_states(frames)
     certs = certify_frames(policy, frames, budgets=config.budgets, relaxation=config.relaxation)
     rng = np.random.default_rng(config.seed)
     rows = [
@@ -185,8 +186,10 @@ def _run_image_audit(policy, frames, config, source, env_id) -> ImageAuditResult
     figures = []
     pick = np.argsort(certs.lower, kind="stable")[: config.figures]
     for i in sorted(pick):
-        d = frame_distances(policy.grid, frames[i], max(config.budgets) + 1)
-        near = d.nearest()
+        if is_plain(policy):  # no cells: every pixel can move
+            near = np.zeros(frames[i].shape)
+        else:
+            near = frame_distances(policy.grid, frames[i], max(config.budgets) + 1).nearest()
         figures.append(
             FigureFrame(
                 index=int(i),
@@ -204,7 +207,7 @@ def _run_image_audit(policy, frames, config, source, env_id) -> ImageAuditResult
         "path": str(source_info.path) if source_info else None,
         "sha256": source_info.sha256 if source_info else None,
         "env_id": env_id,
-        "grid": policy.grid.describe(),
+        "grid": policy.observation.describe(),
     }
     return ImageAuditResult(
         model=model,
@@ -221,9 +224,19 @@ def _run_image_audit(policy, frames, config, source, env_id) -> ImageAuditResult
         episodes=episodes,
         figures=figures,
         consistency_violations=violations,
-        notes=[
-            "PGD differentiates through the abstraction layer with straight-through BPDA.",
-            "Lower bounds are sound (bounds over the box of reachable cells); upper bounds are "
-            "distances of verified adversarial frames; an interval is exact only where both meet.",
-        ],
+        notes=_notes(policy),
     )
+
+
+def _notes(policy) -> list[str]:
+    if is_plain(policy):
+        return [
+            "A plain CNN on raw frames (no abstraction layer): PGD differentiates the network.",
+            "Lower bounds are sound (bounds over the l_inf box of each frame); upper bounds are "
+            "distances of verified adversarial frames; a plain interval is never called exact.",
+        ]
+    return [
+        "PGD differentiates through the abstraction layer with straight-through BPDA.",
+        "Lower bounds are sound (bounds over the box of reachable cells); upper bounds are "
+        "distances of verified adversarial frames; an interval is exact only where both meet.",
+    ]

@@ -192,7 +192,7 @@ LINEAR = (Affine, Conv)
 
 SUPPORTED = (
     "Linear, ReLU, LeakyReLU (slope in [0, 1]), ELU (alpha in (0, 1]), Tanh, Sigmoid, SiLU, "
-    "GELU, Identity, Flatten, FrameConv2d (a convolution without padding that knows its input size)"
+    "GELU, Identity, Flatten, FrameConv2d (a convolution that knows its input size)"
 )
 
 

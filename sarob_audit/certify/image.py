@@ -20,6 +20,15 @@ change cell within a larger box into their extreme reachable cell, in the direct
 gradient of the margin suggests, and keeps a frame only if the policy's action really changes.
 Its ``l_inf`` distance (rounded up) bounds the certified radius from above. The interval is
 called exact only when the two meet.
+
+A **plain** image policy (a CNN on raw frames, no layer) has no cells: its interval comes from
+:class:`~sarob_audit.certify.plain_certifier.PlainCertifier` with the ``l_inf`` norm and unit
+weights, so radii are in pixel units too. The lower bound is the largest radius ``r`` (found by
+bisection) whose box ``[s - r, s + r]`` the bounds prove, the upper bound the distance of a
+verified adversarial frame (PGD on the pixels, then a line search towards the frame). Every pixel
+can move at every budget, so :attr:`FrameCertificates.changeable` counts all of them. The bounds of
+the Nature CNN's convolutions (:class:`~sarob_audit.bounds.network.Conv`) run ``conv2d`` and
+``conv_transpose2d`` on the boxes, never their unfolded matrices.
 """
 
 from __future__ import annotations
@@ -34,7 +43,7 @@ import torch
 
 from sarob_audit.bounds import Box, NetworkBounds, Relaxation, proves_argmax
 from sarob_audit.core.image import ImageGrid
-from sarob_audit.core.policy import AbstractPolicy
+from sarob_audit.core.policy import AbstractPolicy, is_plain
 from sarob_audit.errors import ConfigError
 
 #: The paper's Atari budgets, in pixel units (``eps * 255`` on raw frames).
@@ -193,8 +202,10 @@ def _few_threads(module: torch.nn.Module) -> Iterator[None]:
 
 
 def _check_policy(policy) -> None:
-    if not getattr(policy.grid, "is_image", False):
-        raise ConfigError("image certificates need an image model (an ImageGrid)")
+    if not getattr(policy.observation, "is_image", False):
+        raise ConfigError(
+            "image certificates need an image model (an ImageGrid, or a plain CNN on frames)"
+        )
     if not policy.action.is_discrete:
         raise ConfigError("image certificates cover discrete actions only")
 
@@ -246,11 +257,49 @@ def certify_frames(
     """Certified intervals of ``frames`` ``(B, C, H, W)`` (or one frame) in pixel units.
 
     ``r_max`` (default two cells) caps the radii examined; ``attack=False`` skips the upper
-    bound.
+    bound. A plain policy (no layer) is certified by :func:`certify_plain_frames`.
     """
     _check_policy(policy)
+    if is_plain(policy):
+        return certify_plain_frames(policy, frames, budgets=budgets, relaxation=relaxation)
     with _few_threads(policy.net):
         return _certify_frames(policy, frames, budgets, r_max, relaxation, attack)
+
+
+def certify_plain_frames(
+    policy, frames, *, budgets=PIXEL_BUDGETS, relaxation: Relaxation = Relaxation.CROWN
+) -> FrameCertificates:
+    """Certified intervals of a plain CNN's frames ``(B, C, H, W)`` in pixel units (l_inf).
+
+    The lower bound is proved over the box ``[s - r, s + r]`` of every pixel (values outside the
+    observation's range included, a superset of the valid frames), the upper bound is the
+    distance of a verified adversarial frame (``inf`` where none was found).
+    """
+    from sarob_audit.backends import LocalExecutor
+    from sarob_audit.certify.plain_certifier import MAX_RADIUS, PlainCertifier
+    from sarob_audit.core.threat import Norm, ThreatModel
+    from sarob_audit.progress import null_progress
+
+    start = time.perf_counter()
+    frames = policy.observation.check_states(frames)
+    budgets = tuple(float(b) for b in budgets)
+    threat = ThreatModel.for_policy(policy, Norm.INF, "unit")
+    certifier = PlainCertifier(policy, threat, relaxation=relaxation)
+    certs = certifier.certify(frames, executor=LocalExecutor(), progress=null_progress())
+    n_pixels = int(np.prod(frames.shape[1:]))
+    return FrameCertificates(
+        frames=frames,
+        actions=np.asarray(certs.actions),
+        lower=np.asarray(certs.radius, dtype=np.float64),
+        upper=np.asarray(certs.upper, dtype=np.float64),
+        witness=np.asarray(certs.witness, dtype=np.float64),
+        witness_action=np.asarray(certs.witness_action),
+        budgets=budgets,
+        changeable=np.full((len(frames), len(budgets)), n_pixels, dtype=np.int64),
+        r_max=MAX_RADIUS,
+        relaxation=relaxation,
+        seconds=time.perf_counter() - start,
+    )
 
 
 def _certify_frames(policy, frames, budgets, r_max, relaxation, attack) -> FrameCertificates:

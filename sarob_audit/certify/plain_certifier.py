@@ -24,6 +24,14 @@ ball, and the witness changes the action. A violation raises
 TIGHT_RTOL * upper``; the bisection stops at that tolerance. Such a result is still not exact:
 ``exact`` is false for every plain certificate, because no proof says that ``upper`` is the
 nearest change.
+
+**Image frames** (a plain CNN on raw ``(C, H, W)`` pixels, states ``(B, C, H, W)``) are certified
+the same way on their flattened pixels (C order, as the bounds read convolutions): with unit
+weights on frames in ``[0, 255]`` the radius is in pixel units (``1`` is the field's 1/255 on
+frames scaled to ``[0, 1]``), the l_inf box is ``[s - r, s + r]`` per pixel, and the witness a
+verified adversarial frame. Perturbed values are not clipped to ``[0, 255]``: the box is a
+superset of the valid frames, so the bound stays sound for them. Frames are bounded whole
+(:data:`IMAGE_MAX_BOXES`): bisecting one of thousands of pixels barely moves a bound.
 """
 
 from __future__ import annotations
@@ -53,6 +61,24 @@ RADIUS_STEPS = 40
 CHECK_STEPS = 4
 #: Largest radius tried when no adversarial example bounds it from above.
 MAX_RADIUS = 1e6
+#: Most boxes bounded per image frame and per radius tried: the frame's box itself.
+IMAGE_MAX_BOXES = 1
+
+
+class _Flat:
+    """A policy on ``(C, H, W)`` frames seen through flattened ``(B, C H W)`` rows."""
+
+    def __init__(self, policy: PlainPolicy) -> None:
+        self.inner = policy
+        self.shape = tuple(policy.observation.obs_shape)
+        self.net = policy.net
+        self.action = policy.action
+
+    def act(self, x: np.ndarray) -> np.ndarray:
+        return self.inner.act(np.asarray(x).reshape(-1, *self.shape))
+
+    def __call__(self, x: torch.Tensor) -> torch.Tensor:
+        return self.inner(x.reshape(-1, *self.shape))
 
 
 #: Networks with fewer parameters than this are bounded and attacked single-threaded (thread
@@ -155,9 +181,13 @@ class PlainCertifier:
         attack_steps: int = 20,
         seed: int = 0,
     ) -> None:
-        self.policy = policy
+        self.shape = tuple(policy.observation.obs_shape)
+        image = len(self.shape) > 1
+        self.policy = _Flat(policy) if image else policy
         self.spec = policy.action.with_tau(threat.tau)
         self.threat = threat
+        if image:
+            max_boxes = min(max_boxes, IMAGE_MAX_BOXES)
         self.prover = _Prover(policy, self.spec, relaxation, max_boxes)
         self.attack_steps = int(attack_steps)
         self.seed = int(seed)
@@ -172,6 +202,7 @@ class PlainCertifier:
     def _certify(self, states: np.ndarray) -> Certificates:
         start = time.perf_counter()
         s = np.asarray(states, dtype=np.float64)
+        s = s.reshape(len(s), int(np.prod(self.shape)))  # frames (B, C, H, W) as pixel rows
         b, n = s.shape
         actions = self.policy.act(s)
         witness, upper = self.upper_bounds(s, actions)
@@ -192,12 +223,12 @@ class PlainCertifier:
         return Certificates(
             threat=self.threat,
             strategy=Strategy.PLAIN,
-            states=s,
+            states=s.reshape(b, *self.shape),
             cells=np.zeros((b, 0), dtype=np.int64),
             actions=actions,
             radius=lower,
             exact=np.zeros(b, dtype=bool),
-            witness=witness,
+            witness=witness.reshape(b, *self.shape),
             witness_cell=np.zeros((b, 0), dtype=np.int64),
             witness_action=w_action,
             cells_evaluated=boxes,
@@ -212,6 +243,7 @@ class PlainCertifier:
         Cheaper than :meth:`certify` (no attack)."""
         with _few_threads(self.policy.net):
             s = np.asarray(states, dtype=np.float64)
+            s = s.reshape(len(s), int(np.prod(self.shape)))
             sizes = np.asarray(sizes, dtype=np.float64)
             actions = self.policy.act(s)
             priority = self._priority(s, actions) + 1e-12

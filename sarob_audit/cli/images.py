@@ -32,7 +32,7 @@ def refuse_vector_options(ctx: typer.Context, names: dict[str, str], policy) -> 
     for param, flag in names.items():
         if given(ctx, param):
             raise ConfigError(
-                f"{flag} is for vector grids; this model observes {policy.grid.describe()} "
+                f"{flag} is for vector grids; this model observes {policy.observation.describe()} "
                 "(image budgets are --pixels, in pixel units)"
             )
 
@@ -70,7 +70,7 @@ def frames_for(policy, states: Path | None, episodes: int, seed: int, max_frames
             raise StateError(f"cannot read frames from {path}: {first}") from None
         if not np.issubdtype(arr.dtype, np.number):
             raise StateError(f"frames in {path} must be numbers, got dtype {arr.dtype}")
-        return policy.grid.check_states(arr), str(states)
+        return policy.observation.check_states(arr), str(states)
     frames = collect_frames(policy, episodes, seed, max_frames)
     return frames, f"{len(frames)} frames of {episodes} episodes of {policy.env_id} (seed {seed})"
 
@@ -84,7 +84,7 @@ def certify_images(policy, frames, source: str, pixels: tuple[float, ...], as_js
             "schema": "sarob-audit/image-certify",
             "schema_version": 1,
             "frames_source": source,
-            "grid": policy.grid.describe(),
+            "grid": policy.observation.describe(),
             "summary": certs.summary(),
             "frames": [
                 {
@@ -99,11 +99,20 @@ def certify_images(policy, frames, source: str, pixels: tuple[float, ...], as_js
         }
         out.print(json.dumps(doc, indent=2), markup=False, highlight=False)
         return
-    out.print(f"[bold]grid[/]    {policy.grid.describe()}")
+    from sarob_audit.core.policy import is_plain
+
+    plain = is_plain(policy)
+    label = "layer[/]   none:" if plain else "grid[/]   "
+    out.print(f"[bold]{label} {policy.observation.describe()}")
     out.print(f"[bold]frames[/]  {len(frames)} from {source}")
+    where, attack = (
+        ("the l_inf box of each frame", "PGD and a line search")
+        if plain
+        else ("the reachable cells", "cell attack")
+    )
     out.print(
-        f"[bold]method[/]  bounds ({certs.relaxation.value}) over the reachable cells, "
-        f"cell attack for the upper bound, {certs.seconds:.2f} s"
+        f"[bold]method[/]  bounds ({certs.relaxation.value}) over {where}, "
+        f"{attack} for the upper bound, {certs.seconds:.2f} s"
     )
     table = Table(title="certified interval per frame (pixel units)")
     for col in ("frame", "action", "lower", "upper", *[f"px changeable @ {b:g}" for b in pixels]):

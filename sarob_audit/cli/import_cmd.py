@@ -173,10 +173,14 @@ def _import_image(fmt, model, env, gran, cells, low, high, out_path) -> None:
     grid = ImageGrid(image_obs_shape(env), 0, 256, gran[0] if gran else 8.0)
     command = _command_line(fmt, model, env, None, None, None, None, out_path, {})
     policy = import_sb3_cnn(model, env, grid, command=command)
+    if policy.kind == "plain" and gran is not None:
+        raise UsageError(
+            "--granularity is for models trained on the image layer's bounds; this CnnPolicy "
+            "reads raw frames (a plain policy, no layer)"
+        )
     save(policy, out_path)
-    err.print(
-        f"imported {policy.info['algorithm']} CnnPolicy on {grid.describe()}; wrote {out_path}"
-    )
+    what = f"raw {policy.observation.describe()}" if policy.kind == "plain" else grid.describe()
+    err.print(f"imported {policy.info['algorithm']} CnnPolicy on {what}; wrote {out_path}")
 
 
 def _layer_order(stem: str) -> tuple[int, str]:

@@ -199,10 +199,13 @@ def _check_arch_fits(arch: dict, grid, action: ActionSpec, path) -> None:
     if arch.get("type") == "cnn":
         c, h, w = grid.obs_shape if getattr(grid, "is_image", False) else (grid.n, 0, 0)
         shape = [int(v) for v in arch.get("in_shape", [])]
-        if not getattr(grid, "is_image", False) or shape != [2 * c, h, w]:
+        plain = isinstance(grid, ObservationBox)
+        want = [c, h, w] if plain else [2 * c, h, w]  # raw frames, or the layer's bounds
+        if not getattr(grid, "is_image", False) or shape != want:
+            gives = "observations are" if plain else "grid's layer gives"
             raise CheckpointError(
-                f"{path}: the CNN takes {shape} inputs but the grid's layer gives "
-                f"{[2 * c, h, w] if getattr(grid, 'is_image', False) else [2 * grid.n]}"
+                f"{path}: the CNN takes {shape} inputs but the {gives} "
+                f"{want if getattr(grid, 'is_image', False) else [grid.n if plain else 2 * grid.n]}"
             )
         if int(arch.get("n_out", -1)) != action.size:
             raise CheckpointError(

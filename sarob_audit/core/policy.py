@@ -190,8 +190,9 @@ def is_plain(policy) -> bool:
 
 
 def is_image(policy) -> bool:
-    """Whether ``policy`` observes image frames through an image abstraction layer."""
-    return not is_plain(policy) and bool(getattr(policy.grid, "is_image", False))
+    """Whether ``policy`` observes image frames: through an image abstraction layer, or raw
+    (a plain CNN, whose observation box has a frame shape)."""
+    return bool(getattr(observation_of(policy), "is_image", False))
 
 
 def require_grid(policy, what: str) -> Grid:
