@@ -81,3 +81,21 @@ def test_unknown_atari_id_names_the_extra():
 
     with pytest.raises(ConfigError, match=r"\.\[atari\]"):
         make_image_env("ALE/NoSuchGame-v5")
+
+
+def test_bad_granularity_and_unknown_ale_id_from_the_command_line(tmp_path):
+    zip_path = tmp_path / "m.zip"
+    zip_path.write_bytes(b"")
+    out = ["--out", tmp_path / "o.pt"]
+    _one_line_error(
+        run("import", "sb3", zip_path, "--env", PIXELS_ID, "--granularity", 7, *out),
+        "granularity 7",
+        "does not divide",
+    )
+    _one_line_error(
+        run("import", "sb3", zip_path, "--env", "ALE/NoSuchGame-v5", *out),
+        "ALE/NoSuchGame-v5",
+        '.[atari]"',
+    )
+    _one_line_error(run("train", "--env", "ALE/NoSuchGame-v5", "--steps", 10, *out), '.[atari]"')
+    assert not (tmp_path / "o.pt").exists()

@@ -60,3 +60,52 @@ def _check(algo, tmp_path):
         ours = ours - torch.logsumexp(torch.as_tensor(ours), 1, keepdim=True).numpy()
     np.testing.assert_allclose(ours, ref, rtol=0, atol=1e-5)
     assert (policy.act(x) == model.predict(obs, deterministic=True)[0]).all()
+
+
+@pytest.mark.parametrize("algo, normalize", [("DQN", True), ("PPO", False)])
+def test_raw_frame_cnn_policy_imports_as_a_plain_policy(algo, normalize, tmp_path):
+    from typer.testing import CliRunner
+
+    from sarob_audit.cli.app import app
+    from sarob_audit.core import checkpoint
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        cls = getattr(sb3, algo)
+        kw = (
+            dict(buffer_size=100, learning_starts=10**9)
+            if algo == "DQN"
+            else dict(n_steps=16, batch_size=16)
+        )
+        kwargs = dict(normalize_images=normalize)
+        model = cls("CnnPolicy", Frames(), policy_kwargs=kwargs, seed=0, **kw)
+        model.save(tmp_path / "raw.zip")
+        policy = import_sb3_cnn(tmp_path / "raw.zip", "test", ImageGrid((1, 36, 36)))
+        assert policy.kind == "plain" and policy.observation.shape == (1, 36, 36)
+        x = np.random.default_rng(0).integers(0, 256, (16, 1, 36, 36)).astype(np.float64)
+        obs = torch.as_tensor(x, dtype=torch.float32)
+        with torch.no_grad():
+            if algo == "DQN":  # sb3 divides uint8-range frames by 255 when normalize_images
+                ref = model.q_net(obs).numpy()
+            else:
+                ref = model.policy.get_distribution(obs).distribution.logits.numpy()
+        ours = policy.q_values(x)
+        if algo == "PPO":
+            ours = ours - torch.logsumexp(torch.as_tensor(ours), 1, keepdim=True).numpy()
+        np.testing.assert_allclose(ours, ref, rtol=0, atol=1e-5)
+        assert (policy.act(x) == model.predict(x.astype(np.uint8), deterministic=True)[0]).all()
+    finally:
+        torch.set_num_threads(before)
+    runner = CliRunner()
+    res = runner.invoke(
+        app,
+        ["import", "sb3", str(tmp_path / "raw.zip"), "--env", "sarob_audit/Pixels-v0"]
+        + ["--out", str(tmp_path / "p.pt")],
+    )
+    # the tiny game observes 2x12x12 frames, this model 1x36x36: refused in one line
+    assert res.exit_code != 0 and res.output.strip().startswith("error:"), res.output
+    assert len(res.output.strip().splitlines()) == 1
+    if algo == "DQN":
+        saved = checkpoint.save(policy, tmp_path / "raw.pt")
+        assert checkpoint.load(saved).kind == "plain"
