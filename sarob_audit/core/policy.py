@@ -190,8 +190,9 @@ def is_plain(policy) -> bool:
 
 
 def is_image(policy) -> bool:
-    """Whether ``policy`` observes image frames through an image abstraction layer."""
-    return not is_plain(policy) and bool(getattr(policy.grid, "is_image", False))
+    """Whether ``policy`` observes image frames: through an image abstraction layer, or raw
+    (a plain CNN, whose observation box has a frame shape)."""
+    return bool(getattr(observation_of(policy), "is_image", False))
 
 
 def require_grid(policy, what: str) -> Grid:
@@ -250,8 +251,8 @@ def _build_mlp(arch: dict) -> nn.Module:
 class FrameConv2d(nn.Conv2d):
     """A ``Conv2d`` that knows the ``(H, W)`` of its input and may scale it by a power of two.
 
-    The bounds lower a convolution to the affine map of its unfolded matrix, which needs the
-    input size; the scale (``1/256`` maps raw 0-256 cell bounds to ``[0, 1]``) is a power of two
+    The bounds run a convolution on flattened boxes (``conv2d`` forward, ``conv_transpose2d``
+    backward), which needs the input size; the scale (``1/256`` maps raw 0-256 cell bounds to ``[0, 1]``) is a power of two
     so that ``x * scale`` is exact in float32 and the executed map is ``(scale W) x + b``.
     """
 
