@@ -113,9 +113,10 @@ def test_training_b1_with_defaults_is_the_bundled_nominal_run():
     env = "sarob_audit/B1-v0"
     config = build_config(TrainRequest(env, _default_algo(env)))
     recorded = load(bundled_models()["b1-ppo-nominal"]).info["config"]
-    # The bundled runs predate the explicit-bounds fields (low, high, cells), all None here.
+    # The bundled runs predate the explicit-bounds fields (low, high, cells), all None here,
     fresh = _jsonable(config)
     assert all(fresh.pop(k) is None for k in ("low", "high", "cells"))
+    assert fresh["robust"].pop("pair_states") == 0  # and the robust term's pair_states (0: all)
     assert fresh == recorded
 
 
