@@ -29,13 +29,7 @@ import numpy as np
 from sarob_audit.backends import Executor
 from sarob_audit.bounds.cells import PolicyBounds
 from sarob_audit.certify.box_search import SearchBudget, SearchOptions, search_state
-from sarob_audit.certify.certifier import (
-    LOCAL_SHARD_STATES,
-    Certificates,
-    Found,
-    assemble,
-    shards,
-)
+from sarob_audit.certify.certifier import Certificates, Found, assemble, search_in_shards
 from sarob_audit.certify.strategy import CertifyOptions, Strategy
 from sarob_audit.certify.sweep import threads_for
 from sarob_audit.core.policy import AbstractPolicy, ActionSpec
@@ -90,14 +84,9 @@ class BabCertifier:
     ) -> Certificates:
         t0 = time.perf_counter()
         grid = self.policy.grid
-        cells = grid.cell_index(states)
-        actions = self.cell_actions(cells)
-        units = [(states[p], actions[p]) for p in shards(len(states), LOCAL_SHARD_STATES)]
-        label = f"certifying ({self.strategy.value}, {self.threat.norm.label})"
-        with progress.task(label, total=len(states)) as bar:
-            parts = executor.map(
-                search_shard, units, shared=self, bar=bar, sizes=[len(u[0]) for u in units]
-            )
+        cells, actions, parts = search_in_shards(
+            self, states, search_shard, executor=executor, progress=progress
+        )
         found = Found.gather([p[0] for p in parts], grid.n)
         certs = assemble(
             grid,

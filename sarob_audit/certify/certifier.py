@@ -190,6 +190,21 @@ def shards(n_states: int, size: int) -> list[slice]:
     return [slice(a, min(a + size, n_states)) for a in range(0, n_states, size)]
 
 
+def search_in_shards(certifier, states: np.ndarray, search_shard, *, executor, progress):
+    """The per-state searches' one loop: the cells and actions of ``states`` and, in order,
+    what ``search_shard(certifier, (states, actions))`` returned for each shard of
+    :data:`LOCAL_SHARD_STATES` states, run by ``executor``. ``certifier`` has ``policy``,
+    ``strategy``, ``threat`` and ``cell_actions``."""
+    cells = certifier.policy.grid.cell_index(states)
+    actions = certifier.cell_actions(cells)
+    units = [(states[p], actions[p]) for p in shards(len(states), LOCAL_SHARD_STATES)]
+    label = f"certifying ({certifier.strategy.value}, {certifier.threat.norm.label})"
+    with progress.task(label, total=len(states)) as bar:
+        sizes = [len(u[0]) for u in units]
+        parts = executor.map(search_shard, units, shared=certifier, bar=bar, sizes=sizes)
+    return cells, actions, parts
+
+
 def witness_points(grid, states: np.ndarray, cells: np.ndarray) -> np.ndarray:
     """Per row, the state clamped into ``[lo, nextafter(hi, -inf)]`` of its cell ``(M, n)``."""
     lo, hi = grid.cell_region(cells)

@@ -16,13 +16,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from sarob_audit.backends import Executor
-from sarob_audit.certify.certifier import (
-    LOCAL_SHARD_STATES,
-    Certificates,
-    Found,
-    assemble,
-    shards,
-)
+from sarob_audit.certify.certifier import Certificates, Found, assemble, search_in_shards
 from sarob_audit.certify.search import axis_distances, nearest_differing
 from sarob_audit.certify.strategy import Strategy
 from sarob_audit.certify.sweep import threads_for
@@ -80,14 +74,9 @@ class LocalCertifier:
     ) -> Certificates:
         t0 = time.perf_counter()
         grid = self.policy.grid
-        cells = grid.cell_index(states)
-        actions = self.cell_actions(cells)
-        units = [(states[p], actions[p]) for p in shards(len(states), LOCAL_SHARD_STATES)]
-        label = f"certifying ({self.strategy.value}, {self.threat.norm.label})"
-        with progress.task(label, total=len(states)) as bar:
-            found = executor.map(
-                search_shard, units, shared=self, bar=bar, sizes=[len(u[0]) for u in units]
-            )
+        cells, actions, found = search_in_shards(
+            self, states, search_shard, executor=executor, progress=progress
+        )
         found = Found.gather(found, grid.n)
         certs = assemble(
             grid,
