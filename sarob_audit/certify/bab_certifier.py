@@ -29,7 +29,7 @@ import numpy as np
 from sarob_audit.backends import Executor
 from sarob_audit.bounds.cells import PolicyBounds
 from sarob_audit.certify.box_search import SearchBudget, SearchOptions, search_state
-from sarob_audit.certify.certifier import Certificates, Found, assemble, search_in_shards
+from sarob_audit.certify.certifier import Certificates, Found, certificates_of, search_in_shards
 from sarob_audit.certify.strategy import CertifyOptions, Strategy
 from sarob_audit.certify.sweep import threads_for
 from sarob_audit.core.policy import AbstractPolicy, ActionSpec
@@ -88,17 +88,7 @@ class BabCertifier:
             self, states, search_shard, executor=executor, progress=progress
         )
         found = Found.gather([p[0] for p in parts], grid.n)
-        certs = assemble(
-            grid,
-            self.spec,
-            self.threat,
-            self.strategy,
-            states,
-            cells,
-            actions,
-            found,
-            self.cell_actions,
-        )
+        certs = certificates_of(self, states, cells, actions, found)
         upper = np.concatenate([p[1] for p in parts]) if parts else np.empty(0)
         return replace(certs, upper=_upper(certs, upper), seconds=time.perf_counter() - t0)
 

@@ -205,6 +205,22 @@ def search_in_shards(certifier, states: np.ndarray, search_shard, *, executor, p
     return cells, actions, parts
 
 
+def certificates_of(certifier, states, cells, actions, found: Found) -> Certificates:
+    """:func:`assemble` with a per-state certifier's own grid, spec, threat, strategy and
+    ``cell_actions`` (what follows :func:`search_in_shards`)."""
+    return assemble(
+        certifier.policy.grid,
+        certifier.spec,
+        certifier.threat,
+        certifier.strategy,
+        states,
+        cells,
+        actions,
+        found,
+        certifier.cell_actions,
+    )
+
+
 def witness_points(grid, states: np.ndarray, cells: np.ndarray) -> np.ndarray:
     """Per row, the state clamped into ``[lo, nextafter(hi, -inf)]`` of its cell ``(M, n)``."""
     lo, hi = grid.cell_region(cells)

@@ -16,7 +16,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from sarob_audit.backends import Executor
-from sarob_audit.certify.certifier import Certificates, Found, assemble, search_in_shards
+from sarob_audit.certify.certifier import Certificates, Found, certificates_of, search_in_shards
 from sarob_audit.certify.search import axis_distances, nearest_differing
 from sarob_audit.certify.strategy import Strategy
 from sarob_audit.certify.sweep import threads_for
@@ -78,17 +78,7 @@ class LocalCertifier:
             self, states, search_shard, executor=executor, progress=progress
         )
         found = Found.gather(found, grid.n)
-        certs = assemble(
-            grid,
-            self.spec,
-            self.threat,
-            self.strategy,
-            states,
-            cells,
-            actions,
-            found,
-            self.cell_actions,
-        )
+        certs = certificates_of(self, states, cells, actions, found)
         return replace(certs, seconds=time.perf_counter() - t0)
 
 
