@@ -184,6 +184,44 @@ class ImageGrid(Grid):
         lo, hi = self.cell_box(idx)
         return np.concatenate([lo, hi], axis=1).astype(np.float32)
 
+    # ------------------------------------------------- 8-bit frames, by table
+    @cached_property
+    def _byte_tables(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Per channel, for each of the 256 byte values: its cell index and that cell's
+        ``(lo, hi)`` features, computed by :meth:`cell_index` and :meth:`cell_box` themselves."""
+        levels = np.tile(np.arange(256.0).reshape(1, 1, 256, 1), (1, self.channels, 1, 1))
+        idx = ImageGrid((self.channels, 256, 1), self.low, self.high, self.granularity)
+        cells = idx.cell_index(levels)
+        lo, hi = idx.cell_box(cells)
+        return (
+            cells[0, :, :, 0],
+            lo[0, :, :, 0].astype(np.float32),
+            hi[0, :, :, 0].astype(np.float32),
+        )
+
+    def byte_index(self, frames: np.ndarray) -> np.ndarray:
+        """:meth:`cell_index` of ``uint8`` frames ``(B, C, H, W)``, looked up in a 256-entry
+        table per channel (the same numbers, without a search per pixel)."""
+        cells = self._byte_tables[0]
+        out = np.empty(frames.shape, dtype=np.int64)
+        for c in range(self.channels):
+            np.take(cells[c], frames[:, c], out=out[:, c])
+        return out
+
+    def byte_features(self, frames: np.ndarray) -> np.ndarray:
+        """``features(cell_index(frames))`` of ``uint8`` frames ``(B, C, H, W)`` by table lookup:
+        the layer's output, bit for bit, at a tenth of the cost (training acts and learns on
+        every frame)."""
+        if frames.dtype != np.uint8 or frames.ndim != 4 or frames.shape[1:] != self.frame:
+            raise StateError(f"byte frames must be uint8 (B, {', '.join(map(str, self.frame))})")
+        _, lo, hi = self._byte_tables
+        b, c, h, w = frames.shape
+        out = np.empty((b, 2 * c, h, w), dtype=np.float32)
+        for k in range(c):
+            np.take(lo[k], frames[:, k], out=out[:, k])
+            np.take(hi[k], frames[:, k], out=out[:, c + k])
+        return out
+
     # --------------------------------------------------------- serialisation
     def to_dict(self) -> dict:
         return {"obs_shape": list(self.frame), **super().to_dict()}

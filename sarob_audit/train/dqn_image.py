@@ -155,8 +155,10 @@ class FrameReplay:
 
 def edge_pairs(grid: ImageGrid, frames: np.ndarray, radius: float, rng) -> np.ndarray:
     """``(2B, C, H, W)`` cell indices: per frame, its pixels within ``radius`` of a cell edge
-    moved into the nearest neighbouring cell, all of them and a random half of them."""
-    idx = grid.cell_index(frames)
+    moved into the nearest neighbouring cell, all of them and a random half of them.
+    ``uint8`` frames are indexed by table (:meth:`ImageGrid.byte_index`)."""
+    idx = grid.byte_index(frames) if frames.dtype == np.uint8 else grid.cell_index(frames)
+    frames = frames.astype(np.float64)
     lo, hi = grid.cell_box(idx)
     top = np.asarray(grid.channel_cells).reshape(1, -1, 1, 1) - 1
     d_down = np.where(idx > 0, frames - lo, np.inf)
@@ -212,6 +214,9 @@ def _train(config: ImageDQNConfig, seed: int, bar) -> TrainResult:
     last = {"nominal": float("nan"), "surrogate": 0.0, "pairs": 0}
 
     def features(x: np.ndarray) -> torch.Tensor:
+        x = np.asarray(x)
+        if x.dtype == np.uint8:  # Atari frames: the layer's output by table lookup
+            return torch.from_numpy(grid.byte_features(x))
         return layer(torch.as_tensor(x, dtype=torch.float64))
 
     for step in range(config.steps):
@@ -245,7 +250,7 @@ def _train(config: ImageDQNConfig, seed: int, bar) -> TrainResult:
             x = features(o)
             pairs = None
             if rc.enabled:
-                cells = edge_pairs(grid, o.astype(np.float64), config.robust_pixels, rng)
+                cells = edge_pairs(grid, o, config.robust_pixels, rng)
                 pairs = torch.from_numpy(grid.features(cells))
                 x = torch.cat([x, pairs])
             out = q_net(x)

@@ -117,3 +117,19 @@ def test_nature_cnn_shapes():
         (64, 3, 1),
     ]
     assert policy.q_values(np.zeros((4, 84, 84))).shape == (1, 3)
+
+
+@pytest.mark.parametrize(
+    "low, high, g",
+    [(0.0, 256.0, 8.0), (10.0, 200.0, [5.0, 19.0]), ([0.0, 6.0], 256.0, [8.0, 12.5])],
+)
+def test_byte_lookup_equals_the_searched_cells_and_features(low, high, g):
+    """Every byte value, on grids whose edges fall between bytes and whose bounds cut the byte
+    range (values outside go to the edge cells), gets the searched index and features."""
+    grid = ImageGrid((2, 16, 16), low, high, g)
+    frames = np.arange(2 * 2 * 16 * 16).reshape(2, 2, 16, 16).astype(np.uint8)  # every byte
+    ref = grid.cell_index(frames.astype(np.float64))
+    assert np.array_equal(grid.byte_index(frames), ref)
+    assert np.array_equal(grid.byte_features(frames), grid.features(ref))
+    with pytest.raises(StateError, match="uint8"):
+        grid.byte_features(frames.astype(np.float64))
