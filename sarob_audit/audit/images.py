@@ -104,38 +104,72 @@ def _consistency(lower, clean, actions, sizes) -> int:
     return int(bad.sum())
 
 
-def _episodes(policy, attack, eps, config, env_id) -> EpisodeRow:
-    env = make_image_env(env_id)
-    rng = np.random.default_rng(config.seed)
-    returns, steps, changed = [], 0, 0
+@dataclass(frozen=True)
+class EpisodeUnit:
+    """One seeded episode of a row: reset with ``seed + index``, attack noise and PGD starts
+    drawn from the stream ``(seed, index)``, so no episode's numbers depend on another's."""
+
+    attack: str
+    eps: float
+    index: int
+
+
+def play_episode(shared, unit: EpisodeUnit) -> tuple[float, int, int, float]:
+    """``(return, steps, changed actions, seconds)`` of one episode (an executor's unit of work;
+    ``shared`` is ``(policy, config, env_id)``)."""
+    policy, config, env_id = shared
+    rng = np.random.default_rng((config.seed, unit.index))
     start = time.perf_counter()
-    for i in range(config.episodes):
-        obs, _ = env.reset(seed=config.seed + i)
-        total, done, t = 0.0, False, 0
-        while not done:
-            x = np.asarray(obs, dtype=np.float64)[None]
-            a = int(policy.act(x)[0])
-            if attack != "clean":
-                b = int(policy.act(perturb(policy, x, attack, eps, config, rng))[0])
-                changed += b != a
-                a = b
-            obs, r, term, trunc, _ = env.step(a)
-            total, t = total + float(r), t + 1
-            done = term or trunc or (config.max_steps is not None and t >= config.max_steps)
-        returns.append(total)
-        steps += t
-    seconds = time.perf_counter() - start
-    env.close()
-    return EpisodeRow(
-        attack=attack,
-        eps_pixels=eps,
-        mean_return=float(np.mean(returns)),
-        std_return=float(np.std(returns)),
-        episodes=config.episodes,
-        steps=steps,
-        steps_per_second=steps / seconds if seconds > 0 else float("inf"),
-        action_change_rate=changed / steps if steps else 0.0,
+    env = make_image_env(env_id)
+    try:
+        with gradient.few_threads_for(policy):
+            obs, _ = env.reset(seed=config.seed + unit.index)
+            total, done, t, changed = 0.0, False, 0, 0
+            while not done:
+                x = np.asarray(obs, dtype=np.float64)[None]
+                a = int(policy.act(x)[0])
+                if unit.attack != "clean":
+                    b = int(policy.act(perturb(policy, x, unit.attack, unit.eps, config, rng))[0])
+                    changed += b != a
+                    a = b
+                obs, r, term, trunc, _ = env.step(a)
+                total, t = total + float(r), t + 1
+                done = term or trunc or (config.max_steps is not None and t >= config.max_steps)
+    finally:
+        env.close()
+    return total, t, changed, time.perf_counter() - start
+
+
+def episode_rows(
+    policy, config: ImageAuditConfig, env_id: str, *, executor=None, bar=None
+) -> list[EpisodeRow]:
+    """Clean episodes, then PGD at each budget: ``config.episodes`` seeded episodes per row (the
+    same seeds in every row), each a unit of work for ``executor`` (this process if ``None``)."""
+    from sarob_audit.backends import LocalExecutor
+
+    rows = [("clean", 0.0)] + [("pgd", float(eps)) for eps in config.budgets]
+    units = [EpisodeUnit(a, e, i) for a, e in rows for i in range(config.episodes)]
+    done = (executor or LocalExecutor()).map(
+        play_episode, units, shared=(policy, config, env_id), bar=bar
     )
+    out = []
+    for k, (attack, eps) in enumerate(rows):
+        got = done[k * config.episodes : (k + 1) * config.episodes]
+        returns = [g[0] for g in got]
+        steps, changed, seconds = (sum(g[j] for g in got) for j in (1, 2, 3))
+        out.append(
+            EpisodeRow(
+                attack=attack,
+                eps_pixels=eps,
+                mean_return=float(np.mean(returns)),
+                std_return=float(np.std(returns)),
+                episodes=config.episodes,
+                steps=steps,
+                steps_per_second=steps / seconds if seconds > 0 else float("inf"),
+                action_change_rate=changed / steps if steps else 0.0,
+            )
+        )
+    return out
 
 
 def run_image_audit(
@@ -161,11 +195,7 @@ def _run_image_audit(policy, frames, config, source, env_id) -> ImageAuditResult
     ]
     attacks, pgd_top = _attack_frames(policy, frames, certs, config)
     env_id = env_id or policy.env_id
-    episodes = []
-    if config.episodes > 0 and env_id:
-        episodes.append(_episodes(policy, "clean", 0.0, config, env_id))
-        for eps in config.budgets:
-            episodes.append(_episodes(policy, "pgd", eps, config, env_id))
+    episodes = episode_rows(policy, config, env_id) if config.episodes > 0 and env_id else []
     source_info = getattr(policy, "source", None)
     model = {
         "path": str(source_info.path) if source_info else None,

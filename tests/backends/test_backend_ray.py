@@ -185,6 +185,25 @@ def test_policy_travels_through_the_object_store(executor):
         np.testing.assert_array_equal(g, w)
 
 
+def test_image_episodes_on_ray_equal_local(executor):
+    from sarob_audit.audit.images import ImageAuditConfig, episode_rows
+    from sarob_audit.core.image import ImageGrid
+    from sarob_audit.core.policy import AbstractPolicy, tiny_cnn_arch
+
+    grid = ImageGrid((2, 12, 12), 0, 256, 8)
+    policy = AbstractPolicy.cnn(grid, 3, arch=tiny_cnn_arch(grid.obs_shape, 3), seed=1)
+    config = ImageAuditConfig(budgets=(3.0, 40.0), episodes=2, max_steps=20, seed=2)
+    fields = ("attack", "eps_pixels", "mean_return", "std_return", "steps", "action_change_rate")
+    got, want = (
+        [[getattr(r, f) for f in fields] for r in rows]
+        for rows in (
+            episode_rows(policy, config, "sarob_audit/Pixels-v0", executor=executor),
+            episode_rows(policy, config, "sarob_audit/Pixels-v0"),
+        )
+    )
+    assert got == want
+
+
 def test_sarob_error_in_a_task_is_raised_as_itself(executor):
     with pytest.raises(StateError) as caught:
         executor.map(failing_unit, list(range(6)))
