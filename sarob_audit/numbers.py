@@ -39,3 +39,20 @@ def number(x: float, digits: int = DIGITS) -> str:
 def vector(values: Iterable[float], digits: int = DIGITS) -> str:
     """A vector as ``[a, b, ...]``, each entry by :func:`number`."""
     return "[" + ", ".join(number(v, digits) for v in values) + "]"
+
+
+def vector_brief(values: Iterable[float], limit: int = 12, digits: int = DIGITS) -> str:
+    """:func:`vector` up to ``limit`` entries; a longer one (a frame's pixels) in one phrase.
+
+    >>> vector_brief([1.0] * 288)
+    '[1] * 288'
+    >>> vector_brief(range(20))
+    '20 values in [0, 19]'
+    """
+    values = [float(v) for v in values]
+    if len(values) <= limit:
+        return vector(values, digits)
+    lo, hi = min(values), max(values)
+    if lo == hi:
+        return f"[{number(lo, digits)}] * {len(values)}"
+    return f"{len(values)} values in [{number(lo, digits)}, {number(hi, digits)}]"

@@ -89,6 +89,12 @@ def run_attacks(
     """
     if episodes < 1:
         raise ConfigError(f"episodes must be at least 1, got {episodes}")
+    if not is_plain(policy) and policy.grid.is_image:
+        raise ConfigError(
+            "an image model on the abstraction layer is attacked per frame and in games by "
+            "`sarob-audit report MODEL --episodes N --pixels 1,3,5` (PGD with BPDA, Gaussian and "
+            "uniform noise; games under PGD) or scripts/table2.py, not by `attack`"
+        )
     progress = progress or null_progress()
     threat = threat if threat is not None else ThreatModel.for_policy(policy)
     options = options or CertifyOptions()

@@ -40,7 +40,7 @@ from sarob_audit.cli.common import (
 )
 from sarob_audit.core.threat import Norm
 from sarob_audit.errors import ConsistencyError, UsageError
-from sarob_audit.numbers import number, vector
+from sarob_audit.numbers import number, vector_brief
 from sarob_audit.progress import cli_progress
 from sarob_audit.serialize import dumps
 
@@ -212,7 +212,7 @@ def render(report: AttackReport, origin: str = "") -> None:
         f"[bold]model[/]     {m['path'] or '(in memory)'}  ({report.env_id})  sha256 {m['sha256'][:12]}"
     )
     out.print(
-        f"[bold]threat[/]    {t.norm.label}, weights {t.weights_kind.value} {vector(t.weights)}: eps is the {t.units}"
+        f"[bold]threat[/]    {t.norm.label}, weights {t.weights_kind.value} {vector_brief(t.weights)}: eps is the {t.units}"
         + (f"  ({origin})" if origin else "")
     )
     out.print(

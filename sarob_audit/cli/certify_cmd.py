@@ -36,7 +36,7 @@ from sarob_audit.cli.common import (
 )
 from sarob_audit.core.threat import Norm
 from sarob_audit.errors import UsageError
-from sarob_audit.numbers import number, vector
+from sarob_audit.numbers import number, vector, vector_brief
 from sarob_audit.progress import cli_progress
 from sarob_audit.serialize import dumps
 
@@ -192,7 +192,7 @@ def _print_summary(policy, certs, rec, top: int, origin: str) -> None:
         out.print(
             f"[bold]grid[/]    {policy.grid.describe()}, granularity {list(policy.grid.granularity)}"
         )
-    weights = f"weights {tm.weights_kind.value} {vector(tm.w)}"
+    weights = f"weights {tm.weights_kind.value} {vector_brief(tm.w)}"
     out.print(f"[bold]norm[/]    {tm.norm.label}, {weights}  ({origin})")
     where = (
         f"{src.episodes} episodes of {src.env_id} (seed {src.seed})"

@@ -39,6 +39,13 @@ def card_table(card: dict, threat) -> Table:
         obs = card["observation"]
         table.add_row("observations", f"{obs['shape']} (no grid)")
         table.add_row("bounds", f"low {obs['low']}  high {obs['high']} (None: unbounded)")
+    elif "obs_shape" in grid:  # an image grid
+        cells = "/".join(map(str, grid["cells_per_pixel"]))
+        table.add_row(
+            "grid", f"{'x'.join(map(str, grid['obs_shape']))} frames, {cells} cells per pixel"
+        )
+        table.add_row("bounds", f"low {grid['low']}  high {grid['high']} (per channel)")
+        table.add_row("granularity", str(grid["granularity"]))
     else:
         table.add_row("grid", f"{'x'.join(map(str, grid['shape']))} = {grid['n_cells']:,} cells")
         table.add_row("bounds", f"low {grid['low']}  high {grid['high']}")

@@ -42,7 +42,7 @@ from sarob_audit.cli.common import (
 from sarob_audit.core.threat import NORM_LABELS, Norm
 from sarob_audit.errors import ConfigError, UsageError
 from sarob_audit.models import DEFAULT_MODEL
-from sarob_audit.numbers import vector
+from sarob_audit.numbers import vector_brief
 from sarob_audit.progress import cli_progress
 from sarob_audit.reports.gates import check_planned_rows, evaluate, parse_gates
 from sarob_audit.reports.jsonfmt import load_results, read_document
@@ -272,7 +272,7 @@ def _print_outcome(report: AuditReport, folder: Path) -> None:
             out.print(f"[green]pass[/] {gate_line(g)}", highlight=False)
     t = report.threat_model
     label = NORM_LABELS.get(t.norm, t.norm)
-    threat = escape(f"{label}, weights {t.weights_kind} {vector(t.weights)}")
+    threat = escape(f"{label}, weights {t.weights_kind} {vector_brief(t.weights)}")
     out.print(f"threat {threat}", highlight=False)
     verdict = "[bold green]PASS[/]" if report.passed else "[bold red]FAIL[/]"
     where = escape(f"{folder}/ (index.html, report.md, results.json)")

@@ -20,6 +20,12 @@ def model_card(policy: AbstractPolicy | PlainPolicy) -> dict:
     source = policy.source
     if is_plain(policy):
         where = {"grid": None, "observation": policy.observation.to_dict(), "layer": NO_LAYER}
+    elif policy.grid.is_image:
+        grid = policy.grid
+        where = {
+            "grid": {**grid.to_dict(), "cells_per_pixel": list(grid.channel_cells)},
+            "layer": "2C channels: the C channels of cell lower bounds, then the C of upper bounds",
+        }
     else:
         grid = policy.grid
         where = {

@@ -99,3 +99,15 @@ def test_bad_granularity_and_unknown_ale_id_from_the_command_line(tmp_path):
     )
     _one_line_error(run("train", "--env", "ALE/NoSuchGame-v5", "--steps", 10, *out), '.[atari]"')
     assert not (tmp_path / "o.pt").exists()
+
+
+def test_inspect_shows_the_image_grid_and_attack_points_to_report(model):
+    res = run("inspect", model)
+    assert res.exit_code == 0, res.output
+    assert "2x12x12 frames, 32/32 cells per pixel" in res.output
+    card = json.loads(run("inspect", model, "--json").output)
+    assert card["grid"]["cells_per_pixel"] == [32, 32] and card["grid"]["obs_shape"] == [2, 12, 12]
+    res = run("attack", model, "--pgd", "eps=3", "--episodes", 1)
+    assert res.exit_code != 0
+    lines = res.output.strip().splitlines()
+    assert len(lines) == 1 and "sarob-audit report MODEL --episodes N" in lines[0], res.output

@@ -90,6 +90,7 @@ def test_plain_cli_certify_attack_report(plain_model, tmp_path):
     res = run("attack", plain_model, "--pgd", "eps=3", "--episodes", 1)
     assert res.exit_code == 0, res.output
     assert "ok (" in res.output  # the consistency check ran and found no violation
+    assert "weights unit [1] * 288:" in res.output  # not 288 ones on the threat line
     res = run(
         "report",
         plain_model,
