@@ -9,6 +9,25 @@ from sarob_audit.models import DEFAULT_MODEL, bundled_models
 from sarob_audit.numbers import number
 
 
+def evaluation_certificate(ev: dict) -> tuple[str, str]:
+    """``(label, value)`` of a recorded evaluation's median certificate, as ``models`` and
+    ``train`` show it: which norm and weights, over which states, and whether it is a lower bound
+    (a sample searched per state with some inexact; image frames, bounded without an attack)."""
+    norm = "l_inf" if ev.get("norm", "inf") == "inf" else f"l_{ev['norm']}"
+    weights = ev.get("weights", "unit")
+    weights = weights if weights.endswith("units") else f"{weights} weights"
+    lower = ev.get("weights") == "pixel units"
+    where = f"{ev['episodes']} episodes"
+    if "certified_states" in ev:  # an even sample of the visited states, searched per state
+        lower = ev["exact_share"] < 1
+        where = (
+            f"{ev['certified_states']} of {ev['states']} visited states, "
+            f"{ev['exact_share']:.0%} exact"
+        )
+    label = f"median {norm} certificate" + (" (lower bound)" if lower else "")
+    return label, f"{number(ev['median_certificate'])} ({weights}, {where})"
+
+
 def model_line(name: str, meta: dict, width: int = 26) -> str:
     """``name  env  algo  return ...  median certificate ...`` from a checkpoint's recorded
     evaluation (the one its training wrote: seeded episodes, the states they visited)."""
@@ -17,18 +36,7 @@ def model_line(name: str, meta: dict, width: int = 26) -> str:
     algo = info.get("algo", "?")
     if ev:
         ret = f"return {ev['mean_return']:.1f} ± {ev['std_return']:.1f}"
-        norm = "l_inf" if ev.get("norm", "inf") == "inf" else f"l_{ev['norm']}"
-        cert = (
-            f"median {norm} certificate {number(ev['median_certificate'])} "
-            f"({ev.get('weights', 'unit')} weights, {ev['episodes']} episodes)"
-        )
-        if "certified_states" in ev:  # a sample of the visited states, by a search per state
-            bound = "" if ev["exact_share"] == 1 else " lower bound"
-            cert = (
-                f"median {norm} certificate{bound} {number(ev['median_certificate'])} "
-                f"({ev.get('weights', 'unit')} weights, {ev['certified_states']} states of "
-                f"{ev['episodes']} episodes, {ev['exact_share']:.0%} exact)"
-            )
+        cert = " ".join(evaluation_certificate(ev))
     else:
         ret, cert = "return not recorded", "certificate not recorded"
     default = "  (default)" if name == DEFAULT_MODEL else ""

@@ -18,6 +18,7 @@ from sarob_audit.cli.common import (
     parse_floats,
     parse_weights,
 )
+from sarob_audit.cli.models_cmd import evaluation_certificate
 from sarob_audit.errors import ConfigError, UsageError
 from sarob_audit.numbers import number
 from sarob_audit.progress import cli_progress
@@ -317,12 +318,5 @@ def _print_summary(path: Path, info: dict) -> None:
             "eval return",
             f"{ev['mean_return']:.1f} ± {ev['std_return']:.1f} ({ev['episodes']} episodes)",
         )
-        if "certified_states" in ev:  # an even sample of the visited states, searched per state
-            table.add_row(
-                "median l_inf certificate" + ("" if ev["exact_share"] == 1 else " (lower bound)"),
-                f"{_shown(ev['median_certificate'])} ({ev['certified_states']} of "
-                f"{ev['states']} visited states, {ev['exact_share']:.0%} exact)",
-            )
-        else:
-            table.add_row("median l_inf certificate", _shown(ev["median_certificate"]))
+        table.add_row(*evaluation_certificate(ev))
     out.print(table)
