@@ -521,15 +521,25 @@ class AbstractPolicy(nn.Module):
     @torch.inference_mode()
     def act(self, states) -> np.ndarray:
         """Actions of ``(B, *grid.obs_shape)`` concrete states: ``(B,)`` int64 or ``(B, m)``."""
-        s = self.grid.check_states(states)
-        return self.cell_actions(self.grid.cell_index(s))
+        return self.cell_actions(self._cells(states))
 
     @torch.inference_mode()
     def q_values(self, states) -> np.ndarray:
         """Raw network outputs ``(B, m)`` of concrete states (Q values for a DQN)."""
-        s = self.grid.check_states(states)
-        idx = torch.as_tensor(self.grid.cell_index(s))
-        return self.cell_outputs(idx).numpy()
+        return self.cell_outputs(torch.as_tensor(self._cells(states))).numpy()
+
+    def _cells(self, states) -> np.ndarray:
+        """The cells of concrete states; 8-bit frames (an environment's own ``uint8``
+        observations) by table lookup, the same cells without a search per pixel."""
+        grid = self.grid
+        if (
+            grid.is_image
+            and isinstance(states, np.ndarray)
+            and states.dtype == np.uint8
+            and states.shape[1:] == grid.obs_shape
+        ):
+            return grid.byte_index(states)
+        return grid.cell_index(grid.check_states(states))
 
 
 class PlainPolicy(nn.Module):

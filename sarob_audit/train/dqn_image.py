@@ -308,7 +308,8 @@ def _train(config: ImageDQNConfig, seed: int, bar) -> TrainResult:
 
 def evaluate_images(policy: AbstractPolicy, env_id: str, *, episodes: int, seed: int) -> dict:
     """Mean return over seeded greedy episodes (whole games: no life-loss terminal, rewards
-    unclipped) and certified lower bounds (pixel units) of up to 16 visited frames."""
+    unclipped) and certified lower bounds (pixel units) of up to 16 visited frames, evenly
+    spaced over all games' frames; each game's return and each frame's bound are kept too."""
     from sarob_audit.certify.image import certify_frames
 
     env = make_image_env(env_id)
@@ -334,4 +335,6 @@ def evaluate_images(policy: AbstractPolicy, env_id: str, *, episodes: int, seed:
         "weights": "pixel units",
         "median_certificate": float(np.median(certs.lower)),
         "mean_certificate": float(np.mean(certs.lower)),
+        "returns": [float(r) for r in returns],
+        "frame_lower": [float(v) for v in certs.lower],
     }

@@ -133,3 +133,11 @@ def test_byte_lookup_equals_the_searched_cells_and_features(low, high, g):
     assert np.array_equal(grid.byte_features(frames), grid.features(ref))
     with pytest.raises(StateError, match="uint8"):
         grid.byte_features(frames.astype(np.float64))
+
+
+def test_policy_acts_on_byte_frames_as_on_their_float_values(tiny_policy):
+    frames = np.random.default_rng(4).integers(0, 256, (9, 2, 12, 12)).astype(np.uint8)
+    assert np.array_equal(tiny_policy.act(frames), tiny_policy.act(frames.astype(np.float64)))
+    np.testing.assert_array_equal(
+        tiny_policy.q_values(frames), tiny_policy.q_values(frames.astype(np.float64))
+    )

@@ -56,7 +56,9 @@ def test_bundled_model_records_its_command(name):
     assert info["steps"] == int(words[words.index("--steps") + 1])
     assert policy.env_id == words[words.index("--env") + 1]
     assert {"torch", "gymnasium", "numpy", "sarob-audit"} <= set(info["versions"])
-    assert models[name].stat().st_size < 1_000_000
+    # a Nature CNN (1.7M float32 weights) is 6.7 MB; the MLPs stay under 1 MB
+    limit = 8_000_000 if policy.grid.is_image else 1_000_000
+    assert models[name].stat().st_size < limit
 
 
 #: How far a continuous-action model's evaluation may move between machines. torch's float32
@@ -78,6 +80,9 @@ def test_recorded_evaluation_is_what_the_current_code_measures(name):
 
     policy = load(bundled_models()[name])
     recorded = policy.info["evaluation"]
+    if policy.grid.is_image:
+        _check_image_evaluation(policy, recorded)
+        return
     strategy = recorded.get("strategy")  # recorded where the grid does not sweep
     table = action_table(policy) if strategy is None else None
     roll = collect_states(
@@ -124,3 +129,24 @@ def test_training_b1_with_defaults_is_the_bundled_nominal_run():
 def test_bundled_models_default_to_range_weights(name):
     threat = load(bundled_models()[name]).default_threat
     assert threat is not None and threat.to_dict() == {"norm": "inf", "weights": "range"}
+
+
+def _check_image_evaluation(policy, recorded):
+    """An Atari model's evaluation: 20 whole games take minutes, so the first game is replayed
+    and the first of the certified frames (that game's first frame) certified again."""
+    from sarob_audit.certify.image import certify_frames
+    from sarob_audit.envs.atari import make_image_env
+
+    assert recorded["weights"] == "pixel units" and len(recorded["returns"]) == recorded["episodes"]
+    assert recorded["mean_return"] == pytest.approx(float(np.mean(recorded["returns"])), rel=1e-12)
+    assert recorded["median_certificate"] == float(np.median(recorded["frame_lower"]))
+    env = make_image_env(policy.env_id)
+    obs, _ = env.reset(seed=recorded["seed"])
+    first, total, done = np.asarray(obs), 0.0, False
+    while not done:
+        obs, r, term, trunc, _ = env.step(int(policy.act(np.asarray(obs)[None])[0]))
+        total, done = total + float(r), term or trunc
+    env.close()
+    assert total == recorded["returns"][0]
+    lower = certify_frames(policy, first[None].astype(np.float64), attack=False).lower[0]
+    assert lower == recorded["frame_lower"][0]
