@@ -21,9 +21,6 @@ there is listed as not trained yet, with the command that trains it; nothing is 
 from __future__ import annotations
 
 import argparse
-import dataclasses
-import json
-import shlex
 import sys
 import time
 from dataclasses import dataclass
@@ -43,13 +40,13 @@ from sarob_audit.envs.rollout import collect_states
 from sarob_audit.errors import ConsistencyError, SarobError, UsageError
 from sarob_audit.models import bundled_dir
 from sarob_audit.progress import cli_progress
-from sarob_audit.serialize import write_atomic
 
 REPO = Path(__file__).resolve().parent.parent
 SCRIPT = "scripts/table3.py"
 
 sys.path.insert(0, str(REPO / "scripts"))
 from table1 import parse_rs_training, with_rs_training  # noqa: E402  (the same RS overrides)
+from tables import command_line, save_run, saved_run, train_command, write_page  # noqa: E402
 
 #: Table III's systems: (gymnasium id, file prefix, display name), in the paper's order.
 SYSTEMS = (
@@ -133,22 +130,8 @@ class ModelRun:
 CHECK_CELLS = 2_000
 
 
-def saved_run(folder: Path | None, path: Path, settings: dict) -> ModelRun | None:
-    """A run measured earlier with the same checkpoint and settings (``--runs``), or ``None``."""
-    if folder is None or not (folder / f"{path.stem}.json").exists():
-        return None
-    data = json.loads((folder / f"{path.stem}.json").read_text(encoding="utf-8"))
-    if data.get("settings") != settings or data["run"]["sha256"] != policy_sha256(load(path)):
-        return None
-    run = data["run"]
-    run["returns"] = {k: tuple(v) for k, v in run["returns"].items()}
-    return ModelRun(**run)
-
-
-def save_run(folder: Path | None, run: ModelRun, settings: dict) -> None:
-    if folder is not None:
-        page = json.dumps({"settings": settings, "run": dataclasses.asdict(run)}, indent=1)
-        write_atomic(folder / f"{run.name}.json", page + "\n")
+def _run_from(fields: dict) -> ModelRun:
+    return ModelRun(**{**fields, "returns": {k: tuple(v) for k, v in fields["returns"].items()}})
 
 
 def suite_path(prefix: str) -> Path:
@@ -254,15 +237,6 @@ def _cell(value: tuple[float, float] | None) -> str:
     return f"{mean:.1f} ± {std:.1f}"
 
 
-def _train_command(env_id: str, prefix: str, suffix: str) -> str | None:
-    """The recorded command of a bundled model of this system, if scripts/train_bundled.sh has it."""
-    script = REPO / "scripts" / "train_bundled.sh"
-    for line in script.read_text(encoding="utf-8").splitlines():
-        if line.startswith("sarob-audit train ") and f"{prefix}-{suffix}.pt" in line:
-            return line.strip()
-    return None
-
-
 def render(results: dict, args, command: str) -> str:
     out = [
         "# Table III: MuJoCo systems under SA-DDPG's attacks",
@@ -322,7 +296,7 @@ def render(results: dict, args, command: str) -> str:
                 )
             out.append("")
         for suffix in missing:
-            cmd = _train_command(env_id, prefix, suffix)
+            cmd = train_command(prefix, suffix)
             if cmd is not None:
                 out.append(f"- `{prefix}-{suffix}`: `{cmd}` (scripts/train_bundled.sh)")
             elif suffix in PLANNED.get(prefix, {}):
@@ -386,7 +360,7 @@ def main(argv=None) -> int:
                 path = folder / f"{prefix}-{suffix}.pt"
                 if not path.exists():
                     continue
-                run = saved_run(args.runs, path, settings)
+                run = saved_run(args.runs, path, settings, _run_from)
                 if run is None:
                     run = run_model(
                         path,
@@ -403,12 +377,7 @@ def main(argv=None) -> int:
     except (SarobError, SettingError, UsageError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    command = shlex.join(["python", SCRIPT, *(argv if argv is not None else sys.argv[1:])])
-    page = render(results, args, command)
-    if args.out is None:
-        sys.stdout.write(page)
-    else:
-        write_atomic(args.out, page)
+    write_page(render(results, args, command_line(SCRIPT, argv)), args.out)
     return 0
 
 
