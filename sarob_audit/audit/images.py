@@ -173,15 +173,22 @@ def episode_rows(
 
 
 def run_image_audit(
-    policy, frames, config: ImageAuditConfig = ImageAuditConfig(), *, source: str = "", env_id=None
+    policy,
+    frames,
+    config: ImageAuditConfig = ImageAuditConfig(),
+    *,
+    source: str = "",
+    env_id=None,
+    executor=None,
 ) -> ImageAuditResult:
-    """Certify, attack and (optionally) play episodes under attack; see the module docstring."""
+    """Certify, attack and (optionally) play episodes under attack, each episode a unit of work
+    for ``executor`` (this process if ``None``); see the module docstring."""
     check_image_policy(policy)
     with gradient.few_threads_for(policy):
-        return _run_image_audit(policy, frames, config, source, env_id)
+        return _run_image_audit(policy, frames, config, source, env_id, executor)
 
 
-def _run_image_audit(policy, frames, config, source, env_id) -> ImageAuditResult:
+def _run_image_audit(policy, frames, config, source, env_id, executor) -> ImageAuditResult:
     frames = policy.observation.check_states(frames)
     certs = certify_frames(policy, frames, budgets=config.budgets, relaxation=config.relaxation)
     rows = [
@@ -195,7 +202,9 @@ def _run_image_audit(policy, frames, config, source, env_id) -> ImageAuditResult
     ]
     attacks, pgd_top = _attack_frames(policy, frames, certs, config)
     env_id = env_id or policy.env_id
-    episodes = episode_rows(policy, config, env_id) if config.episodes > 0 and env_id else []
+    episodes = []
+    if config.episodes > 0 and env_id:
+        episodes = episode_rows(policy, config, env_id, executor=executor)
     source_info = getattr(policy, "source", None)
     model = {
         "path": str(source_info.path) if source_info else None,

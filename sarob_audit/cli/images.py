@@ -140,12 +140,12 @@ def certify_images(policy, frames, source: str, pixels: tuple[float, ...], as_js
     out.print(summary)
 
 
-def report_images(policy, frames, source: str, config, folder: Path) -> None:
+def report_images(policy, frames, source: str, config, folder: Path, executor=None) -> None:
     from sarob_audit.audit.images import run_image_audit
     from sarob_audit.reports.images import render_html, render_markdown
     from sarob_audit.serialize import dumps
 
-    result = run_image_audit(policy, frames, config, source=source)
+    result = run_image_audit(policy, frames, config, source=source, executor=executor)
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     (folder / "index.html").write_text(render_html(result), encoding="utf-8")

@@ -238,7 +238,8 @@ def _image_report(ctx, policy, out_dir: Path | None) -> None:
         seed=p["seed"],
     )
     name = Path(str(p["model"])).stem if p["model"] else "image"
-    report_images(policy, frames, source, config, out_dir or DEFAULT_FOLDER / name)
+    with open_executor(p["backend"], p["ray_address"]) as executor:
+        report_images(policy, frames, source, config, out_dir or DEFAULT_FOLDER / name, executor)
 
 
 def _publish(report: AuditReport, folder: Path) -> None:
