@@ -45,6 +45,7 @@ _RECORDED = (
     ("hidden", "--hidden"),
     ("lr", "--lr"),
     ("exploring_starts", "--exploring-starts"),
+    ("exploration", "--exploration"),
     ("td3", "--td3"),
     ("plain", "--plain"),
     ("steps", "--steps"),
@@ -194,6 +195,11 @@ def train(
         "--exploring-starts",
         help="DDPG/SAC: share of training episodes that start anywhere in the observation box (needs reset(options={'state': ...})).",
     ),
+    exploration: float = typer.Option(
+        None,
+        "--exploration",
+        help="dqn: share of the steps over which epsilon decays from 1 to its final value (default: the preset, 0.1 for images).",
+    ),
     td3: bool = typer.Option(
         False,
         "--td3",
@@ -266,6 +272,7 @@ def train(
         learning_rate=lr,
         action_tau=action_tau,
         exploring_starts=exploring_starts,
+        exploration=exploration,
         td3=td3,
         plain=plain,
         robust=robust,

@@ -122,6 +122,8 @@ class TrainRequest:
     """Continuous actions: certificates treat actions within this l_inf distance as the same."""
     exploring_starts: float | None = None
     """DDPG and SAC: share of training episodes that start anywhere in the observation box."""
+    exploration: float | None = None
+    """DQN: share of the steps over which epsilon decays from 1 to its final value."""
     robust: RobustConfig = field(default_factory=RobustConfig)
     """The certificate-guided term (``k = 1``: nominal)."""
     td3: bool = False
@@ -164,6 +166,10 @@ def build_config(request: TrainRequest):
         and "exploring_starts" not in _CONFIGS[algo].__dataclass_fields__
     ):
         raise ConfigError(f"--exploring-starts applies to ddpg and sac, not to {algo.value}")
+    if request.exploration is not None:
+        if "exploration_fraction" not in _CONFIGS[algo].__dataclass_fields__:
+            raise ConfigError(f"--exploration applies to dqn, not to {algo.value}")
+        fields["exploration_fraction"] = request.exploration
     if request.granularity is not None and len(request.granularity) == 1:
         fields["granularity"] = request.granularity[0]  # one width for every dimension
     for flag, given in (("--td3", request.td3), ("--plain", request.plain)):
@@ -198,6 +204,8 @@ def _image_config(request: TrainRequest, algo: Algorithm) -> dqn_image.ImageDQNC
         fields["steps"] = request.steps
     if request.learning_rate is not None:
         fields["learning_rate"] = request.learning_rate
+    if request.exploration is not None:
+        fields["exploration_fraction"] = request.exploration
     if request.granularity is not None:
         if len(set(request.granularity)) != 1:
             raise ConfigError("image environments take one granularity (pixel levels per cell)")

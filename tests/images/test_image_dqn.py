@@ -89,3 +89,12 @@ def test_build_config_picks_the_cnn_dqn():
 
     with pytest.raises(ConfigError, match="--hidden"):
         build_config(TrainRequest("sarob_audit/Pixels-v0", Algorithm.DQN, hidden=(4,)))
+
+
+def test_exploration_option_sets_the_epsilon_decay_share_and_only_for_dqn():
+    config = build_config(TrainRequest("sarob_audit/Pixels-v0", Algorithm.DQN, exploration=0.5))
+    assert config.exploration_fraction == 0.5
+    vector = build_config(TrainRequest("MountainCar-v0", Algorithm.DQN, exploration=0.4))
+    assert vector.exploration_fraction == 0.4
+    with pytest.raises(ConfigError, match="--exploration applies to dqn, not to ddpg"):
+        build_config(TrainRequest("Pendulum-v1", Algorithm.DDPG, exploration=0.4))
