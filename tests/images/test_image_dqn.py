@@ -6,6 +6,7 @@ import pytest
 from gymnasium.wrappers import FrameStackObservation
 
 from sarob_audit.core.image import ImageGrid
+from sarob_audit.errors import ConfigError
 from sarob_audit.train.algorithms import Algorithm, TrainRequest, build_config
 from sarob_audit.train.dqn_image import FrameReplay, ImageDQNConfig, edge_pairs, train
 from sarob_audit.train.settings import RobustConfig
