@@ -78,7 +78,8 @@ def run_attacks(
         options: the certificate options; their strategy says how the consistency check (and
             the cell attack's lookups) get actions: ``global`` sweeps the grid once, ``local``
             never sweeps; ``auto`` picks as certification does (see
-            :func:`~sarob_audit.certify.certificate.resolve_strategy`).
+            :func:`~sarob_audit.certify.certificate.resolve_strategy`). Without a table the
+            check's local searches stop after ``options.cell_budget`` cells each.
         table: an action table already swept from this policy (a report's sweep), reused
             instead of sweeping again; implies the global strategy.
         executor: where the sweep and the blocks of episodes run (default: this process).
@@ -90,9 +91,16 @@ def run_attacks(
     """
     if episodes < 1:
         raise ConfigError(f"episodes must be at least 1, got {episodes}")
+    if not is_plain(policy) and policy.grid.is_image:
+        raise ConfigError(
+            "an image model on the abstraction layer is attacked per frame and in games by "
+            "`sarob-audit report MODEL --episodes N --pixels 1,3,5` (PGD with BPDA, Gaussian and "
+            "uniform noise; games under PGD) or scripts/table2.py, not by `attack`"
+        )
     progress = progress or null_progress()
     threat = threat if threat is not None else ThreatModel.for_policy(policy)
-    strategy = (options or CertifyOptions()).strategy
+    options = options or CertifyOptions()
+    strategy = options.strategy
     with few_threads_for(policy):
         t_start = time.perf_counter()
         swept = table is None
@@ -112,6 +120,7 @@ def run_attacks(
             strict=strict,
             executor=executor,
             block=block,
+            cell_budget=options.cell_budget,
         )
 
 
@@ -130,12 +139,13 @@ def _run(
     strict,
     executor,
     block,
+    cell_budget,
 ) -> AttackReport:
     """The rows of one run (``timing`` already holds the sweep's seconds when it swept)."""
     ctx = AttackContext(policy, threat, table, env_factory(policy, env), progress)
     planned = baseline_specs(specs)
     attacks = [(spec, catalog.build(spec, ctx)) for spec in (*specs, *planned)]  # fail fast
-    radii = certificate_radii(policy, threat, table)
+    radii = certificate_radii(policy, threat, table, cell_budget)
     differs = policy.action.with_tau(threat.tau).differs
     seeds = [seed + i for i in range(episodes)]
     envs = [ctx.make_env() for _ in range(episodes)]

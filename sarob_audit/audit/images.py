@@ -29,6 +29,7 @@ from sarob_audit.audit.image_results import (
 from sarob_audit.bounds import Relaxation
 from sarob_audit.certify.image import PIXEL_BUDGETS, certify_frames, frame_distances
 from sarob_audit.certify.norms import Norm
+from sarob_audit.core.policy import is_plain
 from sarob_audit.envs.atari import make_image_env
 from sarob_audit.errors import ConfigError, ConsistencyError
 
@@ -49,7 +50,7 @@ class ImageAuditConfig:
 
 
 def check_image_policy(policy) -> None:
-    if not getattr(policy.grid, "is_image", False):
+    if not getattr(policy.observation, "is_image", False):
         raise ConfigError("this needs an image model (its grid is a vector grid)")
 
 
@@ -81,7 +82,7 @@ def _collect_frames(policy, episodes, seed, max_frames, env_id) -> np.ndarray:
 
 
 def _ball(policy) -> Ball:
-    return Ball(Norm.INF, np.ones(policy.grid.obs_shape))
+    return Ball(Norm.INF, np.ones(policy.observation.obs_shape))
 
 
 def perturb(policy, frames, attack: str, eps: float, config: ImageAuditConfig, rng) -> np.ndarray:
@@ -103,53 +104,93 @@ def _consistency(lower, clean, actions, sizes) -> int:
     return int(bad.sum())
 
 
-def _episodes(policy, attack, eps, config, env_id) -> EpisodeRow:
-    env = make_image_env(env_id)
-    rng = np.random.default_rng(config.seed)
-    returns, steps, changed = [], 0, 0
+@dataclass(frozen=True)
+class EpisodeUnit:
+    """One seeded episode of a row: reset with ``seed + index``, attack noise and PGD starts
+    drawn from the stream ``(seed, index)``, so no episode's numbers depend on another's."""
+
+    attack: str
+    eps: float
+    index: int
+
+
+def play_episode(shared, unit: EpisodeUnit) -> tuple[float, int, int, float]:
+    """``(return, steps, changed actions, seconds)`` of one episode (an executor's unit of work;
+    ``shared`` is ``(policy, config, env_id)``)."""
+    policy, config, env_id = shared
+    rng = np.random.default_rng((config.seed, unit.index))
     start = time.perf_counter()
-    for i in range(config.episodes):
-        obs, _ = env.reset(seed=config.seed + i)
-        total, done, t = 0.0, False, 0
-        while not done:
-            x = np.asarray(obs, dtype=np.float64)[None]
-            a = int(policy.act(x)[0])
-            if attack != "clean":
-                b = int(policy.act(perturb(policy, x, attack, eps, config, rng))[0])
-                changed += b != a
-                a = b
-            obs, r, term, trunc, _ = env.step(a)
-            total, t = total + float(r), t + 1
-            done = term or trunc or (config.max_steps is not None and t >= config.max_steps)
-        returns.append(total)
-        steps += t
-    seconds = time.perf_counter() - start
-    env.close()
-    return EpisodeRow(
-        attack=attack,
-        eps_pixels=eps,
-        mean_return=float(np.mean(returns)),
-        std_return=float(np.std(returns)),
-        episodes=config.episodes,
-        steps=steps,
-        steps_per_second=steps / seconds if seconds > 0 else float("inf"),
-        action_change_rate=changed / steps if steps else 0.0,
+    env = make_image_env(env_id)
+    try:
+        with gradient.few_threads_for(policy):
+            obs, _ = env.reset(seed=config.seed + unit.index)
+            total, done, t, changed = 0.0, False, 0, 0
+            while not done:
+                x = np.asarray(obs, dtype=np.float64)[None]
+                a = int(policy.act(x)[0])
+                if unit.attack != "clean":
+                    b = int(policy.act(perturb(policy, x, unit.attack, unit.eps, config, rng))[0])
+                    changed += b != a
+                    a = b
+                obs, r, term, trunc, _ = env.step(a)
+                total, t = total + float(r), t + 1
+                done = term or trunc or (config.max_steps is not None and t >= config.max_steps)
+    finally:
+        env.close()
+    return total, t, changed, time.perf_counter() - start
+
+
+def episode_rows(
+    policy, config: ImageAuditConfig, env_id: str, *, executor=None, bar=None
+) -> list[EpisodeRow]:
+    """Clean episodes, then PGD at each budget: ``config.episodes`` seeded episodes per row (the
+    same seeds in every row), each a unit of work for ``executor`` (this process if ``None``)."""
+    from sarob_audit.backends import LocalExecutor
+
+    rows = [("clean", 0.0)] + [("pgd", float(eps)) for eps in config.budgets]
+    units = [EpisodeUnit(a, e, i) for a, e in rows for i in range(config.episodes)]
+    done = (executor or LocalExecutor()).map(
+        play_episode, units, shared=(policy, config, env_id), bar=bar
     )
+    out = []
+    for k, (attack, eps) in enumerate(rows):
+        got = done[k * config.episodes : (k + 1) * config.episodes]
+        returns = [g[0] for g in got]
+        steps, changed, seconds = (sum(g[j] for g in got) for j in (1, 2, 3))
+        out.append(
+            EpisodeRow(
+                attack=attack,
+                eps_pixels=eps,
+                mean_return=float(np.mean(returns)),
+                std_return=float(np.std(returns)),
+                episodes=config.episodes,
+                steps=steps,
+                steps_per_second=steps / seconds if seconds > 0 else float("inf"),
+                action_change_rate=changed / steps if steps else 0.0,
+            )
+        )
+    return out
 
 
 def run_image_audit(
-    policy, frames, config: ImageAuditConfig = ImageAuditConfig(), *, source: str = "", env_id=None
+    policy,
+    frames,
+    config: ImageAuditConfig = ImageAuditConfig(),
+    *,
+    source: str = "",
+    env_id=None,
+    executor=None,
 ) -> ImageAuditResult:
-    """Certify, attack and (optionally) play episodes under attack; see the module docstring."""
+    """Certify, attack and (optionally) play episodes under attack, each episode a unit of work
+    for ``executor`` (this process if ``None``); see the module docstring."""
     check_image_policy(policy)
     with gradient.few_threads_for(policy):
-        return _run_image_audit(policy, frames, config, source, env_id)
+        return _run_image_audit(policy, frames, config, source, env_id, executor)
 
 
-def _run_image_audit(policy, frames, config, source, env_id) -> ImageAuditResult:
-    frames = policy.grid.check_states(frames)
+def _run_image_audit(policy, frames, config, source, env_id, executor) -> ImageAuditResult:
+    frames = policy.observation.check_states(frames)
     certs = certify_frames(policy, frames, budgets=config.budgets, relaxation=config.relaxation)
-    rng = np.random.default_rng(config.seed)
     rows = [
         BudgetRow(
             b,
@@ -159,6 +200,41 @@ def _run_image_audit(policy, frames, config, source, env_id) -> ImageAuditResult
         )
         for i, b in enumerate(config.budgets)
     ]
+    attacks, pgd_top = _attack_frames(policy, frames, certs, config)
+    env_id = env_id or policy.env_id
+    episodes = []
+    if config.episodes > 0 and env_id:
+        episodes = episode_rows(policy, config, env_id, executor=executor)
+    source_info = getattr(policy, "source", None)
+    model = {
+        "path": str(source_info.path) if source_info else None,
+        "sha256": source_info.sha256 if source_info else None,
+        "env_id": env_id,
+        "grid": policy.observation.describe(),
+    }
+    return ImageAuditResult(
+        model=model,
+        frames_source=source,
+        budgets=tuple(config.budgets),
+        lower=certs.lower,
+        upper=certs.upper,
+        actions=certs.actions,
+        relaxation=config.relaxation.value,
+        r_max=certs.r_max,
+        certify_seconds=certs.seconds,
+        rows=rows,
+        attacks=attacks,
+        episodes=episodes,
+        figures=_figures(policy, frames, certs, pgd_top, config),
+        consistency_violations=0,  # _attack_frames raises on any violation
+        notes=_notes(policy),
+    )
+
+
+def _attack_frames(policy, frames, certs, config) -> tuple[list[AttackRow], np.ndarray]:
+    """Every attack at every budget on the frames, and the PGD frames at the largest budget;
+    an action changed inside its certified radius raises :class:`ConsistencyError`."""
+    rng = np.random.default_rng(config.seed)
     attacks, violations, pgd_top = [], 0, None
     for attack in ATTACKS:
         for eps in config.budgets:
@@ -176,17 +252,17 @@ def _run_image_audit(policy, frames, config, source, env_id) -> ImageAuditResult
             f"{violations} attacked frames changed action inside their certified radius: "
             "a bug in the certificates or the attacks"
         )
-    env_id = env_id or policy.env_id
-    episodes = []
-    if config.episodes > 0 and env_id:
-        episodes.append(_episodes(policy, "clean", 0.0, config, env_id))
-        for eps in config.budgets:
-            episodes.append(_episodes(policy, "pgd", eps, config, env_id))
+    return attacks, pgd_top
+
+
+def _figures(policy, frames, certs, pgd_top, config) -> list[FigureFrame]:
+    """The frames with the smallest lower bounds, in frame order, with their PGD frames."""
     figures = []
-    pick = np.argsort(certs.lower, kind="stable")[: config.figures]
-    for i in sorted(pick):
-        d = frame_distances(policy.grid, frames[i], max(config.budgets) + 1)
-        near = d.nearest()
+    for i in sorted(np.argsort(certs.lower, kind="stable")[: config.figures]):
+        if is_plain(policy):  # no cells: every pixel can move
+            near = np.zeros(frames[i].shape)
+        else:
+            near = frame_distances(policy.grid, frames[i], max(config.budgets) + 1).nearest()
         figures.append(
             FigureFrame(
                 index=int(i),
@@ -199,31 +275,18 @@ def _run_image_audit(policy, frames, config, source, env_id) -> ImageAuditResult
                 q_pgd=[float(v) for v in policy.q_values(pgd_top[i][None])[0]],
             )
         )
-    source_info = getattr(policy, "source", None)
-    model = {
-        "path": str(source_info.path) if source_info else None,
-        "sha256": source_info.sha256 if source_info else None,
-        "env_id": env_id,
-        "grid": policy.grid.describe(),
-    }
-    return ImageAuditResult(
-        model=model,
-        frames_source=source,
-        budgets=tuple(config.budgets),
-        lower=certs.lower,
-        upper=certs.upper,
-        actions=certs.actions,
-        relaxation=config.relaxation.value,
-        r_max=certs.r_max,
-        certify_seconds=certs.seconds,
-        rows=rows,
-        attacks=attacks,
-        episodes=episodes,
-        figures=figures,
-        consistency_violations=violations,
-        notes=[
-            "PGD differentiates through the abstraction layer with straight-through BPDA.",
-            "Lower bounds are sound (bounds over the box of reachable cells); upper bounds are "
-            "distances of verified adversarial frames; an interval is exact only where both meet.",
-        ],
-    )
+    return figures
+
+
+def _notes(policy) -> list[str]:
+    if is_plain(policy):
+        return [
+            "A plain CNN on raw frames (no abstraction layer): PGD differentiates the network.",
+            "Lower bounds are sound (bounds over the l_inf box of each frame); upper bounds are "
+            "distances of verified adversarial frames; a plain interval is never called exact.",
+        ]
+    return [
+        "PGD differentiates through the abstraction layer with straight-through BPDA.",
+        "Lower bounds are sound (bounds over the box of reachable cells); upper bounds are "
+        "distances of verified adversarial frames; an interval is exact only where both meet.",
+    ]

@@ -30,6 +30,12 @@ from rich.console import Console
 from rich.markup import escape
 
 from sarob_audit.backends import Backend, Executor
+from sarob_audit.certify.strategy import (
+    DEFAULT_BOX_BUDGET,
+    DEFAULT_CELL_BUDGET,
+    DEFAULT_SECONDS_BUDGET,
+    Strategy,
+)
 from sarob_audit.core.threat import Norm, ThreatModel, Weights
 from sarob_audit.errors import ConfigError, FileAccessError, SarobError, UsageError
 from sarob_audit.models import resolve_model
@@ -113,6 +119,47 @@ def model_argument():
 def seed_option():
     """``--seed``: episode ``i`` of a run is reset with ``seed + i``."""
     return typer.Option(0, "--seed", help="Episode i is reset with seed + i.")
+
+
+def strategy_option(prefix: str = ""):
+    """``--strategy auto|global|local|bab`` (plain is what auto becomes without a layer)."""
+    return typer.Option(
+        Strategy.AUTO,
+        "--strategy",
+        help=f"{prefix}auto (global where the grid can be swept, bab above), global "
+        "(sweep every cell), local (outward search over cells) or bab (branch and bound over "
+        "boxes of cells with sound bounds).",
+    )
+
+
+def cell_budget_option():
+    """``--cell-budget``: cells evaluated per state by the local and bab searches."""
+    return typer.Option(
+        DEFAULT_CELL_BUDGET,
+        "--cell-budget",
+        help="local and bab: most cells evaluated per state before a state settles for a "
+        "lower bound (local) or a certified interval (bab).",
+    )
+
+
+def box_budget_option():
+    """``--box-budget``: boxes of cells bounded per state by the bab search."""
+    return typer.Option(
+        DEFAULT_BOX_BUDGET,
+        "--box-budget",
+        help="bab: most boxes of cells bounded per state before it settles for a certified "
+        "interval.",
+    )
+
+
+def seconds_budget_option():
+    """``--seconds-budget``: wall-clock seconds per state of the bab search."""
+    return typer.Option(
+        DEFAULT_SECONDS_BUDGET,
+        "--seconds-budget",
+        help="bab: most seconds per state before it settles for a certified interval "
+        "(the one budget that depends on the machine; inf for none).",
+    )
 
 
 def backend_option():
@@ -240,3 +287,55 @@ def threat_model(policy, norm, weights: Weights | None, tau: float | None) -> Th
     if tau is not None and not (tau >= 0 and tau != float("inf")):
         raise ConfigError(f"tau must be a finite number >= 0, got {tau}")
     return ThreatModel.for_policy(policy, Norm.parse(norm), weights, tau)
+
+
+# ----------------------------------------------- options declared alike on several commands
+def quiet_option():
+    """``--quiet`` / ``-q``: no progress bars."""
+    return typer.Option(False, "--quiet", "-q", help="No progress bars.")
+
+
+def norm_option(default: Norm | None = None, of: str = ""):
+    """``--norm inf|2|1`` of a command that may also read a suite (``of``: what it measures)."""
+    return typer.Option(
+        default,
+        "--norm",
+        help=f"Perturbation norm{of}: inf, 2 or 1 (default: the suite's, else the model's, "
+        "else inf).",
+    )
+
+
+def weights_option(default: str = "the suite's, else the model's, else 1"):
+    """``--weights range|std|w1,w2,...``; ``default`` says where an omitted value comes from."""
+    return typer.Option(
+        None,
+        "--weights",
+        help="Norm weights: 'range' (U - L), 'std' (the state std the checkpoint records) or "
+        f"comma-separated numbers (default: {default}).",
+    )
+
+
+def tau_option():
+    """``--tau``: continuous actions within this l_inf distance count as the same action."""
+    return typer.Option(
+        None, "--tau", help="Continuous actions: same action within this l_inf distance."
+    )
+
+
+def top_option():
+    """``--top``: how many smallest-certificate states a summary lists."""
+    return typer.Option(5, "--top", help="How many smallest-certificate states to list.")
+
+
+def pixels_option():
+    """``--pixels``: image models' budgets in pixel units."""
+    return typer.Option(
+        DEFAULT_PIXELS, "--pixels", help="Image models: budgets in pixel units (1 = 1/255)."
+    )
+
+
+def max_frames_option(what: str):
+    """``--max-frames``: image models' frames taken evenly from the episodes (``what``: their use)."""
+    return typer.Option(
+        32, "--max-frames", help=f"Image models: frames {what}, evenly from the episodes."
+    )

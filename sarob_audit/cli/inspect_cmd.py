@@ -22,6 +22,11 @@ def inspect(
     if json:
         out.print(dumps(card), markup=False, highlight=False)
         return
+    out.print(card_table(card, policy.default_threat))
+
+
+def card_table(card: dict, threat) -> Table:
+    """The model card as a two-column table (``threat``: the checkpoint's default, or None)."""
     table = Table(title="model card", show_header=False)
     table.add_column("field", style="bold")
     table.add_column("value")
@@ -34,6 +39,13 @@ def inspect(
         obs = card["observation"]
         table.add_row("observations", f"{obs['shape']} (no grid)")
         table.add_row("bounds", f"low {obs['low']}  high {obs['high']} (None: unbounded)")
+    elif "obs_shape" in grid:  # an image grid
+        cells = "/".join(map(str, grid["cells_per_pixel"]))
+        table.add_row(
+            "grid", f"{'x'.join(map(str, grid['obs_shape']))} frames, {cells} cells per pixel"
+        )
+        table.add_row("bounds", f"low {grid['low']}  high {grid['high']} (per channel)")
+        table.add_row("granularity", str(grid["granularity"]))
     else:
         table.add_row("grid", f"{'x'.join(map(str, grid['shape']))} = {grid['n_cells']:,} cells")
         table.add_row("bounds", f"low {grid['low']}  high {grid['high']}")
@@ -41,12 +53,10 @@ def inspect(
     table.add_row("layer", card["layer"])
     table.add_row("actions", card["action"]["semantics"])
     table.add_row("architecture", str(card["arch"]))
-    threat = policy.default_threat
-    table.add_row(
-        "default threat", threat.describe if threat else "none recorded (l_inf, unit weights)"
-    )
+    default = threat.describe if threat else "none recorded (l_inf, unit weights)"
+    table.add_row("default threat", default)
     for name, extra in card["extras"].items():
         table.add_row(f"extra: {name}", str(extra))
     for key, value in card["provenance"].items():
         table.add_row(f"provenance: {key}", str(value))
-    out.print(table)
+    return table

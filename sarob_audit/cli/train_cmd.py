@@ -18,6 +18,7 @@ from sarob_audit.cli.common import (
     parse_floats,
     parse_weights,
 )
+from sarob_audit.cli.models_cmd import evaluation_certificate
 from sarob_audit.errors import ConfigError, UsageError
 from sarob_audit.numbers import number
 from sarob_audit.progress import cli_progress
@@ -44,6 +45,7 @@ _RECORDED = (
     ("hidden", "--hidden"),
     ("lr", "--lr"),
     ("exploring_starts", "--exploring-starts"),
+    ("exploration", "--exploration"),
     ("td3", "--td3"),
     ("plain", "--plain"),
     ("steps", "--steps"),
@@ -193,6 +195,11 @@ def train(
         "--exploring-starts",
         help="DDPG/SAC: share of training episodes that start anywhere in the observation box (needs reset(options={'state': ...})).",
     ),
+    exploration: float = typer.Option(
+        None,
+        "--exploration",
+        help="dqn: share of the steps over which epsilon decays from 1 to its final value (default: the preset, 0.1 for images).",
+    ),
     td3: bool = typer.Option(
         False,
         "--td3",
@@ -265,6 +272,7 @@ def train(
         learning_rate=lr,
         action_tau=action_tau,
         exploring_starts=exploring_starts,
+        exploration=exploration,
         td3=td3,
         plain=plain,
         robust=robust,
@@ -317,12 +325,5 @@ def _print_summary(path: Path, info: dict) -> None:
             "eval return",
             f"{ev['mean_return']:.1f} ± {ev['std_return']:.1f} ({ev['episodes']} episodes)",
         )
-        if "certified_states" in ev:  # an even sample of the visited states, searched per state
-            table.add_row(
-                "median l_inf certificate" + ("" if ev["exact_share"] == 1 else " (lower bound)"),
-                f"{_shown(ev['median_certificate'])} ({ev['certified_states']} of "
-                f"{ev['states']} visited states, {ev['exact_share']:.0%} exact)",
-            )
-        else:
-            table.add_row("median l_inf certificate", _shown(ev["median_certificate"]))
+        table.add_row(*evaluation_certificate(ev))
     out.print(table)

@@ -190,8 +190,9 @@ def is_plain(policy) -> bool:
 
 
 def is_image(policy) -> bool:
-    """Whether ``policy`` observes image frames through an image abstraction layer."""
-    return not is_plain(policy) and bool(getattr(policy.grid, "is_image", False))
+    """Whether ``policy`` observes image frames: through an image abstraction layer, or raw
+    (a plain CNN, whose observation box has a frame shape)."""
+    return bool(getattr(observation_of(policy), "is_image", False))
 
 
 def require_grid(policy, what: str) -> Grid:
@@ -250,8 +251,8 @@ def _build_mlp(arch: dict) -> nn.Module:
 class FrameConv2d(nn.Conv2d):
     """A ``Conv2d`` that knows the ``(H, W)`` of its input and may scale it by a power of two.
 
-    The bounds lower a convolution to the affine map of its unfolded matrix, which needs the
-    input size; the scale (``1/256`` maps raw 0-256 cell bounds to ``[0, 1]``) is a power of two
+    The bounds run a convolution on flattened boxes (``conv2d`` forward, ``conv_transpose2d``
+    backward), which needs the input size; the scale (``1/256`` maps raw 0-256 cell bounds to ``[0, 1]``) is a power of two
     so that ``x * scale`` is exact in float32 and the executed map is ``(scale W) x + b``.
     """
 
@@ -520,15 +521,25 @@ class AbstractPolicy(nn.Module):
     @torch.inference_mode()
     def act(self, states) -> np.ndarray:
         """Actions of ``(B, *grid.obs_shape)`` concrete states: ``(B,)`` int64 or ``(B, m)``."""
-        s = self.grid.check_states(states)
-        return self.cell_actions(self.grid.cell_index(s))
+        return self.cell_actions(self._cells(states))
 
     @torch.inference_mode()
     def q_values(self, states) -> np.ndarray:
         """Raw network outputs ``(B, m)`` of concrete states (Q values for a DQN)."""
-        s = self.grid.check_states(states)
-        idx = torch.as_tensor(self.grid.cell_index(s))
-        return self.cell_outputs(idx).numpy()
+        return self.cell_outputs(torch.as_tensor(self._cells(states))).numpy()
+
+    def _cells(self, states) -> np.ndarray:
+        """The cells of concrete states; 8-bit frames (an environment's own ``uint8``
+        observations) by table lookup, the same cells without a search per pixel."""
+        grid = self.grid
+        if (
+            grid.is_image
+            and isinstance(states, np.ndarray)
+            and states.dtype == np.uint8
+            and states.shape[1:] == grid.obs_shape
+        ):
+            return grid.byte_index(states)
+        return grid.cell_index(grid.check_states(states))
 
 
 class PlainPolicy(nn.Module):

@@ -25,9 +25,11 @@ from sarob_audit.certify.document import (
     PLAIN_INTERVAL,
     AcrAt,
     CertifyRecord,
+    not_exact_note,
 )
 from sarob_audit.core.threat import NORM_LABELS, Norm
 from sarob_audit.errors import ConfigError
+from sarob_audit.reports.content import seeds_text
 from sarob_audit.reports.gates import Gate, evaluate
 from sarob_audit.reports.model import (
     AttackRow,
@@ -41,7 +43,7 @@ from sarob_audit.reports.model import (
     ThreatSection,
     Verdict,
 )
-from sarob_audit.serialize import library_versions
+from sarob_audit.serialize import decode, library_versions
 
 
 # ------------------------------------------------------------------ model card
@@ -73,26 +75,18 @@ def model_card(card: dict, *, checkpoint: str, command: str, file_sha: str | Non
             f"{k} ({describe_arch(v.get('arch'))})" for k, v in extras.items()
         )
     action = card.get("action") or {}
-    labels = action.get("labels") or action_labels(card.get("env_id"))
+    names = action.get("labels") or action_labels(card.get("env_id"))
+    dims = list(state_labels(card.get("env_id"), n) or (f"s{i}" for i in range(n)))
     algorithm = recorded.get("algorithm") or recorded.get("algo")
     return ModelCard(
         checkpoint=checkpoint,
         env_id=card.get("env_id"),
         algorithm=str(algorithm) if algorithm else None,
-        grid=None
-        if plain
-        else GridInfo(
-            low=tuple(float(v) for v in grid["low"]),
-            high=tuple(float(v) for v in grid["high"]),
-            granularity=tuple(float(v) for v in grid["granularity"]),
-            shape=tuple(int(v) for v in grid["shape"]),
-            n_cells=int(grid["n_cells"]),
-            labels=state_labels(card.get("env_id"), n) or tuple(f"s{i}" for i in range(n)),
-        ),
+        grid=None if plain else decode(GridInfo, {**grid, "labels": dims}, "model.grid"),
         kind="plain" if plain else "layer",
         observation=_observation_text(card["observation"]) if plain else None,
         action_semantics=str(action.get("semantics", "not recorded")),
-        action_labels=tuple(labels) if labels else None,
+        action_labels=tuple(names) if names else None,
         architecture=arch,
         provenance=provenance,
         tensor_sha256=str(card.get("sha256")),
@@ -174,15 +168,6 @@ def attacks(rec: AttackRecord) -> Attacks:
 
 
 # ------------------------------------------------------------------ threat model
-def _seeds_text(seeds) -> str:
-    seeds = list(seeds)
-    if not seeds:
-        return "none"
-    if seeds == list(range(seeds[0], seeds[0] + len(seeds))) and len(seeds) > 2:
-        return f"{seeds[0]}-{seeds[-1]}"
-    return ", ".join(str(s) for s in seeds)
-
-
 def check_compatible(cert: CertifyRecord, att: AttackRecord) -> None:
     """Raise :class:`ConfigError` unless certificates and attacks share norm and weights."""
     a, b = cert.threat, att.threat
@@ -205,7 +190,7 @@ def threat_section(cert: CertifyRecord, att: AttackRecord | None) -> ThreatSecti
         episodes, seed, seeds = src.episodes, src.seed, src.seeds
         where = (
             f"{states:,} states visited in {episodes} seeded episodes of {src.env_id} "
-            f"(seeds {_seeds_text(seeds)})"
+            f"(seeds {seeds_text(seeds)})"
         )
     else:
         where = f"{states:,} states from the file {src.path or 'given on the command line'}"
@@ -260,13 +245,7 @@ def _notes(
     if cert.kind == "plain":
         notes.append(Note("info", PLAIN_NOTE))
     elif cert.not_exact:
-        notes.append(
-            Note(
-                "warning",
-                f"{cert.not_exact} certificates are sound lower bounds, not exact values "
-                "(the local strategy's cell budget ran out): raise --cell-budget for exact values.",
-            )
-        )
+        notes.append(Note("warning", not_exact_note(cert.strategy, cert.not_exact) + "."))
     if cert.kind != "plain":
         notes.append(
             Note(

@@ -81,3 +81,33 @@ def test_unknown_atari_id_names_the_extra():
 
     with pytest.raises(ConfigError, match=r"\.\[atari\]"):
         make_image_env("ALE/NoSuchGame-v5")
+
+
+def test_bad_granularity_and_unknown_ale_id_from_the_command_line(tmp_path):
+    zip_path = tmp_path / "m.zip"
+    zip_path.write_bytes(b"")
+    out = ["--out", tmp_path / "o.pt"]
+    _one_line_error(
+        run("import", "sb3", zip_path, "--env", PIXELS_ID, "--granularity", 7, *out),
+        "granularity 7",
+        "does not divide",
+    )
+    _one_line_error(
+        run("import", "sb3", zip_path, "--env", "ALE/NoSuchGame-v5", *out),
+        "ALE/NoSuchGame-v5",
+        '.[atari]"',
+    )
+    _one_line_error(run("train", "--env", "ALE/NoSuchGame-v5", "--steps", 10, *out), '.[atari]"')
+    assert not (tmp_path / "o.pt").exists()
+
+
+def test_inspect_shows_the_image_grid_and_attack_points_to_report(model):
+    res = run("inspect", model)
+    assert res.exit_code == 0, res.output
+    assert "2x12x12 frames, 32/32 cells per pixel" in res.output
+    card = json.loads(run("inspect", model, "--json").output)
+    assert card["grid"]["cells_per_pixel"] == [32, 32] and card["grid"]["obs_shape"] == [2, 12, 12]
+    res = run("attack", model, "--pgd", "eps=3", "--episodes", 1)
+    assert res.exit_code != 0
+    lines = res.output.strip().splitlines()
+    assert len(lines) == 1 and "sarob-audit report MODEL --episodes N" in lines[0], res.output

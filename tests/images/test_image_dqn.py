@@ -6,6 +6,7 @@ import pytest
 from gymnasium.wrappers import FrameStackObservation
 
 from sarob_audit.core.image import ImageGrid
+from sarob_audit.errors import ConfigError
 from sarob_audit.train.algorithms import Algorithm, TrainRequest, build_config
 from sarob_audit.train.dqn_image import FrameReplay, ImageDQNConfig, edge_pairs, train
 from sarob_audit.train.settings import RobustConfig
@@ -89,3 +90,12 @@ def test_build_config_picks_the_cnn_dqn():
 
     with pytest.raises(ConfigError, match="--hidden"):
         build_config(TrainRequest("sarob_audit/Pixels-v0", Algorithm.DQN, hidden=(4,)))
+
+
+def test_exploration_option_sets_the_epsilon_decay_share_and_only_for_dqn():
+    config = build_config(TrainRequest("sarob_audit/Pixels-v0", Algorithm.DQN, exploration=0.5))
+    assert config.exploration_fraction == 0.5
+    vector = build_config(TrainRequest("MountainCar-v0", Algorithm.DQN, exploration=0.4))
+    assert vector.exploration_fraction == 0.4
+    with pytest.raises(ConfigError, match="--exploration applies to dqn, not to ddpg"):
+        build_config(TrainRequest("Pendulum-v1", Algorithm.DDPG, exploration=0.4))
