@@ -9,7 +9,9 @@
    * CPU-bound torch units (MLP forward passes; the local process keeps torch's default
      threads, as a local run does);
    * per-state certificates of the bundled model (local strategy: shards of states searched
-     outwards; branch and bound does not exist yet);
+     outwards), and per-state branch-and-bound certificates of the bundled Hopper model (11-D,
+     where ``auto`` picks bab; a box budget and no seconds budget, so both backends stop at the
+     same place);
    * a 20-episode PGD attack of the bundled model (with its random baseline row), each backend
      cutting the rows into blocks as it does by default (a whole row per block locally, blocks
      that fill the workers on Ray; every block size gives the same results), and locally in
@@ -132,6 +134,30 @@ def row_certificates(local, ray_ex, repeats, units) -> float:
     )  # fmt: skip
 
 
+#: The bab row: states of the bundled Hopper model, boxes per state (no seconds budget).
+BAB_STATES, BAB_BOXES = 64, 2_000
+
+
+def row_bab_certificates(local, ray_ex, repeats, units) -> float:
+    from sarob_audit.certify.certificate import certify
+    from sarob_audit.certify.strategy import CertifyOptions, Strategy
+
+    policy = load(resolve_model("hopper-ddpg-robust"))
+    grid = policy.grid
+    states = np.random.default_rng(0).uniform(grid.low_array, grid.high_array, (BAB_STATES, grid.n))
+    options = CertifyOptions(Strategy.BAB, box_budget=BAB_BOXES, seconds_budget=float("inf"))
+    ray_ex.map(empty_unit, list(range(4 * WORKERS)), shared=policy.clone())  # workers load torch
+
+    def run(ex):
+        certs = certify(policy, states, options=options, executor=ex)
+        return np.stack([certs.radius, certs.upper])
+
+    return _timed_rows(
+        "per-state bab certificates", local, ray_ex, run, repeats,
+        f"{BAB_STATES} uniform states of hopper-ddpg-robust (11-D), {BAB_BOXES:,} boxes each",
+    )  # fmt: skip
+
+
 def row_pgd_attack(local, ray_ex, repeats, units) -> float:
     """20-episode PGD: each backend cuts the rows as it would by default; the same results."""
     from sarob_audit.attacks.catalog import parse
@@ -233,7 +259,14 @@ def _timed_rows(name, local, ray_ex, run, repeats, note) -> float:
 
 
 #: Workload rows, in the order they print.
-ROWS = [row_numpy_sort, row_torch_mlp, row_certificates, row_pgd_attack, row_small_study]
+ROWS = [
+    row_numpy_sort,
+    row_torch_mlp,
+    row_certificates,
+    row_bab_certificates,
+    row_pgd_attack,
+    row_small_study,
+]
 
 #: One sweep in a fresh interpreter: prints the table's bytes and the peak RSS of the process.
 SWEEP_CHILD = """
@@ -317,12 +350,22 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--units", type=int, default=16)
     parser.add_argument("--memory", action="store_true", help="Also measure a sweep's memory.")
+    names = [row.__name__.removeprefix("row_") for row in ROWS]
+    parser.add_argument(
+        "--rows",
+        default=",".join(names),
+        help=f"comma-separated rows (default all: {', '.join(names)})",
+    )
     args = parser.parse_args()
+    chosen = args.rows.split(",")
+    if not set(chosen) <= set(names):
+        parser.error(f"--rows takes {', '.join(names)}")
+    rows = [row for row in ROWS if row.__name__.removeprefix("row_") in chosen]
     print(f"load average before: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     ray_ex, costs = fixed_costs()
     local = LocalExecutor()
     with ray_ex:
-        speedups = {row.__name__: row(local, ray_ex, args.repeats, args.units) for row in ROWS}
+        speedups = {row.__name__: row(local, ray_ex, args.repeats, args.units) for row in rows}
         for name, speedup in speedups.items():
             print(f"[{name}]", end=" ")
             pays_off(costs, speedup)
