@@ -182,12 +182,46 @@ def row_pgd_attack(local, ray_ex, repeats, units) -> float:
     return speedup
 
 
-def _attack_json(policy, specs, executor, block) -> str:
+#: The MuJoCo PGD row: Hopper episodes cut at this many steps (the attack and its consistency
+#: check are the work; the full 1,000-step episodes only scale it).
+HOPPER_STEPS = 200
+
+
+def row_pgd_hopper(local, ray_ex, repeats, units) -> float:
+    """20-episode PGD on the bundled Hopper model: more work per step than Mountain Car's."""
+    import gymnasium
+
+    from sarob_audit.attacks.catalog import parse
+    from sarob_audit.attacks.episodes import default_block
+
+    policy = load(resolve_model("hopper-ddpg-robust"))
+    specs = parse("pgd", "eps=0.075,steps=10")
+    ray_block = default_block(20, rows=3, workers=ray_ex.workers)
+
+    def env():
+        return gymnasium.make("Hopper-v5", max_episode_steps=HOPPER_STEPS)
+
+    def run(ex):
+        return _attack_json(policy, specs, ex, None, env=env, weights="std")
+
+    return _timed_rows(
+        "20-episode PGD attack, Hopper", local, ray_ex, run, repeats,
+        f"pgd eps=0.075 (std units), 10 steps, and its random baseline on hopper-ddpg-robust, "
+        f"episodes of {HOPPER_STEPS} steps; local: one block of 20 per row, ray: blocks of "
+        f"{ray_block}",
+    )  # fmt: skip
+
+
+def _attack_json(policy, specs, executor, block, env=None, weights=None) -> str:
     from sarob_audit.attacks.report import attack_document
     from sarob_audit.attacks.run import run_attacks
+    from sarob_audit.core.threat import ThreatModel
     from sarob_audit.serialize import dumps
 
-    report = run_attacks(policy, specs, episodes=20, seed=0, executor=executor, block=block)
+    threat = ThreatModel.for_policy(policy, "inf", weights) if weights else None
+    report = run_attacks(
+        policy, specs, episodes=20, seed=0, executor=executor, block=block, env=env, threat=threat
+    )
     doc = attack_document(report)
     doc.pop("timing")
     return dumps(doc)
@@ -265,6 +299,7 @@ ROWS = [
     row_certificates,
     row_bab_certificates,
     row_pgd_attack,
+    row_pgd_hopper,
     row_small_study,
 ]
 
