@@ -27,7 +27,7 @@ from enum import Enum
 import torch
 from torch import nn
 
-from sarob_audit.core.policy import AbstractPolicy, ActionSpec, is_plain
+from sarob_audit.core.policy import AbstractPolicy, ActionSpec, batch_stable, is_plain
 from sarob_audit.errors import ConfigError
 
 
@@ -92,8 +92,9 @@ class QFunction:
         """``Q(s, a)`` ``(B,)``; discrete ``actions`` are ``(B, k)`` (relaxed) one-hot vectors."""
         srep = self.state_repr(states)
         if self.layout is Layout.PER_ACTION:
-            return (self.net(srep) * actions).sum(dim=1)
-        return self.net(torch.cat([srep, self.action_repr(actions)], dim=1)).squeeze(1)
+            return (batch_stable(self.net, srep) * actions).sum(dim=1)
+        pair = torch.cat([srep, self.action_repr(actions)], dim=1)
+        return batch_stable(self.net, pair).squeeze(1)
 
     def policy_action(self, outputs: torch.Tensor) -> torch.Tensor:
         """The differentiable action the critic is fed for policy outputs ``(B, m)``."""

@@ -18,7 +18,7 @@ import torch
 
 from sarob_audit.backends import Executor, LocalExecutor
 from sarob_audit.core.grid import Grid
-from sarob_audit.core.policy import AbstractPolicy, ActionSpec
+from sarob_audit.core.policy import AbstractPolicy, ActionSpec, batch_stable
 from sarob_audit.errors import GridTooLargeError
 from sarob_audit.progress import Progress, null_progress
 
@@ -152,7 +152,7 @@ def sweep_block(job: SweepJob, lead: tuple[int, ...]) -> np.ndarray:
         block[:, :split] = head[0, :split]
         block[:, dims : dims + split] = head[0, dims : dims + split]
     with torch.inference_mode():
-        return job.policy.action.to_actions(job.policy.net(block)).numpy()
+        return job.policy.action.to_actions(batch_stable(job.policy.net, block)).numpy()
 
 
 #: Blocks handed to the executor at a time: their results are written into the table before the

@@ -195,6 +195,24 @@ def is_image(policy) -> bool:
     return bool(getattr(observation_of(policy), "is_image", False))
 
 
+#: CPU float32 matrix products round a row differently in batches of 1 to 3 rows than in larger
+#: ones (another kernel path; measured on single-threaded MKL/oneDNN). Every policy and critic
+#: evaluation pads a smaller batch to this many rows, so that a state's outputs never depend on
+#: the batch it came in: a lockstep block of episodes, a shard on another worker, the last
+#: chunk of a sweep.
+MIN_ROWS = 4
+
+
+def batch_stable(net, x: torch.Tensor) -> torch.Tensor:
+    """``net(x)``, with a batch of fewer than :data:`MIN_ROWS` rows padded by copies of its first
+    row and the padding dropped from the output (its gradient is zero)."""
+    b = x.shape[0]
+    if not 0 < b < MIN_ROWS:
+        return net(x)
+    pad = x[:1].expand(MIN_ROWS - b, *x.shape[1:])
+    return net(torch.cat([x, pad]))[:b]
+
+
 def require_grid(policy, what: str) -> Grid:
     """The policy's grid, or a one-line :class:`NeedsGridError` saying that ``what`` needs one.
 
@@ -506,11 +524,11 @@ class AbstractPolicy(nn.Module):
     # ------------------------------------------------------------ evaluation
     def forward(self, states: torch.Tensor, straight_through: bool = False) -> torch.Tensor:
         """Network outputs ``(B, m)`` of concrete states ``(B, n)``."""
-        return self.net(self.layer(states, straight_through=straight_through))
+        return batch_stable(self.net, self.layer(states, straight_through=straight_through))
 
     def cell_outputs(self, idx: torch.Tensor) -> torch.Tensor:
         """Network outputs ``(B, m)`` of cells given by ``(B, n)`` int64 indices."""
-        return self.net(self.layer.cell_features(idx))
+        return batch_stable(self.net, self.layer.cell_features(idx))
 
     @torch.inference_mode()
     def cell_actions(self, idx: np.ndarray) -> np.ndarray:
@@ -599,16 +617,17 @@ class PlainPolicy(nn.Module):
 
     def forward(self, states: torch.Tensor, straight_through: bool = False) -> torch.Tensor:
         """Network outputs ``(B, m)`` of states ``(B, n)`` (run in float32)."""
-        return self.net(states.to(torch.float32))
+        return batch_stable(self.net, states.to(torch.float32))
 
     @torch.inference_mode()
     def act(self, states) -> np.ndarray:
         """Actions of ``(B, n)`` states: ``(B,)`` int64 or ``(B, m)`` float32."""
         s = self.observation.check_states(states)
-        return self.action.to_actions(self.net(torch.tensor(s, dtype=torch.float32))).numpy()
+        x = torch.tensor(s, dtype=torch.float32)
+        return self.action.to_actions(batch_stable(self.net, x)).numpy()
 
     @torch.inference_mode()
     def q_values(self, states) -> np.ndarray:
         """Raw network outputs ``(B, m)`` (Q values for a DQN)."""
         s = self.observation.check_states(states)
-        return self.net(torch.tensor(s, dtype=torch.float32)).numpy()
+        return batch_stable(self.net, torch.tensor(s, dtype=torch.float32)).numpy()

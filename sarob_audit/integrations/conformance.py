@@ -146,9 +146,11 @@ def action_disagreement(policy, states: np.ndarray) -> float:
     """Share of ``states`` where ``policy`` acts differently through a floor-rule wrapper."""
     import torch
 
+    from sarob_audit.core.policy import batch_stable
+
     with torch.inference_mode():
         feats = torch.as_tensor(floor_features(policy.grid, states))
-        floor_actions = policy.action.to_actions(policy.net(feats)).numpy()
+        floor_actions = policy.action.to_actions(batch_stable(policy.net, feats)).numpy()
     differs = policy.action.differs(floor_actions, policy.act(states))
     return float(np.mean(differs))
 
