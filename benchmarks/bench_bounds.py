@@ -6,7 +6,7 @@ the margin ``out_a - out_j`` over each box (:meth:`NetworkBounds.margin_bounds`)
 execution allowance and outward rounding included. Also printed, in one run: CROWN over IBP,
 batch 256 over batch 1, and the median margin bound of each relaxation (tightness).
 
-The issue's reference figure for auto_LiRPA's CROWN on this kind of CPU and network shape is
+A reference figure for auto_LiRPA's CROWN on this kind of CPU and network shape is
 about 4 ms per box at batch 1 and 0.26 ms at batch 256; it is quoted, not measured here (the
 library cannot be installed beside this torch).
 

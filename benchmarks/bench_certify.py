@@ -12,7 +12,7 @@
    cells a dimension, MLP 64x64), a 27-D grid (16 cells a dimension, Ant size, MLP 64x64) and a
    Hopper-size policy (11-D, MLP 256x256). Per row: the exact share, the median radius, the
    median ``upper / radius`` (1 where exact, ``inf`` where no witness was found), states per
-   second and the ratio of states per second to local's. The issue's target on the 11-D grid is
+   second and the ratio of states per second to local's. The target on the 11-D grid is
    >= 95% of 200 states exact within the default budget at >= 10x local's states per second.
    The default seconds budget is wall-clock time, so on a loaded machine bab gets less work
    done per state; ``--bab-seconds inf --bab-boxes N --clock cpu`` gives rows that do not depend

@@ -262,7 +262,7 @@ def main(argv=None) -> int:
         if getattr(args, name) < 1:
             parser.error(f"--{name.replace('_', '-')} must be at least 1")
     if args.episodes < 10:
-        print("note: fewer than 10 episodes; the issue's table uses 10 or more", file=sys.stderr)
+        print("note: fewer than 10 episodes; the published table uses 10 or more", file=sys.stderr)
     torch.set_num_threads(1)
     folder = args.models or bundled_dir()
     progress = cli_progress(args.quiet)

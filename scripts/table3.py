@@ -338,7 +338,7 @@ def main(argv=None) -> int:
     if args.env and not set(args.env) <= known:
         parser.error(f"--env takes {', '.join(sorted(known))}")
     if args.episodes < 10:
-        print("note: fewer than 10 episodes; the issue's table uses 10 or more", file=sys.stderr)
+        print("note: fewer than 10 episodes; the published table uses 10 or more", file=sys.stderr)
     folder = args.models or bundled_dir()
     try:
         rs_training = parse_rs_training(args.rs_training)
