@@ -126,9 +126,10 @@ def play_episode(shared, unit: EpisodeUnit) -> tuple[float, int, int, float]:
             obs, _ = env.reset(seed=config.seed + unit.index)
             total, done, t, changed = 0.0, False, 0, 0
             while not done:
-                x = np.asarray(obs, dtype=np.float64)[None]
-                a = int(policy.act(x)[0])
+                frame = np.asarray(obs)[None]  # uint8 from the environment: cells by table
+                a = int(policy.act(frame)[0])
                 if unit.attack != "clean":
+                    x = frame.astype(np.float64)
                     b = int(policy.act(perturb(policy, x, unit.attack, unit.eps, config, rng))[0])
                     changed += b != a
                     a = b
