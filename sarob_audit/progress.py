@@ -22,6 +22,14 @@ class Bar(Protocol):
     def advance(self, amount: int = 1) -> None: ...
 
 
+def note(bar, text: str) -> None:
+    """Show ``text`` beside ``bar``'s description (long work's latest news, such as a
+    trainer's recent return); a bar without a ``note`` method shows nothing more."""
+    show = getattr(bar, "note", None)
+    if show is not None:
+        show(text)
+
+
 class Progress(Protocol):
     def task(
         self, description: str, total: int | None
@@ -30,6 +38,9 @@ class Progress(Protocol):
 
 class _NullBar:
     def advance(self, amount: int = 1) -> None:
+        pass
+
+    def note(self, text: str) -> None:
         pass
 
 
@@ -45,11 +56,14 @@ def null_progress() -> Progress:
 
 
 class _RichBar:
-    def __init__(self, progress, task_id) -> None:
-        self._progress, self._task = progress, task_id
+    def __init__(self, progress, task_id, description: str) -> None:
+        self._progress, self._task, self._description = progress, task_id, description
 
     def advance(self, amount: int = 1) -> None:
         self._progress.advance(self._task, amount)
+
+    def note(self, text: str) -> None:
+        self._progress.update(self._task, description=f"{self._description} ({text})")
 
 
 class RichProgress:
@@ -84,7 +98,7 @@ class RichProgress:
             TimeElapsedColumn(),
         )
         with Progress(*columns, console=self._console, transient=True) as prog:
-            yield _RichBar(prog, prog.add_task(description, total=total))
+            yield _RichBar(prog, prog.add_task(description, total=total), description)
 
 
 class _LogBar:
@@ -92,7 +106,7 @@ class _LogBar:
 
     def __init__(self, owner: LogProgress, description: str, total: int | None) -> None:
         self._owner, self._description, self._total = owner, description, total
-        self._done, self._lines = 0, 0
+        self._done, self._lines, self._note = 0, 0, ""
         self._start = self._last = owner.clock()
         self._lock = threading.Lock()  # executors may advance from worker threads
 
@@ -104,6 +118,10 @@ class _LogBar:
                 self._last = now
                 self._print(now)
 
+    def note(self, text: str) -> None:
+        with self._lock:
+            self._note = f" ({text})"
+
     def finish(self) -> None:
         """A closing line, only for work that already printed one (short work stays silent)."""
         if self._lines:
@@ -111,7 +129,8 @@ class _LogBar:
 
     def _print(self, now: float, end: str = "") -> None:
         count = f"{self._done}/{self._total}" if self._total is not None else f"{self._done}"
-        self._owner.stream.write(f"{self._description}: {count}, {now - self._start:.0f} s{end}\n")
+        elapsed = f"{now - self._start:.0f} s"
+        self._owner.stream.write(f"{self._description}: {count}, {elapsed}{self._note}{end}\n")
         self._owner.stream.flush()
         self._lines += 1
 
@@ -123,10 +142,10 @@ class LogProgress:
     >>> ticks = iter([0.0, 1.0, 6.0, 7.0, 8.0])
     >>> log = LogProgress(io.StringIO(), every=5.0, clock=lambda: next(ticks))
     >>> with log.task("certifying (global, l_inf)", total=3) as bar:
-    ...     bar.advance(); bar.advance(); bar.advance()
+    ...     bar.advance(); bar.advance(); note(bar, "2 exact"); bar.advance()
     >>> print(log.stream.getvalue(), end="")
     certifying (global, l_inf): 2/3, 6 s
-    certifying (global, l_inf): 3/3, 8 s (done)
+    certifying (global, l_inf): 3/3, 8 s (2 exact) (done)
     """
 
     def __init__(

@@ -47,6 +47,17 @@ class TrainLog:
     exploration: float
     """Exploration level at this step (epsilon for DQN, noise scale for others)."""
 
+    def news(self) -> str:
+        """The row in a few words, for the progress bar: recent return, certificate."""
+        words = (
+            [f"recent return {self.recent_return:.4g}"]
+            if self.recent_return == self.recent_return
+            else []
+        )
+        if self.median_certificate == self.median_certificate:
+            words.append(f"median certificate {self.median_certificate:.3g}")
+        return ", ".join(words) or "no episode finished yet"
+
     def to_dict(self) -> dict:
         return {k: _json_float(v) for k, v in asdict(self).items()}
 

@@ -50,7 +50,7 @@ from sarob_audit.core.observation import ObservationBox
 from sarob_audit.core.policy import AbstractPolicy, ActionSpec, Extra, PlainPolicy, mlp_arch
 from sarob_audit.envs.defaults import make_env
 from sarob_audit.errors import ConfigError
-from sarob_audit.progress import Progress, null_progress
+from sarob_audit.progress import Progress, note, null_progress
 from sarob_audit.train.common import (
     Batch,
     BestWeights,
@@ -351,6 +351,7 @@ def _train(config: DDPGConfig, seed: int, bar) -> TrainResult:
             )
             row = log_row(step + 1, returns, last, recent, guide, rc, config.exploration_noise)
             history.append(row)
+            note(bar, history[-1].news())
 
         # --- select: keep the actor that does best on held-out validation episodes ----------
         if config.eval_every and (step + 1) % config.eval_every == 0:

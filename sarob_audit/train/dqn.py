@@ -35,7 +35,7 @@ import torch.nn.functional as F
 from sarob_audit.core.policy import AbstractPolicy, ActionSpec, mlp_arch
 from sarob_audit.envs.defaults import action_labels, make_env
 from sarob_audit.errors import ConfigError
-from sarob_audit.progress import Progress, null_progress
+from sarob_audit.progress import Progress, note, null_progress
 from sarob_audit.train.common import (
     Batch,
     BestWeights,
@@ -264,6 +264,7 @@ def _train(config: DQNConfig, seed: int, bar) -> TrainResult:
         if (step + 1) % config.log_every == 0 or step + 1 == config.steps:
             recent = None if batch_states is None else batch_states[-config.batch_size :]
             history.append(log_row(step + 1, returns, last, recent, guide, rc, epsilon))
+            note(bar, history[-1].news())
 
         # --- select: keep the weights that do best on held-out validation episodes ---------
         if config.eval_every and (step + 1) % config.eval_every == 0:

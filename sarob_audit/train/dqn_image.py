@@ -34,7 +34,7 @@ from sarob_audit.core.image import ImageGrid
 from sarob_audit.core.policy import AbstractPolicy, nature_cnn_arch, tiny_cnn_arch
 from sarob_audit.envs.atari import is_atari, is_image_env, make_image_env
 from sarob_audit.errors import ConfigError
-from sarob_audit.progress import Progress, null_progress
+from sarob_audit.progress import Progress, note, null_progress
 from sarob_audit.train.common import TrainLog, TrainResult, linear_schedule, torch_threads
 from sarob_audit.train.dqn import DQNConfig
 from sarob_audit.train.robust import combine, robust_loss
@@ -293,6 +293,7 @@ def _train(config: ImageDQNConfig, seed: int, bar) -> TrainResult:
                     epsilon,
                 )
             )
+            note(bar, history[-1].news())
         bar.advance(1)
     env.close()
     policy.info["protocol"] = "atari" if is_atari(config.env_id) else "image"

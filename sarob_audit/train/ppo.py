@@ -53,7 +53,7 @@ from torch.distributions import Categorical, Normal
 from sarob_audit.core.policy import AbstractPolicy, ActionSpec, mlp_arch
 from sarob_audit.envs.defaults import action_labels, make_env
 from sarob_audit.errors import ConfigError
-from sarob_audit.progress import Progress, null_progress
+from sarob_audit.progress import Progress, note, null_progress
 from sarob_audit.train.common import (
     BestWeights,
     StateStats,
@@ -361,6 +361,7 @@ def _train(config: PPOConfig, seed: int, bar) -> TrainResult:
             if log_due and t < length - 1:  # at a rollout's end, log after its update instead
                 row = log_row(step, returns, last, batch_states, guide, rc, last["exploration"])
                 history.append(row)
+                note(bar, history[-1].news())
 
             # --- select: keep the actor that does best on held-out validation episodes -------
             if config.eval_every and step % config.eval_every == 0:
@@ -387,6 +388,7 @@ def _train(config: PPOConfig, seed: int, bar) -> TrainResult:
         if log_due:
             row = log_row(step, returns, last, batch_states, guide, rc, last["exploration"])
             history.append(row)
+            note(bar, history[-1].news())
 
     env.close()
     selected = selection.finish()

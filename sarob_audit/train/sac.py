@@ -46,7 +46,7 @@ import torch.nn.functional as F
 from sarob_audit.core.policy import AbstractPolicy, ActionSpec, Extra, mlp_arch
 from sarob_audit.envs.defaults import make_env
 from sarob_audit.errors import ConfigError
-from sarob_audit.progress import Progress, null_progress
+from sarob_audit.progress import Progress, note, null_progress
 from sarob_audit.train.common import (
     Batch,
     BestWeights,
@@ -339,6 +339,7 @@ def _train(config: SACConfig, seed: int, bar) -> TrainResult:
             recent = None if batch_states is None else batch_states[-config.batch_size :]
             alpha = float(nets.log_alpha.detach().exp())
             history.append(log_row(step + 1, returns, last, recent, guide, rc, alpha))
+            note(bar, history[-1].news())
 
         # --- select: keep the actor that does best on held-out validation episodes ----------
         if config.eval_every and (step + 1) % config.eval_every == 0:
