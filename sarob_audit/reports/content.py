@@ -306,9 +306,8 @@ def _card(r: AuditReport) -> Section:
     rows.append(("versions", ", ".join(f"{k} {v}" for k, v in m.versions.items())))
     card = Table(("", ""), tuple(rows))
     command = (Text("Command that produced this report:"), Text(m.command, "code"))
-    if plain:
-        return Section(3, "Model card", "model-card", (card, *command))
-    return Section(6, "Model card", "model-card", (card, _grid(g), *command, *_provenance(m)))
+    blocks = (card, *command) if plain else (card, _grid(g), *command, *_provenance(m))
+    return Section(6, "Model card", "model-card", blocks)
 
 
 def _grid(g) -> Table:

@@ -129,4 +129,5 @@ def test_import_certify_attack_report_end_to_end(tmp_path):
     md = (tmp_path / "r" / "report.md").read_text()
     assert "lower bound" in md and "upper bound" in md and "ACR@eps" in md
     assert "Maps were not drawn" in md
+    assert "## 6. Model card" in md and "## 3. Model card" not in md  # numbered as for layers
     assert "exactly" not in md.split("## 3. Certification")[1].split("## 4.")[0]
