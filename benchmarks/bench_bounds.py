@@ -44,7 +44,7 @@ from sarob_audit.core.threat import ThreatModel
 from sarob_audit.models import bundled_models
 
 CLOCK = time.perf_counter
-REFERENCE_MS = {1: 4.0, 256: 0.26}  # auto_LiRPA CROWN, quoted in issue 12
+REFERENCE_MS = {1: 4.0, 256: 0.26}  # auto_LiRPA CROWN, a published figure
 
 
 def network(activation: type[nn.Module], seed: int) -> nn.Sequential:
@@ -194,7 +194,7 @@ def main() -> None:
                 f"{REFERENCE_MS[batch]:>11.2f}{med[Relaxation.IBP]:>12.4f}"
                 f"{med[Relaxation.CROWN]:>14.4f}"
             )
-    print("ref CROWN: auto_LiRPA's figure quoted in issue 12 (ms per box), not measured here.")
+    print("ref CROWN: auto_LiRPA's published figure (ms per box), not measured here.")
     if args.tightness_states:
         bench_tightness(args.tightness_states)
     if args.search_states:

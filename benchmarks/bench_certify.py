@@ -22,7 +22,7 @@
    lower bound is built from) and of the whole certified lower bound (bisection over the radius
    with input splitting), at batch 1 and batch 256, beside the field's reference figure
    (auto_LiRPA's CROWN: about 4 ms a state at batch 1, 0.26 ms at batch 256 on this kind of
-   CPU; quoted from issue 12, not measured here).
+   CPU; a published figure, not measured here).
 
 Run: ``python benchmarks/bench_certify.py [--hidden 64,64] [--repeats 3]``;
 ``--plain-only`` runs only part 5, ``--bab-only [--bab-states 200]`` only part 4b.

@@ -6,6 +6,7 @@ import typer
 from rich.table import Table
 
 from sarob_audit.cli.common import handle_errors, load_model, model_argument, out
+from sarob_audit.numbers import vector_brief
 from sarob_audit.serialize import dumps
 
 
@@ -58,5 +59,16 @@ def card_table(card: dict, threat) -> Table:
     for name, extra in card["extras"].items():
         table.add_row(f"extra: {name}", str(extra))
     for key, value in card["provenance"].items():
-        table.add_row(f"provenance: {key}", str(value))
+        table.add_row(f"provenance: {key}", str(_brief(value)))
     return table
+
+
+def _brief(value):
+    """``value`` with long lists of numbers (per-state radii, per-game returns) in one phrase;
+    ``--json`` keeps them whole."""
+    if isinstance(value, dict):
+        return {k: _brief(v) for k, v in value.items()}
+    numbers = isinstance(value, list) and all(isinstance(v, (int, float)) for v in value)
+    if numbers and len(value) > 12:
+        return vector_brief(value)
+    return value

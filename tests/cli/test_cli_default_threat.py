@@ -1,4 +1,4 @@
-"""A checkpoint carries its default threat model (issue 16, item 15).
+"""A checkpoint carries its default threat model.
 
 Precedence, in :func:`sarob_audit.cli.common.settle`: command line > suite > checkpoint >
 built-in default (l_inf, unit weights).

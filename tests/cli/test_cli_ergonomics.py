@@ -1,4 +1,4 @@
-"""Command-line ergonomics: --version, flags, exit codes, output files (issue 16, items 7-10)."""
+"""Command-line ergonomics: --version, flags, exit codes, output files."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""``sarob-audit models`` and ``sarob_audit.load(name)`` (issue 16, item 12)."""
+"""``sarob-audit models`` and ``sarob_audit.load(name)``."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Printed numbers carry no float noise (issue 16, item 13)."""
+"""Printed numbers carry no float noise."""
 
 from __future__ import annotations
 
