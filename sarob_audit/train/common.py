@@ -237,8 +237,15 @@ def fold_normalizer(net: torch.nn.Sequential, arch: dict) -> torch.nn.Sequential
 
 def validation_return(policy, config) -> float:
     """Mean greedy return over a config's validation episodes (``eval_episodes`` episodes from
-    ``eval_seed``, seeds disjoint from the usual evaluation seeds)."""
+    ``eval_seed``, seeds disjoint from the usual evaluation seeds); whole games for an image
+    policy."""
     from sarob_audit.envs.rollout import collect_states
+
+    if getattr(policy.grid, "is_image", False):
+        from sarob_audit.train.dqn_image import greedy_games
+
+        returns, _ = greedy_games(policy, config.env_id, config.eval_episodes, config.eval_seed)
+        return float(np.mean(returns))
 
     roll = collect_states(
         policy, config.env_id, episodes=config.eval_episodes, seed=config.eval_seed

@@ -19,6 +19,9 @@ the TD loss with Huber, gradient clipping), with what images need:
   pair is built.
 * Atari rewards are clipped to ``[-1, 1]`` for the TD target (training only) and the game ends
   on life loss for training only (:func:`~sarob_audit.envs.atari.make_atari`).
+* Every ``eval_every`` steps, ``eval_episodes`` greedy whole games score the weights and the run
+  keeps the best ones (:class:`~sarob_audit.train.common.BestWeights`): a DQN's greedy return
+  can peak and fall back within a short budget.
 """
 
 from __future__ import annotations
@@ -35,7 +38,13 @@ from sarob_audit.core.policy import AbstractPolicy, nature_cnn_arch, tiny_cnn_ar
 from sarob_audit.envs.atari import is_atari, is_image_env, make_image_env
 from sarob_audit.errors import ConfigError
 from sarob_audit.progress import Progress, note, null_progress
-from sarob_audit.train.common import TrainLog, TrainResult, linear_schedule, torch_threads
+from sarob_audit.train.common import (
+    BestWeights,
+    TrainLog,
+    TrainResult,
+    linear_schedule,
+    torch_threads,
+)
 from sarob_audit.train.dqn import DQNConfig
 from sarob_audit.train.robust import combine, robust_loss
 
@@ -68,6 +77,10 @@ class ImageDQNConfig(DQNConfig):
     robust_pixels: float = 3.0
     """Certificate-guided term: pixels within this many levels of a cell edge are moved."""
     log_every: int = 5_000
+    eval_every: int = 10_000
+    """Every this many steps, play ``eval_episodes`` greedy games (from ``eval_seed``) and keep
+    the weights that score best (0: keep the last weights)."""
+    eval_episodes: int = 2
 
     def validate(self) -> ImageDQNConfig:
         if self.arch not in (*ARCHS, "auto"):
@@ -210,6 +223,7 @@ def _train(config: ImageDQNConfig, seed: int, bar) -> TrainResult:
     buffer.start(obs)
     clip = config.clip_rewards and is_atari(config.env_id)
     rc, n_actions = config.robust, policy.action.size
+    selection = BestWeights(policy, config, q=q_net)
     returns, history, episode_return = [], [], 0.0
     last = {"nominal": float("nan"), "surrogate": 0.0, "pairs": 0}
 
@@ -294,8 +308,11 @@ def _train(config: ImageDQNConfig, seed: int, bar) -> TrainResult:
                 )
             )
             note(bar, history[-1].news())
+        if config.eval_every and (step + 1) % config.eval_every == 0:
+            selection.check(step + 1)  # greedy games; keeps the best weights so far
         bar.advance(1)
     env.close()
+    selected = selection.finish()
     policy.info["protocol"] = "atari" if is_atari(config.env_id) else "image"
     return TrainResult(
         policy=policy.eval(),
@@ -304,7 +321,28 @@ def _train(config: ImageDQNConfig, seed: int, bar) -> TrainResult:
         steps=config.steps,
         history=tuple(history),
         seconds=time.perf_counter() - t0,
+        selected_step=selected,
+        validation=tuple(selection.scores),
     )
+
+
+def greedy_games(policy, env_id: str, episodes: int, seed: int) -> tuple[list[float], list]:
+    """Returns of seeded greedy whole games (game ``i`` reset with ``seed + i``; no life-loss
+    terminal, rewards unclipped) and every frame the policy acted on."""
+    env = make_image_env(env_id)
+    returns, frames = [], []
+    try:
+        for i in range(episodes):
+            obs, _ = env.reset(seed=seed + i)
+            total, done = 0.0, False
+            while not done:
+                frames.append(np.asarray(obs))
+                obs, r, term, trunc, _ = env.step(int(policy.act(np.asarray(obs)[None])[0]))
+                total, done = total + float(r), term or trunc
+            returns.append(total)
+    finally:
+        env.close()
+    return returns, frames
 
 
 def evaluate_images(policy: AbstractPolicy, env_id: str, *, episodes: int, seed: int) -> dict:
@@ -313,17 +351,7 @@ def evaluate_images(policy: AbstractPolicy, env_id: str, *, episodes: int, seed:
     spaced over all games' frames; each game's return and each frame's bound are kept too."""
     from sarob_audit.certify.image import certify_frames
 
-    env = make_image_env(env_id)
-    returns, frames = [], []
-    for i in range(episodes):
-        obs, _ = env.reset(seed=seed + i)
-        total, done = 0.0, False
-        while not done:
-            frames.append(np.asarray(obs))
-            obs, r, term, trunc, _ = env.step(int(policy.act(np.asarray(obs)[None])[0]))
-            total, done = total + float(r), term or trunc
-        returns.append(total)
-    env.close()
+    returns, frames = greedy_games(policy, env_id, episodes, seed)
     pick = np.unique(np.linspace(0, len(frames) - 1, min(16, len(frames))).astype(int))
     certs = certify_frames(policy, np.stack(frames)[pick].astype(np.float64), attack=False)
     return {

@@ -99,3 +99,17 @@ def test_exploration_option_sets_the_epsilon_decay_share_and_only_for_dqn():
     assert vector.exploration_fraction == 0.4
     with pytest.raises(ConfigError, match="--exploration applies to dqn, not to ddpg"):
         build_config(TrainRequest("Pendulum-v1", Algorithm.DDPG, exploration=0.4))
+
+
+def test_validation_games_keep_the_best_weights():
+    cfg = ImageDQNConfig(
+        steps=160, learning_starts=40, buffer_size=200, log_every=80, eval_every=80, eval_episodes=1
+    )
+    result = train(cfg, seed=0)
+    assert [step for step, _ in result.validation] == [80, 160]
+    assert result.selected_step in (80, 160)
+    # the kept weights score what validation recorded for their step
+    from sarob_audit.train.common import validation_return
+
+    kept = dict(result.validation)[result.selected_step]
+    assert validation_return(result.policy, cfg) == kept
