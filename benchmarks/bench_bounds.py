@@ -6,7 +6,7 @@ the margin ``out_a - out_j`` over each box (:meth:`NetworkBounds.margin_bounds`)
 execution allowance and outward rounding included. Also printed, in one run: CROWN over IBP,
 batch 256 over batch 1, and the median margin bound of each relaxation (tightness).
 
-The issue's reference figure for auto_LiRPA's CROWN on this kind of CPU and network shape is
+A reference figure for auto_LiRPA's CROWN on this kind of CPU and network shape is
 about 4 ms per box at batch 1 and 0.26 ms at batch 256; it is quoted, not measured here (the
 library cannot be installed beside this torch).
 
@@ -44,7 +44,7 @@ from sarob_audit.core.threat import ThreatModel
 from sarob_audit.models import bundled_models
 
 CLOCK = time.perf_counter
-REFERENCE_MS = {1: 4.0, 256: 0.26}  # auto_LiRPA CROWN, quoted in issue 12
+REFERENCE_MS = {1: 4.0, 256: 0.26}  # auto_LiRPA CROWN, a published figure
 
 
 def network(activation: type[nn.Module], seed: int) -> nn.Sequential:
@@ -194,7 +194,7 @@ def main() -> None:
                 f"{REFERENCE_MS[batch]:>11.2f}{med[Relaxation.IBP]:>12.4f}"
                 f"{med[Relaxation.CROWN]:>14.4f}"
             )
-    print("ref CROWN: auto_LiRPA's figure quoted in issue 12 (ms per box), not measured here.")
+    print("ref CROWN: auto_LiRPA's published figure (ms per box), not measured here.")
     if args.tightness_states:
         bench_tightness(args.tightness_states)
     if args.search_states:

@@ -12,7 +12,7 @@
    cells a dimension, MLP 64x64), a 27-D grid (16 cells a dimension, Ant size, MLP 64x64) and a
    Hopper-size policy (11-D, MLP 256x256). Per row: the exact share, the median radius, the
    median ``upper / radius`` (1 where exact, ``inf`` where no witness was found), states per
-   second and the ratio of states per second to local's. The issue's target on the 11-D grid is
+   second and the ratio of states per second to local's. The target on the 11-D grid is
    >= 95% of 200 states exact within the default budget at >= 10x local's states per second.
    The default seconds budget is wall-clock time, so on a loaded machine bab gets less work
    done per state; ``--bab-seconds inf --bab-boxes N --clock cpu`` gives rows that do not depend
@@ -22,7 +22,7 @@
    lower bound is built from) and of the whole certified lower bound (bisection over the radius
    with input splitting), at batch 1 and batch 256, beside the field's reference figure
    (auto_LiRPA's CROWN: about 4 ms a state at batch 1, 0.26 ms at batch 256 on this kind of
-   CPU; quoted from issue 12, not measured here).
+   CPU; a published figure, not measured here).
 
 Run: ``python benchmarks/bench_certify.py [--hidden 64,64] [--repeats 3]``;
 ``--plain-only`` runs only part 5, ``--bab-only [--bab-states 200]`` only part 4b.

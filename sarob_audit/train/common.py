@@ -47,6 +47,17 @@ class TrainLog:
     exploration: float
     """Exploration level at this step (epsilon for DQN, noise scale for others)."""
 
+    def news(self) -> str:
+        """The row in a few words, for the progress bar: recent return, certificate."""
+        words = (
+            [f"recent return {self.recent_return:.4g}"]
+            if self.recent_return == self.recent_return
+            else []
+        )
+        if self.median_certificate == self.median_certificate:
+            words.append(f"median certificate {self.median_certificate:.3g}")
+        return ", ".join(words) or "no episode finished yet"
+
     def to_dict(self) -> dict:
         return {k: _json_float(v) for k, v in asdict(self).items()}
 
@@ -226,8 +237,15 @@ def fold_normalizer(net: torch.nn.Sequential, arch: dict) -> torch.nn.Sequential
 
 def validation_return(policy, config) -> float:
     """Mean greedy return over a config's validation episodes (``eval_episodes`` episodes from
-    ``eval_seed``, seeds disjoint from the usual evaluation seeds)."""
+    ``eval_seed``, seeds disjoint from the usual evaluation seeds); whole games for an image
+    policy."""
     from sarob_audit.envs.rollout import collect_states
+
+    if getattr(policy.grid, "is_image", False):
+        from sarob_audit.train.dqn_image import greedy_games
+
+        returns, _ = greedy_games(policy, config.env_id, config.eval_episodes, config.eval_seed)
+        return float(np.mean(returns))
 
     roll = collect_states(
         policy, config.env_id, episodes=config.eval_episodes, seed=config.eval_seed
