@@ -108,6 +108,4 @@ def test_inspect_shows_the_image_grid_and_attack_points_to_report(model):
     card = json.loads(run("inspect", model, "--json").output)
     assert card["grid"]["cells_per_pixel"] == [32, 32] and card["grid"]["obs_shape"] == [2, 12, 12]
     res = run("attack", model, "--pgd", "eps=3", "--episodes", 1)
-    assert res.exit_code != 0
-    lines = res.output.strip().splitlines()
-    assert len(lines) == 1 and "sarob-audit report MODEL --episodes N" in lines[0], res.output
+    _one_line_error(res, "sarob-audit report MODEL --episodes N")
