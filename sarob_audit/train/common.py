@@ -241,7 +241,7 @@ def validation_return(policy, config) -> float:
     policy."""
     from sarob_audit.envs.rollout import collect_states
 
-    if getattr(policy.grid, "is_image", False):
+    if getattr(getattr(policy, "grid", None), "is_image", False):  # plain policies have no grid
         from sarob_audit.train.dqn_image import greedy_games
 
         returns, _ = greedy_games(policy, config.env_id, config.eval_episodes, config.eval_seed)

@@ -189,3 +189,11 @@ def test_plain_run_reads_raw_observations_and_repeats_with_its_seed():
     assert np.all(np.isfinite(saved.act(states)))
     again = train(config, seed=0).policy
     assert policy_sha256(again) == policy_sha256(saved)
+
+
+def test_plain_run_validates_and_keeps_its_best_weights():
+    """Validation episodes run on a plain policy too (it has no grid to ask about images)."""
+    config = replace(SHORT, plain=True, eval_every=SHORT.steps // 2, eval_episodes=1)
+    result = train(config, seed=0)
+    assert [step for step, _ in result.validation] == [SHORT.steps // 2, SHORT.steps]
+    assert result.selected_step in (SHORT.steps // 2, SHORT.steps)
