@@ -19,9 +19,11 @@ the TD loss with Huber, gradient clipping), with what images need:
   pair is built.
 * Atari rewards are clipped to ``[-1, 1]`` for the TD target (training only) and the game ends
   on life loss for training only (:func:`~sarob_audit.envs.atari.make_atari`).
-* Every ``eval_every`` steps, ``eval_episodes`` greedy whole games score the weights and the run
-  keeps the best ones (:class:`~sarob_audit.train.common.BestWeights`): a DQN's greedy return
-  can peak and fall back within a short budget.
+* Every ``eval_every`` steps once learning has started, ``eval_episodes`` greedy whole games score
+  the weights and the run keeps the best ones (:class:`~sarob_audit.train.common.BestWeights`): a
+  DQN's greedy return can peak and fall back within a short budget. Checks before the first
+  update would score the untrained network, which on Freeway (mostly UP) beats what 100,000
+  steps learn.
 """
 
 from __future__ import annotations
@@ -308,7 +310,8 @@ def _train(config: ImageDQNConfig, seed: int, bar) -> TrainResult:
                 )
             )
             note(bar, history[-1].news())
-        if config.eval_every and (step + 1) % config.eval_every == 0:
+        validate = config.eval_every and (step + 1) % config.eval_every == 0
+        if validate and step >= config.learning_starts:  # never the untrained network
             selection.check(step + 1)  # greedy games; keeps the best weights so far
         bar.advance(1)
     env.close()

@@ -1,5 +1,7 @@
 """The CNN DQN: the frame-once replay buffer reproduces every observation; training runs."""
 
+import dataclasses
+
 import gymnasium
 import numpy as np
 import pytest
@@ -108,6 +110,8 @@ def test_validation_games_keep_the_best_weights():
     result = train(cfg, seed=0)
     assert [step for step, _ in result.validation] == [80, 160]
     assert result.selected_step in (80, 160)
+    late = train(dataclasses.replace(cfg, learning_starts=100), seed=0)
+    assert [step for step, _ in late.validation] == [160]  # not the untrained network at 80
     # the kept weights score what validation recorded for their step
     from sarob_audit.train.common import validation_return
 
