@@ -4,6 +4,7 @@ import json
 
 import numpy as np
 import pytest
+from checks import one_line_error
 from typer.testing import CliRunner
 
 from sarob_audit.cli.app import app
@@ -50,21 +51,13 @@ def test_certify_attack_report_end_to_end(model, tmp_path):
     assert "## Certificates per budget" in (tmp_path / "r" / "report.md").read_text()
 
 
-def _one_line_error(res, *needles):
-    assert res.exit_code != 0
-    lines = res.output.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("error:"), res.output
-    for n in needles:
-        assert n in lines[0], lines[0]
-
-
 def test_bad_input_gets_one_line(model, tmp_path):
     bad = tmp_path / "bad.npy"
     np.save(bad, np.zeros((3, 1, 12, 12)))
-    _one_line_error(run("certify", model, "--states", bad), "expected (B, 2, 12, 12)")
-    _one_line_error(run("certify", model, "--strategy", "global"), "--strategy", "vector")
-    _one_line_error(run("report", model, "--dims", "0,1"), "--dims", "vector")
-    _one_line_error(run("report", model, "--fail-under", "certified@0.01>=0.9"), "--fail-under")
+    one_line_error(run("certify", model, "--states", bad), "expected (B, 2, 12, 12)")
+    one_line_error(run("certify", model, "--strategy", "global"), "--strategy", "vector")
+    one_line_error(run("report", model, "--dims", "0,1"), "--dims", "vector")
+    one_line_error(run("report", model, "--fail-under", "certified@0.01>=0.9"), "--fail-under")
 
 
 def test_vector_model_refuses_pixels(tmp_path):
@@ -72,7 +65,7 @@ def test_vector_model_refuses_pixels(tmp_path):
 
     vec = AbstractPolicy.mlp(Grid([0, 0], [1, 1], 0.25), hidden=(4,), n_actions=2, seed=0)
     path = checkpoint.save(vec, tmp_path / "v.pt")
-    _one_line_error(run("certify", path, "--pixels", "1"), "--pixels")
+    one_line_error(run("certify", path, "--pixels", "1"), "--pixels")
 
 
 def test_unknown_atari_id_names_the_extra():
@@ -87,17 +80,17 @@ def test_bad_granularity_and_unknown_ale_id_from_the_command_line(tmp_path):
     zip_path = tmp_path / "m.zip"
     zip_path.write_bytes(b"")
     out = ["--out", tmp_path / "o.pt"]
-    _one_line_error(
+    one_line_error(
         run("import", "sb3", zip_path, "--env", PIXELS_ID, "--granularity", 7, *out),
         "granularity 7",
         "does not divide",
     )
-    _one_line_error(
+    one_line_error(
         run("import", "sb3", zip_path, "--env", "ALE/NoSuchGame-v5", *out),
         "ALE/NoSuchGame-v5",
         '.[atari]"',
     )
-    _one_line_error(run("train", "--env", "ALE/NoSuchGame-v5", "--steps", 10, *out), '.[atari]"')
+    one_line_error(run("train", "--env", "ALE/NoSuchGame-v5", "--steps", 10, *out), '.[atari]"')
     assert not (tmp_path / "o.pt").exists()
 
 
@@ -108,4 +101,4 @@ def test_inspect_shows_the_image_grid_and_attack_points_to_report(model):
     card = json.loads(run("inspect", model, "--json").output)
     assert card["grid"]["cells_per_pixel"] == [32, 32] and card["grid"]["obs_shape"] == [2, 12, 12]
     res = run("attack", model, "--pgd", "eps=3", "--episodes", 1)
-    _one_line_error(res, "sarob-audit report MODEL --episodes N")
+    one_line_error(res, "sarob-audit report MODEL --episodes N")

@@ -6,6 +6,7 @@ import json
 import numpy as np
 import pytest
 import torch
+from checks import one_line_error
 from typer.testing import CliRunner
 
 from sarob_audit.bounds import Relaxation
@@ -22,14 +23,6 @@ runner = CliRunner()
 
 def run(*args):
     return runner.invoke(app, [str(a) for a in args])
-
-
-def _one_line_error(res, *needles):
-    assert res.exit_code != 0
-    lines = res.output.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("error:"), res.output
-    for n in needles:
-        assert n in lines[0], lines[0]
 
 
 @pytest.fixture(scope="module")
@@ -107,7 +100,7 @@ def test_plain_cli_certify_attack_report(plain_model, tmp_path):
 
 def test_plain_cli_bad_input(plain_model, tmp_path):
     np.save(tmp_path / "bad.npy", np.zeros((2, 1, 12, 12)))
-    _one_line_error(run("certify", plain_model, "--states", tmp_path / "bad.npy"), "(B, 2, 12, 12)")
-    _one_line_error(run("certify", plain_model, "--strategy", "global"), "--strategy", "vector")
-    _one_line_error(run("report", plain_model, "--dims", "0,1"), "--dims", "vector")
-    _one_line_error(run("attack", plain_model, "--cell", "eps=3"), "--cell")
+    one_line_error(run("certify", plain_model, "--states", tmp_path / "bad.npy"), "(B, 2, 12, 12)")
+    one_line_error(run("certify", plain_model, "--strategy", "global"), "--strategy", "vector")
+    one_line_error(run("report", plain_model, "--dims", "0,1"), "--dims", "vector")
+    one_line_error(run("attack", plain_model, "--cell", "eps=3"), "--cell")
