@@ -210,7 +210,7 @@ class ImageGrid(Grid):
 
     def byte_features(self, frames: np.ndarray) -> np.ndarray:
         """``features(cell_index(frames))`` of ``uint8`` frames ``(B, C, H, W)`` by table lookup:
-        the layer's output, bit for bit, at a tenth of the cost (training acts and learns on
+        the layer's output, bit for bit, without a search per pixel (training acts and learns on
         every frame)."""
         if frames.dtype != np.uint8 or frames.ndim != 4 or frames.shape[1:] != self.frame:
             raise StateError(f"byte frames must be uint8 (B, {', '.join(map(str, self.frame))})")

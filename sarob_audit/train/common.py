@@ -239,9 +239,10 @@ def validation_return(policy, config) -> float:
     """Mean greedy return over a config's validation episodes (``eval_episodes`` episodes from
     ``eval_seed``, seeds disjoint from the usual evaluation seeds); whole games for an image
     policy."""
+    from sarob_audit.core.policy import is_image
     from sarob_audit.envs.rollout import collect_states
 
-    if getattr(getattr(policy, "grid", None), "is_image", False):  # plain policies have no grid
+    if is_image(policy):
         from sarob_audit.train.dqn_image import greedy_games
 
         returns, _ = greedy_games(policy, config.env_id, config.eval_episodes, config.eval_seed)

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from sarob_audit import load
+from sarob_audit.core.policy import is_image
 from sarob_audit.core.threat import ThreatModel
 from sarob_audit.models import DEFAULT_MODEL, bundled_models
 
@@ -57,7 +58,7 @@ def test_bundled_model_records_its_command(name):
     assert policy.env_id == words[words.index("--env") + 1]
     assert {"torch", "gymnasium", "numpy", "sarob-audit"} <= set(info["versions"])
     # a Nature CNN (1.7M float32 weights) is 6.7 MB; the MLPs stay under 1 MB
-    limit = 8_000_000 if policy.env_id.startswith("ALE/") else 1_000_000
+    limit = 8_000_000 if is_image(policy) else 1_000_000
     assert models[name].stat().st_size < limit
 
 
@@ -80,7 +81,7 @@ def test_recorded_evaluation_is_what_the_current_code_measures(name):
 
     policy = load(bundled_models()[name])
     recorded = policy.info["evaluation"]
-    if policy.env_id.startswith("ALE/"):  # an Atari model
+    if is_image(policy):  # an Atari model
         _check_image_evaluation(policy, recorded)
         return
     strategy = recorded.get("strategy")  # recorded where the grid does not sweep
