@@ -46,6 +46,7 @@ _RECORDED = (
     ("lr", "--lr"),
     ("exploring_starts", "--exploring-starts"),
     ("exploration", "--exploration"),
+    ("n_step", "--n-step"),
     ("td3", "--td3"),
     ("plain", "--plain"),
     ("steps", "--steps"),
@@ -200,6 +201,11 @@ def train(
         "--exploration",
         help="dqn: share of the steps over which epsilon decays from 1 to its final value (default: the preset, 0.1 for images).",
     ),
+    n_step: int = typer.Option(
+        None,
+        "--n-step",
+        help="image dqn: rewards summed in each TD target before bootstrapping (default 1).",
+    ),
     td3: bool = typer.Option(
         False,
         "--td3",
@@ -273,6 +279,7 @@ def train(
         action_tau=action_tau,
         exploring_starts=exploring_starts,
         exploration=exploration,
+        n_step=n_step,
         td3=td3,
         plain=plain,
         robust=robust,

@@ -124,6 +124,8 @@ class TrainRequest:
     """DDPG and SAC: share of training episodes that start anywhere in the observation box."""
     exploration: float | None = None
     """DQN: share of the steps over which epsilon decays from 1 to its final value."""
+    n_step: int | None = None
+    """Image DQN: rewards summed in each TD target before bootstrapping."""
     robust: RobustConfig = field(default_factory=RobustConfig)
     """The certificate-guided term (``k = 1``: nominal)."""
     td3: bool = False
@@ -166,6 +168,8 @@ def build_config(request: TrainRequest):
         and "exploring_starts" not in _CONFIGS[algo].__dataclass_fields__
     ):
         raise ConfigError(f"--exploring-starts applies to ddpg and sac, not to {algo.value}")
+    if request.n_step is not None:
+        raise ConfigError("--n-step applies to image environments (the CNN DQN)")
     if request.exploration is not None:
         if "exploration_fraction" not in _CONFIGS[algo].__dataclass_fields__:
             raise ConfigError(f"--exploration applies to dqn, not to {algo.value}")
@@ -206,6 +210,8 @@ def _image_config(request: TrainRequest, algo: Algorithm) -> dqn_image.ImageDQNC
         fields["learning_rate"] = request.learning_rate
     if request.exploration is not None:
         fields["exploration_fraction"] = request.exploration
+    if request.n_step is not None:
+        fields["n_step"] = request.n_step
     if request.granularity is not None:
         if len(set(request.granularity)) != 1:
             raise ConfigError("image environments take one granularity (pixel levels per cell)")

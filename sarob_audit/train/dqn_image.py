@@ -47,7 +47,7 @@ from sarob_audit.train.common import (
     linear_schedule,
     torch_threads,
 )
-from sarob_audit.train.dqn import DQNConfig
+from sarob_audit.train.dqn import DQNConfig, TDLoss
 from sarob_audit.train.robust import combine, robust_loss
 
 ARCHS = {"nature": nature_cnn_arch, "tiny": tiny_cnn_arch}
@@ -74,6 +74,11 @@ class ImageDQNConfig(DQNConfig):
     epsilon_end: float = 0.01
     exploration_fraction: float = 0.1
     max_grad_norm: float | None = 10.0
+    td_loss: TDLoss = TDLoss.HUBER
+    n_step: int = 1
+    """TD targets over this many rewards before bootstrapping (1: the Nature DQN; Rainbow uses
+    3, and Atari-100k agents 10 or 20: a sparse reward such as Freeway's reaches the states
+    that led to it this many times faster)."""
     clip_rewards: bool = True
     """Clip rewards to [-1, 1] for the TD target (Atari only)."""
     robust_pixels: float = 3.0
@@ -87,6 +92,8 @@ class ImageDQNConfig(DQNConfig):
     def validate(self) -> ImageDQNConfig:
         if self.arch not in (*ARCHS, "auto"):
             raise ConfigError(f"unknown CNN {self.arch!r} (known: {', '.join(ARCHS)})")
+        if self.n_step < 1:
+            raise ConfigError(f"n_step must be at least 1, got {self.n_step}")
         if not self.robust_pixels > 0:
             raise ConfigError(f"robust_pixels must be positive, got {self.robust_pixels}")
         super().validate()
@@ -109,6 +116,7 @@ class FrameReplay:
         self.actions = np.zeros(self.capacity, dtype=np.int64)
         self.rewards = np.zeros(self.capacity, dtype=np.float32)
         self.dones = np.zeros(self.capacity, dtype=np.float32)
+        self.ends = np.zeros(self.capacity, dtype=bool)  # the episode ended (done or truncated)
         self.pushed = 0  # frames pushed so far (global numbering)
         self.size = 0
         self.pos = 0
@@ -117,7 +125,15 @@ class FrameReplay:
 
     @property
     def nbytes(self) -> int:
-        arrays = (self.frames, self.obs_ptr, self.next_ptr, self.actions, self.rewards, self.dones)
+        arrays = (
+            self.frames,
+            self.obs_ptr,
+            self.next_ptr,
+            self.actions,
+            self.rewards,
+            self.dones,
+            self.ends,
+        )
         return sum(a.nbytes for a in arrays)
 
     def _push(self, frame: np.ndarray) -> int:
@@ -137,13 +153,18 @@ class FrameReplay:
         obs = np.asarray(obs, dtype=np.uint8)
         self._cur, self._cur_obs = np.array([self._push(f) for f in obs]), obs
 
-    def add(self, action: int, reward: float, next_obs: np.ndarray, done: bool) -> None:
-        """Store ``(current obs, action, reward, next_obs, done)``; ``next_obs`` becomes current."""
+    def add(
+        self, action: int, reward: float, next_obs: np.ndarray, done: bool, end: bool = False
+    ) -> None:
+        """Store ``(current obs, action, reward, next_obs, done)``; ``next_obs`` becomes current.
+        ``end`` marks the last step of an episode that was truncated rather than done, so that
+        multi-step returns do not run on into the next episode."""
         next_obs = np.asarray(next_obs, dtype=np.uint8)
         nxt = self._pointers(next_obs)
         i = self.pos
         self.obs_ptr[i], self.next_ptr[i] = self._cur, nxt
         self.actions[i], self.rewards[i], self.dones[i] = action, reward, float(done)
+        self.ends[i] = bool(done or end)
         self.pos = (i + 1) % self.capacity
         self.size = min(self.size + 1, self.capacity)
         self._cur, self._cur_obs = nxt, next_obs
@@ -151,20 +172,38 @@ class FrameReplay:
     def _gather(self, ptr: np.ndarray) -> np.ndarray:
         return self.frames[ptr % self.n_frames]  # (B, C, H, W)
 
-    def sample(self, batch: int, rng: np.random.Generator):
-        """``(obs, actions, rewards, next_obs, dones)`` of ``batch`` live transitions."""
+    def sample(self, batch: int, rng: np.random.Generator, n_step: int = 1, gamma: float = 1.0):
+        """``(obs, actions, returns, next_obs, dones, discounts)`` of ``batch`` live transitions.
+
+        With ``n_step = n`` each transition's return is the discounted sum of up to ``n``
+        rewards from it onwards, stopping at the episode's end or at the newest transition;
+        ``next_obs`` and ``dones`` are those of the last step summed, and ``discounts`` is
+        ``gamma ** m`` for the ``m`` steps summed. The TD target is
+        ``returns + discounts * (1 - dones) * max Q(next_obs)``; ``n_step = 1`` is one-step DQN.
+        """
         oldest = self.pushed - self.n_frames
         idx = rng.integers(0, self.size, size=batch)
         stale = self.obs_ptr[idx].min(axis=1) < oldest
         while stale.any():  # transitions whose frames were overwritten (very short episodes)
             idx[stale] = rng.integers(0, self.size, size=int(stale.sum()))
             stale = self.obs_ptr[idx].min(axis=1) < oldest
+        available = (self.pos - 1 - idx) % self.capacity + 1  # idx up to the newest, inclusive
+        returns = np.zeros(batch, dtype=np.float64)
+        discounts = np.ones(batch, dtype=np.float64)
+        last, alive = idx.copy(), np.ones(batch, dtype=bool)
+        for k in range(n_step):
+            j = (idx + k) % self.capacity
+            returns += np.where(alive, discounts * self.rewards[j], 0.0)
+            discounts = np.where(alive, discounts * gamma, discounts)
+            last = np.where(alive, j, last)
+            alive &= ~self.ends[j] & (k + 1 < available)
         return (
             self._gather(self.obs_ptr[idx]),
             self.actions[idx],
-            self.rewards[idx],
-            self._gather(self.next_ptr[idx]),
-            self.dones[idx],
+            returns.astype(np.float32),
+            self._gather(self.next_ptr[last]),
+            self.dones[last],
+            discounts.astype(np.float32),
         )
 
 
@@ -250,7 +289,7 @@ def _train(config: ImageDQNConfig, seed: int, bar) -> TrainResult:
         next_obs, reward, terminated, truncated, _ = env.step(action)
         episode_return += float(reward)
         r = float(np.clip(reward, -1, 1)) if clip else float(reward)
-        buffer.add(action, r, next_obs, terminated)
+        buffer.add(action, r, next_obs, terminated, end=truncated)
         if terminated or truncated:
             returns.append(episode_return)
             episode_return = 0.0
@@ -259,10 +298,12 @@ def _train(config: ImageDQNConfig, seed: int, bar) -> TrainResult:
         obs = next_obs
 
         if step >= config.learning_starts and step % config.train_frequency == 0:
-            o, a, rew, o2, d = buffer.sample(config.batch_size, rng)
+            o, a, rew, o2, d, disc = buffer.sample(
+                config.batch_size, rng, config.n_step, config.gamma
+            )
             with torch.no_grad():
                 next_q = target(features(o2)).max(dim=1).values
-                y = torch.as_tensor(rew) + config.gamma * (1 - torch.as_tensor(d)) * next_q
+                y = torch.as_tensor(rew) + torch.as_tensor(disc) * (1 - torch.as_tensor(d)) * next_q
             x = features(o)
             pairs = None
             if rc.enabled:

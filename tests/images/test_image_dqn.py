@@ -54,10 +54,72 @@ def test_frames_stored_once_reproduce_every_transition():
         assert (buf._gather(buf.obs_ptr[i][None])[0] == o).all()
         assert (buf._gather(buf.next_ptr[i][None])[0] == o2).all()
         assert buf.actions[i] == a and buf.dones[i] == d
-    o, a, r, o2, d = buf.sample(64, np.random.default_rng(0))
+    o, a, r, o2, d, disc = buf.sample(64, np.random.default_rng(0))
+    assert (disc == 1.0).all()  # one step, gamma 1
     assert o.shape == (64, 4, 6, 5) and o.dtype == np.uint8
     # one frame per step (plus resets), not 2 x 4 per transition
     assert buf.frames.shape[0] < 2 * buf.capacity
+
+
+class Truncating(Flicker):
+    """Flicker whose episodes are sometimes truncated instead of done."""
+
+    def step(self, action):
+        obs, reward, done, _, info = super().step(action)
+        cut = done and self.n % 2 == 0
+        return obs, reward + self.t, done and not cut, cut, info
+
+
+@pytest.mark.parametrize("n_step", [1, 3, 7])
+def test_n_step_returns_match_a_direct_sum_over_the_stored_episodes(n_step):
+    gamma, cap = 0.9, 40
+    env = FrameStackObservation(Truncating(), stack_size=2)
+    buf = FrameReplay(cap, (2, 6, 5))
+    steps = []  # (obs, reward, next_obs, done, truncated) in time order
+    obs, _ = env.reset(seed=1)
+    buf.start(obs)
+    for t in range(cap + 17):  # the ring wraps
+        nxt, r, term, trunc, _ = env.step(t % 2)
+        buf.add(t % 2, r, nxt, term, end=trunc)
+        steps.append((obs.copy(), r, nxt.copy(), term, trunc))
+        obs = nxt
+        if term or trunc:
+            obs, _ = env.reset()
+            buf.start(obs)
+    live = steps[-cap:]
+    rng = np.random.default_rng(2)
+    idx = np.random.default_rng(2).integers(0, buf.size, size=200)
+    o, _, ret, o2, d, disc = buf.sample(200, rng, n_step, gamma)
+    checked = 0
+    for row, i in enumerate(idx):
+        if buf.obs_ptr[i].min() < buf.pushed - buf.n_frames:
+            continue  # resampled
+        t = (i - buf.pos) % cap  # position in time order among the live transitions
+        want, m = 0.0, 0
+        for s in live[t : t + n_step]:
+            want += gamma**m * s[1]
+            m += 1
+            if s[3] or s[4]:
+                break
+        last = live[t + m - 1]
+        assert (o[row] == live[t][0]).all()
+        assert ret[row] == pytest.approx(want, rel=1e-6)
+        assert disc[row] == pytest.approx(gamma**m)
+        assert (o2[row] == last[2]).all() and d[row] == float(last[3])
+        checked += 1
+    assert checked > 100
+
+
+def test_image_dqn_config_defaults_to_huber_and_refuses_bad_n_step():
+    from sarob_audit.train.dqn import TDLoss
+
+    assert ImageDQNConfig().td_loss is TDLoss.HUBER
+    with pytest.raises(ConfigError, match="n_step must be at least 1"):
+        ImageDQNConfig(n_step=0).validate()
+    cfg = build_config(TrainRequest("sarob_audit/Pixels-v0", Algorithm.DQN, n_step=3))
+    assert cfg.n_step == 3
+    with pytest.raises(ConfigError, match="--n-step applies to image environments"):
+        build_config(TrainRequest("MountainCar-v0", Algorithm.DQN, n_step=3))
 
 
 def test_edge_pairs_move_only_near_pixels_by_one_cell():
