@@ -2,8 +2,9 @@
 certificate-guided DQN's overhead against nominal DQN, each measured side by side in one run.
 
 1. **Frames certified per second at each budget** (pixel units 1, 3, 5): ``certify_frames``
-   with ``r_max`` the budget (the bisection over the breakpoints below it, which decides
-   "certified at eps" and gives the lower bound up to it), IBP and CROWN, no attack; on the tiny
+   with ``r_max`` just above the budget (the bisection over the breakpoints up to it, which
+   decides "certified at eps", ``lower > eps``, and gives the lower bound up to it), IBP and
+   CROWN, no attack; on the tiny
    CNN (2x12x12 frames), the Nature CNN's layers over 4x36x36 frames and the full Nature CNN on
    4x84x84 frames (randomly initialised, 3 actions as Freeway). Each network and relaxation runs
    in a fresh process, whose peak resident memory is printed beside an idle process's.
@@ -59,11 +60,12 @@ def _certify_case(name: str, relax: Relaxation, n_frames: int) -> tuple[list[str
     pol = policies()[name]
     frames = np.random.default_rng(0).integers(0, 256, (n_frames, *pol.grid.obs_shape))
     frames = frames.astype(np.float64)
-    certify_frames(pol, frames[:1], budgets=(1.0,), r_max=1.0, relaxation=relax, attack=False)
+    certify_frames(pol, frames[:1], budgets=(1.0,), r_max=1.5, relaxation=relax, attack=False)
     cells = []
     for eps in BUDGETS:
+        r_max = float(np.nextafter(eps, np.inf))  # breakpoints equal to eps are examined too
         t = CLOCK()
-        c = certify_frames(pol, frames, budgets=(eps,), r_max=eps, relaxation=relax, attack=False)
+        c = certify_frames(pol, frames, budgets=(eps,), r_max=r_max, relaxation=relax, attack=False)
         dt = CLOCK() - t
         cells.append(
             f"{eps:g}/255: {n_frames / dt:7.2f} frames/s ({c.certified[:, 0].mean():.0%} certified)"

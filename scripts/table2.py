@@ -6,8 +6,9 @@ folder (by default the bundled ones) play the same seeded whole games (episode `
 ``seed + i``; no life-loss terminal, rewards unclipped): clean, then under PGD with
 straight-through BPDA through the layer (10 steps by default, the SA-DQN setting) at each budget
 in pixel units, every frame of the game attacked. Beside the returns the script certifies the
-frames of the first clean game (evenly thinned to ``--frames``) and gives, per budget, the
-certified fraction and the ACR (``mean(min(lower, eps))``, pixel units); those frames are also
+frames of the first clean game (evenly thinned to ``--frames``) and gives, per budget, the ACR
+(certified action rate: the share of frames whose lower bound exceeds the budget) and the
+mean radius truncated at the budget (``mean(min(lower, eps))``, pixel units); those frames are also
 attacked by PGD, Gaussian and uniform noise, and an attack that changes an action inside a
 frame's certified radius stops the run (the consistency check)::
 
@@ -98,7 +99,7 @@ class ModelRun:
     """Env steps per second of each row (clean first), summed over its episodes' own times."""
     frames: int
     certified: list[float]
-    acr: list[float]
+    mean_radius: list[float]
     changeable: list[float]
     median_lower: float
     exact: int
@@ -128,7 +129,7 @@ def run_model(path: Path, env_id: str, args, executor, progress) -> ModelRun:
         steps_per_second=[r.steps_per_second for r in rows],
         frames=len(frames),
         certified=[r.certified for r in audit.rows],
-        acr=[r.acr for r in audit.rows],
+        mean_radius=[r.mean_radius for r in audit.rows],
         changeable=[r.changeable_mean for r in audit.rows],
         median_lower=float(np.median(audit.lower)),
         exact=int(audit.exact),
@@ -163,9 +164,10 @@ def render(results: dict, args, command: str) -> str:
         "",
         f"Certificates: the frames of the first clean game, evenly thinned to {args.frames}, "
         "certified with CROWN over the box of reachable cells (lower bounds, sound); the "
-        "`certified` share reaches the budget, the ACR is `mean(min(lower, eps))` in pixels, "
-        "and `pixels that can change` is the mean count per frame of pixels within the budget "
-        "of a cell edge. Those frames are also attacked (PGD, Gaussian, uniform) and checked "
+        "the ACR (certified action rate, as in SA-DQN and RADIAL-RL) is the share of frames whose "
+        "lower bound exceeds the budget, the mean radius is `mean(min(lower, eps))` in pixels, "
+        "and `pixels that can change` is the mean count per frame of pixels that a perturbation "
+        "within the budget moves into another cell. Those frames are also attacked (PGD, Gaussian, uniform) and checked "
         "against their certificates (`violations`).",
         "",
     ]
@@ -190,7 +192,7 @@ def render(results: dict, args, command: str) -> str:
         if measured:
             per = " / ".join(budgets)
             out += [
-                f"| model | frames | certified at {per} | ACR at {per} | pixels that can "
+                f"| model | frames | ACR at {per} | mean radius at {per} | pixels that can "
                 f"change at {per} | median lower bound | PGD action changes at {per} | "
                 "violations | env steps/s clean, PGD | training |",
                 "|---|---|---|---|---|---|---|---|---|---|",
@@ -203,7 +205,7 @@ def render(results: dict, args, command: str) -> str:
                     f"| `{run.name}` | {run.frames} | "
                     + " / ".join(f"{v:.2f}" for v in run.certified)
                     + " | "
-                    + " / ".join(f"{v:.3f}" for v in run.acr)
+                    + " / ".join(f"{v:.3f}" for v in run.mean_radius)
                     + " | "
                     + " / ".join(f"{v:.0f}" for v in run.changeable)
                     + f" | {run.median_lower:.3g} | "

@@ -1,7 +1,7 @@
 """The typed results of an image audit (torch-free: the report renders them).
 
 An :class:`ImageAuditResult` holds, for the audited frames, the certified intervals (pixel
-units) and per budget the certified fraction, the truncated ACR and the pixels that can change
+units) and per budget the ACR (certified share), the truncated mean radius and the pixels that can change
 cell; the attacks' action-change rates per budget; optional attacked episodes; and a few frames
 with the PGD perturbation for the figures. ``to_document`` is its JSON form.
 """
@@ -13,7 +13,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 SCHEMA = "sarob-audit/image-audit"
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 
 
 @dataclass(frozen=True)
@@ -22,8 +22,9 @@ class BudgetRow:
 
     eps_pixels: float
     certified: float
-    """Fraction of frames whose lower bound reaches the budget."""
-    acr: float
+    """ACR@eps, the certified action rate: the share of frames whose lower bound exceeds the
+    budget (no perturbation of at most eps changes their action)."""
+    mean_radius: float
     """``mean(min(lower, eps))`` in pixel units."""
     changeable_mean: float
     """Mean number of pixels per frame that can change cell within the budget."""

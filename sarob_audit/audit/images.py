@@ -195,8 +195,8 @@ def _run_image_audit(policy, frames, config, source, env_id, executor) -> ImageA
     rows = [
         BudgetRow(
             b,
-            float(certs.certified[:, i].mean()),
             certs.acr(b),
+            certs.mean_radius(b),
             float(certs.changeable[:, i].mean()),
         )
         for i, b in enumerate(config.budgets)

@@ -88,6 +88,12 @@ class FrameDistances:
         near = (lambda d: d <= r) if inclusive else (lambda d: d < r)
         return self.cells - near(self.down).sum(0), self.cells + near(self.up).sum(0)
 
+    def reachable(self, eps: float) -> np.ndarray:
+        """``(C, H, W)``: pixels that a perturbation of at most ``eps`` moves into another cell.
+        Upwards the next cell starts at its edge (distance ``<= eps`` reaches it); downwards the
+        cell below ends just short of the pixel's own lower edge (distance ``< eps``)."""
+        return (self.up[0] <= eps) | (self.down[0] < eps)
+
     def nearest(self) -> np.ndarray:
         """``(C, H, W)``: each pixel's distance to the nearest other cell."""
         return np.minimum(self.down[0], self.up[0])
@@ -159,25 +165,33 @@ class FrameCertificates:
 
     @property
     def certified(self) -> np.ndarray:
-        """``(B, len(budgets))``: the lower bound reaches the budget."""
-        return self.lower[:, None] >= np.asarray(self.budgets)[None, :]
+        """``(B, len(budgets))``: the lower bound exceeds the budget, so no perturbation with
+        ``||delta||_inf <= eps`` (an attack's budget, reached included) changes the action.
+        A lower bound equal to the budget certifies only the open ball."""
+        return self.lower[:, None] > np.asarray(self.budgets)[None, :]
 
     def acr(self, budget: float) -> float:
-        """Average certified radius truncated at ``budget``: ``mean(min(lower, budget))``."""
+        """Certified action rate ACR@eps (SA-DQN, RADIAL-RL): the share of frames whose lower
+        bound exceeds ``budget``."""
+        return float(np.mean(self.lower > budget)) if len(self.lower) else float("nan")
+
+    def mean_radius(self, budget: float) -> float:
+        """Mean certified lower bound truncated at ``budget``: ``mean(min(lower, budget))``."""
         return float(np.minimum(self.lower, budget).mean()) if len(self.lower) else float("nan")
 
     def summary(self) -> dict:
-        """JSON-safe per-budget numbers: certified fraction, truncated ACR, changeable pixels."""
+        """JSON-safe per-budget numbers: ACR (certified share), truncated mean radius,
+        changeable pixels."""
         return {
             "frames": len(self.lower),
             "relaxation": self.relaxation.value,
-            "acr": float(np.minimum(self.lower, self.r_max).mean()) if len(self.lower) else None,
+            "mean_radius": self.mean_radius(self.r_max) if len(self.lower) else None,
             "budgets": [
                 {
                     "eps_pixels": b,
                     "eps": b / 255,
-                    "certified": float(self.certified[:, i].mean()),
-                    "acr": self.acr(b),
+                    "certified": self.acr(b),
+                    "mean_radius": self.mean_radius(b),
                     "changeable_mean": float(self.changeable[:, i].mean()),
                 }
                 for i, b in enumerate(self.budgets)
@@ -358,7 +372,7 @@ def _certify_frames(policy, frames, budgets, r_max, relaxation, attack) -> Frame
                     witness_action[b] = int(policy.act(x[None])[0])
                     break
     changeable = np.array(
-        [[int((d.nearest() < e).sum()) for e in budgets] for d in dists], dtype=np.int64
+        [[int(d.reachable(e).sum()) for e in budgets] for d in dists], dtype=np.int64
     ).reshape(len(frames), len(budgets))
     return FrameCertificates(
         frames=frames,

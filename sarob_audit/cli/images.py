@@ -128,13 +128,13 @@ def certify_images(policy, frames, source: str, pixels: tuple[float, ...], as_js
         )
     out.print(table)
     summary = Table(title="per budget")
-    for col in ("eps", "certified", "ACR (truncated)", "changeable pixels (mean)"):
+    for col in ("eps", "ACR (certified)", "mean radius (truncated)", "changeable pixels (mean)"):
         summary.add_column(col, justify="right")
     for row in certs.summary()["budgets"]:
         summary.add_row(
             f"{row['eps_pixels']:g}/255",
             f"{row['certified']:.1%}",
-            f"{row['acr']:.4g}",
+            f"{row['mean_radius']:.4g}",
             f"{row['changeable_mean']:.1f}",
         )
     out.print(summary)

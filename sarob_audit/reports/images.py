@@ -43,7 +43,7 @@ def _tables(r: ImageAuditResult) -> list[tuple[str, list[str], list[list[str]]]]
         [
             f"{row.eps_pixels:g}/255",
             f"{row.certified:.1%}",
-            f"{row.acr:.3g}",
+            f"{row.mean_radius:.3g}",
             f"{row.changeable_mean:.1f}",
         ]
         for row in r.rows
@@ -56,7 +56,12 @@ def _tables(r: ImageAuditResult) -> list[tuple[str, list[str], list[list[str]]]]
         ("Summary", ["", ""], summary),
         (
             "Certificates per budget",
-            ["eps", "certified", "ACR (truncated, pixels)", "pixels that can change cell (mean)"],
+            [
+                "eps",
+                "ACR (certified share)",
+                "mean radius (truncated, pixels)",
+                "pixels that can change cell (mean)",
+            ],
             certs,
         ),
         (

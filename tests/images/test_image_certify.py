@@ -79,14 +79,36 @@ def test_witness_changes_the_action_at_the_upper_bound(tiny_policy, frames):
         assert cert.lower[i] <= cert.upper[i]
 
 
-def test_changeable_pixels_count_pixels_near_an_edge(tiny_policy, frames):
+def test_changeable_pixels_are_those_a_budget_moves_into_another_cell(tiny_policy, frames):
     cert = certify_frames(tiny_policy, frames, attack=False)
-    x = frames % 8  # distance to the lower edge; a pixel on the edge changes at any eps > 0
-    down = np.where(frames >= 8, x, np.inf)  # cell 0 reaches to -inf, cell 31 to +inf
-    up = np.where(frames < 248, 8 - x, np.inf)
-    nearest = np.minimum(down, up).reshape(len(frames), -1)
+    grid = tiny_policy.grid
+    cells = grid.cell_index(frames)
     for j, eps in enumerate(cert.budgets):
-        assert (cert.changeable[:, j] == (nearest < eps).sum(axis=1)).all()
+        # cells are monotone in the value, so the ends of [x - eps, x + eps] decide (closed:
+        # a perturbation of exactly eps is within the budget)
+        moved = (grid.cell_index(frames + eps) != cells) | (grid.cell_index(frames - eps) != cells)
+        assert (cert.changeable[:, j] == moved.reshape(len(frames), -1).sum(axis=1)).all()
+
+
+def test_certified_at_a_budget_needs_a_lower_bound_above_it(tiny_policy, frames):
+    cert = certify_frames(tiny_policy, frames, attack=False)
+    for j, eps in enumerate(cert.budgets):
+        assert (cert.certified[:, j] == (cert.lower > eps)).all()
+        assert cert.acr(eps) == pytest.approx(np.mean(cert.lower > eps))
+    # Atari distances are whole pixel levels, so lower bounds equal to a budget do occur here
+    assert np.isin(cert.lower, cert.budgets).any()
+    # a frame certified at eps keeps its action under perturbations of exactly eps
+    rng = np.random.default_rng(3)
+    checked = 0
+    for j, eps in enumerate(cert.budgets):
+        for i in np.flatnonzero(cert.certified[:, j]):
+            f = cert.frames[i]
+            toward = np.where(f % 8 < 4, -1.0, 1.0)  # each pixel towards its nearer edge
+            signs = [toward, *rng.choice([-1.0, 1.0], (20, *f.shape))]
+            moved = np.stack([f + eps * s for s in signs])
+            assert (tiny_policy.act(moved) == cert.actions[i]).all()
+            checked += 1
+    assert checked > 0
 
 
 def test_sub_rounding_is_outward():
