@@ -129,6 +129,23 @@ def _json_float(v):
     return v
 
 
+def run_training(name: str, loop, config, seed: int, progress) -> TrainResult:
+    """Validate ``config`` (and its exploring starts, before any step), then run
+    ``loop(config, seed, bar)`` on the run's torch threads under one progress bar over its
+    environment steps: the frame every trainer's ``train`` shares."""
+    from sarob_audit.progress import null_progress
+
+    config = config.validate()
+    if getattr(config, "exploring_starts", 0):
+        check_exploring_starts(config.env_id)
+    progress = progress or null_progress()
+    with (
+        torch_threads(config.threads),
+        progress.task(f"training {name}", total=config.steps) as bar,
+    ):
+        return loop(config, seed, bar)
+
+
 @contextlib.contextmanager
 def torch_threads(n: int) -> Iterator[None]:
     """Run with ``n`` torch threads, then restore the previous setting.

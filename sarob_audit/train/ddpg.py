@@ -50,7 +50,7 @@ from sarob_audit.core.observation import ObservationBox
 from sarob_audit.core.policy import AbstractPolicy, ActionSpec, Extra, PlainPolicy, mlp_arch
 from sarob_audit.envs.defaults import make_env
 from sarob_audit.errors import ConfigError
-from sarob_audit.progress import Progress, note, null_progress
+from sarob_audit.progress import Progress, note
 from sarob_audit.train.common import (
     Batch,
     BestWeights,
@@ -58,14 +58,13 @@ from sarob_audit.train.common import (
     ReplayRound,
     TrainLog,
     TrainResult,
-    check_exploring_starts,
     fold_normalizer,
     log_row,
     normalized_mlp,
     observe,
     observe_raw,
     reset_episode,
-    torch_threads,
+    run_training,
 )
 from sarob_audit.train.config import ActorCriticConfig
 from sarob_audit.train.robust import CertificateGuide, combine, robust_loss
@@ -269,12 +268,7 @@ def train(config: DDPGConfig, *, seed: int, progress: Progress | None = None) ->
         seed: seeds the networks, the noise, the replay sampling and the environment.
         progress: optional progress reporter (one bar over the environment steps).
     """
-    config = config.validate()
-    if config.exploring_starts:
-        check_exploring_starts(config.env_id)
-    progress = progress or null_progress()
-    with torch_threads(config.threads), progress.task("training ddpg", total=config.steps) as bar:
-        return _train(config, seed, bar)
+    return run_training("ddpg", _train, config, seed, progress)
 
 
 def _train(config: DDPGConfig, seed: int, bar) -> TrainResult:

@@ -35,7 +35,7 @@ import torch.nn.functional as F
 from sarob_audit.core.policy import AbstractPolicy, ActionSpec, mlp_arch
 from sarob_audit.envs.defaults import action_labels, make_env
 from sarob_audit.errors import ConfigError
-from sarob_audit.progress import Progress, note, null_progress
+from sarob_audit.progress import Progress, note
 from sarob_audit.train.common import (
     Batch,
     BestWeights,
@@ -48,7 +48,7 @@ from sarob_audit.train.common import (
     log_row,
     normalized_mlp,
     observe,
-    torch_threads,
+    run_training,
 )
 from sarob_audit.train.config import ReplayConfig
 from sarob_audit.train.robust import CertificateGuide, combine, robust_loss
@@ -178,10 +178,7 @@ def train(config: DQNConfig, *, seed: int, progress: Progress | None = None) -> 
         seed: seeds the network, the exploration, the replay sampling and the environment.
         progress: optional progress reporter (one bar over the environment steps).
     """
-    config = config.validate()
-    progress = progress or null_progress()
-    with torch_threads(config.threads), progress.task("training dqn", total=config.steps) as bar:
-        return _train(config, seed, bar)
+    return run_training("dqn", _train, config, seed, progress)
 
 
 def _train(config: DQNConfig, seed: int, bar) -> TrainResult:

@@ -39,13 +39,13 @@ from sarob_audit.core.image import ImageGrid
 from sarob_audit.core.policy import AbstractPolicy, nature_cnn_arch, tiny_cnn_arch
 from sarob_audit.envs.atari import is_atari, is_image_env, make_image_env
 from sarob_audit.errors import ConfigError
-from sarob_audit.progress import Progress, note, null_progress
+from sarob_audit.progress import Progress, note
 from sarob_audit.train.common import (
     BestWeights,
     TrainLog,
     TrainResult,
     linear_schedule,
-    torch_threads,
+    run_training,
 )
 from sarob_audit.train.dqn import DQNConfig, TDLoss
 from sarob_audit.train.robust import combine, robust_loss
@@ -242,10 +242,7 @@ def make_policy(config: ImageDQNConfig, seed: int) -> AbstractPolicy:
 
 def train(config: ImageDQNConfig, *, seed: int, progress: Progress | None = None) -> TrainResult:
     """Train a CNN DQN on an image environment; the same ``(config, seed)`` gives the same run."""
-    config = config.validate()
-    progress = progress or null_progress()
-    with torch_threads(config.threads), progress.task("training dqn", total=config.steps) as bar:
-        return _train(config, seed, bar)
+    return run_training("dqn", _train, config, seed, progress)
 
 
 def _train(config: ImageDQNConfig, seed: int, bar) -> TrainResult:

@@ -53,7 +53,7 @@ from torch.distributions import Categorical, Normal
 from sarob_audit.core.policy import AbstractPolicy, ActionSpec, mlp_arch
 from sarob_audit.envs.defaults import action_labels, make_env
 from sarob_audit.errors import ConfigError
-from sarob_audit.progress import Progress, note, null_progress
+from sarob_audit.progress import Progress, note
 from sarob_audit.train.common import (
     BestWeights,
     StateStats,
@@ -63,7 +63,7 @@ from sarob_audit.train.common import (
     log_row,
     normalized_mlp,
     observe,
-    torch_threads,
+    run_training,
 )
 from sarob_audit.train.config import TrainConfig
 from sarob_audit.train.robust import CertificateGuide, combine, robust_loss
@@ -290,10 +290,7 @@ def train(config: PPOConfig, *, seed: int, progress: Progress | None = None) -> 
         seed: seeds the networks, the action sampling, the minibatch order and the environment.
         progress: optional progress reporter (one bar over the environment steps).
     """
-    config = config.validate()
-    progress = progress or null_progress()
-    with torch_threads(config.threads), progress.task("training ppo", total=config.steps) as bar:
-        return _train(config, seed, bar)
+    return run_training("ppo", _train, config, seed, progress)
 
 
 def _train(config: PPOConfig, seed: int, bar) -> TrainResult:

@@ -46,7 +46,7 @@ import torch.nn.functional as F
 from sarob_audit.core.policy import AbstractPolicy, ActionSpec, Extra, mlp_arch
 from sarob_audit.envs.defaults import make_env
 from sarob_audit.errors import ConfigError
-from sarob_audit.progress import Progress, note, null_progress
+from sarob_audit.progress import Progress, note
 from sarob_audit.train.common import (
     Batch,
     BestWeights,
@@ -54,13 +54,12 @@ from sarob_audit.train.common import (
     ReplayRound,
     TrainLog,
     TrainResult,
-    check_exploring_starts,
     fold_normalizer,
     log_row,
     normalized_mlp,
     observe,
     reset_episode,
-    torch_threads,
+    run_training,
 )
 from sarob_audit.train.config import ActorCriticConfig
 from sarob_audit.train.ddpg import critic_value
@@ -265,12 +264,7 @@ def train(config: SACConfig, *, seed: int, progress: Progress | None = None) -> 
         seed: seeds the networks, the action sampling, the replay sampling and the environment.
         progress: optional progress reporter (one bar over the environment steps).
     """
-    config = config.validate()
-    if config.exploring_starts:
-        check_exploring_starts(config.env_id)
-    progress = progress or null_progress()
-    with torch_threads(config.threads), progress.task("training sac", total=config.steps) as bar:
-        return _train(config, seed, bar)
+    return run_training("sac", _train, config, seed, progress)
 
 
 def _train(config: SACConfig, seed: int, bar) -> TrainResult:
