@@ -14,7 +14,8 @@ frame's certified radius stops the run (the consistency check)::
 
     python scripts/table2.py --episodes 10 --seed 0 --out docs/table2.md
 
-Every episode is a unit of work for ``--backend`` (``ray`` runs them on a Ray cluster or a local
+Each row's games run in lockstep blocks of 10 (one batched PGD call per time step; every game
+draws from its own stream), and every block is a unit of work for ``--backend`` (``ray`` runs them on a Ray cluster or a local
 instance of ``--num-cpus`` CPUs; the numbers do not depend on it). ``--runs DIR`` keeps each
 model's measured run as JSON and reuses it when the checkpoint and settings match, so that models
 can be measured in separate processes and rendered together. A model that is not there is listed

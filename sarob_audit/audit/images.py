@@ -19,6 +19,7 @@ from sarob_audit.attacks import gradient
 from sarob_audit.attacks.ball import Ball
 from sarob_audit.attacks.configs import PGDConfig
 from sarob_audit.attacks.pgd import action_change_objective
+from sarob_audit.attacks.streams import RowStreams
 from sarob_audit.audit.image_results import (
     AttackRow,
     BudgetRow,
@@ -45,6 +46,8 @@ class ImageAuditConfig:
     episodes: int = 0
     """Seeded episodes per attack and budget (0: frames only)."""
     max_steps: int | None = None
+    lockstep: int = 10
+    """Episodes of a row played side by side, one batched attack call per time step."""
     figures: int = 3
     seed: int = 0
 
@@ -85,10 +88,13 @@ def _ball(policy) -> Ball:
     return Ball(Norm.INF, np.ones(policy.observation.obs_shape))
 
 
-def perturb(policy, frames, attack: str, eps: float, config: ImageAuditConfig, rng) -> np.ndarray:
-    """Perturbed frames ``(B, C, H, W)`` within ``eps`` (pixel units, l_inf)."""
-    clean = policy.act(frames)
+def perturb(
+    policy, frames, attack: str, eps: float, config: ImageAuditConfig, rng, clean=None
+) -> np.ndarray:
+    """Perturbed frames ``(B, C, H, W)`` within ``eps`` (pixel units, l_inf); ``clean`` are the
+    frames' actions when the caller has them."""
     if attack == "pgd":
+        clean = policy.act(frames) if clean is None else clean
         pgd = PGDConfig(eps=eps, steps=config.pgd_steps, restarts=config.pgd_restarts)
         objective = action_change_objective(policy.action, clean)
         return gradient.search(policy, _ball(policy), frames, pgd, objective, rng)
@@ -106,58 +112,81 @@ def _consistency(lower, clean, actions, sizes) -> int:
 
 @dataclass(frozen=True)
 class EpisodeUnit:
-    """One seeded episode of a row: reset with ``seed + index``, attack noise and PGD starts
-    drawn from the stream ``(seed, index)``, so no episode's numbers depend on another's."""
+    """A block of seeded episodes of a row, played in lockstep: episodes ``first`` to
+    ``first + count - 1``, episode ``i`` reset with ``seed + i`` and drawing its attack noise and
+    PGD starts from its own stream ``(seed, i)`` (:class:`~sarob_audit.attacks.streams.RowStreams`),
+    so no episode's draws depend on another's or on the schedule."""
 
     attack: str
     eps: float
-    index: int
+    first: int
+    count: int = 1
 
 
-def play_episode(shared, unit: EpisodeUnit) -> tuple[float, int, int, float]:
-    """``(return, steps, changed actions, seconds)`` of one episode (an executor's unit of work;
-    ``shared`` is ``(policy, config, env_id)``)."""
+def play_episodes(shared, unit: EpisodeUnit) -> tuple[list[tuple[float, int, int]], float]:
+    """``([(return, steps, changed actions)] per episode, seconds)`` of one block (an executor's
+    unit of work; ``shared`` is ``(policy, config, env_id)``). Each time step attacks the live
+    episodes' frames in one batch."""
     policy, config, env_id = shared
-    rng = np.random.default_rng((config.seed, unit.index))
+    index = range(unit.first, unit.first + unit.count)
+    streams = [np.random.default_rng((config.seed, i)) for i in index]
     start = time.perf_counter()
-    env = make_image_env(env_id)
+    envs = [make_image_env(env_id) for _ in index]
     try:
         with gradient.few_threads_for(policy):
-            obs, _ = env.reset(seed=config.seed + unit.index)
-            total, done, t, changed = 0.0, False, 0, 0
-            while not done:
-                frame = np.asarray(obs)[None]  # uint8 from the environment: cells by table
-                a = int(policy.act(frame)[0])
+            obs = [np.asarray(env.reset(seed=config.seed + i)[0]) for env, i in zip(envs, index)]
+            total, steps, changed = np.zeros(unit.count), [0] * unit.count, [0] * unit.count
+            live = list(range(unit.count))
+            while live:
+                frames = np.stack([obs[j] for j in live])  # uint8 from the environment: by table
+                acted = policy.act(frames)
                 if unit.attack != "clean":
-                    x = frame.astype(np.float64)
-                    b = int(policy.act(perturb(policy, x, unit.attack, unit.eps, config, rng))[0])
-                    changed += b != a
-                    a = b
-                obs, r, term, trunc, _ = env.step(a)
-                total, t = total + float(r), t + 1
-                done = term or trunc or (config.max_steps is not None and t >= config.max_steps)
+                    rng = RowStreams([streams[j] for j in live])
+                    x = frames.astype(np.float64)
+                    x = perturb(policy, x, unit.attack, unit.eps, config, rng, clean=acted)
+                    attacked = policy.act(x)
+                    for j, a, b in zip(live, acted, attacked):
+                        changed[j] += int(a != b)
+                    acted = attacked
+                for j, a in zip(live, acted):
+                    nxt, r, term, trunc, _ = envs[j].step(int(a))
+                    obs[j], total[j], steps[j] = np.asarray(nxt), total[j] + float(r), steps[j] + 1
+                    over = config.max_steps is not None and steps[j] >= config.max_steps
+                    if term or trunc or over:
+                        live.remove(j)
     finally:
-        env.close()
-    return total, t, changed, time.perf_counter() - start
+        for env in envs:
+            env.close()
+    games = [(float(total[j]), steps[j], changed[j]) for j in range(unit.count)]
+    return games, time.perf_counter() - start
 
 
 def episode_rows(
     policy, config: ImageAuditConfig, env_id: str, *, executor=None, bar=None
 ) -> list[EpisodeRow]:
     """Clean episodes, then PGD at each budget: ``config.episodes`` seeded episodes per row (the
-    same seeds in every row), each a unit of work for ``executor`` (this process if ``None``)."""
+    same seeds in every row), in blocks of ``config.lockstep``, each block a unit of work for
+    ``executor`` (this process if ``None``)."""
     from sarob_audit.backends import LocalExecutor
 
     rows = [("clean", 0.0)] + [("pgd", float(eps)) for eps in config.budgets]
-    units = [EpisodeUnit(a, e, i) for a, e in rows for i in range(config.episodes)]
+    n, size = config.episodes, max(1, config.lockstep)
+    blocks = [(i, min(size, n - i)) for i in range(0, n, size)]
+    units = [EpisodeUnit(a, e, i, c) for a, e in rows for i, c in blocks]
     done = (executor or LocalExecutor()).map(
-        play_episode, units, shared=(policy, config, env_id), bar=bar
+        play_episodes,
+        units,
+        shared=(policy, config, env_id),
+        bar=bar,
+        sizes=[u.count for u in units],
     )
     out = []
     for k, (attack, eps) in enumerate(rows):
-        got = done[k * config.episodes : (k + 1) * config.episodes]
-        returns = [g[0] for g in got]
-        steps, changed, seconds = (sum(g[j] for g in got) for j in (1, 2, 3))
+        got = done[k * len(blocks) : (k + 1) * len(blocks)]
+        games = [g for block, _ in got for g in block]
+        seconds = sum(s for _, s in got)
+        returns = [g[0] for g in games]
+        steps, changed = (sum(g[j] for g in games) for j in (1, 2))
         out.append(
             EpisodeRow(
                 attack=attack,
