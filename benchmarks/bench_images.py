@@ -80,7 +80,9 @@ def _idle() -> float:
 
 
 def bench_certify(n_frames: int, big_frames: int) -> None:
-    print("== frames certified per second (no attack; r_max = budget; random integer frames) ==")
+    print(
+        "== frames certified per second (no attack; r_max just above the budget; random integer frames) =="
+    )
     spawn = multiprocessing.get_context("spawn")
     with spawn.Pool(1, maxtasksperchild=1) as pool:
         idle = pool.apply(_idle)
