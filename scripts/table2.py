@@ -221,9 +221,10 @@ def render(results: dict, args, command: str) -> str:
             elif env_id.startswith("ALE/"):
                 robust = "--robust-k 0.5 " if suffix == "dqn-robust" else ""
                 out.append(
-                    f"- `{prefix}-{suffix}`: not trained yet; the command (not run here, hours of "
-                    f"CPU): `sarob-audit train --env {env_id} --algo dqn {robust}--steps 100000 "
-                    f"--seed 0 --out sarob_audit/data/{prefix}-{suffix}.pt`"
+                    f"- `{prefix}-{suffix}`: not trained yet; Freeway's recipe would be (not run "
+                    f"here, 35-80 minutes of one core per model): `sarob-audit train --env "
+                    f"{env_id} --algo dqn {robust}--n-step 10 --steps 100000 --seed 0 --out "
+                    f"sarob_audit/data/{prefix}-{suffix}.pt`"
                 )
         out.append("")
     return "\n".join(out) + "\n"

@@ -37,6 +37,11 @@ sarob-audit train --env InvertedPendulum-v5 --algo ddpg --hidden 256,256 --td3 -
 sarob-audit train --env Hopper-v5 --algo ddpg --hidden 256,256 --td3 --steps 200000 --seed 0 --out sarob_audit/data/hopper-ddpg-nominal.pt
 sarob-audit train --env Hopper-v5 --algo ddpg --robust-k 0.5 --target-radius 0.05 --cells-per-state 1 --pair-states 64 --ramp 0.25,0.5 --hidden 256,256 --td3 --steps 200000 --seed 0 --out sarob_audit/data/hopper-ddpg-robust.pt
 
+# Atari (the [atari] extra): Nature-CNN DQN on the image layer (granularity 8), 10-step TD
+# targets, on Freeway; about 35 and 80 minutes of one core (docs/images.md#freeway).
+sarob-audit train --env ALE/Freeway-v5 --algo dqn --n-step 10 --steps 100000 --seed 0 --out sarob_audit/data/freeway-dqn-nominal.pt
+sarob-audit train --env ALE/Freeway-v5 --algo dqn --robust-k 0.5 --n-step 10 --steps 100000 --seed 0 --out sarob_audit/data/freeway-dqn-robust.pt
+
 # Every bundled model's default threat model: l_inf with range weights (U - L), the weights of
 # the suites and the example report. Only the JSON description is rewritten; the recorded
 # evaluations above were measured with unit weights and say so.
