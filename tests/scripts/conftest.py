@@ -38,3 +38,8 @@ def granularity():
 @pytest.fixture(scope="module")
 def seed_study():
     return load_script("seed_study")
+
+
+@pytest.fixture(scope="module")
+def bundled_results():
+    return load_script("bundled_results")
