@@ -164,7 +164,7 @@ def render(results: dict, args, command: str) -> str:
         "training budget) is not the same, so the two compare in setting, not in sample.",
         "",
         f"Certificates: the frames of the first clean game, evenly thinned to {args.frames}, "
-        "certified with CROWN over the box of reachable cells (lower bounds, sound); the "
+        "certified with CROWN over the box of reachable cells (lower bounds, sound); "
         "the ACR (certified action rate, as in SA-DQN and RADIAL-RL) is the share of frames whose "
         "lower bound exceeds the budget, the mean radius is `mean(min(lower, eps))` in pixels, "
         "and `pixels that can change` is the mean count per frame of pixels that a perturbation "
