@@ -148,12 +148,14 @@ def play_episodes(shared, unit: EpisodeUnit) -> tuple[list[tuple[float, int, int
                     for j, a, b in zip(live, acted, attacked):
                         changed[j] += int(a != b)
                     acted = attacked
+                ended = set()
                 for j, a in zip(live, acted):
                     nxt, r, term, trunc, _ = envs[j].step(int(a))
                     obs[j], total[j], steps[j] = np.asarray(nxt), total[j] + float(r), steps[j] + 1
                     over = config.max_steps is not None and steps[j] >= config.max_steps
                     if term or trunc or over:
-                        live.remove(j)
+                        ended.add(j)
+                live = [j for j in live if j not in ended]  # after the step: live and acted align
     finally:
         for env in envs:
             env.close()

@@ -1,8 +1,11 @@
 """Image episodes under attack are seeded blocks of work: rows do not depend on the schedule."""
 
+import gymnasium
 import numpy as np
+from gymnasium.wrappers import TimeLimit
 
 from sarob_audit.audit.images import EpisodeUnit, ImageAuditConfig, episode_rows, play_episodes
+from sarob_audit.envs.atari import make_image_env
 
 ENV = "sarob_audit/Pixels-v0"
 
@@ -56,3 +59,54 @@ def test_a_block_gives_each_of_its_episodes_and_the_row_is_their_union(tiny_poli
     assert [g[:2] for g in alone] == [
         g[:2] for g in play_episodes((tiny_policy, config, ENV), EpisodeUnit("clean", 0.0, 0, 2))[0]
     ]
+
+
+LENGTHS = (9, 21, 14, 30, 5, 17)  # game i is cut after LENGTHS[i] steps
+
+
+class Recorded(gymnasium.Wrapper):
+    """Keeps the actions it is given in ``log``."""
+
+    def __init__(self, env, log: list) -> None:
+        super().__init__(env)
+        self.log = log
+
+    def step(self, action):
+        self.log.append(int(action))
+        return self.env.step(action)
+
+
+def _cut_games(monkeypatch, first: int) -> dict[int, list]:
+    """Make the audit's environments end game ``first + k`` (the k-th made) after its
+    LENGTHS entry; returns the actions each game was given, by game."""
+    import sarob_audit.audit.images as images
+
+    made, actions = iter(range(first, len(LENGTHS))), {}
+
+    def make(env_id):
+        i = next(made)
+        return Recorded(TimeLimit(make_image_env(env_id), LENGTHS[i]), actions.setdefault(i, []))
+
+    monkeypatch.setattr(images, "make_image_env", make)
+    return actions
+
+
+def test_games_of_different_lengths_in_one_block_play_as_they_do_alone(tiny_policy, monkeypatch):
+    # an action that depends on every pixel, so that a game handed another's action shows
+    def act(frames):
+        flat = np.asarray(frames, dtype=np.int64).reshape(len(frames), -1)
+        return (flat * np.arange(1, flat.shape[1] + 1)).sum(axis=1) % 3
+
+    monkeypatch.setattr(tiny_policy, "act", act)
+    config = ImageAuditConfig(budgets=(), episodes=len(LENGTHS), seed=2)
+    shared = (tiny_policy, config, ENV)
+    together = _cut_games(monkeypatch, 0)
+    block, _ = play_episodes(shared, EpisodeUnit("clean", 0.0, 0, len(LENGTHS)))
+    alone, apart = [], {}
+    for i in range(len(LENGTHS)):
+        given = _cut_games(monkeypatch, i)
+        alone += play_episodes(shared, EpisodeUnit("clean", 0.0, i))[0]
+        apart |= given
+    assert [g[1] for g in alone] == list(LENGTHS)
+    assert together == apart  # every game got its own actions, step for step
+    assert [g[:2] for g in block] == [g[:2] for g in alone]
