@@ -292,14 +292,15 @@ def _figures(policy, frames, certs, pgd_top, config) -> list[FigureFrame]:
     figures = []
     for i in sorted(np.argsort(certs.lower, kind="stable")[: config.figures]):
         if is_plain(policy):  # no cells: every pixel can move
-            near = np.zeros(frames[i].shape)
-        else:
-            near = frame_distances(policy.grid, frames[i], max(config.budgets) + 1).nearest()
+            changeable = np.ones((len(config.budgets), *frames[i].shape), dtype=bool)
+        else:  # the certificates' own rule (FrameDistances.reachable)
+            dists = frame_distances(policy.grid, frames[i], max(config.budgets) + 1)
+            changeable = np.stack([dists.reachable(b) for b in config.budgets])
         figures.append(
             FigureFrame(
                 index=int(i),
                 frame=frames[i],
-                changeable=np.stack([near < b for b in config.budgets]),
+                changeable=changeable,
                 pgd=pgd_top[i],
                 action=int(certs.actions[i]),
                 pgd_action=int(policy.act(pgd_top[i][None])[0]),

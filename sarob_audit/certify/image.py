@@ -94,10 +94,6 @@ class FrameDistances:
         cell below ends just short of the pixel's own lower edge (distance ``< eps``)."""
         return (self.up[0] <= eps) | (self.down[0] < eps)
 
-    def nearest(self) -> np.ndarray:
-        """``(C, H, W)``: each pixel's distance to the nearest other cell."""
-        return np.minimum(self.down[0], self.up[0])
-
     def breakpoints(self, r_max: float) -> np.ndarray:
         """Sorted distinct distances in ``[0, r_max)``."""
         both = np.concatenate([self.down.ravel(), self.up.ravel()])

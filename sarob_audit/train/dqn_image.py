@@ -77,8 +77,8 @@ class ImageDQNConfig(DQNConfig):
     td_loss: TDLoss = TDLoss.HUBER
     n_step: int = 1
     """TD targets over this many rewards before bootstrapping (1: the Nature DQN; Rainbow uses
-    3, and Atari-100k agents 10 or 20: a sparse reward such as Freeway's reaches the states
-    that led to it this many times faster)."""
+    3, and Atari-100k agents 10 or 20): one update carries a reward back up to this many steps
+    instead of one."""
     clip_rewards: bool = True
     """Clip rewards to [-1, 1] for the TD target (Atari only)."""
     robust_pixels: float = 3.0

@@ -148,3 +148,13 @@ def test_vector_models_are_refused():
 def test_plain_conv2d_is_refused_by_the_bounds():
     with pytest.raises(BoundsError, match="FrameConv2d"):
         NetworkBounds(torch.nn.Sequential(torch.nn.Conv2d(2, 3, 3)))
+
+
+def test_report_figures_mark_the_pixels_the_certificates_count(tiny_policy, frames):
+    from sarob_audit.audit.images import ImageAuditConfig, run_image_audit
+
+    audit = run_image_audit(tiny_policy, frames, ImageAuditConfig(figures=3))
+    counts = certify_frames(tiny_policy, frames, attack=False).changeable
+    assert len(audit.figures) == 3
+    for fig in audit.figures:
+        assert fig.changeable.sum(axis=(1, 2, 3)).tolist() == counts[fig.index].tolist()
