@@ -10,12 +10,14 @@ certificate-guided DQN's overhead against nominal DQN, each measured side by sid
    in a fresh process, whose peak resident memory is printed beside an idle process's.
 2. **Env steps per second**, clean against PGD-10 (BPDA) at each budget, on the tiny game with
    the tiny CNN and on ``ALE/Freeway-v5`` (the protocol's wrappers) with a random Nature CNN.
-3. **Training overhead**: the CNN DQN nominal (k = 1) against certificate-guided (k = 0.5),
+3. **Lockstep games**: a row of 10 games under PGD-10 at 3 pixels (clean and attacked steps, 15
+   each), one game at a time against one block of 10, alternated, the faster of two runs each.
+4. **Training overhead**: the CNN DQN nominal (k = 1) against certificate-guided (k = 0.5),
    same seed and steps, on the tiny game and on Freeway (Nature CNN), after a warm-up run,
    alternated and the faster of two runs of each.
 
 Run: ``python benchmarks/bench_images.py [--frames 16] [--big-frames 4] [--train-steps 1500]
-[--skip-atari] [--only certify|env|train]``
+[--skip-atari] [--only certify|env|lockstep|train]``
 """
 
 from __future__ import annotations
@@ -167,19 +169,50 @@ def bench_train(steps: int, skip_atari: bool) -> None:
         )
 
 
+def bench_lockstep(skip_atari: bool, steps: int = 15) -> None:
+    """A row of 10 games under PGD-10 at 3 pixels, played one game at a time against in one
+    lockstep block, alternated, the faster of two runs each (env steps/s)."""
+    from sarob_audit.audit.images import ImageAuditConfig, episode_rows
+
+    print("== lockstep: 10 games under PGD-10 at 3/255, one at a time against one block ==")
+    tiny = AbstractPolicy.cnn(ImageGrid((2, 12, 12)), 3, arch=tiny_cnn_arch((2, 12, 12), 3), seed=1)
+    cases = [("tiny game, tiny CNN", PIXELS_ID, tiny)]
+    if not skip_atari:
+        cases.append(
+            (
+                "ALE/Freeway-v5, Nature CNN",
+                "ALE/Freeway-v5",
+                AbstractPolicy.cnn(ImageGrid((4, 84, 84)), 3, seed=0),
+            )
+        )
+    for name, env_id, pol in cases:
+        best = {}
+        for lock in (1, 10, 1, 10):
+            cfg = ImageAuditConfig(budgets=(3.0,), episodes=10, max_steps=steps, lockstep=lock)
+            t = CLOCK()
+            episode_rows(pol, cfg, env_id)
+            best[lock] = max(best.get(lock, 0.0), 2 * 10 * steps / (CLOCK() - t))
+        print(
+            f"  {name:28s} one at a time {best[1]:6.1f} steps/s | block of 10 {best[10]:6.1f} "
+            f"steps/s | {best[10] / best[1]:.2f}x"
+        )
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--frames", type=int, default=16)
     ap.add_argument("--big-frames", type=int, default=4, help="frames of the 84x84 network")
     ap.add_argument("--train-steps", type=int, default=1500)
     ap.add_argument("--skip-atari", action="store_true")
-    ap.add_argument("--only", choices=("certify", "env", "train"), default=None)
+    ap.add_argument("--only", choices=("certify", "env", "lockstep", "train"), default=None)
     args = ap.parse_args()
     torch.set_num_threads(1)
     if args.only in (None, "certify"):
         bench_certify(args.frames, args.big_frames)
     if args.only in (None, "env"):
         bench_env(args.skip_atari)
+    if args.only in (None, "lockstep"):
+        bench_lockstep(args.skip_atari)
     if args.only in (None, "train"):
         bench_train(args.train_steps, args.skip_atari)
 
