@@ -26,14 +26,20 @@ from typing import Protocol
 
 import numpy as np
 
-from sarob_audit.backends import Executor
+from sarob_audit.backends import Executor, workers
 from sarob_audit.certify.strategy import Strategy
 from sarob_audit.core.threat import Norm, ThreatModel
 from sarob_audit.progress import Progress
 
-#: States per unit of work handed to the executor by the local strategy (each state's search
-#: is independent, so the unit size changes only how often the progress bar moves).
+#: Most states per unit of work handed to the executor by the per-state strategies (each
+#: state's search is independent, so the unit size changes only how often the progress bar
+#: moves and how evenly the units fill an executor's workers).
 LOCAL_SHARD_STATES = 16
+
+#: Units per worker an executor with several workers gets at least (while states last): one
+#: state's branch and bound can take seconds, and a few large units leave a worker idle while
+#: another finishes the slowest one.
+UNITS_PER_WORKER = 8
 
 
 @dataclass(frozen=True)
@@ -190,14 +196,23 @@ def shards(n_states: int, size: int) -> list[slice]:
     return [slice(a, min(a + size, n_states)) for a in range(0, n_states, size)]
 
 
+def shard_states(n_states: int, n_workers: int) -> int:
+    """States per unit: :data:`LOCAL_SHARD_STATES`, fewer where that would give an executor's
+    workers under :data:`UNITS_PER_WORKER` units each."""
+    if n_workers <= 1:
+        return LOCAL_SHARD_STATES
+    return max(1, min(LOCAL_SHARD_STATES, n_states // (UNITS_PER_WORKER * n_workers)))
+
+
 def search_in_shards(certifier, states: np.ndarray, search_shard, *, executor, progress):
     """The per-state searches' one loop: the cells and actions of ``states`` and, in order,
     what ``search_shard(certifier, (states, actions))`` returned for each shard of
-    :data:`LOCAL_SHARD_STATES` states, run by ``executor``. ``certifier`` has ``policy``,
+    :func:`shard_states` states, run by ``executor``. ``certifier`` has ``policy``,
     ``strategy``, ``threat`` and ``cell_actions``."""
     cells = certifier.policy.grid.cell_index(states)
     actions = certifier.cell_actions(cells)
-    units = [(states[p], actions[p]) for p in shards(len(states), LOCAL_SHARD_STATES)]
+    size = shard_states(len(states), workers(executor))
+    units = [(states[p], actions[p]) for p in shards(len(states), size)]
     label = f"certifying ({certifier.strategy.value}, {certifier.threat.norm.label})"
     with progress.task(label, total=len(states)) as bar:
         sizes = [len(u[0]) for u in units]

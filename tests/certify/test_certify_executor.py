@@ -59,3 +59,36 @@ def test_certificate_shards_through_any_executor_give_the_same_certificates(stra
     for name in names:
         np.testing.assert_array_equal(getattr(got, name), getattr(plain, name))
     assert got.threat == plain.threat == threat
+
+
+class Workers(Shuffled):
+    """A :class:`Shuffled` executor that says it has ``workers`` of them."""
+
+    def __init__(self, workers):
+        super().__init__()
+        self.workers = workers
+
+
+def test_shards_fill_every_worker_and_stay_at_most_the_local_size():
+    from sarob_audit.certify.certifier import LOCAL_SHARD_STATES, UNITS_PER_WORKER, shard_states
+
+    assert shard_states(1000, 1) == LOCAL_SHARD_STATES
+    for n_states, n_workers in ((64, 2), (40, 4), (3, 8), (10_000, 2)):
+        size = shard_states(n_states, n_workers)
+        assert 1 <= size <= LOCAL_SHARD_STATES
+        units = -(-n_states // size)
+        assert units >= min(n_states, UNITS_PER_WORKER * n_workers) or size == LOCAL_SHARD_STATES
+
+
+@pytest.mark.parametrize("strategy", ["local", "bab"])
+def test_smaller_shards_for_more_workers_give_the_same_certificates(strategy):
+    policy = _policy()
+    states = np.random.default_rng(1).uniform(-0.2, 1.2, size=(40, 3))
+    threat = ThreatModel.build(policy.grid, "inf")
+    options = CertifyOptions(strategy)
+    one = certify(policy, states, threat, options, executor=Workers(1))
+    four = Workers(4)
+    got = certify(policy, states, threat, options, executor=four)
+    assert four.units == 40  # one state a unit: 40 states for 4 workers of 8 units each
+    for name in ("radius", "exact", "upper", "witness", "witness_cell", "witness_action"):
+        np.testing.assert_array_equal(getattr(got, name), getattr(one, name))
