@@ -160,6 +160,25 @@ def torch_threads(n: int) -> Iterator[None]:
         torch.set_num_threads(before)
 
 
+@contextlib.contextmanager
+def frozen(*modules: torch.nn.Module | None) -> Iterator[None]:
+    """Backward passes inside skip the parameter gradients of ``modules``; gradients still flow
+    through them to their inputs.
+
+    The actor's loss runs through the critics, whose own gradients from it were computed and
+    then dropped (the critic's optimizer clears them before its next step): freezing them skips
+    that work and changes no update.
+    """
+    params = [p for m in modules if m is not None for p in m.parameters() if p.requires_grad]
+    for p in params:
+        p.requires_grad_(False)
+    try:
+        yield
+    finally:
+        for p in params:
+            p.requires_grad_(True)
+
+
 def observe(grid, obs) -> tuple[np.ndarray, np.ndarray]:
     """The cell ``(n,)`` of one observation and the layer features ``(2n,)`` the network sees."""
     cell = grid.cell_index(obs)[0]

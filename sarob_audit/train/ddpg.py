@@ -59,6 +59,7 @@ from sarob_audit.train.common import (
     TrainLog,
     TrainResult,
     fold_normalizer,
+    frozen,
     log_row,
     normalized_mlp,
     observe,
@@ -279,9 +280,11 @@ def _train(config: DDPGConfig, seed: int, bar) -> TrainResult:
     grid, spec = config.grid, policy.action
     low, high = np.asarray(spec.low), np.asarray(spec.high)
     noise_std = config.exploration_noise * (high - low) / 2
-    actor_opt = torch.optim.Adam(nets.actor.parameters(), lr=config.learning_rate)
+    # foreach: Adam's step over all of a network's tensors at once; the same numbers as the
+    # per-tensor loop, fewer kernel launches.
+    actor_opt = torch.optim.Adam(nets.actor.parameters(), lr=config.learning_rate, foreach=True)
     critic_params = [p for c in nets.critics() for p in c.parameters()]
-    critic_opt = torch.optim.Adam(critic_params, lr=config.critic_learning_rate)
+    critic_opt = torch.optim.Adam(critic_params, lr=config.critic_learning_rate, foreach=True)
     buffer = ReplayBuffer(config.buffer_size, grid.n, spec.size, width=input_width(config))
     guide = None if config.plain else CertificateGuide(policy, rc)
     see = observe_raw if config.plain else observe  # what the networks read of a state
@@ -380,9 +383,10 @@ def _update(nets, opts, batch, pairs, config, actor_due: bool = True):
     if not actor_due:
         return None
     pair_x, pair_rows = (None, None) if pairs is None else (pairs.x, pairs.rows)  # (M, 2n), (M,)
-    loss_a, nominal, surrogate = actor_loss(nets, batch, config, pair_x, pair_rows)
-    actor_opt.zero_grad()
-    loss_a.backward()
+    with frozen(nets.critic):
+        loss_a, nominal, surrogate = actor_loss(nets, batch, config, pair_x, pair_rows)
+        actor_opt.zero_grad()
+        loss_a.backward()
     actor_opt.step()
     _polyak(nets.actor_target, nets.actor, config.polyak)
     _polyak(nets.critic_target, nets.critic, config.polyak)

@@ -55,6 +55,7 @@ from sarob_audit.train.common import (
     TrainLog,
     TrainResult,
     fold_normalizer,
+    frozen,
     log_row,
     normalized_mlp,
     observe,
@@ -275,10 +276,12 @@ def _train(config: SACConfig, seed: int, bar) -> TrainResult:
     grid, spec = policy.grid, policy.action
     low, high = np.asarray(spec.low), np.asarray(spec.high)
     target_entropy = -float(spec.size) if config.target_entropy is None else config.target_entropy
-    actor_opt = torch.optim.Adam(nets.actor.parameters(), lr=config.learning_rate)
+    # foreach: Adam's step over all of a network's tensors at once; the same numbers as the
+    # per-tensor loop, fewer kernel launches.
+    actor_opt = torch.optim.Adam(nets.actor.parameters(), lr=config.learning_rate, foreach=True)
     critic_params = [*nets.critic1.parameters(), *nets.critic2.parameters()]
-    critic_opt = torch.optim.Adam(critic_params, lr=config.critic_learning_rate)
-    alpha_opt = torch.optim.Adam([nets.log_alpha], lr=config.learning_rate)
+    critic_opt = torch.optim.Adam(critic_params, lr=config.critic_learning_rate, foreach=True)
+    alpha_opt = torch.optim.Adam([nets.log_alpha], lr=config.learning_rate, foreach=True)
     opts, entropy = (critic_opt, actor_opt, alpha_opt), target_entropy
     buffer = ReplayBuffer(config.buffer_size, grid.n, spec.size)
     guide = CertificateGuide(policy, rc)
@@ -365,9 +368,12 @@ def _update(nets, opts, batch, pairs, config, sampler, target_entropy):
     loss_c.backward()
     critic_opt.step()
     pair_x, pair_rows = (None, None) if pairs is None else (pairs.x, pairs.rows)  # (M, 2n), (M,)
-    loss_a, nominal, surrogate, logp = actor_loss(nets, batch, config, sampler, pair_x, pair_rows)
-    actor_opt.zero_grad()
-    loss_a.backward()
+    with frozen(nets.critic1, nets.critic2):
+        loss_a, nominal, surrogate, logp = actor_loss(
+            nets, batch, config, sampler, pair_x, pair_rows
+        )
+        actor_opt.zero_grad()
+        loss_a.backward()
     actor_opt.step()
     if config.autotune:
         loss_alpha = -(nets.log_alpha * (logp + target_entropy)).mean()
