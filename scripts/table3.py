@@ -224,7 +224,7 @@ PLANNED = {
     for env_id, prefix, steps in (
         ("Ant-v5", "ant", 1_000_000),
         ("Hopper-v5", "hopper", 200_000),
-        ("Reacher-v5", "reacher", 200_000),
+        ("Reacher-v5", "reacher", 100_000),
     )
 }
 
@@ -305,7 +305,102 @@ def render(results: dict, args, command: str) -> str:
                     f"of CPU): `{PLANNED[prefix][suffix]}`"
                 )
         out.append("")
+    out += differences(results)
     return "\n".join(out) + "\n"
+
+
+#: Our rows beside the paper's rows they stand for.
+COUNTERPARTS = {"ddpg-plain": "DDPG", "ddpg-robust": "SARob-DDPG"}
+
+
+def _worst(returns: dict) -> tuple[str, float]:
+    """The attack column with the lowest mean return, and that mean (of those measured)."""
+    present = [h for h in HEADERS[1:] if returns.get(h) is not None]
+    if not present:
+        return "-", float("nan")
+    name = min(present, key=lambda h: returns[h][0])
+    return name, returns[name][0]
+
+
+def _budgets(results: dict) -> str:
+    """The training-budget reason, naming the systems trained for fewer steps than the preset."""
+    from sarob_audit.train.algorithms import PRESETS, Algorithm
+
+    short = []
+    for env_id, _, display in SYSTEMS:
+        preset = PRESETS[Algorithm.DDPG].get(env_id, {}).get("steps")
+        steps = [
+            int(r.info["steps"]) for r in results.get(env_id, {}).values() if "steps" in r.info
+        ]
+        if preset and steps and max(steps) < preset:
+            short.append(f"{display} {max(steps):,} of {preset:,}")
+    below = (
+        f"; fewer than the presets' (TD3's published settings): {', '.join(short)}" if short else ""
+    )
+    return (
+        f"- **Training budgets.** Ours are the steps above, on a CPU{below} (see "
+        "[training.md](training.md#mujoco-models-what-was-trained-and-what-was-not)). Where our "
+        "clean return is lower, the attacked returns start lower too."
+    )
+
+
+def differences(results: dict) -> list[str]:
+    """Where our rows differ from the paper's, per measured system, and the known reasons."""
+    out = ["## Where our numbers differ from the paper's, and why", ""]
+    for env_id, _, display in SYSTEMS:
+        runs = results.get(env_id, {})
+        if not runs:
+            continue
+        parts = []
+        for suffix, paper_row in COUNTERPARTS.items():
+            run = runs.get(suffix)
+            if run is None:
+                continue
+            paper = dict(zip(HEADERS, PAPER[env_id][paper_row]))
+            ours_at, ours_worst = _worst(run.returns)
+            paper_at, paper_worst = _worst(paper)
+            parts.append(
+                f"`{run.name}` against the paper's {paper_row}: clean "
+                f"{run.returns[HEADERS[0]][0]:.1f} against {paper[HEADERS[0]][0]:.1f}, worst "
+                f"attack {ours_worst:.1f} ({ours_at}) against {paper_worst:.1f} ({paper_at})"
+            )
+        certs = ", ".join(
+            f"`{run.name}` {run.median_certificate:.3g} ({run.median_certificate / run.eps:.1%} "
+            f"of eps, ACR {run.acr:.2f})"
+            for run in runs.values()
+        )
+        steps = sorted({int(run.info["steps"]) for run in runs.values() if "steps" in run.info})
+        trained = " and ".join(f"{s:,}" for s in steps)
+        out.append(
+            f"- **{display}**: " + "; ".join(parts) + f". Median certificates: {certs}. "
+            f"Our models trained for {trained} steps."
+        )
+    out += [
+        "",
+        "Known reasons, none of them measured apart:",
+        "",
+        "- **Sample.** Each of our rows is one agent (seed 0) over the episodes above; the "
+        "paper's rows are the median of 11 agents over 50 episodes, and its attack columns "
+        "report the strongest attack of each kind. Our attacks run one setting each "
+        "(10 steps for MAD and RS).",
+        _budgets(results),
+        "- **The budget's units.** eps is in units of each state dimension's std, and each "
+        "checkpoint's std is that of the states its own training visited (exploration "
+        "included): the same eps is a different perturbation for each model, and need not be "
+        "SA-DDPG's.",
+    ]
+    measured = [run for runs in results.values() for run in runs.values()]
+    if measured:
+        share = max(run.median_certificate / run.eps for run in measured)
+        acr = max(run.acr for run in measured)
+        out.append(
+            f"- **Certificates and budgets.** Every median certificate above is below eps (at "
+            f"most {share:.0%} of it), and ACR@eps is at most {acr:.2f}: at SA-DDPG's budgets "
+            "almost no visited state is certified, and the certificate-guided term (target "
+            "radius 0.05, l_inf in state units) aims below them. These attacks measure what the "
+            "certificates do not cover."
+        )
+    return [*out, ""]
 
 
 def main(argv=None) -> int:

@@ -30,10 +30,14 @@ sarob-audit train --env sarob_audit/B1-v0 --algo ppo --robust-k 0.5 --target-rad
 # MuJoCo (the [mujoco] extra), DDPG with TD3's options and 256x256 networks: a nominal and a
 # certificate-guided pair on the abstraction layer, and a plain nominal policy with no layer
 # (the paper's "DDPG" rows in Table III). Reacher, Hopper and Ant take TD3's published settings
-# (the presets in sarob_audit/train/algorithms.py).
+# (the presets in sarob_audit/train/algorithms.py), with smaller step budgets than the presets'
+# for Reacher (100,000 of 200,000) and Hopper (200,000 of 1,000,000), to fit a few CPU hours.
 sarob-audit train --env InvertedPendulum-v5 --algo ddpg --hidden 256,256 --td3 --steps 20000 --seed 0 --out sarob_audit/data/invertedpendulum-ddpg-nominal.pt
 sarob-audit train --env InvertedPendulum-v5 --algo ddpg --robust-k 0.5 --target-radius 0.05 --cells-per-state 1 --ramp 0.25,0.5 --hidden 256,256 --td3 --steps 20000 --seed 0 --out sarob_audit/data/invertedpendulum-ddpg-robust.pt
 sarob-audit train --env InvertedPendulum-v5 --algo ddpg --hidden 256,256 --td3 --plain --steps 20000 --seed 0 --out sarob_audit/data/invertedpendulum-ddpg-plain.pt
+sarob-audit train --env Reacher-v5 --algo ddpg --hidden 256,256 --td3 --steps 100000 --seed 0 --out sarob_audit/data/reacher-ddpg-nominal.pt
+sarob-audit train --env Reacher-v5 --algo ddpg --robust-k 0.5 --target-radius 0.05 --cells-per-state 1 --pair-states 64 --ramp 0.25,0.5 --hidden 256,256 --td3 --steps 100000 --seed 0 --out sarob_audit/data/reacher-ddpg-robust.pt
+sarob-audit train --env Reacher-v5 --algo ddpg --hidden 256,256 --td3 --plain --steps 100000 --seed 0 --out sarob_audit/data/reacher-ddpg-plain.pt
 sarob-audit train --env Hopper-v5 --algo ddpg --hidden 256,256 --td3 --steps 200000 --seed 0 --out sarob_audit/data/hopper-ddpg-nominal.pt
 sarob-audit train --env Hopper-v5 --algo ddpg --robust-k 0.5 --target-radius 0.05 --cells-per-state 1 --pair-states 64 --ramp 0.25,0.5 --hidden 256,256 --td3 --steps 200000 --seed 0 --out sarob_audit/data/hopper-ddpg-robust.pt
 

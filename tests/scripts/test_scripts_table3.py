@@ -62,6 +62,9 @@ def test_table3_writes_our_rows_beside_the_papers_and_names_what_is_missing(tabl
     assert "| DDPG, no layer (ours) | not trained yet |" in page
     assert "`invertedpendulum-ddpg-robust` |" in page  # the certificate table row
     assert "eps 0.3 std, RS+MAD ratio 0.9999" in page
+    differ = page.split("## Where our numbers differ from the paper's, and why")[1]
+    assert "`invertedpendulum-ddpg-robust` against the paper's SARob-DDPG: clean" in differ
+    assert "of eps, ACR" in differ and "Known reasons" in differ
     assert "Hopper" not in page  # only the systems asked for
 
 
