@@ -128,6 +128,12 @@ def sweeps(path: Path) -> bool:
     return policy.grid.n_cells <= MAX_SWEEP_CELLS
 
 
+def cpu_capability() -> str:
+    import torch
+
+    return str(torch.backends.cpu.get_cpu_capability())
+
+
 def render(
     pairs: list[tuple[Measured, Measured]],
     single: list[str],
@@ -143,7 +149,10 @@ def render(
         "l_inf radii with unit weights (state units) on the model's own grid, over every state the "
         "model acted on in those episodes. For continuous actions two actions count as the same "
         "within the model's `tau` (l_inf). The models were trained by `scripts/train_bundled.sh`; "
-        f"the default model is `{DEFAULT_MODEL}`. Wall time of this run: {seconds:.0f} s.",
+        f"the default model is `{DEFAULT_MODEL}`. Wall time of this run: {seconds:.0f} s, on a "
+        f"CPU whose torch reports capability {cpu_capability()} (float32 kernels round "
+        "differently on other capabilities, which moves continuous-action episodes; see "
+        "docs/training.md#bundled-models).",
         "",
         "| pair | env | algo | grid | tau | nominal return | robust return | return kept "
         "(10%) | nominal median cert. | robust median cert. | ratio |",
