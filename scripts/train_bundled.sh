@@ -40,6 +40,7 @@ sarob-audit train --env Reacher-v5 --algo ddpg --robust-k 0.5 --target-radius 0.
 sarob-audit train --env Reacher-v5 --algo ddpg --hidden 256,256 --td3 --plain --steps 100000 --seed 0 --out sarob_audit/data/reacher-ddpg-plain.pt
 sarob-audit train --env Hopper-v5 --algo ddpg --hidden 256,256 --td3 --steps 200000 --seed 0 --out sarob_audit/data/hopper-ddpg-nominal.pt
 sarob-audit train --env Hopper-v5 --algo ddpg --robust-k 0.5 --target-radius 0.05 --cells-per-state 1 --pair-states 64 --ramp 0.25,0.5 --hidden 256,256 --td3 --steps 200000 --seed 0 --out sarob_audit/data/hopper-ddpg-robust.pt
+sarob-audit train --env Hopper-v5 --algo ddpg --hidden 256,256 --td3 --plain --steps 200000 --seed 0 --out sarob_audit/data/hopper-ddpg-plain.pt
 
 # Atari (the [atari] extra): Nature-CNN DQN on the image layer (granularity 8), 10-step TD
 # targets, on Freeway; about 35 and 80 minutes of one core (docs/images.md#freeway).
