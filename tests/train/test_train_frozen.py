@@ -3,6 +3,8 @@ actor and leaves the critics' own gradients alone."""
 
 from __future__ import annotations
 
+import contextlib
+
 import numpy as np
 import torch
 
@@ -73,3 +75,38 @@ def test_frozen_restores_requires_grad_after_an_error():
     except RuntimeError:
         pass
     assert all(p.requires_grad for p in net.parameters())
+
+
+def _weights(result) -> list[torch.Tensor]:
+    return [t.clone() for _, t in sorted(result.policy.net.state_dict().items())]
+
+
+def test_a_short_run_trains_the_same_weights_without_either_speed_up(monkeypatch):
+    """Freezing the critics and Adam's foreach step change no weight: the same short TD3 run
+    (with the robust term) with both undone gives bit-identical weights."""
+    from dataclasses import replace
+
+    from sarob_audit.train.settings import RobustConfig
+
+    robust = RobustConfig(k=0.5, target_radius=0.1, cells_per_state=1, pair_states=16)
+    base = ddpg.DDPGConfig(
+        env_id="Pendulum-v1", steps=700, learning_starts=300, log_every=10**9, eval_every=0
+    )
+    cfg = replace(base.as_td3(), robust=robust)
+    fast = _weights(ddpg.train(cfg, seed=0))
+
+    adam = torch.optim.Adam
+
+    def per_tensor_adam(params, **kwargs):
+        return adam(params, **{**kwargs, "foreach": False})
+
+    @contextlib.contextmanager
+    def not_frozen(*modules):
+        yield
+
+    monkeypatch.setattr(torch.optim, "Adam", per_tensor_adam)
+    monkeypatch.setattr(ddpg, "frozen", not_frozen)
+    slow = _weights(ddpg.train(cfg, seed=0))
+    assert len(fast) == len(slow)
+    for a, b in zip(fast, slow):
+        torch.testing.assert_close(a, b, rtol=0, atol=0)
