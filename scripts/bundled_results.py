@@ -24,6 +24,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import torch
 
 from sarob_audit.certify.certificate import action_table, certify
 from sarob_audit.certify.sweep import MAX_SWEEP_CELLS
@@ -128,12 +129,6 @@ def sweeps(path: Path) -> bool:
     return policy.grid.n_cells <= MAX_SWEEP_CELLS
 
 
-def cpu_capability() -> str:
-    import torch
-
-    return str(torch.backends.cpu.get_cpu_capability())
-
-
 def render(
     pairs: list[tuple[Measured, Measured]],
     single: list[str],
@@ -150,7 +145,7 @@ def render(
         "model acted on in those episodes. For continuous actions two actions count as the same "
         "within the model's `tau` (l_inf). The models were trained by `scripts/train_bundled.sh`; "
         f"the default model is `{DEFAULT_MODEL}`. Wall time of this run: {seconds:.0f} s, on a "
-        f"CPU whose torch reports capability {cpu_capability()} (float32 kernels round "
+        f"CPU whose torch reports capability {torch.backends.cpu.get_cpu_capability()} (float32 kernels round "
         "differently on other capabilities, which moves continuous-action episodes; see "
         "docs/training.md#bundled-models).",
         "",

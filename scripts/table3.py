@@ -40,6 +40,7 @@ from sarob_audit.envs.rollout import collect_states
 from sarob_audit.errors import ConsistencyError, SarobError, UsageError
 from sarob_audit.models import bundled_dir
 from sarob_audit.progress import cli_progress
+from sarob_audit.train.algorithms import PRESETS, Algorithm
 
 REPO = Path(__file__).resolve().parent.parent
 SCRIPT = "scripts/table3.py"
@@ -324,8 +325,6 @@ def _worst(returns: dict) -> tuple[str, float]:
 
 def _budgets(results: dict) -> str:
     """The training-budget reason, naming the systems trained for fewer steps than the preset."""
-    from sarob_audit.train.algorithms import PRESETS, Algorithm
-
     short = []
     for env_id, _, display in SYSTEMS:
         preset = PRESETS[Algorithm.DDPG].get(env_id, {}).get("steps")

@@ -280,11 +280,9 @@ def _train(config: DDPGConfig, seed: int, bar) -> TrainResult:
     grid, spec = config.grid, policy.action
     low, high = np.asarray(spec.low), np.asarray(spec.high)
     noise_std = config.exploration_noise * (high - low) / 2
-    # foreach: Adam's step over all of a network's tensors at once; the same numbers as the
-    # per-tensor loop, fewer kernel launches.
-    actor_opt = torch.optim.Adam(nets.actor.parameters(), lr=config.learning_rate, foreach=True)
+    actor_opt = torch.optim.Adam(nets.actor.parameters(), lr=config.learning_rate)
     critic_params = [p for c in nets.critics() for p in c.parameters()]
-    critic_opt = torch.optim.Adam(critic_params, lr=config.critic_learning_rate, foreach=True)
+    critic_opt = torch.optim.Adam(critic_params, lr=config.critic_learning_rate)
     buffer = ReplayBuffer(config.buffer_size, grid.n, spec.size, width=input_width(config))
     guide = None if config.plain else CertificateGuide(policy, rc)
     see = observe_raw if config.plain else observe  # what the networks read of a state

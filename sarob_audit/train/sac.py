@@ -276,12 +276,10 @@ def _train(config: SACConfig, seed: int, bar) -> TrainResult:
     grid, spec = policy.grid, policy.action
     low, high = np.asarray(spec.low), np.asarray(spec.high)
     target_entropy = -float(spec.size) if config.target_entropy is None else config.target_entropy
-    # foreach: Adam's step over all of a network's tensors at once; the same numbers as the
-    # per-tensor loop, fewer kernel launches.
-    actor_opt = torch.optim.Adam(nets.actor.parameters(), lr=config.learning_rate, foreach=True)
+    actor_opt = torch.optim.Adam(nets.actor.parameters(), lr=config.learning_rate)
     critic_params = [*nets.critic1.parameters(), *nets.critic2.parameters()]
-    critic_opt = torch.optim.Adam(critic_params, lr=config.critic_learning_rate, foreach=True)
-    alpha_opt = torch.optim.Adam([nets.log_alpha], lr=config.learning_rate, foreach=True)
+    critic_opt = torch.optim.Adam(critic_params, lr=config.critic_learning_rate)
+    alpha_opt = torch.optim.Adam([nets.log_alpha], lr=config.learning_rate)
     opts, entropy = (critic_opt, actor_opt, alpha_opt), target_entropy
     buffer = ReplayBuffer(config.buffer_size, grid.n, spec.size)
     guide = CertificateGuide(policy, rc)

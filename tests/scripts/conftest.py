@@ -43,3 +43,8 @@ def seed_study():
 @pytest.fixture(scope="module")
 def bundled_results():
     return load_script("bundled_results")
+
+
+@pytest.fixture(scope="module")
+def constant_baseline():
+    return load_script("constant_baseline")

@@ -2,26 +2,10 @@
 
 from __future__ import annotations
 
-import importlib.util
-import sys
-from pathlib import Path
-
 import numpy as np
 import pytest
 
 from sarob_audit.envs.atari import PIXELS_ID, make_image_env
-
-REPO = Path(__file__).resolve().parents[2]
-
-
-@pytest.fixture(scope="module")
-def script():
-    path = REPO / "scripts" / "constant_baseline.py"
-    spec = importlib.util.spec_from_file_location("script_constant_baseline", path)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module
-    spec.loader.exec_module(module)
-    return module
 
 
 def _played(action: int, episodes: int, seed: int) -> list[float]:
@@ -39,8 +23,8 @@ def _played(action: int, episodes: int, seed: int) -> list[float]:
     return returns
 
 
-def test_each_row_is_the_action_played_on_every_step(script):
-    rows = script.baseline(PIXELS_ID, [0, 2], episodes=4, seed=3)
+def test_each_row_is_the_action_played_on_every_step(constant_baseline):
+    rows = constant_baseline.baseline(PIXELS_ID, [0, 2], episodes=4, seed=3)
     assert [r["action"] for r in rows] == [0, 2]
     for row in rows:
         assert row["returns"] == _played(row["action"], 4, 3)
@@ -48,8 +32,8 @@ def test_each_row_is_the_action_played_on_every_step(script):
     assert rows[0]["returns"] != rows[1]["returns"]  # the actions differ on these seeds
 
 
-def test_cli_prints_every_action_and_rejects_bad_input(script, capsys):
-    assert script.main(["--env", PIXELS_ID, "--episodes", "2"]) == 0
+def test_cli_prints_every_action_and_rejects_bad_input(constant_baseline, capsys):
+    assert constant_baseline.main(["--env", PIXELS_ID, "--episodes", "2"]) == 0
     lines = capsys.readouterr().out.strip().splitlines()
     assert [line.split("always action ")[1][0] for line in lines] == ["0", "1", "2"]
     for argv, message in (
@@ -58,7 +42,7 @@ def test_cli_prints_every_action_and_rejects_bad_input(script, capsys):
         (["--env", "CartPole-v1"], "is not an image game"),
     ):
         with pytest.raises(SystemExit) as stop:
-            script.main(argv)
+            constant_baseline.main(argv)
         assert stop.value.code == 2
         err = capsys.readouterr().err
         assert message in err and len(err.strip().splitlines()) == 1

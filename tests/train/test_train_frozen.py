@@ -81,9 +81,9 @@ def _weights(result) -> list[torch.Tensor]:
     return [t.clone() for _, t in sorted(result.policy.net.state_dict().items())]
 
 
-def test_a_short_run_trains_the_same_weights_without_either_speed_up(monkeypatch):
-    """Freezing the critics and Adam's foreach step change no weight: the same short TD3 run
-    (with the robust term) with both undone gives bit-identical weights."""
+def test_a_short_run_trains_the_same_weights_with_the_critics_left_unfrozen(monkeypatch):
+    """Freezing the critics changes no weight: the same short TD3 run (with the robust term)
+    with the critics' parameter gradients computed, as before, gives bit-identical weights."""
     from dataclasses import replace
 
     from sarob_audit.train.settings import RobustConfig
@@ -95,16 +95,10 @@ def test_a_short_run_trains_the_same_weights_without_either_speed_up(monkeypatch
     cfg = replace(base.as_td3(), robust=robust)
     fast = _weights(ddpg.train(cfg, seed=0))
 
-    adam = torch.optim.Adam
-
-    def per_tensor_adam(params, **kwargs):
-        return adam(params, **{**kwargs, "foreach": False})
-
     @contextlib.contextmanager
     def not_frozen(*modules):
         yield
 
-    monkeypatch.setattr(torch.optim, "Adam", per_tensor_adam)
     monkeypatch.setattr(ddpg, "frozen", not_frozen)
     slow = _weights(ddpg.train(cfg, seed=0))
     assert len(fast) == len(slow)
