@@ -9,30 +9,37 @@ import typer
 from rich.table import Table
 
 from sarob_audit.backends import Backend
-from sarob_audit.certify.strategy import CertifyOptions, Strategy
+from sarob_audit.certify.strategy import Strategy
 from sarob_audit.cli.common import (
     DEFAULT_EPISODES,
-    DEFAULT_PIXELS,
     at_least,
     backend_option,
     box_budget_option,
     cell_budget_option,
+    certify_options,
     err,
     handle_errors,
     load_model,
+    max_frames_option,
     model_argument,
     model_defaults,
+    norm_option,
     open_executor,
     out,
     parse_floats,
     parse_weights,
+    pixels_option,
+    quiet_option,
     ray_address_option,
     seconds_budget_option,
     seed_option,
     settle,
     strategy_option,
+    tau_option,
     threat_model,
     threat_origin,
+    top_option,
+    weights_option,
 )
 from sarob_audit.core.threat import Norm
 from sarob_audit.errors import UsageError
@@ -62,9 +69,7 @@ _fmt = number
 def certify(
     ctx: typer.Context,
     model: str = model_argument(),
-    norm: Norm = typer.Option(
-        None, "--norm", help="Perturbation norm: inf, 2 or 1 (default: the model's, else inf)."
-    ),
+    norm: Norm = norm_option(fallback="the model's, else inf"),
     eps: str = typer.Option(
         DEFAULT_EPS, "--eps", help="Comma-separated budgets for the certified fraction (ACR)."
     ),
@@ -76,27 +81,16 @@ def certify(
         None, "--states", help="Certify the states in this .npy or .csv file instead."
     ),
     strategy: Strategy = strategy_option(),
-    weights: str = typer.Option(
-        None,
-        "--weights",
-        help="Norm weights: 'range' (U - L), 'std' (the state std the checkpoint records) or "
-        "comma-separated numbers (default: the model's, else 1).",
-    ),
-    tau: float = typer.Option(
-        None, "--tau", help="Continuous actions: same action within this l_inf distance."
-    ),
+    weights: str = weights_option("the model's, else 1"),
+    tau: float = tau_option(),
     cell_budget: int = cell_budget_option(),
     box_budget: int = box_budget_option(),
     seconds_budget: float = seconds_budget_option(),
-    top: int = typer.Option(5, "--top", help="How many smallest-certificate states to list."),
+    top: int = top_option(),
     json: bool = typer.Option(False, "--json", help="Print one JSON document on stdout."),
-    pixels: str = typer.Option(
-        DEFAULT_PIXELS, "--pixels", help="Image models: budgets in pixel units (1 = 1/255)."
-    ),
-    max_frames: int = typer.Option(
-        32, "--max-frames", help="Image models: frames certified, evenly from the episodes."
-    ),
-    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bars."),
+    pixels: str = pixels_option(),
+    max_frames: int = max_frames_option("certified"),
+    quiet: bool = quiet_option(),
     backend: Backend = backend_option(),
     ray_address: str = ray_address_option(),
 ) -> None:
@@ -104,20 +98,14 @@ def certify(
     from sarob_audit.audit.states import file_source, load_states, visited_states
     from sarob_audit.certify.certificate import action_table
     from sarob_audit.certify.certificate import certify as run_certify
-    from sarob_audit.certify.document import CertifyRecord, not_exact_note
+    from sarob_audit.certify.document import CertifyRecord
     from sarob_audit.certify.maps import action_regions
 
     eps_list = parse_floats(eps, "--eps", minimum=0.0)
     at_least(episodes, "--episodes")
     if top < 0:
         raise UsageError(f"--top must be 0 or more, got {top}")
-    for value, option in ((cell_budget, "--cell-budget"), (box_budget, "--box-budget")):
-        at_least(value, option)
-    if not seconds_budget > 0:
-        raise UsageError(
-            f"--seconds-budget must be a positive number of seconds, got {seconds_budget}"
-        )
-    options = CertifyOptions(strategy, cell_budget, box_budget, seconds_budget)
+    options = certify_options(strategy, cell_budget, box_budget, seconds_budget)
     choice = parse_weights(weights)
     policy = load_model(model)
     from sarob_audit.cli.images import (
@@ -163,6 +151,13 @@ def certify(
     else:
         origin = threat_origin({"norm": norm, "weights": choice}, None, policy)
         _print_summary(policy, certs, record, top, origin)
+    _print_notes(certs, record)
+
+
+def _print_notes(certs, record) -> None:
+    """What the numbers are when they are not all exact certificates, on stderr."""
+    from sarob_audit.certify.document import not_exact_note
+
     if record.kind == "plain":
         err.print(
             f"[yellow]note:[/] a policy without an abstraction layer gets certified intervals "

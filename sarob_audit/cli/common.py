@@ -34,6 +34,7 @@ from sarob_audit.certify.strategy import (
     DEFAULT_BOX_BUDGET,
     DEFAULT_CELL_BUDGET,
     DEFAULT_SECONDS_BUDGET,
+    CertifyOptions,
     Strategy,
 )
 from sarob_audit.core.threat import Norm, ThreatModel, Weights
@@ -160,6 +161,20 @@ def seconds_budget_option():
         help="bab: most seconds per state before it settles for a certified interval "
         "(the one budget that depends on the machine; inf for none).",
     )
+
+
+def certify_options(
+    strategy: Strategy, cell_budget: int, box_budget: int, seconds_budget: float
+) -> CertifyOptions:
+    """The ``--strategy`` and budget options as :class:`CertifyOptions`; a budget that is not
+    positive is a usage error."""
+    for value, option in ((cell_budget, "--cell-budget"), (box_budget, "--box-budget")):
+        at_least(value, option)
+    if not seconds_budget > 0:
+        raise UsageError(
+            f"--seconds-budget must be a positive number of seconds, got {seconds_budget}"
+        )
+    return CertifyOptions(strategy, cell_budget, box_budget, seconds_budget)
 
 
 def backend_option():
@@ -295,13 +310,15 @@ def quiet_option():
     return typer.Option(False, "--quiet", "-q", help="No progress bars.")
 
 
-def norm_option(default: Norm | None = None, of: str = ""):
-    """``--norm inf|2|1`` of a command that may also read a suite (``of``: what it measures)."""
+def norm_option(
+    default: Norm | None = None,
+    of: str = "",
+    fallback: str = "the suite's, else the model's, else inf",
+):
+    """``--norm inf|2|1`` (``of``: what it measures; ``fallback``: where an omitted value comes
+    from)."""
     return typer.Option(
-        default,
-        "--norm",
-        help=f"Perturbation norm{of}: inf, 2 or 1 (default: the suite's, else the model's, "
-        "else inf).",
+        default, "--norm", help=f"Perturbation norm{of}: inf, 2 or 1 (default: {fallback})."
     )
 
 
