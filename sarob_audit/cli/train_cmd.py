@@ -17,6 +17,7 @@ from sarob_audit.cli.common import (
     out,
     parse_floats,
     parse_weights,
+    quiet_option,
 )
 from sarob_audit.cli.models_cmd import evaluation_certificate
 from sarob_audit.errors import ConfigError, UsageError
@@ -122,6 +123,60 @@ def _ramp(text: str | None) -> tuple[float, float]:
     if len(values) != 2:
         raise UsageError(f"--ramp expects START,END (two shares of the steps), got {text!r}")
     return values[0], values[1]
+
+
+def _check_options(
+    env: str, weights: str | None, bounded: bool, granularity: str | None, cells: str | None
+) -> None:
+    """Usage errors that need no work, before any: malformed weights, an environment without a
+    grid, both grid options, weights training cannot know."""
+    parse_weights(weights)
+    _check_trainable(env, bounded)
+    if granularity is not None and cells is not None:
+        raise UsageError("give --granularity or --cells, not both")
+    if weights is not None and weights.strip().lower() == "std":
+        raise UsageError(
+            "--weights std needs the state std of the policy's visited states, which training "
+            "records only when it ends: give the robust term unit, range or numeric weights"
+        )
+
+
+def _robust_config(
+    k: float,
+    target_radius: float,
+    margin: float,
+    norm: Norm,
+    weights: str | None,
+    cells_per_state: int,
+    pair_states: int,
+    ramp: str | None,
+) -> RobustConfig:
+    """The robust term's options as a validated :class:`RobustConfig`."""
+    start, end = _ramp(ramp)
+    if weights is not None and weights != "range":
+        weights = tuple(parse_floats(weights, "--weights"))
+    return RobustConfig(
+        k=k,
+        target_radius=target_radius,
+        margin=margin,
+        norm=norm,
+        weights=weights,
+        cells_per_state=cells_per_state,
+        pair_states=pair_states,
+        ramp_start=start,
+        ramp_end=end,
+    ).validate()
+
+
+def _evaluate(policy, env: str, episodes: int, seed: int):
+    """The trained policy's seeded evaluation (None when ``episodes`` is 0)."""
+    from sarob_audit.train.dqn_image import evaluate_images, is_image_env
+    from sarob_audit.train.provenance import evaluate
+
+    if not episodes:
+        return None
+    judge = evaluate_images if is_image_env(env) else evaluate
+    return judge(policy, env, episodes=episodes, seed=seed)
 
 
 @handle_errors
@@ -231,41 +286,22 @@ def train(
         False, "--json", help="Print the recorded provenance as JSON on stdout."
     ),
     force: bool = typer.Option(False, "--force", help="Overwrite an existing --out file."),
-    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
+    quiet: bool = quiet_option(),
 ) -> None:
     """Train a policy with an abstraction layer (nominal, or certificate-guided with --robust-k < 1), or without one (--plain)."""
     # The trainers need torch; loaded here so that --help stays quick.
     from sarob_audit.core.checkpoint import save
     from sarob_audit.train.algorithms import TrainRequest, build_config, run
-    from sarob_audit.train.provenance import evaluate, provenance
+    from sarob_audit.train.provenance import provenance
 
     check_output_file(out_path, force=force)
     at_least(steps, "--steps")
-    parse_weights(weights)  # a malformed value is a usage error before any work
-    _check_trainable(env, low is not None and high is not None)
-    if granularity is not None and cells is not None:
-        raise UsageError("give --granularity or --cells, not both")
+    _check_options(env, weights, low is not None and high is not None, granularity, cells)
     if eval_episodes < 0:
         raise UsageError(f"--eval-episodes must be >= 0, got {eval_episodes}")
-    if weights is not None and weights.strip().lower() == "std":
-        raise UsageError(
-            "--weights std needs the state std of the policy's visited states, which training "
-            "records only when it ends: give the robust term unit, range or numeric weights"
-        )
-    start, end = _ramp(ramp)
-    robust = RobustConfig(
-        k=robust_k,
-        target_radius=target_radius,
-        margin=margin,
-        norm=norm,
-        weights=weights
-        if weights is None or weights == "range"
-        else tuple(parse_floats(weights, "--weights")),
-        cells_per_state=cells_per_state,
-        pair_states=pair_states,
-        ramp_start=start,
-        ramp_end=end,
-    ).validate()
+    robust = _robust_config(
+        robust_k, target_radius, margin, norm, weights, cells_per_state, pair_states, ramp
+    )
     request = TrainRequest(
         env_id=env,
         algo=algo or _default_algo(env),
@@ -287,12 +323,7 @@ def train(
     config = build_config(request)
     result = run(config, seed=seed, progress=cli_progress(quiet))
     policy = result.policy
-    from sarob_audit.train.dqn_image import evaluate_images, is_image_env
-
-    judge = evaluate_images if is_image_env(env) else evaluate
-    evaluation = (
-        judge(policy, env, episodes=eval_episodes, seed=eval_seed) if eval_episodes else None
-    )
+    evaluation = _evaluate(policy, env, eval_episodes, eval_seed)
     policy.env_id = env
     policy.info = provenance(
         command=recorded_command(ctx), config=config, result=result, evaluation=evaluation
