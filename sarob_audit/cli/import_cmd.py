@@ -104,9 +104,6 @@ def import_model(
     from sarob_audit.core.checkpoint import save
     from sarob_audit.envs.atari import is_image_env
     from sarob_audit.integrations.common import record_state_std
-    from sarob_audit.integrations.sb3 import import_sb3
-    from sarob_audit.integrations.state_dict import import_state_dict
-    from sarob_audit.integrations.wrapper import resolve_grid
 
     check_output_file(out_path, force=force)
     if std_episodes < 0:
@@ -116,44 +113,51 @@ def import_model(
     gran = _floats(granularity, "--granularity")
     if is_image_env(env):
         return _import_image(fmt, model, env, gran, cells, low, high, out_path)
-    grid_given = any(v is not None for v in (granularity, cells, low, high))
-    # no grid options: the import picks the env's default grid for a model of abstract
-    # observations, and none for one of raw observations (a plain policy)
-    grid = (
-        resolve_grid(
-            env,
-            gran[0] if gran is not None and len(gran) == 1 else gran,
-            _floats(low, "--low"),
-            _floats(high, "--high"),
-            cells=_counts(cells),
-        )
-        if grid_given
-        else None
-    )
+    grid = _vector_grid(env, gran, cells, low, high)
     extra = {"--prefix": prefix, "--hidden": hidden, "--activation": activation}
     given = [flag for flag, value in extra.items() if value is not None]
     if fmt is ImportFormat.SB3 and given:
         raise UsageError(f"{given[0]} is for import cleanrl (an sb3 zip records its network)")
     command = _command_line(fmt, model, env, granularity, cells, low, high, out_path, extra)
-    if fmt is ImportFormat.SB3:
-        policy = import_sb3(model, env, grid, command=command)
-    else:
-        widths = _counts(hidden, "--hidden")
-        policy = import_state_dict(
-            model,
-            env,
-            grid,
-            prefix=prefix,
-            hidden=widths,
-            activation=activation,
-            command=command,
-        )
+    policy = _import_vector(fmt, model, env, grid, command, prefix, hidden, activation)
     std = record_state_std(policy, env, episodes=std_episodes)
     if std is not None:
         policy.info = {**policy.info, "state_std": std}
     out_path.parent.mkdir(parents=True, exist_ok=True)
     save(policy, out_path)
     _print_summary(policy, model, out_path)
+
+
+def _vector_grid(env: str, gran: list[float] | None, cells, low, high):
+    """The grid the grid options give, or None when none is given: the import then picks the
+    env's default grid for a model of abstract observations, and none for one of raw
+    observations (a plain policy)."""
+    from sarob_audit.integrations.wrapper import resolve_grid
+
+    if all(v is None for v in (gran, cells, low, high)):
+        return None
+    width = gran[0] if gran is not None and len(gran) == 1 else gran
+    return resolve_grid(
+        env, width, _floats(low, "--low"), _floats(high, "--high"), cells=_counts(cells)
+    )
+
+
+def _import_vector(fmt, model: Path, env: str, grid, command: str, prefix, hidden, activation):
+    """The policy of an sb3 zip or a CleanRL state dict of vector observations."""
+    from sarob_audit.integrations.sb3 import import_sb3
+    from sarob_audit.integrations.state_dict import import_state_dict
+
+    if fmt is ImportFormat.SB3:
+        return import_sb3(model, env, grid, command=command)
+    return import_state_dict(
+        model,
+        env,
+        grid,
+        prefix=prefix,
+        hidden=_counts(hidden, "--hidden"),
+        activation=activation,
+        command=command,
+    )
 
 
 def _import_image(fmt, model, env, gran, cells, low, high, out_path) -> None:
