@@ -260,10 +260,10 @@ def _train(config: ImageDQNConfig, seed: int, bar) -> TrainResult:
     obs, _ = env.reset(seed=seed)
     buffer.start(obs)
     clip = config.clip_rewards and is_atari(config.env_id)
-    rc, n_actions = config.robust, policy.action.size
+    n_actions = policy.action.size
     selection = BestWeights(policy, config, q=q_net)
     returns, history, episode_return = [], [], 0.0
-    last = {"nominal": float("nan"), "surrogate": 0.0, "pairs": 0}
+    last = (float("nan"), 0.0, 0)  # nominal loss, surrogate, pairs of the last update
 
     def features(x: np.ndarray) -> torch.Tensor:
         x = np.asarray(x)
@@ -295,58 +295,20 @@ def _train(config: ImageDQNConfig, seed: int, bar) -> TrainResult:
         obs = next_obs
 
         if step >= config.learning_starts and step % config.train_frequency == 0:
-            o, a, rew, o2, d, disc = buffer.sample(
-                config.batch_size, rng, config.n_step, config.gamma
+            last = _learn(
+                config,
+                policy,
+                target,
+                optimizer,
+                buffer.sample(config.batch_size, rng, config.n_step, config.gamma),
+                features,
+                rng,
             )
-            with torch.no_grad():
-                next_q = target(features(o2)).max(dim=1).values
-                y = torch.as_tensor(rew) + torch.as_tensor(disc) * (1 - torch.as_tensor(d)) * next_q
-            x = features(o)
-            pairs = None
-            if rc.enabled:
-                cells = edge_pairs(grid, o, config.robust_pixels, rng)
-                pairs = torch.from_numpy(grid.features(cells))
-                x = torch.cat([x, pairs])
-            out = q_net(x)
-            b = config.batch_size
-            q = out[:b].gather(1, torch.as_tensor(a).view(-1, 1)).squeeze(1)
-            nominal = (
-                F.smooth_l1_loss(q, y) if config.td_loss.value == "huber" else F.mse_loss(q, y)
-            )
-            surrogate = None
-            if pairs is not None:
-                greedy = out[:b].detach().argmax(dim=1).repeat(2)
-                surrogate = robust_loss(
-                    out[b:], greedy, policy.action, margin=rc.margin, n_states=b
-                )
-                last["pairs"] = len(pairs)
-            loss = combine(nominal, surrogate, rc.k)
-            optimizer.zero_grad()
-            loss.backward()
-            if config.max_grad_norm is not None:
-                torch.nn.utils.clip_grad_norm_(q_net.parameters(), config.max_grad_norm)
-            optimizer.step()
-            last["nominal"] = float(nominal.detach())
-            last["surrogate"] = float(surrogate.detach()) if surrogate is not None else 0.0
-
         if step % config.target_update == 0:
             target.load_state_dict(q_net.state_dict())
         if (step + 1) % config.log_every == 0 or step + 1 == config.steps:
             recent = float(np.mean(returns[-10:])) if returns else float("nan")
-            history.append(
-                TrainLog(
-                    step + 1,
-                    len(returns),
-                    recent,
-                    last["nominal"],
-                    last["surrogate"],
-                    float("nan"),
-                    float("nan"),
-                    float("nan"),
-                    float(last["pairs"]),
-                    epsilon,
-                )
-            )
+            history.append(_log_row(step + 1, len(returns), recent, last, epsilon))
             note(bar, history[-1].news())
         validate = config.eval_every and (step + 1) % config.eval_every == 0
         if validate and step >= config.learning_starts:  # never the untrained network
@@ -364,6 +326,47 @@ def _train(config: ImageDQNConfig, seed: int, bar) -> TrainResult:
         seconds=time.perf_counter() - t0,
         selected_step=selected,
         validation=tuple(selection.scores),
+    )
+
+
+def _learn(config: ImageDQNConfig, policy, target, optimizer, batch, features, rng):
+    """One TD update on a sampled ``batch``, with the robust term's edge pairs when it is on;
+    returns the nominal loss, the surrogate (0 without pairs) and how many pairs there were."""
+    o, a, rew, o2, d, disc = batch
+    q_net, grid, rc = policy.net, policy.grid, config.robust
+    with torch.no_grad():
+        next_q = target(features(o2)).max(dim=1).values
+        y = torch.as_tensor(rew) + torch.as_tensor(disc) * (1 - torch.as_tensor(d)) * next_q
+    x = features(o)
+    pairs = None
+    if rc.enabled:
+        cells = edge_pairs(grid, o, config.robust_pixels, rng)
+        pairs = torch.from_numpy(grid.features(cells))
+        x = torch.cat([x, pairs])
+    out = q_net(x)
+    b = config.batch_size
+    q = out[:b].gather(1, torch.as_tensor(a).view(-1, 1)).squeeze(1)
+    nominal = F.smooth_l1_loss(q, y) if config.td_loss.value == "huber" else F.mse_loss(q, y)
+    surrogate = None
+    if pairs is not None:
+        greedy = out[:b].detach().argmax(dim=1).repeat(2)
+        surrogate = robust_loss(out[b:], greedy, policy.action, margin=rc.margin, n_states=b)
+    loss = combine(nominal, surrogate, rc.k)
+    optimizer.zero_grad()
+    loss.backward()
+    if config.max_grad_norm is not None:
+        torch.nn.utils.clip_grad_norm_(q_net.parameters(), config.max_grad_norm)
+    optimizer.step()
+    kept = float(surrogate.detach()) if surrogate is not None else 0.0
+    return float(nominal.detach()), kept, 0 if pairs is None else len(pairs)
+
+
+def _log_row(step: int, episodes: int, recent: float, last: tuple, epsilon: float) -> TrainLog:
+    """The progress row of ``step``: DQN logs no Eq. 6, certificate or action-range columns."""
+    nominal, surrogate, pairs = last
+    nan = float("nan")
+    return TrainLog(
+        step, episodes, recent, nominal, surrogate, nan, nan, nan, float(pairs), epsilon
     )
 
 
