@@ -483,6 +483,47 @@ class Batch:
     """``(B, 2n)`` layer features of the next states."""
 
 
+class Collector:
+    """The environment side of an off-policy trainer: the current state, the replay buffer its
+    transitions go into and the returns of finished episodes.
+
+    ``see`` gives what the networks read of an observation (:func:`observe`, or
+    :func:`observe_raw` for a policy without a layer); ``exploring_starts`` is the share of
+    later episodes that start anywhere in the observation box (:func:`reset_episode`).
+    """
+
+    def __init__(
+        self, env_id: str, grid, buffer, seed: int, rng, *, see=observe, exploring_starts=0.0
+    ):
+        self.env, self.grid, self.buffer, self.see = make_env(env_id), grid, buffer, see
+        self.rng, self.exploring_starts = rng, exploring_starts
+        self.env.action_space.seed(seed)
+        self.obs = self.env.reset(seed=seed)[0]
+        self.cell, self.feats = see(grid, self.obs)  # (n,), (2n,) (or (n,) raw)
+        self.returns: list[float] = []
+        self.episode_return = 0.0
+
+    def step(self, action) -> bool:
+        """Take ``action``, store the transition and move on (to a new episode when this one
+        ends); True when an episode ended."""
+        next_obs, reward, terminated, truncated, _ = self.env.step(action)
+        next_cell, next_feats = self.see(self.grid, next_obs)
+        # Only a true termination stops bootstrapping; a time-limit truncation does not.
+        self.buffer.add(self.obs, self.cell, self.feats, action, reward, next_feats, terminated)
+        self.episode_return += float(reward)
+        ended = terminated or truncated
+        if ended:
+            self.returns.append(self.episode_return)
+            self.episode_return = 0.0
+            next_obs = reset_episode(self.env, self.exploring_starts, self.rng)
+            next_cell, next_feats = self.see(self.grid, next_obs)
+        self.obs, self.cell, self.feats = next_obs, next_cell, next_feats
+        return ended
+
+    def close(self) -> None:
+        self.env.close()
+
+
 # --- exploring starts (DDPG, SAC) -------------------------------------------------------------
 def reset_episode(env, exploring_starts: float, rng: np.random.Generator) -> np.ndarray:
     """The next training episode's first observation: with probability ``exploring_starts``

@@ -54,6 +54,7 @@ from sarob_audit.progress import Progress, note
 from sarob_audit.train.common import (
     Batch,
     BestWeights,
+    Collector,
     ReplayBuffer,
     ReplayRound,
     TrainLog,
@@ -64,7 +65,6 @@ from sarob_audit.train.common import (
     normalized_mlp,
     observe,
     observe_raw,
-    reset_episode,
     run_training,
 )
 from sarob_audit.train.config import ActorCriticConfig
@@ -285,14 +285,11 @@ def _train(config: DDPGConfig, seed: int, bar) -> TrainResult:
     critic_opt = torch.optim.Adam(critic_params, lr=config.critic_learning_rate)
     buffer = ReplayBuffer(config.buffer_size, grid.n, spec.size, width=input_width(config))
     guide = None if config.plain else CertificateGuide(policy, rc)
-    see = observe_raw if config.plain else observe  # what the networks read of a state
     rng = np.random.default_rng(seed)
-    env = make_env(config.env_id)
-    env.action_space.seed(seed)
-    obs, _ = env.reset(seed=seed)
-    cell, feats = see(grid, obs)  # (n,), (2n,)
-    returns: list[float] = []
-    episode_return = 0.0
+    see = observe_raw if config.plain else observe  # what the networks read of a state
+    world = Collector(
+        config.env_id, grid, buffer, seed, rng, see=see, exploring_starts=config.exploring_starts
+    )
     history: list[TrainLog] = []
     last = {"nominal": float("nan"), "surrogate": 0.0, "pairs": 0, "updates": 0}
     selection = BestWeights(policy, config, actor=nets.actor, critic=nets.critic)
@@ -305,20 +302,9 @@ def _train(config: DDPGConfig, seed: int, bar) -> TrainResult:
             action = rng.uniform(low, high)
         else:
             with torch.no_grad():
-                mu = spec.to_actions(nets.actor(torch.from_numpy(feats)[None]))[0].numpy()
+                mu = spec.to_actions(nets.actor(torch.from_numpy(world.feats)[None]))[0].numpy()
             action = np.clip(mu + rng.normal(0.0, noise_std), low, high)
-        action = action.astype(np.float32)
-        next_obs, reward, terminated, truncated, _ = env.step(action)
-        next_cell, next_feats = see(grid, next_obs)
-        # Only a true termination stops bootstrapping; a time-limit truncation does not.
-        buffer.add(obs, cell, feats, action, reward, next_feats, terminated)
-        episode_return += float(reward)
-        if terminated or truncated:
-            returns.append(episode_return)
-            episode_return = 0.0
-            next_obs = reset_episode(env, config.exploring_starts, rng)
-            next_cell, next_feats = see(grid, next_obs)
-        obs, cell, feats = next_obs, next_cell, next_feats
+        world.step(action.astype(np.float32))
 
         # --- learn: critic TD loss, then actor loss (+ robust surrogate) ----------------------
         if step >= config.learning_starts and step % config.train_frequency == 0:
@@ -344,7 +330,9 @@ def _train(config: DDPGConfig, seed: int, bar) -> TrainResult:
                 if batch_states is None or guide is None
                 else batch_states[-config.batch_size :]
             )
-            row = log_row(step + 1, returns, last, recent, guide, rc, config.exploration_noise)
+            row = log_row(
+                step + 1, world.returns, last, recent, guide, rc, config.exploration_noise
+            )
             history.append(row)
             note(bar, history[-1].news())
 
@@ -353,7 +341,7 @@ def _train(config: DDPGConfig, seed: int, bar) -> TrainResult:
             selection.check(step + 1)
         bar.advance(1)
 
-    env.close()
+    world.close()
     selected = selection.finish()
     return TrainResult(
         policy=export_policy(policy, nets.critic, config),

@@ -39,6 +39,7 @@ from sarob_audit.progress import Progress, note
 from sarob_audit.train.common import (
     Batch,
     BestWeights,
+    Collector,
     ReplayBuffer,
     ReplayRound,
     TrainLog,
@@ -47,7 +48,6 @@ from sarob_audit.train.common import (
     linear_schedule,
     log_row,
     normalized_mlp,
-    observe,
     run_training,
 )
 from sarob_audit.train.config import ReplayConfig
@@ -193,12 +193,8 @@ def _train(config: DQNConfig, seed: int, bar) -> TrainResult:
     buffer = ReplayBuffer(config.buffer_size, grid.n)
     guide = CertificateGuide(q_policy, rc)
     rng = np.random.default_rng(seed)
-    env = make_env(config.env_id)
-    env.action_space.seed(seed)
-    obs, _ = env.reset(seed=seed)
-    cell, feats = observe(grid, obs)  # (n,), (2n,)
-    returns: list[float] = []
-    episode_return, repeat_left, action = 0.0, 0, 0
+    world = Collector(config.env_id, grid, buffer, seed, rng)
+    repeat_left, action = 0, 0
     history: list[TrainLog] = []
     last = {"nominal": float("nan"), "surrogate": 0.0, "pairs": 0, "updates": 0}
     selection = BestWeights(q_policy, config, q=q_net)
@@ -220,18 +216,9 @@ def _train(config: DQNConfig, seed: int, bar) -> TrainResult:
             repeat_left = int(rng.integers(config.exploration_repeat))
         else:
             with torch.no_grad():
-                action = int(q_net(torch.from_numpy(feats)[None]).argmax(dim=1)[0])
-        next_obs, reward, terminated, truncated, _ = env.step(action)
-        next_cell, next_feats = observe(grid, next_obs)
-        # Only a true termination stops bootstrapping; a time-limit truncation does not.
-        buffer.add(obs, cell, feats, action, reward, next_feats, terminated)
-        episode_return += float(reward)
-        if terminated or truncated:
-            returns.append(episode_return)
-            episode_return, repeat_left = 0.0, 0
-            next_obs, _ = env.reset()
-            next_cell, next_feats = observe(grid, next_obs)
-        obs, cell, feats = next_obs, next_cell, next_feats
+                action = int(q_net(torch.from_numpy(world.feats)[None]).argmax(dim=1)[0])
+        if world.step(action):
+            repeat_left = 0
 
         # --- learn: TD loss (+ robust surrogate) on replayed batches ----------------------
         if step >= config.learning_starts and step % config.train_frequency == 0:
@@ -260,7 +247,7 @@ def _train(config: DQNConfig, seed: int, bar) -> TrainResult:
         # --- log: exact certificates (and Eq. 6) on the last batch --------------------------
         if (step + 1) % config.log_every == 0 or step + 1 == config.steps:
             recent = None if batch_states is None else batch_states[-config.batch_size :]
-            history.append(log_row(step + 1, returns, last, recent, guide, rc, epsilon))
+            history.append(log_row(step + 1, world.returns, last, recent, guide, rc, epsilon))
             note(bar, history[-1].news())
 
         # --- select: keep the weights that do best on held-out validation episodes ---------
@@ -268,7 +255,7 @@ def _train(config: DQNConfig, seed: int, bar) -> TrainResult:
             selection.check(step + 1)
         bar.advance(1)
 
-    env.close()
+    world.close()
     selected = selection.finish()
     return TrainResult(
         policy=export_policy(q_policy, config),

@@ -50,6 +50,7 @@ from sarob_audit.progress import Progress, note
 from sarob_audit.train.common import (
     Batch,
     BestWeights,
+    Collector,
     ReplayBuffer,
     ReplayRound,
     TrainLog,
@@ -58,8 +59,6 @@ from sarob_audit.train.common import (
     frozen,
     log_row,
     normalized_mlp,
-    observe,
-    reset_episode,
     run_training,
 )
 from sarob_audit.train.config import ActorCriticConfig
@@ -285,12 +284,9 @@ def _train(config: SACConfig, seed: int, bar) -> TrainResult:
     guide = CertificateGuide(policy, rc)
     rng = np.random.default_rng(seed)
     sampler = torch.Generator().manual_seed(seed)
-    env = make_env(config.env_id)
-    env.action_space.seed(seed)
-    obs, _ = env.reset(seed=seed)
-    cell, feats = observe(grid, obs)  # (n,), (2n,)
-    returns: list[float] = []
-    episode_return = 0.0
+    world = Collector(
+        config.env_id, grid, buffer, seed, rng, exploring_starts=config.exploring_starts
+    )
     history: list[TrainLog] = []
     last = {"nominal": float("nan"), "surrogate": 0.0, "pairs": 0, "updates": 0}
     selection = BestWeights(policy, config, actor=nets.actor, critic=nets.critic1)
@@ -302,20 +298,9 @@ def _train(config: SACConfig, seed: int, bar) -> TrainResult:
             action = rng.uniform(low, high)
         else:
             with torch.no_grad():
-                action = nets.sample(nets.actor(torch.from_numpy(feats)[None]), sampler)[0]
+                action = nets.sample(nets.actor(torch.from_numpy(world.feats)[None]), sampler)[0]
             action = action[0].numpy()
-        action = action.astype(np.float32)
-        next_obs, reward, terminated, truncated, _ = env.step(action)
-        next_cell, next_feats = observe(grid, next_obs)
-        # Only a true termination stops bootstrapping; a time-limit truncation does not.
-        buffer.add(obs, cell, feats, action, reward, next_feats, terminated)
-        episode_return += float(reward)
-        if terminated or truncated:
-            returns.append(episode_return)
-            episode_return = 0.0
-            next_obs = reset_episode(env, config.exploring_starts, rng)
-            next_cell, next_feats = observe(grid, next_obs)
-        obs, cell, feats = next_obs, next_cell, next_feats
+        world.step(action.astype(np.float32))
 
         # --- learn: critics, then actor (+ robust surrogate), then the temperature ----------
         if step >= config.learning_starts and step % config.train_frequency == 0:
@@ -333,7 +318,7 @@ def _train(config: SACConfig, seed: int, bar) -> TrainResult:
         if (step + 1) % config.log_every == 0 or step + 1 == config.steps:
             recent = None if batch_states is None else batch_states[-config.batch_size :]
             alpha = float(nets.log_alpha.detach().exp())
-            history.append(log_row(step + 1, returns, last, recent, guide, rc, alpha))
+            history.append(log_row(step + 1, world.returns, last, recent, guide, rc, alpha))
             note(bar, history[-1].news())
 
         # --- select: keep the actor that does best on held-out validation episodes ----------
@@ -341,7 +326,7 @@ def _train(config: SACConfig, seed: int, bar) -> TrainResult:
             selection.check(step + 1)
         bar.advance(1)
 
-    env.close()
+    world.close()
     selected = selection.finish()
     return TrainResult(
         policy=export_policy(nets, policy, config),
