@@ -12,10 +12,11 @@ import math
 from collections.abc import Iterator
 from dataclasses import asdict, dataclass
 
+import gymnasium
 import numpy as np
 import torch
 
-from sarob_audit.core.policy import AbstractPolicy
+from sarob_audit.core.policy import AbstractPolicy, ActionSpec
 from sarob_audit.envs.defaults import make_env
 from sarob_audit.errors import ConfigError
 
@@ -481,6 +482,23 @@ class Batch:
     """``(B,)`` 1.0 where the episode terminated (not merely truncated)."""
     next_x: torch.Tensor
     """``(B, 2n)`` layer features of the next states."""
+
+
+def continuous_actions(env_id: str, algo: str, tau: float) -> ActionSpec:
+    """The continuous action spec of ``env_id`` (its Box bounds, ``tau``); an environment with
+    other actions is a :class:`ConfigError` that names ``algo`` and what to use instead."""
+    env = make_env(env_id)
+    try:
+        space = env.action_space
+        if not isinstance(space, gymnasium.spaces.Box):
+            raise ConfigError(
+                f"{algo} needs continuous (Box) actions but {env_id!r} has {space}: "
+                "use --algo dqn or ppo"
+            )
+        low, high = np.asarray(space.low, np.float64), np.asarray(space.high, np.float64)
+    finally:
+        env.close()
+    return ActionSpec.continuous(low, high, tau)
 
 
 class Collector:

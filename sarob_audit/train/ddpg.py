@@ -41,14 +41,12 @@ import copy
 import time
 from dataclasses import dataclass, field, replace
 
-import gymnasium
 import numpy as np
 import torch
 import torch.nn.functional as F
 
 from sarob_audit.core.observation import ObservationBox
 from sarob_audit.core.policy import AbstractPolicy, ActionSpec, Extra, PlainPolicy, mlp_arch
-from sarob_audit.envs.defaults import make_env
 from sarob_audit.errors import ConfigError
 from sarob_audit.progress import Progress, note
 from sarob_audit.train.common import (
@@ -59,6 +57,7 @@ from sarob_audit.train.common import (
     ReplayRound,
     TrainLog,
     TrainResult,
+    continuous_actions,
     fold_normalizer,
     frozen,
     log_row,
@@ -184,19 +183,9 @@ def _polyak(target: torch.nn.Module, online: torch.nn.Module, share: float) -> N
 
 def make_networks(config: DDPGConfig, seed: int) -> tuple[AbstractPolicy, Networks]:
     """A fresh actor policy and critic on the configured grid (weights drawn from ``seed``)."""
-    env = make_env(config.env_id)
-    try:
-        space = env.action_space
-        if not isinstance(space, gymnasium.spaces.Box):
-            raise ConfigError(
-                f"DDPG needs continuous (Box) actions but {config.env_id!r} has {space}: "
-                "use --algo dqn or ppo"
-            )
-        low, high = np.asarray(space.low, np.float64), np.asarray(space.high, np.float64)
-    finally:
-        env.close()
     grid = config.grid
-    action = ActionSpec.continuous(low, high, config.action_tau)
+    action = continuous_actions(config.env_id, "DDPG", config.action_tau)
+    low, high = np.asarray(action.low), np.asarray(action.high)
     m, width = action.size, input_width(config)
 
     def critic_net(net_seed: int) -> torch.nn.Module:

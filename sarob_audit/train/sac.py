@@ -38,13 +38,11 @@ import math
 import time
 from dataclasses import dataclass
 
-import gymnasium
 import numpy as np
 import torch
 import torch.nn.functional as F
 
 from sarob_audit.core.policy import AbstractPolicy, ActionSpec, Extra, mlp_arch
-from sarob_audit.envs.defaults import make_env
 from sarob_audit.errors import ConfigError
 from sarob_audit.progress import Progress, note
 from sarob_audit.train.common import (
@@ -55,6 +53,7 @@ from sarob_audit.train.common import (
     ReplayRound,
     TrainLog,
     TrainResult,
+    continuous_actions,
     fold_normalizer,
     frozen,
     log_row,
@@ -185,19 +184,9 @@ def make_networks(config: SACConfig, seed: int) -> tuple[AbstractPolicy, Network
     The returned policy wraps the two-headed training actor; :func:`export_policy` cuts it down
     to the mean head.
     """
-    env = make_env(config.env_id)
-    try:
-        space = env.action_space
-        if not isinstance(space, gymnasium.spaces.Box):
-            raise ConfigError(
-                f"SAC needs continuous (Box) actions but {config.env_id!r} has {space}: "
-                "use --algo dqn or ppo"
-            )
-        low, high = np.asarray(space.low, np.float64), np.asarray(space.high, np.float64)
-    finally:
-        env.close()
     grid = config.grid
-    action = ActionSpec.continuous(low, high, config.action_tau)
+    action = continuous_actions(config.env_id, "SAC", config.action_tau)
+    low, high = np.asarray(action.low), np.asarray(action.high)
     m = action.size
     actor = normalized_mlp(grid, [2 * grid.n, *config.hidden, 2 * m], config.activation, seed)
     extra = ((low + high) / 2, (high - low) / 2)

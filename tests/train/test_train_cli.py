@@ -103,6 +103,12 @@ def test_json_prints_the_provenance(tmp_path):
             "give --granularity or --cells, not both",
         ),
         (["--env", "Pendulum-v1", "--algo", "dqn"], 3, "DQN needs discrete actions"),
+        (
+            ["--env", "MountainCar-v0", "--algo", "ddpg"],
+            3,
+            "DDPG needs continuous (Box) actions but 'MountainCar-v0' has Discrete(3)",
+        ),
+        (["--env", "MountainCar-v0", "--algo", "sac"], 3, "SAC needs continuous (Box) actions"),
         (["--env", "MountainCar-v0", "--robust-k", "1.5"], 3, "robust k must lie in [0, 1]"),
         (
             ["--env", "MountainCar-v0", "--granularity", "abc"],
