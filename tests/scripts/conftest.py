@@ -48,3 +48,8 @@ def bundled_results():
 @pytest.fixture(scope="module")
 def constant_baseline():
     return load_script("constant_baseline")
+
+
+@pytest.fixture(scope="module")
+def rerecord_evaluation():
+    return load_script("rerecord_evaluation")
