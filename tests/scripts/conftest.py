@@ -53,3 +53,8 @@ def constant_baseline():
 @pytest.fixture(scope="module")
 def rerecord_evaluation():
     return load_script("rerecord_evaluation")
+
+
+@pytest.fixture(scope="module")
+def table2():
+    return load_script("table2")

@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -16,17 +14,7 @@ from sarob_audit.core.checkpoint import load
 from sarob_audit.core.image import ImageGrid
 from sarob_audit.core.policy import tiny_cnn_arch
 
-REPO = Path(__file__).resolve().parents[2]
 ENV = "sarob_audit/Pixels-v0"
-
-
-@pytest.fixture(scope="module")
-def table2():
-    spec = importlib.util.spec_from_file_location("script_table2", REPO / "scripts" / "table2.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module
-    spec.loader.exec_module(module)
-    return module
 
 
 def _model(folder: Path, name: str, seed: int) -> Path:
