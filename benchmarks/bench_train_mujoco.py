@@ -24,7 +24,8 @@ and ``--pair-states 64`` searches pairs for 64 states of each batch: the bundled
 settings.
 
 Run: ``python benchmarks/bench_train_mujoco.py [--env InvertedPendulum-v5] [--steps 3000]
-[--repeats 3] [--overhead [--radius 0.05] [--cells-per-state 1] [--td3] [--pair-states 64]]``.
+[--repeats 3] [--overhead [--radius 0.05] [--cells-per-state 1] [--td3] [--pair-states 64]
+[--cells 64]]``.
 """
 
 from __future__ import annotations
@@ -115,6 +116,7 @@ def overhead(args) -> None:
         learning_starts=LEARNING_STARTS,
         log_every=10**12,
         eval_every=0,
+        cells=None if args.cells is None else (args.cells,) * _dims(args.env),
     )
     base = base.as_td3() if args.td3 else base
     # The robust term from the first step at its full radius: the worst case for its cost.
@@ -139,7 +141,7 @@ def overhead(args) -> None:
     ddpg.log_row = timed_log_row
     print(
         f"{args.env}, {'TD3' if args.td3 else 'DDPG'}, {args.steps:,} steps ({LEARNING_STARTS:,} random first), 256x256, "
-        f"batch 256, seed {args.seed}; robust {robust}"
+        f"batch 256, seed {args.seed}, grid {base.grid.describe()}; robust {robust}"
     )
     for rep in range(args.repeats):
         order = [("nominal", nominal), ("robust", guided)]
@@ -158,6 +160,13 @@ def overhead(args) -> None:
             f"{seconds['robust']:.2f} s, ratio {ratios[-1]:.3f}, {pairs:.2f} pairs per batch state"
         )
     print(f"median robust/nominal wall-time ratio: {statistics.median(ratios):.3f} (target <= 1.3)")
+
+
+def _dims(env_id: str) -> int:
+    """How many dimensions the environment's default grid has."""
+    from sarob_audit.envs.defaults import default_grid
+
+    return default_grid(env_id).n
 
 
 def breakdown(args) -> None:
@@ -219,6 +228,9 @@ def main() -> None:
         help="--overhead: batch states searched for pairs (0: all; the bundled Hopper pair: 64)",
     )
     parser.add_argument("--td3", action="store_true", help="--overhead: TD3's options on both")
+    parser.add_argument(
+        "--cells", type=int, default=None, help="--overhead: cells a dimension (default: the env's)"
+    )
     parser.add_argument("--breakdown", action="store_true", help="--overhead: time the pieces")
     args = parser.parse_args()
     torch.set_num_threads(1)
