@@ -5,7 +5,8 @@ policy reset with seed ``i``): uniform random actions; zero actions with small G
 (std 0.1 of the action range); and random actions held for 10 steps (wider swings). For
 InvertedPendulum a proportional-derivative balancer and the same balancer with a random action
 30% of the time are added; for Reacher a "move the fingertip towards the target" controller and
-its noisy twin. For every dimension the 0.1th and 99.9th percentiles of each policy's states are
+its noisy twin; for Hopper a trained hopping policy, the bundled ``hopper-ddpg-plain`` (no
+abstraction layer, so no grid limits what it sees), and its noisy twin. For every dimension the 0.1th and 99.9th percentiles of each policy's states are
 taken, and the smallest low and the largest high over the policies are printed::
 
     python scripts/mujoco_bounds.py --episodes 30
@@ -14,8 +15,9 @@ taken, and the smallest low and the largest high over the policies are printed::
 default grid (what a policy behind the abstraction layer sees) for 5 seeded episodes, and
 prints their returns: the grid is fine enough to balance on.
 
-A trained policy can reach states no simple policy does (a running Hopper or Ant moves faster
-than a random one): such states are clamped into the edge cells by the abstraction layer.
+A trained policy can reach states no simple policy does (a hopping Hopper moves faster than a
+random one, which is why Hopper's bounds also come from a trained model; Ant has none): such
+states are clamped into the edge cells by the abstraction layer.
 """
 
 from __future__ import annotations
@@ -79,10 +81,38 @@ def _reacher_noisy(env, rng, obs, t, state):
     )
 
 
+def _trained(name: str):
+    """The greedy actions of the bundled model ``name``, loaded on first use."""
+    loaded: dict = {}
+
+    def act(env, rng, obs, t, state):
+        if "policy" not in loaded:
+            from sarob_audit import load
+            from sarob_audit.models import resolve_model
+
+            loaded["policy"] = load(resolve_model(name))
+        return loaded["policy"].act(np.asarray(obs, dtype=np.float64)[None])[0]
+
+    return act
+
+
+def _noisy(policy):
+    """``policy``, with a uniform random action 30% of the time."""
+
+    def act(env, rng, obs, t, state):
+        if rng.random() < 0.3:
+            return _random(env, rng, obs, t, state)
+        return policy(env, rng, obs, t, state)
+
+    return act
+
+
 POLICIES = {"random": _random, "small-noise": _small_noise, "held-random": _held}
+_HOPPING = _trained("hopper-ddpg-plain")  # no layer: it sees states beyond any grid
 EXTRA = {
     "InvertedPendulum-v5": {"pd": _pendulum_pd, "pd-noisy": _pendulum_noisy},
     "Reacher-v5": {"greedy": _reacher_greedy, "greedy-noisy": _reacher_noisy},
+    "Hopper-v5": {"trained-plain": _HOPPING, "trained-plain-noisy": _noisy(_HOPPING)},
 }
 
 

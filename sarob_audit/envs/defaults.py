@@ -256,13 +256,13 @@ _ENTRIES = _ENTRIES + (
     _mujoco(
         "Hopper-v5",
         (
-            (1.0, 0.025),
+            (0.7, 0.0625),
             (-0.2, 0.025),
-            (-0.6, 0.05),
-            (-0.7, 0.05),
+            (-1.5, 0.1),
+            (-1.5, 0.1),
             (-1.0, 0.125),
-            (-2.4, 0.25),
-            (-2.0, 0.25),
+            (-2.4, 0.5),
+            (-4.0, 0.5),
             (-8.0, 1.0),
             (-10.0, 1.25),
             (-10.0, 1.25),
@@ -281,6 +281,8 @@ _ENTRIES = _ENTRIES + (
             "leg_angular_velocity",
             "foot_angular_velocity",
         ),
+        extra_policies=", the bundled hopper-ddpg-plain (a trained hopping policy without a layer) "
+        "and that policy with a random action 30% of the time",
         name="hopper",
     ),
     _mujoco(
