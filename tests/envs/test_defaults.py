@@ -73,6 +73,21 @@ def test_mujoco_bounds_cover_random_rollouts(env_id):
     assert len(seen) >= 100 and inside.mean() >= 0.995, (len(seen), inside.mean())
 
 
+def test_hopper_bounds_cover_a_hopping_policy():
+    """At least 99.5% of the states of seeded episodes of the bundled plain Hopper model (a
+    trained hopping policy, no layer) lie inside Hopper's grid: the layer need not clamp them."""
+    from sarob_audit import load
+    from sarob_audit.envs.rollout import collect_states
+    from sarob_audit.models import resolve_model
+
+    grid = default_grid("Hopper-v5")
+    states = collect_states(
+        load(resolve_model("hopper-ddpg-plain")), "Hopper-v5", episodes=3, seed=0
+    ).states
+    inside = np.all((states >= grid.low_array) & (states <= grid.high_array), axis=1)
+    assert len(states) >= 1000 and inside.mean() >= 0.995, (len(states), inside.mean())
+
+
 def test_a_missing_mujoco_extra_is_one_line_naming_the_install_command(monkeypatch):
     def missing(*args, **kwargs):
         raise gymnasium.error.DependencyNotInstalled("No module named 'mujoco'")
