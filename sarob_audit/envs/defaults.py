@@ -168,7 +168,7 @@ _MUJOCO_SOURCE = (
     "Gaussian actions (std 0.1 of the range) and random actions held for 10 steps{extra}; per "
     "dimension the smallest 0.1th and largest 99.9th percentile over the policies, rounded out "
     "so that 16 cells of a round width cover them (scripts/mujoco_bounds.py). A trained "
-    "policy may visit states outside (a {name} trained to move goes faster than a random "
+    "policy may visit states outside (a trained {name} can move faster than a random "
     "one): the layer clamps them into the edge cells"
 )
 
