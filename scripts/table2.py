@@ -60,6 +60,8 @@ DEFAULT_GAMES = ("bankheist", "freeway", "pong", "roadrunner")
 
 #: Our two columns: (model suffix, column name).
 OURS = (("dqn-nominal", "DQN (ours)"), ("dqn-robust", "SARob-DQN (ours)"))
+#: Models trained with Freeway's recipe but not bundled, and the page that says what they reached.
+TRIED = {"pong-dqn-nominal": "docs/images.md#pong"}
 
 #: The paper's Table II (mean, std; std None where the paper gives none): w/o attack, then PGD at
 #: 1/255, 3/255, 5/255, for its DQN and SARob-DQN columns (its other columns are other methods).
@@ -220,11 +222,17 @@ def render(results: dict, args, command: str) -> str:
                 out.append(f"- `{prefix}-{suffix}`: `{cmd}` (scripts/train_bundled.sh)")
             elif env_id.startswith("ALE/"):
                 robust = "--robust-k 0.5 " if suffix == "dqn-robust" else ""
+                recipe = (
+                    f"`sarob-audit train --env {env_id} --algo dqn {robust}--n-step 10 --steps "
+                    f"100000 --seed 0 --out sarob_audit/data/{prefix}-{suffix}.pt`"
+                )
+                tried = TRIED.get(f"{prefix}-{suffix}")
                 out.append(
-                    f"- `{prefix}-{suffix}`: not trained yet; Freeway's recipe would be (not run "
-                    f"here, 35-80 minutes of one core per model): `sarob-audit train --env "
-                    f"{env_id} --algo dqn {robust}--n-step 10 --steps 100000 --seed 0 --out "
-                    f"sarob_audit/data/{prefix}-{suffix}.pt`"
+                    f"- `{prefix}-{suffix}`: not bundled; trained once with Freeway's recipe "
+                    f"{recipe}, which did not learn the game ({tried} says what it reached)"
+                    if tried
+                    else f"- `{prefix}-{suffix}`: not trained yet; Freeway's recipe would be (not "
+                    f"run here, 35-80 minutes of one core per model): {recipe}"
                 )
         out.append("")
     return "\n".join(out) + "\n"

@@ -68,5 +68,10 @@ def test_table2_names_the_command_of_a_missing_model_and_refuses_bad_budgets(tab
     page = out.read_text()
     assert "| paper: DQN | 33.9 ± 0.1 |" in page and "not trained yet" in page
     assert "--env ALE/Freeway-v5 --algo dqn" in page
+    assert table2.main(["--models", str(tmp_path), "--game", "pong", "--out", str(out)]) == 0
+    page = out.read_text()
+    assert "`pong-dqn-nominal`: not bundled; trained once with Freeway's recipe" in page
+    assert "(docs/images.md#pong says what it reached)" in page
+    assert "`pong-dqn-robust`: not trained yet" in page
     with pytest.raises(SystemExit):
         table2.main(["--pixels", "0,3"])
