@@ -323,14 +323,17 @@ def _worst(returns: dict) -> tuple[str, float]:
     return name, returns[name][0]
 
 
+def _trained_steps(runs: dict) -> list[int]:
+    """The distinct step budgets the measured models of one system trained for, in order."""
+    return sorted({int(run.info["steps"]) for run in runs.values() if "steps" in run.info})
+
+
 def _budgets(results: dict) -> str:
     """The training-budget reason, naming the systems trained for fewer steps than the preset."""
     short = []
     for env_id, _, display in SYSTEMS:
         preset = PRESETS[Algorithm.DDPG].get(env_id, {}).get("steps")
-        steps = [
-            int(r.info["steps"]) for r in results.get(env_id, {}).values() if "steps" in r.info
-        ]
+        steps = _trained_steps(results.get(env_id, {}))
         if preset and steps and max(steps) < preset:
             short.append(f"{display} {max(steps):,} of {preset:,}")
     below = (
@@ -368,8 +371,7 @@ def differences(results: dict) -> list[str]:
             f"of eps, ACR {run.acr:.2f})"
             for run in runs.values()
         )
-        steps = sorted({int(run.info["steps"]) for run in runs.values() if "steps" in run.info})
-        trained = " and ".join(f"{s:,}" for s in steps)
+        trained = " and ".join(f"{s:,}" for s in _trained_steps(runs))
         out.append(
             f"- **{display}**: " + "; ".join(parts) + f". Median certificates: {certs}. "
             f"Our models trained for {trained} steps."

@@ -39,7 +39,7 @@ def test_script_builds_the_default_model_and_pairs_share_seed_and_budget():
                 words = shlex.split(cmd)
                 return words[words.index(flag) + 1] if flag in words else None
 
-            for flag in ("--env", "--algo", "--seed", "--steps", "--granularity"):
+            for flag in ("--env", "--algo", "--seed", "--steps", "--granularity", "--cells"):
                 assert option(line, flag) == option(twin, flag), (name, flag)
 
 
