@@ -31,15 +31,18 @@ sarob-audit train --env sarob_audit/B1-v0 --algo ppo --robust-k 0.5 --target-rad
 # certificate-guided pair on the abstraction layer, and a plain nominal policy with no layer
 # (the paper's "DDPG" rows in Table III). Reacher, Hopper and Ant take TD3's published settings
 # (the presets in sarob_audit/train/algorithms.py), with smaller step budgets than the presets'
-# for Reacher (100,000 of 200,000) and Hopper (200,000 of 1,000,000), to fit a few CPU hours.
+# for Reacher (100,000 of 200,000) and Hopper (300,000 and 200,000 of 1,000,000), to fit a few
+# CPU hours. The Hopper pair sees 64 cells a dimension of Hopper's grid. The plain Hopper model
+# was trained when that grid had the narrower bounds of random policies alone (its inputs are
+# scaled by the grid's box), so its command run today scales by the present box instead.
 sarob-audit train --env InvertedPendulum-v5 --algo ddpg --hidden 256,256 --td3 --steps 20000 --seed 0 --out sarob_audit/data/invertedpendulum-ddpg-nominal.pt
 sarob-audit train --env InvertedPendulum-v5 --algo ddpg --robust-k 0.5 --target-radius 0.05 --cells-per-state 1 --ramp 0.25,0.5 --hidden 256,256 --td3 --steps 20000 --seed 0 --out sarob_audit/data/invertedpendulum-ddpg-robust.pt
 sarob-audit train --env InvertedPendulum-v5 --algo ddpg --hidden 256,256 --td3 --plain --steps 20000 --seed 0 --out sarob_audit/data/invertedpendulum-ddpg-plain.pt
 sarob-audit train --env Reacher-v5 --algo ddpg --hidden 256,256 --td3 --steps 100000 --seed 0 --out sarob_audit/data/reacher-ddpg-nominal.pt
 sarob-audit train --env Reacher-v5 --algo ddpg --robust-k 0.5 --target-radius 0.05 --cells-per-state 1 --pair-states 64 --ramp 0.25,0.5 --hidden 256,256 --td3 --steps 100000 --seed 0 --out sarob_audit/data/reacher-ddpg-robust.pt
 sarob-audit train --env Reacher-v5 --algo ddpg --hidden 256,256 --td3 --plain --steps 100000 --seed 0 --out sarob_audit/data/reacher-ddpg-plain.pt
-sarob-audit train --env Hopper-v5 --algo ddpg --hidden 256,256 --td3 --steps 200000 --seed 0 --out sarob_audit/data/hopper-ddpg-nominal.pt
-sarob-audit train --env Hopper-v5 --algo ddpg --robust-k 0.5 --target-radius 0.05 --cells-per-state 1 --pair-states 64 --ramp 0.25,0.5 --hidden 256,256 --td3 --steps 200000 --seed 0 --out sarob_audit/data/hopper-ddpg-robust.pt
+sarob-audit train --env Hopper-v5 --algo ddpg --cells 64 --hidden 256,256 --td3 --steps 300000 --seed 0 --out sarob_audit/data/hopper-ddpg-nominal.pt
+sarob-audit train --env Hopper-v5 --algo ddpg --robust-k 0.5 --target-radius 0.05 --cells-per-state 1 --pair-states 64 --ramp 0.25,0.5 --cells 64 --hidden 256,256 --td3 --steps 300000 --seed 0 --out sarob_audit/data/hopper-ddpg-robust.pt
 sarob-audit train --env Hopper-v5 --algo ddpg --hidden 256,256 --td3 --plain --steps 200000 --seed 0 --out sarob_audit/data/hopper-ddpg-plain.pt
 
 # Atari (the [atari] extra): Nature-CNN DQN on the image layer (granularity 8), 10-step TD
