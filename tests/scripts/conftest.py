@@ -25,36 +25,20 @@ def load_script(name: str):
     return module
 
 
-@pytest.fixture(scope="module")
-def table1():
-    return load_script("table1")
+def _script_fixture(name: str):
+    """A module-scoped fixture that gives ``scripts/<name>.py`` as a module."""
+
+    @pytest.fixture(scope="module", name=name)
+    def fixture():
+        return load_script(name)
+
+    return fixture
 
 
-@pytest.fixture(scope="module")
-def granularity():
-    return load_script("granularity")
-
-
-@pytest.fixture(scope="module")
-def seed_study():
-    return load_script("seed_study")
-
-
-@pytest.fixture(scope="module")
-def bundled_results():
-    return load_script("bundled_results")
-
-
-@pytest.fixture(scope="module")
-def constant_baseline():
-    return load_script("constant_baseline")
-
-
-@pytest.fixture(scope="module")
-def rerecord_evaluation():
-    return load_script("rerecord_evaluation")
-
-
-@pytest.fixture(scope="module")
-def table2():
-    return load_script("table2")
+table1 = _script_fixture("table1")
+table2 = _script_fixture("table2")
+granularity = _script_fixture("granularity")
+seed_study = _script_fixture("seed_study")
+bundled_results = _script_fixture("bundled_results")
+constant_baseline = _script_fixture("constant_baseline")
+rerecord_evaluation = _script_fixture("rerecord_evaluation")
