@@ -6,8 +6,9 @@ policy reset with seed ``i``): uniform random actions; zero actions with small G
 InvertedPendulum a proportional-derivative balancer and the same balancer with a random action
 30% of the time are added; for Reacher a "move the fingertip towards the target" controller and
 its noisy twin; for Hopper a trained hopping policy, the bundled ``hopper-ddpg-plain`` (no
-abstraction layer, so no grid limits what it sees), and its noisy twin. For every dimension the 0.1th and 99.9th percentiles of each policy's states are
-taken, and the smallest low and the largest high over the policies are printed::
+abstraction layer, so no grid limits what it sees), and its noisy twin. For every dimension
+the 0.1th and 99.9th percentiles of each policy's states are taken, and the smallest low and
+the largest high over the policies are printed::
 
     python scripts/mujoco_bounds.py --episodes 30
 
@@ -51,14 +52,6 @@ def _pendulum_pd(env, rng, obs, t, state):
     return np.clip([1.0 * x + 20.0 * theta + 1.0 * x_dot + 3.0 * theta_dot], -3, 3)
 
 
-def _pendulum_noisy(env, rng, obs, t, state):
-    return (
-        _random(env, rng, obs, t, state)
-        if rng.random() < 0.3
-        else _pendulum_pd(env, rng, obs, t, state)
-    )
-
-
 def _reacher_greedy(env, rng, obs, t, state):
     # obs: cos q (2), sin q (2), target (2), q_dot (2), fingertip - target (2)
     cos, sin, q_dot, diff = obs[0:2], obs[2:4], obs[6:8], obs[8:10]
@@ -71,14 +64,6 @@ def _reacher_greedy(env, rng, obs, t, state):
         ]
     )
     return np.clip(-jac.T @ diff * 20.0 - 0.1 * q_dot, -1, 1)
-
-
-def _reacher_noisy(env, rng, obs, t, state):
-    return (
-        _random(env, rng, obs, t, state)
-        if rng.random() < 0.3
-        else _reacher_greedy(env, rng, obs, t, state)
-    )
 
 
 def _trained(name: str):
@@ -110,8 +95,8 @@ def _noisy(policy):
 POLICIES = {"random": _random, "small-noise": _small_noise, "held-random": _held}
 _HOPPING = _trained("hopper-ddpg-plain")  # no layer: it sees states beyond any grid
 EXTRA = {
-    "InvertedPendulum-v5": {"pd": _pendulum_pd, "pd-noisy": _pendulum_noisy},
-    "Reacher-v5": {"greedy": _reacher_greedy, "greedy-noisy": _reacher_noisy},
+    "InvertedPendulum-v5": {"pd": _pendulum_pd, "pd-noisy": _noisy(_pendulum_pd)},
+    "Reacher-v5": {"greedy": _reacher_greedy, "greedy-noisy": _noisy(_reacher_greedy)},
     "Hopper-v5": {"trained-plain": _HOPPING, "trained-plain-noisy": _noisy(_HOPPING)},
 }
 

@@ -229,7 +229,7 @@ def render(results: dict, args, command: str) -> str:
                 tried = TRIED.get(f"{prefix}-{suffix}")
                 out.append(
                     f"- `{prefix}-{suffix}`: not bundled; trained once with Freeway's recipe "
-                    f"{recipe}, which did not learn the game ({tried} says what it reached)"
+                    f"{recipe} ({tried} says what it reached)"
                     if tried
                     else f"- `{prefix}-{suffix}`: not trained yet; Freeway's recipe would be (not "
                     f"run here, 35-80 minutes of one core per model): {recipe}"
